@@ -1,0 +1,2 @@
+//! Benchmark of the cloud pipeline (in progress).
+fn main() {}

@@ -1,0 +1,292 @@
+//! Camera geometry: pinhole intrinsics with RealSense distortion models, depth
+//! scale, the camera pose in the robot base frame, and back-projection of a pixel
+//! with depth to a 3D point.
+//!
+//! Conventions follow librealsense (`rsutil.h`) exactly, so that intrinsics read
+//! from a device are used as the SDK uses them: the camera frame has x to the
+//! right, y down and z forward (along the optical axis), and pixel `(u, v)` is
+//! deprojected at the coordinates `(u, v)` themselves.
+
+use nalgebra::{Isometry3, Point3};
+use serde::{Deserialize, Serialize};
+
+/// A lens distortion model, as librealsense names them (`rs2_distortion`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "std", serde(rename_all = "snake_case"))]
+pub enum Distortion {
+    /// No distortion: a pure pinhole.
+    None,
+    /// Forward Brown-Conrady with tangential terms applied to the distorted
+    /// radius (`RS2_DISTORTION_MODIFIED_BROWN_CONRADY`). Can project, not
+    /// deproject.
+    ModifiedBrownConrady,
+    /// Inverse Brown-Conrady (`RS2_DISTORTION_INVERSE_BROWN_CONRADY`), what the
+    /// D435 colour stream reports: coefficients undistort pixel coordinates.
+    InverseBrownConrady,
+    /// Standard OpenCV Brown-Conrady (`RS2_DISTORTION_BROWN_CONRADY`).
+    BrownConrady,
+}
+
+/// Errors from camera geometry.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum CameraError {
+    /// The distortion model cannot be inverted in closed form or by iteration.
+    #[error("distortion model {0:?} cannot deproject pixels")]
+    CannotDeproject(Distortion),
+    /// A focal length is zero, negative or not finite.
+    #[error("focal length must be finite and positive (fx {fx}, fy {fy})")]
+    BadFocalLength {
+        /// Horizontal focal length in pixels.
+        fx: f32,
+        /// Vertical focal length in pixels.
+        fy: f32,
+    },
+    /// The image has zero width or height.
+    #[error("image size {width}x{height} is empty")]
+    EmptyImage {
+        /// Width in pixels.
+        width: u32,
+        /// Height in pixels.
+        height: u32,
+    },
+}
+
+/// Pinhole intrinsics of one stream, as librealsense's `rs2_intrinsics`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Intrinsics {
+    /// Image width in pixels.
+    pub width: u32,
+    /// Image height in pixels.
+    pub height: u32,
+    /// Horizontal focal length in pixels.
+    pub fx: f32,
+    /// Vertical focal length in pixels.
+    pub fy: f32,
+    /// Principal point, x, in pixels.
+    pub ppx: f32,
+    /// Principal point, y, in pixels.
+    pub ppy: f32,
+    /// Distortion model of `coeffs`.
+    pub model: Distortion,
+    /// Distortion coefficients `k1, k2, p1, p2, k3` in librealsense's order.
+    pub coeffs: [f32; 5],
+}
+
+impl Intrinsics {
+    /// A distortion-free pinhole camera.
+    pub fn pinhole(width: u32, height: u32, fx: f32, fy: f32, ppx: f32, ppy: f32) -> Self {
+        Self {
+            width,
+            height,
+            fx,
+            fy,
+            ppx,
+            ppy,
+            model: Distortion::None,
+            coeffs: [0.0; 5],
+        }
+    }
+
+    /// Checks that the intrinsics describe a usable camera.
+    pub fn validate(&self) -> Result<(), CameraError> {
+        if self.width == 0 || self.height == 0 {
+            return Err(CameraError::EmptyImage {
+                width: self.width,
+                height: self.height,
+            });
+        }
+        let ok = |f: f32| f.is_finite() && f > 0.0;
+        if !ok(self.fx) || !ok(self.fy) {
+            return Err(CameraError::BadFocalLength {
+                fx: self.fx,
+                fy: self.fy,
+            });
+        }
+        Ok(())
+    }
+
+    /// Back-projects pixel `(u, v)` at depth `z` (metres along the optical axis)
+    /// to a point in the camera frame, as `rs2_deproject_pixel_to_point`.
+    pub fn deproject(&self, u: f32, v: f32, z: f32) -> Result<Point3<f32>, CameraError> {
+        let c = &self.coeffs;
+        let xo = (u - self.ppx) / self.fx;
+        let yo = (v - self.ppy) / self.fy;
+        let (mut x, mut y) = (xo, yo);
+        match self.model {
+            Distortion::None => {}
+            Distortion::ModifiedBrownConrady => {
+                return Err(CameraError::CannotDeproject(self.model));
+            }
+            Distortion::InverseBrownConrady => {
+                // librealsense iterates 10 times ("determined empirically").
+                for _ in 0..10 {
+                    let r2 = x * x + y * y;
+                    let icdist = 1.0 / (1.0 + ((c[4] * r2 + c[1]) * r2 + c[0]) * r2);
+                    let xq = x / icdist;
+                    let yq = y / icdist;
+                    let dx = 2.0 * c[2] * xq * yq + c[3] * (r2 + 2.0 * xq * xq);
+                    let dy = 2.0 * c[3] * xq * yq + c[2] * (r2 + 2.0 * yq * yq);
+                    x = (xo - dx) * icdist;
+                    y = (yo - dy) * icdist;
+                }
+            }
+            Distortion::BrownConrady => {
+                for _ in 0..10 {
+                    let r2 = x * x + y * y;
+                    let icdist = 1.0 / (1.0 + ((c[4] * r2 + c[1]) * r2 + c[0]) * r2);
+                    let dx = 2.0 * c[2] * x * y + c[3] * (r2 + 2.0 * x * x);
+                    let dy = 2.0 * c[3] * x * y + c[2] * (r2 + 2.0 * y * y);
+                    x = (xo - dx) * icdist;
+                    y = (yo - dy) * icdist;
+                }
+            }
+        }
+        Ok(Point3::new(z * x, z * y, z))
+    }
+
+    /// Projects a point in the camera frame to pixel coordinates, as
+    /// `rs2_project_point_to_pixel`. Returns `None` for points at or behind the
+    /// camera (z <= 0).
+    pub fn project(&self, p: &Point3<f32>) -> Option<(f32, f32)> {
+        if p.z <= 0.0 {
+            return None;
+        }
+        let c = &self.coeffs;
+        let mut x = p.x / p.z;
+        let mut y = p.y / p.z;
+        match self.model {
+            Distortion::None => {}
+            Distortion::ModifiedBrownConrady | Distortion::InverseBrownConrady => {
+                let r2 = x * x + y * y;
+                let f = 1.0 + c[0] * r2 + c[1] * r2 * r2 + c[4] * r2 * r2 * r2;
+                x *= f;
+                y *= f;
+                let dx = x + 2.0 * c[2] * x * y + c[3] * (r2 + 2.0 * x * x);
+                let dy = y + 2.0 * c[3] * x * y + c[2] * (r2 + 2.0 * y * y);
+                x = dx;
+                y = dy;
+            }
+            Distortion::BrownConrady => {
+                let r2 = x * x + y * y;
+                let f = 1.0 + c[0] * r2 + c[1] * r2 * r2 + c[4] * r2 * r2 * r2;
+                let dx = x * f + 2.0 * c[2] * x * y + c[3] * (r2 + 2.0 * x * x);
+                let dy = y * f + 2.0 * c[3] * x * y + c[2] * (r2 + 2.0 * y * y);
+                x = dx;
+                y = dy;
+            }
+        }
+        Some((x * self.fx + self.ppx, y * self.fy + self.ppy))
+    }
+}
+
+/// A depth camera as the agent uses it: intrinsics of the depth image (aligned to
+/// colour), the depth unit, and where the camera is.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DepthCamera {
+    /// Intrinsics of the (colour-aligned) depth image.
+    pub intrinsics: Intrinsics,
+    /// Metres per depth unit (0.001 for a D435 at its default setting).
+    pub depth_scale: f32,
+    /// Camera-to-base transform: a point in the camera frame maps to the robot
+    /// base frame as `pose * p`.
+    pub pose: Isometry3<f32>,
+}
+
+impl DepthCamera {
+    /// Back-projects pixel `(u, v)` with raw depth `d` (in depth units) to a point
+    /// in the robot base frame. Returns `Ok(None)` for a zero depth (no data).
+    pub fn back_project(&self, u: u32, v: u32, d: u16) -> Result<Option<Point3<f32>>, CameraError> {
+        if d == 0 {
+            return Ok(None);
+        }
+        let z = d as f32 * self.depth_scale;
+        let p = self.intrinsics.deproject(u as f32, v as f32, z)?;
+        Ok(Some(self.pose * p))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Translation3, UnitQuaternion, Vector3};
+
+    fn d435() -> Intrinsics {
+        Intrinsics::pinhole(640, 480, 615.0, 615.0, 320.0, 240.0)
+    }
+
+    fn close(a: Point3<f32>, b: Point3<f32>) -> bool {
+        (a - b).norm() < 1e-5
+    }
+
+    #[test]
+    fn principal_point_lies_on_the_axis() {
+        let p = d435().deproject(320.0, 240.0, 0.25).unwrap();
+        assert!(close(p, Point3::new(0.0, 0.0, 0.25)));
+    }
+
+    #[test]
+    fn off_axis_pixel_by_hand() {
+        // (u - ppx) / fx * z = (443 - 320) / 615 * 0.25 = 0.05
+        // (v - ppy) / fy * z = (117 - 240) / 615 * 0.25 = -0.05
+        let p = d435().deproject(443.0, 117.0, 0.25).unwrap();
+        assert!(close(p, Point3::new(0.05, -0.05, 0.25)), "{p:?}");
+    }
+
+    #[test]
+    fn back_projection_with_a_non_identity_pose() {
+        // Camera 0.25 m in front of the origin along -x, looking along +x:
+        // camera z -> base +x, camera x -> base -y, camera y -> base -z.
+        let rot = UnitQuaternion::from_basis_unchecked(&[
+            Vector3::new(0.0, -1.0, 0.0),
+            Vector3::new(0.0, 0.0, -1.0),
+            Vector3::new(1.0, 0.0, 0.0),
+        ]);
+        let cam = DepthCamera {
+            intrinsics: d435(),
+            depth_scale: 0.001,
+            pose: Isometry3::from_parts(Translation3::new(-0.25, 0.0, 1.0), rot),
+        };
+        // Pixel (443, 117) at 250 mm is (0.05, -0.05, 0.25) in the camera frame,
+        // so in the base frame: x = -0.25 + 0.25 = 0, y = -0.05, z = 1.0 + 0.05.
+        let p = cam.back_project(443, 117, 250).unwrap().unwrap();
+        assert!(close(p, Point3::new(0.0, -0.05, 1.05)), "{p:?}");
+        assert_eq!(cam.back_project(443, 117, 0).unwrap(), None);
+    }
+
+    #[test]
+    fn inverse_brown_conrady_round_trips_with_projection() {
+        let mut k = d435();
+        k.model = Distortion::InverseBrownConrady;
+        k.coeffs = [0.12, -0.25, 0.001, -0.0015, 0.1];
+        for &(u, v) in &[(10.0, 10.0), (600.0, 30.0), (320.0, 240.0), (100.0, 470.0)] {
+            let p = k.deproject(u, v, 0.3).unwrap();
+            let (u2, v2) = k.project(&p).unwrap();
+            assert!(
+                (u - u2).abs() < 0.05 && (v - v2).abs() < 0.05,
+                "{u},{v} -> {u2},{v2}"
+            );
+        }
+    }
+
+    #[test]
+    fn modified_brown_conrady_refuses_to_deproject() {
+        let mut k = d435();
+        k.model = Distortion::ModifiedBrownConrady;
+        assert_eq!(
+            k.deproject(1.0, 1.0, 1.0),
+            Err(CameraError::CannotDeproject(
+                Distortion::ModifiedBrownConrady
+            ))
+        );
+    }
+
+    #[test]
+    fn validation_catches_bad_focal_length() {
+        let mut k = d435();
+        k.fx = 0.0;
+        assert!(k.validate().is_err());
+        k.fx = f32::NAN;
+        assert!(k.validate().is_err());
+        assert!(d435().validate().is_ok());
+    }
+}

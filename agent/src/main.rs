@@ -1,0 +1,2 @@
+//! The `pepper-agent` command-line program.
+fn main() {}

@@ -1,0 +1,2 @@
+//! The `pepper-sim` program.
+fn main() {}

@@ -1,0 +1,2 @@
+//! The `pepper-train` program.
+fn main() {}
