@@ -23,4 +23,7 @@ pub mod features;
 pub mod hue;
 pub mod outlier;
 pub mod spatial;
+pub mod variety;
 pub mod viewpoint;
+
+pub use variety::Variety;
