@@ -68,7 +68,7 @@ mod tests {
     fn paper_costs_break_even_at_the_right_certainty_gap() {
         // A 6.5 s move costs 6.5 * 4.76e-4 = 3.094e-3 EUR; at 0.196 EUR a pepper
         // that pays for a certainty gain above 3.094e-3 / 0.196 = 0.015786.
-        let move_cost = 6.5 * 4.76e-4;
+        let move_cost: f64 = 6.5 * 4.76e-4;
         let gap = move_cost / 0.196;
         assert!((gap - 0.015_785_714).abs() < 1e-8);
         let above = Decision::evaluate(0.60, 0.60 + gap + 1e-6, PAPER, 6.5);
