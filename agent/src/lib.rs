@@ -26,4 +26,7 @@ pub mod spatial;
 pub mod variety;
 pub mod viewpoint;
 
+#[cfg(feature = "std")]
+pub mod board;
+
 pub use variety::Variety;

@@ -1,0 +1,460 @@
+//! Board profiles: what differs from one robot to the next (camera, viewpoints
+//! and their move times, costs, the link to the arm), read from `boards/*.toml`.
+//!
+//! Errors name the file, the key and what is wrong; the profile is validated as
+//! a whole (the six viewpoints of the paper, positive focal lengths, finite
+//! non-negative costs and times) before anything uses it.
+
+use crate::camera::{Distortion, Intrinsics};
+use crate::decision::Costs;
+use crate::variety::Variety;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// Number of viewpoints a profile must define (the paper's 0..=5).
+pub const VIEWPOINT_COUNT: usize = 6;
+
+/// A whole board profile.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BoardProfile {
+    /// Short name of the board (`sim`, `sawyer-d435`).
+    pub name: String,
+    /// What the board is.
+    #[serde(default)]
+    pub description: String,
+    /// The camera.
+    pub camera: CameraProfile,
+    /// The viewpoints, ids 0..=5, with their move times.
+    pub viewpoints: Vec<ViewpointProfile>,
+    /// Costs that price the economic decision.
+    pub costs: CostProfile,
+    /// The link to the arm controller.
+    pub link: LinkProfile,
+}
+
+/// Where frames come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum CameraKind {
+    /// The simulated board's rendered D435.
+    Sim,
+    /// A recording folder in the dataset format.
+    Folder,
+    /// A RealSense camera through the SDK.
+    Realsense,
+}
+
+/// The camera section.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CameraProfile {
+    /// Which camera backend the agent uses.
+    pub kind: CameraKind,
+    /// Image width, pixels (colour and aligned depth).
+    pub width: u32,
+    /// Image height, pixels.
+    pub height: u32,
+    /// Frame rate, frames per second.
+    pub fps: u32,
+    /// Expected horizontal focal length, pixels. The simulator renders with
+    /// it; a real camera reports its own, which wins.
+    pub fx: f32,
+    /// Expected vertical focal length, pixels.
+    pub fy: f32,
+    /// Expected principal point x, pixels.
+    pub ppx: f32,
+    /// Expected principal point y, pixels.
+    pub ppy: f32,
+    /// Metres per depth unit.
+    pub depth_scale: f32,
+    /// How long to wait after the arm arrives before a frame counts, seconds.
+    #[serde(default = "default_settle")]
+    pub settle_time_s: f64,
+    /// How long without a frame before the camera counts as stopped, seconds.
+    #[serde(default = "default_frame_timeout")]
+    pub frame_timeout_s: f64,
+    /// Serial number of the RealSense device to open (first found if absent).
+    #[serde(default)]
+    pub serial: Option<String>,
+    /// Recording folder for `kind = "folder"`.
+    #[serde(default)]
+    pub folder: Option<PathBuf>,
+}
+
+fn default_settle() -> f64 {
+    0.2
+}
+
+fn default_frame_timeout() -> f64 {
+    2.0
+}
+
+impl CameraProfile {
+    /// The expected intrinsics as a distortion-free pinhole.
+    pub fn intrinsics(&self) -> Intrinsics {
+        Intrinsics {
+            model: Distortion::None,
+            ..Intrinsics::pinhole(
+                self.width,
+                self.height,
+                self.fx,
+                self.fy,
+                self.ppx,
+                self.ppy,
+            )
+        }
+    }
+}
+
+/// One viewpoint of the arm.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ViewpointProfile {
+    /// The paper's number, 0..=5.
+    pub id: u8,
+    /// Azimuth, degrees (positive: counter-clockwise seen from above).
+    pub azimuth_deg: f32,
+    /// Tilt, degrees (positive: camera raised, looking down).
+    pub tilt_deg: f32,
+    /// Camera distance from the pepper centre, metres.
+    pub distance_m: f32,
+    /// Time to add this viewpoint from the initial one (move, settle, capture),
+    /// seconds: `t_av` of eq. 1. Zero for viewpoint 0.
+    pub move_time_s: f64,
+    /// Whether `move_time_s` was measured on this arm (false: an estimate).
+    #[serde(default)]
+    pub measured: bool,
+}
+
+/// The costs section.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CostProfile {
+    /// Cost of misclassifying a red pepper, EUR.
+    pub c_pepper_red: f64,
+    /// Cost of misclassifying a yellow pepper, EUR.
+    pub c_pepper_yellow: f64,
+    /// Cost of one second of robot time, EUR/s.
+    pub c_robot: f64,
+}
+
+impl CostProfile {
+    /// The costs for one variety.
+    pub fn for_variety(&self, variety: Variety) -> Costs {
+        Costs {
+            c_pepper: match variety {
+                Variety::Red => self.c_pepper_red,
+                Variety::Yellow => self.c_pepper_yellow,
+            },
+            c_robot: self.c_robot,
+        }
+    }
+}
+
+/// The link to the arm controller.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]
+pub enum LinkProfile {
+    /// A serial port.
+    Serial {
+        /// Device path, e.g. `/dev/ttyUSB0`.
+        path: String,
+        /// Baud rate.
+        baud: u32,
+    },
+    /// A CAN bus (SocketCAN).
+    Can {
+        /// Interface name, e.g. `can0`.
+        interface: String,
+    },
+}
+
+/// Errors loading a board profile.
+#[derive(Debug, thiserror::Error)]
+pub enum BoardError {
+    /// The file could not be read.
+    #[error("{file}: cannot read board profile: {source}")]
+    Io {
+        /// The file.
+        file: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// The TOML is malformed or a key is missing, unknown or of the wrong type.
+    #[error("{file}: {message}")]
+    Parse {
+        /// The file.
+        file: PathBuf,
+        /// The parser's message, with line, column and key.
+        message: String,
+    },
+    /// A value is out of range or the viewpoints are inconsistent.
+    #[error("{file}: key `{key}`: {why}")]
+    Invalid {
+        /// The file.
+        file: PathBuf,
+        /// The dotted key.
+        key: String,
+        /// What is wrong.
+        why: String,
+    },
+}
+
+impl BoardProfile {
+    /// Reads and validates a profile file.
+    pub fn load(path: &Path) -> Result<Self, BoardError> {
+        let text = std::fs::read_to_string(path).map_err(|source| BoardError::Io {
+            file: path.to_path_buf(),
+            source,
+        })?;
+        Self::from_toml(&text, path)
+    }
+
+    /// Parses and validates profile text; `origin` names it in errors.
+    pub fn from_toml(text: &str, origin: &Path) -> Result<Self, BoardError> {
+        let profile: BoardProfile = toml::from_str(text).map_err(|e| BoardError::Parse {
+            file: origin.to_path_buf(),
+            message: e.to_string().trim_end().to_string(),
+        })?;
+        profile.validate(origin)?;
+        Ok(profile)
+    }
+
+    /// The viewpoint with this id.
+    pub fn viewpoint(&self, id: u8) -> Option<&ViewpointProfile> {
+        self.viewpoints.iter().find(|v| v.id == id)
+    }
+
+    /// Move times `t_av` of viewpoints 1..=5, in id order.
+    pub fn move_times(&self) -> [f64; VIEWPOINT_COUNT - 1] {
+        let mut t = [0.0; VIEWPOINT_COUNT - 1];
+        for (i, slot) in t.iter_mut().enumerate() {
+            // validate() guarantees every id 0..=5 exists.
+            *slot = self
+                .viewpoint(i as u8 + 1)
+                .map_or(f64::NAN, |v| v.move_time_s);
+        }
+        t
+    }
+
+    fn validate(&self, file: &Path) -> Result<(), BoardError> {
+        let bad = |key: String, why: String| {
+            Err(BoardError::Invalid {
+                file: file.to_path_buf(),
+                key,
+                why,
+            })
+        };
+        let c = &self.camera;
+        if c.width == 0 || c.height == 0 {
+            return bad(
+                "camera.width".into(),
+                format!("image size {}x{} is empty", c.width, c.height),
+            );
+        }
+        if c.fps == 0 {
+            return bad("camera.fps".into(), "must be at least 1".into());
+        }
+        for (key, v) in [("fx", c.fx), ("fy", c.fy), ("depth_scale", c.depth_scale)] {
+            if !(v.is_finite() && v > 0.0) {
+                return bad(
+                    format!("camera.{key}"),
+                    format!("{v} must be finite and positive"),
+                );
+            }
+        }
+        for (key, v) in [("ppx", c.ppx), ("ppy", c.ppy)] {
+            if !v.is_finite() {
+                return bad(format!("camera.{key}"), format!("{v} must be finite"));
+            }
+        }
+        for (key, v) in [
+            ("settle_time_s", c.settle_time_s),
+            ("frame_timeout_s", c.frame_timeout_s),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return bad(
+                    format!("camera.{key}"),
+                    format!("{v} must be finite and >= 0"),
+                );
+            }
+        }
+        if c.kind == CameraKind::Folder && c.folder.is_none() {
+            return bad(
+                "camera.folder".into(),
+                "a folder camera needs the recording folder".into(),
+            );
+        }
+        if self.viewpoints.len() != VIEWPOINT_COUNT {
+            return bad(
+                "viewpoints".into(),
+                format!(
+                    "expected {VIEWPOINT_COUNT} viewpoints (ids 0..=5), found {}",
+                    self.viewpoints.len()
+                ),
+            );
+        }
+        for (i, v) in self.viewpoints.iter().enumerate() {
+            let key = |k: &str| format!("viewpoints[{i}].{k}");
+            if v.id as usize >= VIEWPOINT_COUNT {
+                return bad(key("id"), format!("{} is not a viewpoint id 0..=5", v.id));
+            }
+            if self.viewpoints[..i].iter().any(|w| w.id == v.id) {
+                return bad(key("id"), format!("viewpoint {} is defined twice", v.id));
+            }
+            if !(v.move_time_s.is_finite() && v.move_time_s >= 0.0) {
+                return bad(
+                    key("move_time_s"),
+                    format!("{} must be finite and >= 0", v.move_time_s),
+                );
+            }
+            if v.id == 0 && v.move_time_s != 0.0 {
+                return bad(
+                    key("move_time_s"),
+                    "the initial viewpoint costs no move: must be 0".into(),
+                );
+            }
+            if !(v.distance_m.is_finite() && v.distance_m > 0.0) {
+                return bad(
+                    key("distance_m"),
+                    format!("{} must be finite and positive", v.distance_m),
+                );
+            }
+            if !(v.azimuth_deg.is_finite() && v.tilt_deg.is_finite()) {
+                return bad(key("azimuth_deg"), "angles must be finite".into());
+            }
+        }
+        let k = &self.costs;
+        for (key, v) in [
+            ("c_pepper_red", k.c_pepper_red),
+            ("c_pepper_yellow", k.c_pepper_yellow),
+            ("c_robot", k.c_robot),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return bad(
+                    format!("costs.{key}"),
+                    format!("{v} must be finite and >= 0"),
+                );
+            }
+        }
+        match &self.link {
+            LinkProfile::Serial { path, baud } => {
+                if path.is_empty() {
+                    return bad("link.path".into(), "empty serial device path".into());
+                }
+                if *baud == 0 {
+                    return bad("link.baud".into(), "baud rate must be positive".into());
+                }
+            }
+            LinkProfile::Can { interface } => {
+                if interface.is_empty() {
+                    return bad("link.interface".into(), "empty CAN interface name".into());
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn repo_file(name: &str) -> PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("..")
+            .join("boards")
+            .join(name)
+    }
+
+    #[test]
+    fn sim_profile_loads_and_all_views_take_44_08_s() {
+        let b = BoardProfile::load(&repo_file("sim.toml")).unwrap();
+        assert_eq!(b.name, "sim");
+        let total: f64 = b.move_times().iter().sum();
+        assert!((total - 44.08).abs() < 1e-9, "{total}");
+        // Azimuth-only moves are shorter than tilted ones.
+        let t = b.move_times();
+        for azimuth_only in [t[0], t[4]] {
+            for tilted in [t[1], t[2], t[3]] {
+                assert!(azimuth_only < tilted);
+            }
+        }
+        assert_eq!(b.costs.for_variety(Variety::Yellow).c_pepper, 0.202);
+        assert_eq!(b.camera.intrinsics().width, 640);
+    }
+
+    #[test]
+    fn sawyer_profile_loads_with_unmeasured_times() {
+        let b = BoardProfile::load(&repo_file("sawyer-d435.toml")).unwrap();
+        assert!(
+            b.viewpoints
+                .iter()
+                .filter(|v| v.id != 0)
+                .all(|v| !v.measured)
+        );
+        assert_eq!(b.camera.kind, CameraKind::Realsense);
+    }
+
+    fn sim_text() -> String {
+        std::fs::read_to_string(repo_file("sim.toml")).unwrap()
+    }
+
+    #[test]
+    fn a_missing_key_is_named_with_the_file() {
+        let text = sim_text().replace("fx = 615.0\n", "");
+        let err = BoardProfile::from_toml(&text, Path::new("x.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(err.starts_with("x.toml: "), "{err}");
+        assert!(err.contains("fx"), "{err}");
+    }
+
+    #[test]
+    fn an_unknown_key_is_refused() {
+        let text = sim_text().replace("fps = 30", "fps = 30\nfocal = 3");
+        let err = BoardProfile::from_toml(&text, Path::new("x.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("focal"), "{err}");
+    }
+
+    #[test]
+    fn invalid_values_name_their_key() {
+        let cases = [
+            (
+                "depth_scale = 0.001",
+                "depth_scale = -1.0",
+                "camera.depth_scale",
+            ),
+            ("c_robot = 4.76e-4", "c_robot = -4.76e-4", "costs.c_robot"),
+            ("baud = 115200", "baud = 0", "link.baud"),
+        ];
+        for (from, to, key) in cases {
+            let text = sim_text().replace(from, to);
+            assert_ne!(text, sim_text(), "{from} not in sim.toml");
+            let err = BoardProfile::from_toml(&text, Path::new("x.toml"))
+                .unwrap_err()
+                .to_string();
+            assert!(err.contains(&format!("`{key}`")), "{err}");
+        }
+    }
+
+    #[test]
+    fn duplicate_and_missing_viewpoints_are_refused() {
+        let text = sim_text().replacen("id = 5", "id = 4", 1);
+        let err = BoardProfile::from_toml(&text, Path::new("x.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("defined twice"), "{err}");
+        let cut = sim_text();
+        let last = cut.rfind("[[viewpoints]]").unwrap();
+        let next = cut[last..].find("\n\n").map_or(cut.len(), |i| last + i);
+        let text = format!("{}{}", &cut[..last], &cut[next..]);
+        let err = BoardProfile::from_toml(&text, Path::new("x.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("expected 6 viewpoints"), "{err}");
+    }
+}
