@@ -22,11 +22,14 @@ pub mod decision;
 pub mod features;
 pub mod hue;
 pub mod outlier;
+pub mod pipeline;
 pub mod spatial;
 pub mod variety;
 pub mod viewpoint;
 
 #[cfg(feature = "std")]
 pub mod board;
+#[cfg(feature = "std")]
+pub mod ply;
 
 pub use variety::Variety;
