@@ -8,13 +8,15 @@
 //! shifts whenever a new view extends the bounds.)
 //!
 //! Views are added one at a time; merging is exact and order-independent: sums
-//! are kept in fixed point (positions in units of 2^-24 m, colours as integers),
+//! are kept in fixed point (positions truncated to units of 2^-24 m, colours as
+//! integers),
 //! so adding view A then B gives bit for bit the cloud of gridding A ∪ B.
 //! Capacity is fixed (`N` cells); a cloud that needs more cells is an error,
 //! never a silent drop.
 
 use crate::camera::{CameraError, DepthCamera};
-use heapless::index_map::FnvIndexMap;
+use core::hash::{BuildHasherDefault, Hasher};
+use heapless::index_map::IndexMap;
 
 /// Fixed-point scale of accumulated positions: 2^24 units per metre.
 const POS_SCALE: f32 = 16_777_216.0;
@@ -47,8 +49,8 @@ pub enum CloudError {
         /// z in metres.
         z: f32,
     },
-    /// The voxel size is not a positive finite length.
-    #[error("voxel size {0} m must be finite and positive")]
+    /// The voxel size is not a finite length of at least [`MIN_VOXEL`].
+    #[error("voxel size {0} m must be finite and at least 0.1 mm")]
     BadVoxelSize(f32),
     /// Image buffers do not match the camera's width x height.
     #[error("{what} buffer has {len} entries, expected {expected} for the camera's image size")]
@@ -65,6 +67,35 @@ pub enum CloudError {
     Camera(#[from] CameraError),
 }
 
+/// Hashes a packed cell key with one multiplication (Fibonacci hashing): the
+/// keys are dense small integers, for which FNV's byte loop is ten times
+/// slower and no better distributed.
+#[derive(Default)]
+struct CellHasher(u64);
+
+impl Hasher for CellHasher {
+    fn finish(&self) -> u64 {
+        self.0
+    }
+
+    fn write(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.0 = (self.0 ^ b as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+        }
+    }
+
+    fn write_u64(&mut self, k: u64) {
+        self.0 = (k ^ (k >> 29)).wrapping_mul(0x9E37_79B9_7F4A_7C15) >> 32;
+    }
+}
+
+type CellMap<const N: usize> = IndexMap<u64, Cell, BuildHasherDefault<CellHasher>, N>;
+
+/// Bits per axis of a packed cell key.
+const KEY_BITS: u32 = 21;
+/// Cell indices must lie in `-KEY_HALF..KEY_HALF`.
+const KEY_HALF: i32 = 1 << (KEY_BITS - 1);
+
 #[derive(Debug, Clone, Copy, Default)]
 struct Cell {
     pos: [i64; 3],
@@ -75,22 +106,25 @@ struct Cell {
 /// A voxel grid with room for `N` occupied cells (`N` a power of two).
 pub struct VoxelGrid<const N: usize> {
     size: f32,
-    cells: FnvIndexMap<[i32; 3], Cell, N>,
+    cells: CellMap<N>,
 }
 
-/// Coordinates beyond this (metres) are refused: their fixed-point sums could
-/// overflow and their cell index would not fit an `i32` at millimetre cells.
-const MAX_COORD: f32 = 1.0e3;
+/// Coordinates beyond this (metres) are refused: a robot's workspace is far
+/// smaller, and cell indices must fit the packed key (see [`MIN_VOXEL`]).
+pub const MAX_COORD: f32 = 100.0;
+
+/// The smallest voxel size: at 0.1 mm, +-100 m spans 2^21 cells per axis.
+pub const MIN_VOXEL: f32 = 1.0e-4;
 
 impl<const N: usize> VoxelGrid<N> {
     /// An empty grid with cells of `size` metres.
     pub fn new(size: f32) -> Result<Self, CloudError> {
-        if !(size.is_finite() && size > 1e-5) {
+        if !(size.is_finite() && size >= MIN_VOXEL) {
             return Err(CloudError::BadVoxelSize(size));
         }
         Ok(VoxelGrid {
             size,
-            cells: FnvIndexMap::new(),
+            cells: IndexMap::default(),
         })
     }
 
@@ -121,12 +155,18 @@ impl<const N: usize> VoxelGrid<N> {
         if !(ok(x) && ok(y) && ok(z)) {
             return Err(CloudError::BadPoint { x, y, z });
         }
-        let key = [
-            libm::floorf(x / self.size) as i32,
-            libm::floorf(y / self.size) as i32,
-            libm::floorf(z / self.size) as i32,
-        ];
-        let fixed = |v: f32| libm::roundf(v * POS_SCALE) as i64;
+        // floor(v / size) without a libm call: truncate, then step down for
+        // negative non-integers. |v / size| < 2^20, so the cast is exact.
+        let index = |v: f32| {
+            let q = v / self.size;
+            let t = q as i32;
+            let f = if (t as f32) > q { t - 1 } else { t };
+            f.clamp(-KEY_HALF, KEY_HALF - 1)
+        };
+        let pack = |i: i32| (i + KEY_HALF) as u64;
+        let key = pack(index(x)) | pack(index(y)) << KEY_BITS | pack(index(z)) << (2 * KEY_BITS);
+        // Truncation toward zero to 2^-24 m (60 nm): exact, deterministic.
+        let fixed = |v: f32| (v * POS_SCALE) as i64;
         let cell = match self.cells.get_mut(&key) {
             Some(c) => c,
             None => {

@@ -19,6 +19,10 @@
 use crate::spatial::{KdTree, MAX_K, Neighbour, SpatialError};
 use heapless::Vec;
 
+// The distances are summed in the heap's order, not nanoflann's ascending
+// order: the sums agree with Open3D's to about 1e-16 relative, which can only
+// matter for a point exactly at the threshold.
+
 /// Parameters of the filter.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct OutlierParams {
@@ -60,9 +64,10 @@ pub enum OutlierError {
 }
 
 /// Scratch memory for one run of the filter, sized for clouds of up to `N`
-/// points. Allocate once (it is large: 12 bytes a point) and reuse.
+/// points. Allocate once (it is large: 13 bytes a point) and reuse.
 pub struct OutlierScratch<const N: usize> {
     order: [u32; N],
+    axes: [u8; N],
     values: [f64; N],
 }
 
@@ -71,6 +76,7 @@ impl<const N: usize> OutlierScratch<N> {
     pub const fn new() -> Self {
         OutlierScratch {
             order: [0; N],
+            axes: [0; N],
             values: [0.0; N],
         }
     }
@@ -116,11 +122,15 @@ pub fn mark_inliers<const N: usize>(
             points: n,
         });
     }
-    let OutlierScratch { order, values } = scratch;
-    let tree = KdTree::build(points, order)?;
+    let OutlierScratch {
+        order,
+        axes,
+        values,
+    } = scratch;
+    let tree = KdTree::build(points, order, axes)?;
     let mut nb: Vec<Neighbour, MAX_K> = Vec::new();
     for (i, p) in points.iter().enumerate() {
-        tree.nearest(*p, params.k, &mut nb);
+        tree.nearest_unordered(*p, params.k, &mut nb);
         let sum: f64 = nb.iter().map(|x| libm::sqrt(x.dist2)).sum();
         values[i] = if nb.is_empty() {
             -1.0
