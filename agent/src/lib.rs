@@ -21,7 +21,10 @@ pub mod cloud;
 pub mod decision;
 pub mod features;
 pub mod hue;
+#[cfg(feature = "std")]
+pub mod link;
 pub mod outlier;
+pub mod protocol;
 pub mod spatial;
 pub mod variety;
 pub mod viewpoint;
