@@ -1,1 +1,168 @@
-//! placeholder
+//! Links to the arm controller (std, tokio): one [`Link`] trait over serial
+//! ([`SerialLink`], or any byte stream with [`StreamLink`]) and CAN
+//! ([`can::CanLink`]), plus the reliability layer ([`reliable`]) that session
+//! logic uses without knowing which link it has.
+//!
+//! A link sends and receives [`Message`]s; it frames them
+//! ([`protocol::frame`](crate::protocol::frame)), drops bad frames and counts
+//! them ([`LinkStats`]). Errors are typed: a [`LinkError::Disconnected`] (EOF,
+//! EIO, a closed channel) is recoverable by reopening the link.
+
+pub mod can;
+mod fault;
+pub mod reliable;
+mod stream;
+
+use std::future::Future;
+use std::pin::Pin;
+
+pub use fault::FaultyLink;
+pub use stream::{SerialLink, StreamLink};
+
+use crate::protocol::{DecoderStats, EncodeError, Message, ReassemblyStats};
+
+/// What a link has done so far.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct LinkStats {
+    /// Messages sent.
+    pub sent: u64,
+    /// Valid messages received.
+    pub received: u64,
+    /// The frame decoder's counts (good and dropped frames by reason).
+    pub frames: DecoderStats,
+    /// CAN fragment counts (`None` for byte-stream links).
+    pub fragments: Option<ReassemblyStats>,
+}
+
+/// A link failure.
+#[derive(Debug, thiserror::Error)]
+pub enum LinkError {
+    /// The other end went away (EOF, EIO, a hang-up, a closed channel). Reopen
+    /// the link (e.g. [`SerialLink::reopen`]) and tell the endpoint
+    /// ([`reliable::Endpoint::reconnected`]).
+    #[error("{link}: disconnected: {detail}")]
+    Disconnected {
+        /// The link's name (device path, interface).
+        link: String,
+        /// What was observed.
+        detail: String,
+    },
+    /// The link could not be opened.
+    #[error("{link}: cannot open: {detail}")]
+    Open {
+        /// The device path or interface.
+        link: String,
+        /// The system's reason.
+        detail: String,
+    },
+    /// Another I/O error.
+    #[error("{link}: I/O error: {source}")]
+    Io {
+        /// The link's name.
+        link: String,
+        /// The error.
+        source: std::io::Error,
+    },
+    /// A message could not be framed.
+    #[error("{link}: {source}")]
+    Encode {
+        /// The link's name.
+        link: String,
+        /// The framing error.
+        source: EncodeError,
+    },
+}
+
+impl LinkError {
+    /// `true` for [`LinkError::Disconnected`]: reopen and carry on.
+    pub fn is_disconnect(&self) -> bool {
+        matches!(self, LinkError::Disconnected { .. })
+    }
+
+    /// Classifies an I/O error: hang-ups (EIO, ENXIO, broken pipe, reset,
+    /// unexpected EOF, not connected) are disconnects, the rest I/O errors.
+    pub fn from_io(link: &str, e: std::io::Error) -> Self {
+        use std::io::ErrorKind as K;
+        const EIO: i32 = 5;
+        const ENXIO: i32 = 6;
+        let hangup = matches!(e.raw_os_error(), Some(EIO | ENXIO))
+            || matches!(
+                e.kind(),
+                K::BrokenPipe | K::ConnectionReset | K::ConnectionAborted | K::NotConnected | K::UnexpectedEof
+            );
+        if hangup {
+            LinkError::Disconnected {
+                link: link.to_string(),
+                detail: e.to_string(),
+            }
+        } else {
+            LinkError::Io {
+                link: link.to_string(),
+                source: e,
+            }
+        }
+    }
+}
+
+/// A message link to the peer.
+///
+/// `recv` is cancel-safe (a partly received frame stays in the link's
+/// decoder), so it can sit in a `tokio::select!` with timers. `send` is not:
+/// cancelling it may leave half a frame on the wire, which the peer drops as a
+/// bad frame (the reliability layer resends).
+pub trait Link: Send {
+    /// Sends one message.
+    fn send(&mut self, msg: &Message) -> impl Future<Output = Result<(), LinkError>> + Send;
+    /// The next valid message; bad frames are dropped and counted in [`Link::stats`].
+    fn recv(&mut self) -> impl Future<Output = Result<Message, LinkError>> + Send;
+    /// Counters.
+    fn stats(&self) -> LinkStats;
+    /// A name for messages (device path, interface).
+    fn name(&self) -> &str;
+}
+
+/// A boxed future, for [`DynLink`].
+pub type BoxFuture<'a, T> = Pin<Box<dyn Future<Output = T> + Send + 'a>>;
+
+/// The object-safe form of [`Link`], implemented for every link, so a link
+/// chosen at run time can be held as `Box<dyn DynLink>` (itself a [`Link`]).
+pub trait DynLink: Send {
+    /// [`Link::send`], boxed.
+    fn send_boxed<'a>(&'a mut self, msg: &'a Message) -> BoxFuture<'a, Result<(), LinkError>>;
+    /// [`Link::recv`], boxed.
+    fn recv_boxed(&mut self) -> BoxFuture<'_, Result<Message, LinkError>>;
+    /// [`Link::stats`].
+    fn stats_dyn(&self) -> LinkStats;
+    /// [`Link::name`].
+    fn name_dyn(&self) -> &str;
+}
+
+impl<L: Link> DynLink for L {
+    fn send_boxed<'a>(&'a mut self, msg: &'a Message) -> BoxFuture<'a, Result<(), LinkError>> {
+        Box::pin(self.send(msg))
+    }
+    fn recv_boxed(&mut self) -> BoxFuture<'_, Result<Message, LinkError>> {
+        Box::pin(self.recv())
+    }
+    fn stats_dyn(&self) -> LinkStats {
+        self.stats()
+    }
+    fn name_dyn(&self) -> &str {
+        self.name()
+    }
+}
+
+impl Link for Box<dyn DynLink> {
+    fn send(&mut self, msg: &Message) -> impl Future<Output = Result<(), LinkError>> + Send {
+        async move { (**self).send_boxed(msg).await }
+    }
+    fn recv(&mut self) -> impl Future<Output = Result<Message, LinkError>> + Send {
+        (**self).recv_boxed()
+    }
+    fn stats(&self) -> LinkStats {
+        (**self).stats_dyn()
+    }
+    fn name(&self) -> &str {
+        (**self).name_dyn()
+    }
+}

@@ -1,0 +1,182 @@
+//! Links over byte streams: a serial port, a pty, a TCP socket, an in-memory
+//! duplex pipe.
+
+use std::collections::VecDeque;
+
+use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt};
+use tokio_serial::{SerialPortBuilderExt, SerialStream};
+
+use super::{Link, LinkError, LinkStats};
+use crate::protocol::{FrameDecoder, Message, encode};
+
+/// Bytes read from the stream at a time.
+const READ_CHUNK: usize = 256;
+
+/// A [`Link`] over any async byte stream, with the frame decoder inside.
+#[derive(Debug)]
+pub struct StreamLink<S> {
+    io: S,
+    name: String,
+    decoder: FrameDecoder,
+    inbox: VecDeque<Message>,
+    sent: u64,
+    received: u64,
+}
+
+impl<S: AsyncRead + AsyncWrite + Unpin + Send> StreamLink<S> {
+    /// Wraps `io`; `name` appears in errors.
+    pub fn new(io: S, name: impl Into<String>) -> Self {
+        StreamLink {
+            io,
+            name: name.into(),
+            decoder: FrameDecoder::new(),
+            inbox: VecDeque::new(),
+            sent: 0,
+            received: 0,
+        }
+    }
+
+    /// Swaps in a new stream (after a reconnect): the partial frame and the
+    /// undelivered messages of the old stream are dropped; counters are kept.
+    pub fn replace_io(&mut self, io: S) -> S {
+        self.decoder.reset();
+        self.inbox.clear();
+        std::mem::replace(&mut self.io, io)
+    }
+
+    /// The stream.
+    pub fn get_ref(&self) -> &S {
+        &self.io
+    }
+
+    /// The stream, mutably (e.g. to write raw bytes in tests).
+    pub fn get_mut(&mut self) -> &mut S {
+        &mut self.io
+    }
+}
+
+impl<S: AsyncRead + AsyncWrite + Unpin + Send> Link for StreamLink<S> {
+    async fn send(&mut self, msg: &Message) -> Result<(), LinkError> {
+        let frame = encode(msg).map_err(|source| LinkError::Encode {
+            link: self.name.clone(),
+            source,
+        })?;
+        self.io
+            .write_all(&frame)
+            .await
+            .map_err(|e| LinkError::from_io(&self.name, e))?;
+        self.io.flush().await.map_err(|e| LinkError::from_io(&self.name, e))?;
+        self.sent += 1;
+        Ok(())
+    }
+
+    async fn recv(&mut self) -> Result<Message, LinkError> {
+        loop {
+            if let Some(m) = self.inbox.pop_front() {
+                self.received += 1;
+                return Ok(m);
+            }
+            let mut buf = [0u8; READ_CHUNK];
+            let n = self
+                .io
+                .read(&mut buf)
+                .await
+                .map_err(|e| LinkError::from_io(&self.name, e))?;
+            if n == 0 {
+                return Err(LinkError::Disconnected {
+                    link: self.name.clone(),
+                    detail: "end of stream".into(),
+                });
+            }
+            for outcome in self.decoder.feed(&buf[..n]) {
+                match outcome {
+                    Ok(m) => self.inbox.push_back(m),
+                    Err(e) => tracing::debug!(link = %self.name, "dropped frame: {e}"),
+                }
+            }
+        }
+    }
+
+    fn stats(&self) -> LinkStats {
+        LinkStats {
+            sent: self.sent,
+            received: self.received,
+            frames: self.decoder.stats(),
+            fragments: None,
+        }
+    }
+
+    fn name(&self) -> &str {
+        &self.name
+    }
+}
+
+/// A serial-port link (`tokio-serial`), reopenable after a disconnect.
+#[derive(Debug)]
+pub struct SerialLink {
+    inner: StreamLink<SerialStream>,
+    /// Path and baud rate when opened by path (so [`SerialLink::reopen`] works).
+    origin: Option<(String, u32)>,
+}
+
+fn open_port(path: &str, baud: u32) -> Result<SerialStream, LinkError> {
+    tokio_serial::new(path, baud)
+        .open_native_async()
+        .map_err(|e| LinkError::Open {
+            link: path.to_string(),
+            detail: e.to_string(),
+        })
+}
+
+impl SerialLink {
+    /// Opens `path` (e.g. `/dev/ttyACM0`) at `baud`, 8N1, no flow control.
+    pub fn open(path: &str, baud: u32) -> Result<Self, LinkError> {
+        Ok(SerialLink {
+            inner: StreamLink::new(open_port(path, baud)?, path),
+            origin: Some((path.to_string(), baud)),
+        })
+    }
+
+    /// Wraps an open stream (e.g. one end of `SerialStream::pair()`); such a
+    /// link cannot be reopened by path.
+    pub fn from_stream(stream: SerialStream, name: impl Into<String>) -> Self {
+        SerialLink {
+            inner: StreamLink::new(stream, name),
+            origin: None,
+        }
+    }
+
+    /// Closes and reopens the port after a [`LinkError::Disconnected`]. The
+    /// partial frame and undelivered messages are dropped; counters are kept.
+    pub fn reopen(&mut self) -> Result<(), LinkError> {
+        let Some((path, baud)) = self.origin.clone() else {
+            return Err(LinkError::Open {
+                link: self.inner.name.clone(),
+                detail: "not opened by path, cannot reopen".into(),
+            });
+        };
+        let port = open_port(&path, baud)?;
+        drop(self.inner.replace_io(port));
+        Ok(())
+    }
+
+    /// The port, mutably (for raw writes in tests, or port settings).
+    pub fn port_mut(&mut self) -> &mut SerialStream {
+        self.inner.get_mut()
+    }
+}
+
+impl Link for SerialLink {
+    fn send(&mut self, msg: &Message) -> impl Future<Output = Result<(), LinkError>> + Send {
+        self.inner.send(msg)
+    }
+    fn recv(&mut self) -> impl Future<Output = Result<Message, LinkError>> + Send {
+        self.inner.recv()
+    }
+    fn stats(&self) -> LinkStats {
+        self.inner.stats()
+    }
+    fn name(&self) -> &str {
+        self.inner.name()
+    }
+}
