@@ -17,7 +17,7 @@ use std::future::Future;
 use std::pin::Pin;
 
 pub use fault::FaultyLink;
-pub use stream::{SerialLink, StreamLink};
+pub use stream::{PortSlot, SerialLink, StreamLink};
 
 use crate::protocol::{DecoderStats, EncodeError, Message, ReassemblyStats};
 

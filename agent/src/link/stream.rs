@@ -2,8 +2,10 @@
 //! duplex pipe.
 
 use std::collections::VecDeque;
+use std::pin::Pin;
+use std::task::{Context, Poll};
 
-use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt};
+use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt, ReadBuf};
 use tokio_serial::{SerialPortBuilderExt, SerialStream};
 
 use super::{Link, LinkError, LinkStats};
@@ -111,10 +113,53 @@ impl<S: AsyncRead + AsyncWrite + Unpin + Send> Link for StreamLink<S> {
     }
 }
 
+/// The port of a [`SerialLink`]: empty between closing the old port and
+/// opening the new one (reads and writes then fail as "not connected").
+#[derive(Debug, Default)]
+pub struct PortSlot(Option<SerialStream>);
+
+fn not_connected() -> std::io::Error {
+    std::io::Error::new(std::io::ErrorKind::NotConnected, "serial port closed")
+}
+
+impl AsyncRead for PortSlot {
+    fn poll_read(
+        self: Pin<&mut Self>,
+        cx: &mut Context<'_>,
+        buf: &mut ReadBuf<'_>,
+    ) -> Poll<std::io::Result<()>> {
+        match &mut self.get_mut().0 {
+            Some(p) => Pin::new(p).poll_read(cx, buf),
+            None => Poll::Ready(Err(not_connected())),
+        }
+    }
+}
+
+impl AsyncWrite for PortSlot {
+    fn poll_write(self: Pin<&mut Self>, cx: &mut Context<'_>, buf: &[u8]) -> Poll<std::io::Result<usize>> {
+        match &mut self.get_mut().0 {
+            Some(p) => Pin::new(p).poll_write(cx, buf),
+            None => Poll::Ready(Err(not_connected())),
+        }
+    }
+    fn poll_flush(self: Pin<&mut Self>, cx: &mut Context<'_>) -> Poll<std::io::Result<()>> {
+        match &mut self.get_mut().0 {
+            Some(p) => Pin::new(p).poll_flush(cx),
+            None => Poll::Ready(Err(not_connected())),
+        }
+    }
+    fn poll_shutdown(self: Pin<&mut Self>, cx: &mut Context<'_>) -> Poll<std::io::Result<()>> {
+        match &mut self.get_mut().0 {
+            Some(p) => Pin::new(p).poll_shutdown(cx),
+            None => Poll::Ready(Ok(())),
+        }
+    }
+}
+
 /// A serial-port link (`tokio-serial`), reopenable after a disconnect.
 #[derive(Debug)]
 pub struct SerialLink {
-    inner: StreamLink<SerialStream>,
+    inner: StreamLink<PortSlot>,
     /// Path and baud rate when opened by path (so [`SerialLink::reopen`] works).
     origin: Option<(String, u32)>,
 }
@@ -129,10 +174,11 @@ fn open_port(path: &str, baud: u32) -> Result<SerialStream, LinkError> {
 }
 
 impl SerialLink {
-    /// Opens `path` (e.g. `/dev/ttyACM0`) at `baud`, 8N1, no flow control.
+    /// Opens `path` (e.g. `/dev/ttyACM0`) at `baud`, 8N1, no flow control,
+    /// exclusively.
     pub fn open(path: &str, baud: u32) -> Result<Self, LinkError> {
         Ok(SerialLink {
-            inner: StreamLink::new(open_port(path, baud)?, path),
+            inner: StreamLink::new(PortSlot(Some(open_port(path, baud)?)), path),
             origin: Some((path.to_string(), baud)),
         })
     }
@@ -141,13 +187,15 @@ impl SerialLink {
     /// link cannot be reopened by path.
     pub fn from_stream(stream: SerialStream, name: impl Into<String>) -> Self {
         SerialLink {
-            inner: StreamLink::new(stream, name),
+            inner: StreamLink::new(PortSlot(Some(stream)), name),
             origin: None,
         }
     }
 
-    /// Closes and reopens the port after a [`LinkError::Disconnected`]. The
-    /// partial frame and undelivered messages are dropped; counters are kept.
+    /// Closes the port and opens it again (after a [`LinkError::Disconnected`]).
+    /// The partial frame and undelivered messages are dropped; counters are
+    /// kept. If opening fails the port stays closed (sends and receives return
+    /// [`LinkError::Disconnected`]) and `reopen` can be retried.
     pub fn reopen(&mut self) -> Result<(), LinkError> {
         let Some((path, baud)) = self.origin.clone() else {
             return Err(LinkError::Open {
@@ -155,17 +203,19 @@ impl SerialLink {
                 detail: "not opened by path, cannot reopen".into(),
             });
         };
+        // The old port holds an exclusive lock until it is closed.
+        drop(self.inner.replace_io(PortSlot(None)));
         let port = open_port(&path, baud)?;
-        drop(self.inner.replace_io(port));
+        self.inner.get_mut().0 = Some(port);
         Ok(())
     }
 
-    /// The port, mutably (for raw writes in tests, or port settings).
-    pub fn port_mut(&mut self) -> &mut SerialStream {
-        self.inner.get_mut()
+    /// The port, mutably (for raw writes in tests, or port settings); `None`
+    /// after a failed [`SerialLink::reopen`].
+    pub fn port_mut(&mut self) -> Option<&mut SerialStream> {
+        self.inner.get_mut().0.as_mut()
     }
 }
-
 impl Link for SerialLink {
     fn send(&mut self, msg: &Message) -> impl Future<Output = Result<(), LinkError>> + Send {
         self.inner.send(msg)
