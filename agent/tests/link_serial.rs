@@ -42,7 +42,11 @@ fn messages() -> Vec<Message> {
             degraded: true,
         }),
         Message::Error(ErrorReport::new(Some(2), ErrorCode::UNREACHABLE, "too far")),
-        Message::Heartbeat(Heartbeat { nonce: 99, count: 3 }),
+        Message::Heartbeat(Heartbeat {
+            nonce: 99,
+            peer_nonce: 7,
+            count: 3,
+        }),
     ]
 }
 

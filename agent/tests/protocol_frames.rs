@@ -68,6 +68,7 @@ fn samples() -> Vec<(&'static str, Message)> {
             "heartbeat",
             Message::Heartbeat(Heartbeat {
                 nonce: 0x0123_4567_89AB_CDEF,
+                peer_nonce: 0x0000_0000_DEAD_BEEF,
                 count: 70_000,
             }),
         ),
@@ -115,6 +116,7 @@ fn worst_cases() -> Vec<Message> {
         )),
         Message::Heartbeat(Heartbeat {
             nonce: u64::MAX,
+            peer_nonce: u64::MAX,
             count: u32::MAX,
         }),
     ]
@@ -227,14 +229,18 @@ fn golden_vectors_match_the_committed_file() {
 fn hand_checked_bytes_of_ack_and_heartbeat() {
     // Ack{seq: 128}: tag 2, varint 128 = 80 01.
     assert_eq!(postcard::to_allocvec(&Message::Ack(Ack { seq: 128 })).unwrap(), [2, 0x80, 0x01]);
-    // Heartbeat: tag 6, nonce fixed 8 bytes LE, count varint 70000 = f0 a2 04.
+    // Heartbeat: tag 6, nonce and peer nonce fixed 8 bytes LE, count varint
+    // 70000 = f0 a2 04.
     let hb = Message::Heartbeat(Heartbeat {
         nonce: 0x0123_4567_89AB_CDEF,
+        peer_nonce: 0xDEAD_BEEF,
         count: 70_000,
     });
     assert_eq!(
         postcard::to_allocvec(&hb).unwrap(),
-        [6, 0xef, 0xcd, 0xab, 0x89, 0x67, 0x45, 0x23, 0x01, 0xf0, 0xa2, 0x04]
+        [
+            6, 0xef, 0xcd, 0xab, 0x89, 0x67, 0x45, 0x23, 0x01, 0xef, 0xbe, 0xad, 0xde, 0, 0, 0, 0, 0xf0, 0xa2, 0x04
+        ]
     );
     // Error reply: tag 5, Some = 01, seq 128 = 80 01, code 1, len 2, "ok".
     let e = Message::Error(ErrorReport::new(Some(128), ErrorCode(1), "ok"));
@@ -319,7 +325,11 @@ fn every_flipped_bit_is_caught() {
 
 #[test]
 fn crc_error_is_reported_as_such() {
-    let m = Message::Heartbeat(Heartbeat { nonce: 7, count: 1 });
+    let m = Message::Heartbeat(Heartbeat {
+        nonce: 7,
+        peer_nonce: 0,
+        count: 1,
+    });
     let f = encode(&m).unwrap();
     // Byte 2 is inside the nonce (no COBS code there): a pure payload change.
     let mut g = f.to_vec();
@@ -422,7 +432,8 @@ fn arb_message() -> impl Strategy<Value = Message> {
             }),
         (prop::option::of(any::<u32>()), any::<u16>(), ".{0,40}")
             .prop_map(|(seq, code, text)| Message::Error(ErrorReport::new(seq, ErrorCode(code), &text))),
-        (any::<u64>(), any::<u32>()).prop_map(|(nonce, count)| Message::Heartbeat(Heartbeat { nonce, count })),
+        (any::<u64>(), any::<u64>(), any::<u32>())
+            .prop_map(|(nonce, peer_nonce, count)| Message::Heartbeat(Heartbeat { nonce, peer_nonce, count })),
     ]
 }
 

@@ -18,6 +18,9 @@
 //!   is declared down after `miss_limit` intervals without one; a new nonce
 //!   means the peer rebooted: every pending request fails (it is not replayed)
 //!   and the duplicate table is cleared (the peer's numbers restart);
+//! * each heartbeat also echoes the peer's nonce; a node ignores (does not
+//!   acknowledge) requests until the peer echoes its current nonce, so a
+//!   request meant for an earlier boot is never executed after a reboot;
 //! * after a reconnect ([`Endpoint::reconnected`]) pending requests fail too.
 
 use std::collections::VecDeque;
@@ -420,14 +423,16 @@ impl HeartbeatSender {
         }
     }
 
-    /// The heartbeat to send, if one is due at `now`.
-    pub fn due(&mut self, now: Instant) -> Option<Heartbeat> {
+    /// The heartbeat to send, if one is due at `now`; it echoes `peer_nonce`
+    /// (the peer's nonce as last heard, `None` before that).
+    pub fn due(&mut self, now: Instant, peer_nonce: Option<u64>) -> Option<Heartbeat> {
         if now < self.next {
             return None;
         }
         self.next = now + self.interval;
         let hb = Heartbeat {
             nonce: self.nonce,
+            peer_nonce: peer_nonce.unwrap_or(0),
             count: self.count,
         };
         self.count = self.count.wrapping_add(1);
@@ -445,7 +450,8 @@ impl HeartbeatSender {
     }
 }
 
-/// A boot nonce: random per process start (std's hasher seed, the clock and the pid).
+/// A boot nonce: random per process start (std's hasher seed, the clock and
+/// the pid), never 0 (0 means "none" in [`Heartbeat::peer_nonce`]).
 pub fn fresh_nonce() -> u64 {
     use std::hash::{BuildHasher, Hasher};
     let mut h = std::collections::hash_map::RandomState::new().build_hasher();
@@ -455,7 +461,7 @@ pub fn fresh_nonce() -> u64 {
         .unwrap_or(0);
     h.write_u128(t);
     h.write_u32(std::process::id());
-    h.finish()
+    h.finish().max(1)
 }
 
 /// A request of ours, before it has a sequence number.
@@ -563,6 +569,9 @@ pub struct EndpointStats {
     pub replies_resent: u64,
     /// Acks and replies for requests that were not pending (late or repeated).
     pub stale: u64,
+    /// Requests ignored (not acknowledged) because the peer had not yet echoed
+    /// our nonce: possibly meant for an earlier boot of ours.
+    pub unsynced: u64,
 }
 
 /// One side of the conversation (agent or controller) over a link.
@@ -581,6 +590,8 @@ pub struct Endpoint<L> {
     heartbeat: HeartbeatSender,
     events: VecDeque<Event>,
     stats: EndpointStats,
+    /// The peer's last heartbeat echoed our nonce.
+    synced: bool,
 }
 
 impl<L: Link> Endpoint<L> {
@@ -598,6 +609,7 @@ impl<L: Link> Endpoint<L> {
             heartbeat: HeartbeatSender::new(cfg.nonce, cfg.heartbeat.interval, now),
             events: VecDeque::new(),
             stats: EndpointStats::default(),
+            synced: false,
         }
     }
 
@@ -672,7 +684,7 @@ impl<L: Link> Endpoint<L> {
     }
 
     async fn send_due_heartbeat(&mut self) -> Result<(), LinkError> {
-        if let Some(hb) = self.heartbeat.due(Instant::now()) {
+        if let Some(hb) = self.heartbeat.due(Instant::now(), self.peer.nonce()) {
             self.link.send(&Message::Heartbeat(hb)).await?;
         }
         Ok(())
@@ -681,6 +693,12 @@ impl<L: Link> Endpoint<L> {
     async fn handle(&mut self, m: Message) -> Result<(), LinkError> {
         let now = Instant::now();
         if let Some(seq) = m.request_seq() {
+            if !self.synced {
+                // Not acknowledged: if it is for this boot, the peer resends
+                // it once it has heard (and echoed) our nonce.
+                self.stats.unsynced += 1;
+                return Ok(());
+            }
             self.link.send(&Message::Ack(Ack { seq })).await?;
             match self.dedup.check(seq) {
                 Seen::New => self.events.push_back(Event::Request(m)),
@@ -699,20 +717,11 @@ impl<L: Link> Endpoint<L> {
                     self.stats.stale += 1;
                 }
             }
-            Message::Heartbeat(hb) => match self.peer.on_heartbeat(&hb, now) {
-                Some(PeerChange::Rebooted { old, new }) => {
-                    for request in self.outbox.abandon_all() {
-                        self.events.push_back(Event::Failed {
-                            request,
-                            reason: FailReason::PeerRebooted,
-                        });
-                    }
-                    self.dedup.clear();
-                    self.events.push_back(Event::PeerRebooted { old, new });
-                }
-                Some(PeerChange::Up { nonce }) => self.events.push_back(Event::PeerUp { nonce }),
-                _ => {}
-            },
+            Message::Heartbeat(hb) => {
+                let change = self.peer.on_heartbeat(&hb, now);
+                self.synced = hb.peer_nonce != 0 && hb.peer_nonce == self.cfg.nonce;
+                self.on_peer_change(change, now);
+            }
             Message::Error(e) if e.seq.is_none() => self.events.push_back(Event::PeerError(e)),
             reply => {
                 let seq = reply.reply_seq().unwrap_or(0);
@@ -729,6 +738,34 @@ impl<L: Link> Endpoint<L> {
             }
         }
         Ok(())
+    }
+
+    fn on_peer_change(&mut self, change: Option<PeerChange>, now: Instant) {
+        match change {
+            Some(PeerChange::Rebooted { old, new }) => {
+                for request in self.outbox.abandon_all() {
+                    self.events.push_back(Event::Failed {
+                        request,
+                        reason: FailReason::PeerRebooted,
+                    });
+                }
+                self.dedup.clear();
+                self.events.push_back(Event::PeerRebooted { old, new });
+                // Echo the new nonce at once so the peer may execute requests.
+                self.heartbeat.send_now(now);
+            }
+            Some(PeerChange::Up { nonce }) => {
+                self.events.push_back(Event::PeerUp { nonce });
+                self.heartbeat.send_now(now);
+            }
+            _ => {}
+        }
+    }
+
+    /// `true` once the peer's heartbeats echo our nonce: its requests are
+    /// executed only then (earlier ones are ignored and resent by the peer).
+    pub fn is_synced(&self) -> bool {
+        self.synced
     }
 
     /// Call after the link was reopened (or use [`Endpoint::replace_link`]):
@@ -899,7 +936,11 @@ mod tests {
         };
         let mut p = PeerMonitor::new(cfg);
         assert_eq!(p.poll(t0 + Duration::from_secs(10)), None);
-        let hb = |nonce| Heartbeat { nonce, count: 0 };
+        let hb = |nonce| Heartbeat {
+            nonce,
+            peer_nonce: 0,
+            count: 0,
+        };
         assert_eq!(p.on_heartbeat(&hb(7), t0), Some(PeerChange::Up { nonce: 7 }));
         assert_eq!(p.on_heartbeat(&hb(7), t0 + Duration::from_millis(100)), None);
         assert_eq!(p.deadline(), Some(t0 + Duration::from_millis(400)));
@@ -917,9 +958,14 @@ mod tests {
     fn heartbeat_sender_schedule() {
         let t0 = Instant::now();
         let mut h = HeartbeatSender::new(5, Duration::from_millis(100), t0);
-        assert_eq!(h.due(t0), Some(Heartbeat { nonce: 5, count: 0 }));
-        assert_eq!(h.due(t0 + Duration::from_millis(99)), None);
-        assert_eq!(h.due(t0 + Duration::from_millis(100)), Some(Heartbeat { nonce: 5, count: 1 }));
+        let hb = |peer_nonce, count| Heartbeat {
+            nonce: 5,
+            peer_nonce,
+            count,
+        };
+        assert_eq!(h.due(t0, None), Some(hb(0, 0)));
+        assert_eq!(h.due(t0 + Duration::from_millis(99), Some(9)), None);
+        assert_eq!(h.due(t0 + Duration::from_millis(100), Some(9)), Some(hb(9, 1)));
     }
 
     #[test]

@@ -324,6 +324,7 @@ mod tests {
     fn hb(n: u32) -> Message {
         Message::Heartbeat(Heartbeat {
             nonce: 0x0123_4567_89AB_CDEF,
+            peer_nonce: 0,
             count: n,
         })
     }

@@ -233,10 +233,16 @@ impl ErrorReport {
 /// Either direction, periodically: the sender is alive.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Heartbeat {
-    /// A random number drawn at the sender's boot (fixed 8 bytes,
+    /// A random non-zero number drawn at the sender's boot (fixed 8 bytes,
     /// little-endian, not a varint): a new value means the sender restarted.
     #[serde(with = "postcard::fixint::le")]
     pub nonce: u64,
+    /// The last nonce the sender heard from the receiver, 0 if none yet (fixed
+    /// 8 bytes, little-endian). A node executes requests only after the peer
+    /// has echoed its current nonce, so a request sent to an earlier boot of
+    /// the node is never executed by this one.
+    #[serde(with = "postcard::fixint::le")]
+    pub peer_nonce: u64,
     /// Heartbeats sent since boot (varint `u32`, wrapping).
     pub count: u32,
 }
