@@ -153,12 +153,17 @@ fn every_message_round_trips() {
 #[test]
 fn worst_cases_fit_the_documented_limits() {
     let mut longest = 0;
+    let mut sizes = Vec::new();
     for m in worst_cases() {
         let n = postcard::to_allocvec(&m).unwrap().len();
+        sizes.push(n);
         longest = longest.max(n);
         let f = encode(&m).unwrap();
         assert!(f.len() <= MAX_FRAME_LEN);
     }
+    // As listed in docs/protocol.md: classify 1+5+5+28, move 1+5+1+28, ack
+    // 1+5, arrived 1+5+28, verdict 1+5+5+1+4+(1+6)+4+4+1, error, heartbeat 1+8+8+5.
+    assert_eq!(sizes, [39, 35, 6, 34, 32, 43, 22]);
     // The error report with a full text: 1 + (1 + 5) + 3 + (1 + 32).
     assert_eq!(longest, 43);
     assert!(longest <= MAX_MESSAGE_LEN);
