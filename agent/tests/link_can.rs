@@ -27,7 +27,10 @@ fn verdict(seq: u32) -> Message {
 fn pair() -> (CanLink<ChannelCan>, CanLink<ChannelCan>) {
     let (a, c) = ChannelCan::pair(64);
     let ids = CanIds::default();
-    (CanLink::new(a, ids, Role::Agent, "can-agent"), CanLink::new(c, ids, Role::Controller, "can-arm"))
+    (
+        CanLink::new(a, ids, Role::Agent, "can-agent"),
+        CanLink::new(c, ids, Role::Controller, "can-arm"),
+    )
 }
 
 #[tokio::test]
@@ -45,7 +48,11 @@ async fn messages_cross_in_both_directions() {
             peer_nonce: 5,
             count: 1,
         }),
-        Message::Error(ErrorReport::new(None, ErrorCode::INTERNAL, "0123456789abcdef0123456789abcdef")),
+        Message::Error(ErrorReport::new(
+            None,
+            ErrorCode::INTERNAL,
+            "0123456789abcdef0123456789abcdef",
+        )),
     ];
     for m in &msgs {
         arm.send(m).await.unwrap();
@@ -61,7 +68,12 @@ async fn messages_cross_in_both_directions() {
 #[tokio::test]
 async fn the_agent_sends_on_base_plus_one_in_pieces_of_eight() {
     let (a, mut raw) = ChannelCan::pair(64);
-    let mut agent = CanLink::new(a, CanIds::from_base(0x300).unwrap(), Role::Agent, "can-agent");
+    let mut agent = CanLink::new(
+        a,
+        CanIds::from_base(0x300).unwrap(),
+        Role::Agent,
+        "can-agent",
+    );
     agent.send(&verdict(7)).await.unwrap();
     let frame = encode(&verdict(7)).unwrap();
     let mut joined = Vec::new();
@@ -100,7 +112,16 @@ impl CanTransport for Lossy {
 async fn a_lost_piece_loses_one_message_and_foreign_ids_are_ignored() {
     let (a, c) = ChannelCan::pair(64);
     let ids = CanIds::default();
-    let mut arm = CanLink::new(Lossy { inner: c, sent: 0, lose: 3 }, ids, Role::Controller, "can-arm");
+    let mut arm = CanLink::new(
+        Lossy {
+            inner: c,
+            sent: 0,
+            lose: 3,
+        },
+        ids,
+        Role::Controller,
+        "can-arm",
+    );
     let mut agent = CanLink::new(a, ids, Role::Agent, "can-agent");
     let first = Message::Classify(Classify {
         seq: 1,

@@ -33,7 +33,10 @@ fn cfg(nonce: u64) -> EndpointConfig {
 
 fn pipes() -> (Pipe, Pipe) {
     let (a, b) = tokio::io::duplex(4096);
-    (FaultyLink::new(StreamLink::new(a, "agent")), FaultyLink::new(StreamLink::new(b, "arm")))
+    (
+        FaultyLink::new(StreamLink::new(a, "agent")),
+        FaultyLink::new(StreamLink::new(b, "arm")),
+    )
 }
 
 fn move_req() -> Request {
@@ -90,9 +93,9 @@ async fn warm_up<L: Link>(agent: &mut Endpoint<L>) {
 async fn outcome<L: Link>(agent: &mut Endpoint<L>) -> (Event, Duration) {
     let t0 = Instant::now();
     loop {
-        match agent.next_event().await.unwrap() {
-            e @ (Event::Reply { .. } | Event::Failed { .. }) => return (e, t0.elapsed()),
-            _ => {}
+        let e = agent.next_event().await.unwrap();
+        if matches!(e, Event::Reply { .. } | Event::Failed { .. }) {
+            return (e, t0.elapsed());
         }
     }
 }
@@ -153,7 +156,11 @@ async fn a_lost_request_is_resent_with_the_same_number() {
     let (ev, took) = outcome(&mut agent).await;
     assert!(matches!(ev, Event::Reply { .. }), "{ev:?}");
     assert!(took >= ACK + MOVE_TIME, "{took:?}");
-    assert_eq!(*seen.lock().unwrap(), vec![1], "the resend carries number 1");
+    assert_eq!(
+        *seen.lock().unwrap(),
+        vec![1],
+        "the resend carries number 1"
+    );
     assert_eq!(agent.stats().resends, 1);
     assert_eq!(executed.load(Ordering::SeqCst), 1);
     arm.abort();
@@ -176,13 +183,16 @@ async fn lost_acks_and_a_lost_reply_cause_resends_but_one_execution() {
     let executed = Arc::new(AtomicU32::new(0));
     let arm_ep = Endpoint::new(c, cfg(2));
     let arm = tokio::spawn(run_arm(arm_ep, executed.clone()));
-    let mut agent = Endpoint::new(a, EndpointConfig {
-        retry: RetryPolicy {
-            ack_timeout: Duration::from_millis(800),
-            max_sends: 4,
+    let mut agent = Endpoint::new(
+        a,
+        EndpointConfig {
+            retry: RetryPolicy {
+                ack_timeout: Duration::from_millis(800),
+                max_sends: 4,
+            },
+            ..cfg(1)
         },
-        ..cfg(1)
-    });
+    );
     warm_up(&mut agent).await;
     agent.request(move_req(), MOVE_TIME * 2).await.unwrap();
     let (ev, _) = outcome(&mut agent).await;
@@ -227,9 +237,13 @@ async fn a_refusal_fails_the_request_with_the_report() {
         loop {
             if let Ok(Event::Request(m)) = arm.next_event().await {
                 let seq = m.request_seq().unwrap();
-                arm.reply(Message::Error(ErrorReport::new(Some(seq), ErrorCode::UNREACHABLE, "joint limit")))
-                    .await
-                    .unwrap();
+                arm.reply(Message::Error(ErrorReport::new(
+                    Some(seq),
+                    ErrorCode::UNREACHABLE,
+                    "joint limit",
+                )))
+                .await
+                .unwrap();
             }
         }
     });
@@ -241,7 +255,10 @@ async fn a_refusal_fails_the_request_with_the_report() {
         Event::Failed {
             reason: FailReason::Refused(e),
             ..
-        } => assert_eq!((e.code, e.text.as_str()), (ErrorCode::UNREACHABLE, "joint limit")),
+        } => assert_eq!(
+            (e.code, e.text.as_str()),
+            (ErrorCode::UNREACHABLE, "joint limit")
+        ),
         other => panic!("{other:?}"),
     }
     arm.abort();
@@ -266,7 +283,10 @@ async fn the_peer_is_declared_down_after_missed_heartbeats_and_up_again() {
     let ev = agent.next_event().await.unwrap();
     assert_eq!(ev, Event::PeerDown);
     let quiet = t0.elapsed();
-    assert!(quiet <= Duration::from_millis(600) && quiet >= Duration::from_millis(400), "{quiet:?}");
+    assert!(
+        quiet <= Duration::from_millis(600) && quiet >= Duration::from_millis(400),
+        "{quiet:?}"
+    );
     assert!(!agent.peer_is_up());
     // The arm comes back: PeerUp with the same nonce, no reboot.
     let back = tokio::select! {
@@ -363,10 +383,16 @@ async fn after_a_controller_reboot_old_moves_are_not_executed_and_numbers_restar
     }
     assert_eq!(agent.stats().resends, resends_at_reboot);
     assert!(
-        !controller_events.iter().any(|e| matches!(e, Event::Request(Message::MoveTo(_)))),
+        !controller_events
+            .iter()
+            .any(|e| matches!(e, Event::Request(Message::MoveTo(_)))),
         "{controller_events:?}"
     );
-    assert!(new.stats().unsynced >= 1, "the stale move was read and ignored: {:?}", new.stats());
+    assert!(
+        new.stats().unsynced >= 1,
+        "the stale move was read and ignored: {:?}",
+        new.stats()
+    );
 }
 
 #[tokio::test(start_paused = true)]
@@ -406,7 +432,11 @@ async fn after_a_reconnect_pending_moves_fail_and_are_not_replayed() {
         _ = async { loop { let _ = agent.next_event().await.unwrap(); } } => {}
         _ = async { loop { let _ = arm2.next_event().await.unwrap(); } } => {}
     }
-    assert_eq!(moves.load(Ordering::SeqCst), 0, "the old move was not replayed");
+    assert_eq!(
+        moves.load(Ordering::SeqCst),
+        0,
+        "the old move was not replayed"
+    );
     // Numbers go on (no reuse of 1 within this boot).
     assert_eq!(agent.request(move_req(), MOVE_TIME).await.unwrap(), 2);
 }

@@ -60,7 +60,11 @@ async fn pty_pair_carries_every_message_and_drops_garbage() {
     // Garbage (closed by a delimiter) and a corrupted frame before the real ones.
     let mut bad = encode(&Message::Ack(Ack { seq: 5 })).unwrap();
     bad[2] ^= 0x01;
-    arm.port_mut().unwrap().write_all(b"\x7f\x01noise\x00").await.unwrap();
+    arm.port_mut()
+        .unwrap()
+        .write_all(b"\x7f\x01noise\x00")
+        .await
+        .unwrap();
     arm.port_mut().unwrap().write_all(&bad).await.unwrap();
     for m in messages() {
         arm.send(&m).await.unwrap();
@@ -75,7 +79,10 @@ async fn pty_pair_carries_every_message_and_drops_garbage() {
     assert_eq!(s.frames.bad_crc, 1, "{s:?}");
     // And the other way.
     agent.send(&messages()[4]).await.unwrap();
-    assert_eq!(timeout(T, arm.recv()).await.unwrap().unwrap(), messages()[4]);
+    assert_eq!(
+        timeout(T, arm.recv()).await.unwrap().unwrap(),
+        messages()[4]
+    );
     assert_eq!(arm.stats().sent, messages().len() as u64);
 }
 
@@ -85,9 +92,15 @@ async fn a_closed_peer_is_a_typed_disconnect_not_a_panic() {
     let mut agent = SerialLink::from_stream(a, "pty-agent");
     let arm = SerialLink::from_stream(b, "pty-arm");
     drop(arm);
-    let err = timeout(T, agent.recv()).await.expect("recv returns").unwrap_err();
+    let err = timeout(T, agent.recv())
+        .await
+        .expect("recv returns")
+        .unwrap_err();
     assert!(err.is_disconnect(), "{err}");
-    assert!(err.to_string().starts_with("pty-agent: disconnected"), "{err}");
+    assert!(
+        err.to_string().starts_with("pty-agent: disconnected"),
+        "{err}"
+    );
     // A link not opened by path cannot be reopened, and says so.
     let e = agent.reopen().unwrap_err();
     assert!(matches!(e, LinkError::Open { .. }), "{e}");
@@ -99,7 +112,10 @@ async fn the_other_side_of_the_pty_sees_the_disconnect_too() {
     let arm = SerialLink::from_stream(a, "pty-arm");
     let mut agent = SerialLink::from_stream(b, "pty-agent");
     drop(arm);
-    let err = timeout(T, agent.recv()).await.expect("recv returns").unwrap_err();
+    let err = timeout(T, agent.recv())
+        .await
+        .expect("recv returns")
+        .unwrap_err();
     assert!(err.is_disconnect(), "{err}");
 }
 
@@ -119,10 +135,16 @@ async fn a_serial_link_opened_by_path_reopens() {
     let mut agent = SerialLink::open(&path, 115_200).expect("open pty by path");
     let mut arm = StreamLink::new(master, "master");
     arm.send(&messages()[2]).await.unwrap();
-    assert_eq!(timeout(T, agent.recv()).await.unwrap().unwrap(), messages()[2]);
+    assert_eq!(
+        timeout(T, agent.recv()).await.unwrap().unwrap(),
+        messages()[2]
+    );
     agent.reopen().expect("reopen");
     arm.send(&messages()[3]).await.unwrap();
-    assert_eq!(timeout(T, agent.recv()).await.unwrap().unwrap(), messages()[3]);
+    assert_eq!(
+        timeout(T, agent.recv()).await.unwrap().unwrap(),
+        messages()[3]
+    );
 }
 
 #[tokio::test]
@@ -144,7 +166,13 @@ async fn chunked_stream_and_boxed_links() {
     }
     assert_eq!(link.name(), "duplex");
     drop(writer.await.unwrap());
-    assert!(timeout(T, link.recv()).await.unwrap().unwrap_err().is_disconnect());
+    assert!(
+        timeout(T, link.recv())
+            .await
+            .unwrap()
+            .unwrap_err()
+            .is_disconnect()
+    );
 }
 
 #[tokio::test]
@@ -155,10 +183,28 @@ async fn a_failed_reopen_leaves_a_closed_link_that_reports_disconnects() {
     drop(slave);
     let mut agent = SerialLink::open(&path, 115_200).expect("open pty by path");
     drop(master); // the pty goes away, as an unplugged USB adapter
-    assert!(timeout(T, agent.recv()).await.unwrap().unwrap_err().is_disconnect());
+    assert!(
+        timeout(T, agent.recv())
+            .await
+            .unwrap()
+            .unwrap_err()
+            .is_disconnect()
+    );
     let e = agent.reopen().unwrap_err();
     assert!(matches!(e, LinkError::Open { .. }), "{e}");
     assert!(agent.port_mut().is_none());
-    assert!(timeout(T, agent.recv()).await.unwrap().unwrap_err().is_disconnect());
-    assert!(agent.send(&messages()[2]).await.unwrap_err().is_disconnect());
+    assert!(
+        timeout(T, agent.recv())
+            .await
+            .unwrap()
+            .unwrap_err()
+            .is_disconnect()
+    );
+    assert!(
+        agent
+            .send(&messages()[2])
+            .await
+            .unwrap_err()
+            .is_disconnect()
+    );
 }

@@ -9,7 +9,12 @@ use std::fmt::Write as _;
 fn pose(k: f32) -> Pose {
     Pose {
         xyz: [0.5 + k, -0.25, 1.125],
-        xyzw: [0.0, 0.0, core::f32::consts::FRAC_1_SQRT_2, core::f32::consts::FRAC_1_SQRT_2],
+        xyzw: [
+            0.0,
+            0.0,
+            core::f32::consts::FRAC_1_SQRT_2,
+            core::f32::consts::FRAC_1_SQRT_2,
+        ],
     }
 }
 
@@ -58,7 +63,11 @@ fn samples() -> Vec<(&'static str, Message)> {
         ),
         (
             "error_reply",
-            Message::Error(ErrorReport::new(Some(128), ErrorCode::UNREACHABLE, "joint 4 limit")),
+            Message::Error(ErrorReport::new(
+                Some(128),
+                ErrorCode::UNREACHABLE,
+                "joint 4 limit",
+            )),
         ),
         (
             "error_notice",
@@ -143,7 +152,10 @@ fn ok_messages(outcomes: Vec<Result<Message, FrameError>>) -> Vec<Message> {
 
 #[test]
 fn every_message_round_trips() {
-    for (name, m) in samples().into_iter().chain(worst_cases().into_iter().map(|m| ("worst", m))) {
+    for (name, m) in samples()
+        .into_iter()
+        .chain(worst_cases().into_iter().map(|m| ("worst", m)))
+    {
         let f = encode(&m).unwrap();
         let mut d = FrameDecoder::new();
         assert_eq!(decode_all(&mut d, &f), vec![Ok(m.clone())], "{name}");
@@ -180,7 +192,10 @@ fn an_error_text_over_capacity_is_a_bad_message() {
     payload.extend_from_slice(&crc);
     let mut enc = vec![0u8; 80];
     let n = cobs::encode(&payload, &mut enc);
-    assert!(matches!(decode_frame(&mut enc[..n]), Err(FrameError::BadMessage { .. })));
+    assert!(matches!(
+        decode_frame(&mut enc[..n]),
+        Err(FrameError::BadMessage { .. })
+    ));
 }
 
 /// The golden file: every sample message's postcard bytes and frame bytes.
@@ -205,14 +220,24 @@ fn golden_text() -> String {
 
 #[test]
 fn golden_vectors_match_the_committed_file() {
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/golden/protocol_vectors.txt");
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/golden/protocol_vectors.txt");
     let now = golden_text();
     if std::env::var_os("UPDATE_GOLDEN").is_some() {
         std::fs::write(&path, &now).unwrap();
     }
-    let committed = std::fs::read_to_string(&path)
-        .unwrap_or_else(|e| panic!("{}: {e} (run with UPDATE_GOLDEN=1 to create it)", path.display()));
-    assert_eq!(committed, now, "{} differs from the encoder's output", path.display());
+    let committed = std::fs::read_to_string(&path).unwrap_or_else(|e| {
+        panic!(
+            "{}: {e} (run with UPDATE_GOLDEN=1 to create it)",
+            path.display()
+        )
+    });
+    assert_eq!(
+        committed,
+        now,
+        "{} differs from the encoder's output",
+        path.display()
+    );
     // And every frame written there decodes to the sample of that name.
     let by_name: std::collections::HashMap<_, _> = samples().into_iter().collect();
     let mut name = "";
@@ -221,9 +246,16 @@ fn golden_vectors_match_the_committed_file() {
         if let Some(n) = line.strip_prefix('[') {
             name = n.trim_end_matches(']');
         } else if let Some(h) = line.strip_prefix("frame   ") {
-            let bytes: Vec<u8> = h.split(' ').map(|b| u8::from_str_radix(b, 16).unwrap()).collect();
+            let bytes: Vec<u8> = h
+                .split(' ')
+                .map(|b| u8::from_str_radix(b, 16).unwrap())
+                .collect();
             let mut d = FrameDecoder::new();
-            assert_eq!(decode_all(&mut d, &bytes), vec![Ok(by_name[name].clone())], "{name}");
+            assert_eq!(
+                decode_all(&mut d, &bytes),
+                vec![Ok(by_name[name].clone())],
+                "{name}"
+            );
             checked += 1;
         }
     }
@@ -233,7 +265,10 @@ fn golden_vectors_match_the_committed_file() {
 #[test]
 fn hand_checked_bytes_of_ack_and_heartbeat() {
     // Ack{seq: 128}: tag 2, varint 128 = 80 01.
-    assert_eq!(postcard::to_allocvec(&Message::Ack(Ack { seq: 128 })).unwrap(), [2, 0x80, 0x01]);
+    assert_eq!(
+        postcard::to_allocvec(&Message::Ack(Ack { seq: 128 })).unwrap(),
+        [2, 0x80, 0x01]
+    );
     // Heartbeat: tag 6, nonce and peer nonce fixed 8 bytes LE, count varint
     // 70000 = f0 a2 04.
     let hb = Message::Heartbeat(Heartbeat {
@@ -244,12 +279,16 @@ fn hand_checked_bytes_of_ack_and_heartbeat() {
     assert_eq!(
         postcard::to_allocvec(&hb).unwrap(),
         [
-            6, 0xef, 0xcd, 0xab, 0x89, 0x67, 0x45, 0x23, 0x01, 0xef, 0xbe, 0xad, 0xde, 0, 0, 0, 0, 0xf0, 0xa2, 0x04
+            6, 0xef, 0xcd, 0xab, 0x89, 0x67, 0x45, 0x23, 0x01, 0xef, 0xbe, 0xad, 0xde, 0, 0, 0, 0,
+            0xf0, 0xa2, 0x04
         ]
     );
     // Error reply: tag 5, Some = 01, seq 128 = 80 01, code 1, len 2, "ok".
     let e = Message::Error(ErrorReport::new(Some(128), ErrorCode(1), "ok"));
-    assert_eq!(postcard::to_allocvec(&e).unwrap(), [5, 1, 0x80, 1, 1, 2, b'o', b'k']);
+    assert_eq!(
+        postcard::to_allocvec(&e).unwrap(),
+        [5, 1, 0x80, 1, 1, 2, b'o', b'k']
+    );
 }
 
 #[test]
@@ -306,7 +345,10 @@ fn a_frame_of_exactly_the_maximum_length_is_accepted() {
     enc[n] = 0;
     let mut d = FrameDecoder::new();
     let out = decode_all(&mut d, &enc[..=n]);
-    assert!(matches!(out[..], [Err(FrameError::BadCrc { .. })]), "{out:?}");
+    assert!(
+        matches!(out[..], [Err(FrameError::BadCrc { .. })]),
+        "{out:?}"
+    );
 }
 
 #[test]
@@ -340,7 +382,10 @@ fn crc_error_is_reported_as_such() {
     let mut g = f.to_vec();
     g[2] ^= 0x10;
     let mut d = FrameDecoder::new();
-    assert!(matches!(decode_all(&mut d, &g)[..], [Err(FrameError::BadCrc { .. })]));
+    assert!(matches!(
+        decode_all(&mut d, &g)[..],
+        [Err(FrameError::BadCrc { .. })]
+    ));
     assert_eq!(d.stats().bad_crc, 1);
 }
 
@@ -396,23 +441,32 @@ fn millions_of_random_bytes_never_panic() {
 }
 
 fn arb_pose() -> impl Strategy<Value = Pose> {
-    (prop::array::uniform3(any::<f32>()), prop::array::uniform4(any::<f32>())).prop_map(|(xyz, xyzw)| Pose { xyz, xyzw })
+    (
+        prop::array::uniform3(any::<f32>()),
+        prop::array::uniform4(any::<f32>()),
+    )
+        .prop_map(|(xyz, xyzw)| Pose { xyz, xyzw })
 }
 
 fn arb_message() -> impl Strategy<Value = Message> {
     prop_oneof![
-        (any::<u32>(), any::<u32>(), arb_pose()).prop_map(|(seq, pepper_id, camera)| Message::Classify(Classify {
-            seq,
-            pepper_id,
-            camera
-        })),
-        (any::<u32>(), any::<u8>(), arb_pose()).prop_map(|(seq, viewpoint, target)| Message::MoveTo(MoveTo {
-            seq,
-            viewpoint,
-            target
-        })),
+        (any::<u32>(), any::<u32>(), arb_pose()).prop_map(|(seq, pepper_id, camera)| {
+            Message::Classify(Classify {
+                seq,
+                pepper_id,
+                camera,
+            })
+        }),
+        (any::<u32>(), any::<u8>(), arb_pose()).prop_map(|(seq, viewpoint, target)| {
+            Message::MoveTo(MoveTo {
+                seq,
+                viewpoint,
+                target,
+            })
+        }),
         any::<u32>().prop_map(|seq| Message::Ack(Ack { seq })),
-        (any::<u32>(), arb_pose()).prop_map(|(seq, reached)| Message::Arrived(Arrived { seq, reached })),
+        (any::<u32>(), arb_pose())
+            .prop_map(|(seq, reached)| Message::Arrived(Arrived { seq, reached })),
         (
             any::<u32>(),
             any::<u32>(),
@@ -435,10 +489,16 @@ fn arb_message() -> impl Strategy<Value = Message> {
                     degraded,
                 })
             }),
-        (prop::option::of(any::<u32>()), any::<u16>(), ".{0,40}")
-            .prop_map(|(seq, code, text)| Message::Error(ErrorReport::new(seq, ErrorCode(code), &text))),
-        (any::<u64>(), any::<u64>(), any::<u32>())
-            .prop_map(|(nonce, peer_nonce, count)| Message::Heartbeat(Heartbeat { nonce, peer_nonce, count })),
+        (prop::option::of(any::<u32>()), any::<u16>(), ".{0,40}").prop_map(|(seq, code, text)| {
+            Message::Error(ErrorReport::new(seq, ErrorCode(code), &text))
+        }),
+        (any::<u64>(), any::<u64>(), any::<u32>()).prop_map(|(nonce, peer_nonce, count)| {
+            Message::Heartbeat(Heartbeat {
+                nonce,
+                peer_nonce,
+                count,
+            })
+        }),
     ]
 }
 

@@ -147,14 +147,21 @@ impl ChannelCan {
     pub fn pair(capacity: usize) -> (ChannelCan, ChannelCan) {
         let (a_tx, b_rx) = mpsc::channel(capacity);
         let (b_tx, a_rx) = mpsc::channel(capacity);
-        (ChannelCan { tx: a_tx, rx: a_rx }, ChannelCan { tx: b_tx, rx: b_rx })
+        (
+            ChannelCan { tx: a_tx, rx: a_rx },
+            ChannelCan { tx: b_tx, rx: b_rx },
+        )
     }
 }
 
 impl CanTransport for ChannelCan {
     async fn send_can(&mut self, id: u16, data: &[u8]) -> io::Result<()> {
-        let data = heapless::Vec::from_slice(data)
-            .map_err(|_| io::Error::new(io::ErrorKind::InvalidInput, format!("{} CAN data bytes > 8", data.len())))?;
+        let data = heapless::Vec::from_slice(data).map_err(|_| {
+            io::Error::new(
+                io::ErrorKind::InvalidInput,
+                format!("{} CAN data bytes > 8", data.len()),
+            )
+        })?;
         self.tx
             .send(CanData { id, data })
             .await
@@ -197,10 +204,18 @@ mod socket {
 
     impl CanTransport for SocketCanTransport {
         async fn send_can(&mut self, id: u16, data: &[u8]) -> io::Result<()> {
-            let sid = StandardId::new(id)
-                .ok_or_else(|| io::Error::new(io::ErrorKind::InvalidInput, format!("CAN id {id:#x} > 0x7FF")))?;
-            let frame = socketcan::CanFrame::new(sid, data)
-                .ok_or_else(|| io::Error::new(io::ErrorKind::InvalidInput, format!("{} CAN data bytes > 8", data.len())))?;
+            let sid = StandardId::new(id).ok_or_else(|| {
+                io::Error::new(
+                    io::ErrorKind::InvalidInput,
+                    format!("CAN id {id:#x} > 0x7FF"),
+                )
+            })?;
+            let frame = socketcan::CanFrame::new(sid, data).ok_or_else(|| {
+                io::Error::new(
+                    io::ErrorKind::InvalidInput,
+                    format!("{} CAN data bytes > 8", data.len()),
+                )
+            })?;
             self.socket.write_frame(frame).await
         }
 

@@ -88,7 +88,11 @@ impl LinkError {
         let hangup = matches!(e.raw_os_error(), Some(EIO | ENXIO))
             || matches!(
                 e.kind(),
-                K::BrokenPipe | K::ConnectionReset | K::ConnectionAborted | K::NotConnected | K::UnexpectedEof
+                K::BrokenPipe
+                    | K::ConnectionReset
+                    | K::ConnectionAborted
+                    | K::NotConnected
+                    | K::UnexpectedEof
             );
         if hangup {
             LinkError::Disconnected {
@@ -153,8 +157,8 @@ impl<L: Link> DynLink for L {
 }
 
 impl Link for Box<dyn DynLink> {
-    fn send(&mut self, msg: &Message) -> impl Future<Output = Result<(), LinkError>> + Send {
-        async move { (**self).send_boxed(msg).await }
+    async fn send(&mut self, msg: &Message) -> Result<(), LinkError> {
+        (**self).send_boxed(msg).await
     }
     fn recv(&mut self) -> impl Future<Output = Result<Message, LinkError>> + Send {
         (**self).recv_boxed()

@@ -487,8 +487,16 @@ impl Request {
     /// The message with sequence number `seq`.
     pub fn into_message(self, seq: u32) -> Message {
         match self {
-            Request::Classify { pepper_id, camera } => Message::Classify(Classify { seq, pepper_id, camera }),
-            Request::MoveTo { viewpoint, target } => Message::MoveTo(MoveTo { seq, viewpoint, target }),
+            Request::Classify { pepper_id, camera } => Message::Classify(Classify {
+                seq,
+                pepper_id,
+                camera,
+            }),
+            Request::MoveTo { viewpoint, target } => Message::MoveTo(MoveTo {
+                seq,
+                viewpoint,
+                target,
+            }),
         }
     }
 }
@@ -617,7 +625,11 @@ impl<L: Link> Endpoint<L> {
     /// outcome comes later as [`Event::Reply`] or [`Event::Failed`]. The reply
     /// is expected within `reply_timeout` of the acknowledgement (e.g. the
     /// longest arm move), else the request is sent again.
-    pub async fn request(&mut self, req: Request, reply_timeout: Duration) -> Result<u32, LinkError> {
+    pub async fn request(
+        &mut self,
+        req: Request,
+        reply_timeout: Duration,
+    ) -> Result<u32, LinkError> {
         self.send_due_heartbeat().await?;
         let seq = self.seq.allocate();
         let msg = req.into_message(seq);
@@ -670,7 +682,10 @@ impl<L: Link> Endpoint<L> {
                 continue;
             }
             let mut deadline = self.heartbeat.next_due();
-            for d in [self.outbox.next_deadline(), self.peer.deadline()].into_iter().flatten() {
+            for d in [self.outbox.next_deadline(), self.peer.deadline()]
+                .into_iter()
+                .flatten()
+            {
                 deadline = deadline.min(d);
             }
             tokio::select! {
@@ -894,7 +909,10 @@ mod tests {
         assert_eq!(o.poll(t0 + ack * 3), vec![]);
         // The reply is late: a resend (2nd send); acked again and late again,
         // it gives up as NoReply.
-        assert_eq!(o.poll(t0 + ack / 2 + reply), vec![OutboxAction::Resend(mv(4))]);
+        assert_eq!(
+            o.poll(t0 + ack / 2 + reply),
+            vec![OutboxAction::Resend(mv(4))]
+        );
         let t1 = t0 + ack / 2 + reply;
         assert!(o.on_ack(4, t1));
         assert_eq!(
@@ -941,13 +959,25 @@ mod tests {
             peer_nonce: 0,
             count: 0,
         };
-        assert_eq!(p.on_heartbeat(&hb(7), t0), Some(PeerChange::Up { nonce: 7 }));
-        assert_eq!(p.on_heartbeat(&hb(7), t0 + Duration::from_millis(100)), None);
+        assert_eq!(
+            p.on_heartbeat(&hb(7), t0),
+            Some(PeerChange::Up { nonce: 7 })
+        );
+        assert_eq!(
+            p.on_heartbeat(&hb(7), t0 + Duration::from_millis(100)),
+            None
+        );
         assert_eq!(p.deadline(), Some(t0 + Duration::from_millis(400)));
         assert_eq!(p.poll(t0 + Duration::from_millis(399)), None);
-        assert_eq!(p.poll(t0 + Duration::from_millis(400)), Some(PeerChange::Down));
+        assert_eq!(
+            p.poll(t0 + Duration::from_millis(400)),
+            Some(PeerChange::Down)
+        );
         assert_eq!(p.poll(t0 + Duration::from_millis(500)), None);
-        assert_eq!(p.on_heartbeat(&hb(7), t0 + Duration::from_secs(1)), Some(PeerChange::Up { nonce: 7 }));
+        assert_eq!(
+            p.on_heartbeat(&hb(7), t0 + Duration::from_secs(1)),
+            Some(PeerChange::Up { nonce: 7 })
+        );
         assert_eq!(
             p.on_heartbeat(&hb(8), t0 + Duration::from_secs(2)),
             Some(PeerChange::Rebooted { old: 7, new: 8 })
@@ -965,7 +995,10 @@ mod tests {
         };
         assert_eq!(h.due(t0, None), Some(hb(0, 0)));
         assert_eq!(h.due(t0 + Duration::from_millis(99), Some(9)), None);
-        assert_eq!(h.due(t0 + Duration::from_millis(100), Some(9)), Some(hb(9, 1)));
+        assert_eq!(
+            h.due(t0 + Duration::from_millis(100), Some(9)),
+            Some(hb(9, 1))
+        );
     }
 
     #[test]

@@ -67,7 +67,10 @@ impl<S: AsyncRead + AsyncWrite + Unpin + Send> Link for StreamLink<S> {
             .write_all(&frame)
             .await
             .map_err(|e| LinkError::from_io(&self.name, e))?;
-        self.io.flush().await.map_err(|e| LinkError::from_io(&self.name, e))?;
+        self.io
+            .flush()
+            .await
+            .map_err(|e| LinkError::from_io(&self.name, e))?;
         self.sent += 1;
         Ok(())
     }
@@ -136,7 +139,11 @@ impl AsyncRead for PortSlot {
 }
 
 impl AsyncWrite for PortSlot {
-    fn poll_write(self: Pin<&mut Self>, cx: &mut Context<'_>, buf: &[u8]) -> Poll<std::io::Result<usize>> {
+    fn poll_write(
+        self: Pin<&mut Self>,
+        cx: &mut Context<'_>,
+        buf: &[u8],
+    ) -> Poll<std::io::Result<usize>> {
         match &mut self.get_mut().0 {
             Some(p) => Pin::new(p).poll_write(cx, buf),
             None => Poll::Ready(Err(not_connected())),

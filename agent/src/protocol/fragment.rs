@@ -326,13 +326,20 @@ mod tests {
         let lossy: heapless::Vec<CanPiece, 16> = fr.split(&f).collect();
         let mut outcomes = heapless::Vec::<_, 16>::new();
         for (i, p) in lossy.iter().enumerate() {
-            if i != 1 {
-                if let Some(r) = re.push(p.bytes()) {
-                    outcomes.push(r).unwrap();
-                }
+            if i == 1 {
+                continue;
+            }
+            if let Some(r) = re.push(p.bytes()) {
+                outcomes.push(r).unwrap();
             }
         }
-        assert!(matches!(outcomes[0], Err(ReassemblyError::OutOfOrder { transfer: 0, index: 2 })));
+        assert!(matches!(
+            outcomes[0],
+            Err(ReassemblyError::OutOfOrder {
+                transfer: 0,
+                index: 2
+            })
+        ));
         // Transfer 1 is whole.
         let mut got = None;
         for p in fr.split(&f) {
@@ -365,8 +372,14 @@ mod tests {
     #[test]
     fn malformed_can_frames() {
         let mut re = Reassembler::new();
-        assert_eq!(re.push(&[]), Some(Err(ReassemblyError::Malformed { len: 0 })));
-        assert_eq!(re.push(&[0; 9]), Some(Err(ReassemblyError::Malformed { len: 9 })));
+        assert_eq!(
+            re.push(&[]),
+            Some(Err(ReassemblyError::Malformed { len: 0 }))
+        );
+        assert_eq!(
+            re.push(&[0; 9]),
+            Some(Err(ReassemblyError::Malformed { len: 9 }))
+        );
         assert_eq!(re.stats().malformed, 2);
     }
 }

@@ -123,7 +123,12 @@ pub struct DecoderStats {
 impl DecoderStats {
     /// All dropped frames.
     pub fn dropped(&self) -> u32 {
-        self.overlong + self.bad_cobs + self.too_short + self.bad_crc + self.bad_message + self.trailing
+        self.overlong
+            + self.bad_cobs
+            + self.too_short
+            + self.bad_crc
+            + self.bad_message
+            + self.trailing
     }
 
     fn count(&mut self, r: &Result<Message, FrameError>) {
@@ -368,9 +373,15 @@ mod tests {
     fn too_short_and_bad_cobs_are_counted() {
         let mut d = FrameDecoder::new();
         // "02 41" decodes to one byte: too short for message + CRC.
-        assert!(matches!(d.feed(&[2, 0x41, 0]).next(), Some(Err(FrameError::TooShort { len: 1 }))));
+        assert!(matches!(
+            d.feed(&[2, 0x41, 0]).next(),
+            Some(Err(FrameError::TooShort { len: 1 }))
+        ));
         // A code byte that claims 5 bytes with only 2 present.
-        assert!(matches!(d.feed(&[5, 1, 2, 0]).next(), Some(Err(FrameError::BadCobs { len: 3 }))));
+        assert!(matches!(
+            d.feed(&[5, 1, 2, 0]).next(),
+            Some(Err(FrameError::BadCobs { len: 3 }))
+        ));
         assert_eq!(d.stats().too_short, 1);
         assert_eq!(d.stats().bad_cobs, 1);
     }
@@ -380,7 +391,9 @@ mod tests {
         // A valid Ack (02 07) followed by one extra byte, with a correct CRC.
         let payload = [2u8, 7, 9];
         let crc = FRAME_CRC.checksum(&payload).to_le_bytes();
-        let raw = [payload[0], payload[1], payload[2], crc[0], crc[1], crc[2], crc[3]];
+        let raw = [
+            payload[0], payload[1], payload[2], crc[0], crc[1], crc[2], crc[3],
+        ];
         let mut enc = [0u8; 16];
         let n = cobs::encode(&raw, &mut enc);
         let r = decode_frame(&mut enc[..n]);
@@ -400,6 +413,9 @@ mod tests {
         let raw = [payload[0], payload[1], crc[0], crc[1], crc[2], crc[3]];
         let mut enc = [0u8; 16];
         let n = cobs::encode(&raw, &mut enc);
-        assert!(matches!(decode_frame(&mut enc[..n]), Err(FrameError::BadMessage { .. })));
+        assert!(matches!(
+            decode_frame(&mut enc[..n]),
+            Err(FrameError::BadMessage { .. })
+        ));
     }
 }

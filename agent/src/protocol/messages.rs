@@ -319,7 +319,10 @@ mod tests {
     #[test]
     fn pose_component_order_is_xyzw() {
         // 90 degrees about z: q = (0, 0, sin 45, cos 45).
-        let iso = Isometry3::new(Vector3::zeros(), Vector3::new(0.0, 0.0, core::f32::consts::FRAC_PI_2));
+        let iso = Isometry3::new(
+            Vector3::zeros(),
+            Vector3::new(0.0, 0.0, core::f32::consts::FRAC_PI_2),
+        );
         let pose = Pose::from(iso);
         let h = core::f32::consts::FRAC_1_SQRT_2;
         assert!(pose.xyzw[0].abs() < 1e-7 && pose.xyzw[1].abs() < 1e-7);
