@@ -21,8 +21,11 @@ pub mod cloud;
 pub mod decision;
 pub mod features;
 pub mod hue;
+#[cfg(feature = "std")]
+pub mod link;
 pub mod outlier;
 pub mod pipeline;
+pub mod protocol;
 pub mod spatial;
 pub mod variety;
 pub mod viewpoint;
