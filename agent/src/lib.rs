@@ -22,6 +22,8 @@ pub mod decision;
 pub mod features;
 pub mod hue;
 pub mod outlier;
+#[cfg(feature = "realsense")]
+pub mod realsense;
 pub mod spatial;
 pub mod variety;
 pub mod viewpoint;

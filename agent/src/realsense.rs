@@ -1,0 +1,37 @@
+//! The RealSense camera backend (feature `realsense`): a live D435 or a `.bag`
+//! recording played back through librealsense2, via `realsense-rust`.
+//!
+//! [`RealsenseCamera`] streams depth (z16) and colour (rgb8), aligns depth to
+//! colour with the SDK's align block, and hands out [`RgbdFrame`]s as plain data
+//! (RGB8 bytes, colour-aligned depth, intrinsics, depth scale, timestamp) in
+//! buffers it reuses. Intrinsics, depth units and depth-to-colour extrinsics come
+//! from the device (or the recording), never from configuration.
+//!
+//! Recordings are played back non-real-time, so that no frame is dropped however
+//! slowly the caller consumes them. Two SDK behaviours a reader of a recording
+//! sees (measured with librealsense 2.56.5, see `scripts/make_recording.py`):
+//!
+//! * the pipeline's syncer does not pair depth and colour of a played-back
+//!   recording: it emits a set per arriving frame, half of them pairing depth `k`
+//!   with colour `k - 1`. [`RealsenseCamera`] skips sets whose depth and colour
+//!   timestamps differ by more than half a frame period, as the SDK's own
+//!   timestamp matcher would;
+//! * the first depth frame of a recording is never delivered by the pipeline, so a
+//!   recording of `n` frame pairs yields pairs `2..=n`.
+//!
+//! The SDK is found with pkg-config; `scripts/realsense-sdk.sh` provides it on a
+//! machine without Intel's packages.
+
+mod camera;
+mod convert;
+mod error;
+mod playback;
+
+pub use camera::{RealsenseCamera, RealsenseSettings, RgbdFrame, Source, StreamSettings};
+pub use convert::StreamInfo;
+pub use error::RealsenseError;
+
+/// Serial numbers of the RealSense devices connected now.
+pub fn connected_serials() -> Result<Vec<String>, RealsenseError> {
+    camera::connected_serials()
+}
