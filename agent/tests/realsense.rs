@@ -6,8 +6,7 @@
 mod realsense {
     use pepper_agent::camera::Distortion;
     use pepper_agent::realsense::{
-        RealsenseCamera, RealsenseError, RealsenseSettings, StreamSettings,
-        connected_serials,
+        RealsenseCamera, RealsenseError, RealsenseSettings, StreamSettings, connected_serials,
     };
     use std::path::{Path, PathBuf};
     use std::process::Command;
@@ -59,7 +58,14 @@ mod realsense {
         }
     }
 
-    fn write_png(path: &Path, w: u32, h: u32, color: png::ColorType, depth: png::BitDepth, data: &[u8]) {
+    fn write_png(
+        path: &Path,
+        w: u32,
+        h: u32,
+        color: png::ColorType,
+        depth: png::BitDepth,
+        data: &[u8],
+    ) {
         let file = std::fs::File::create(path).unwrap();
         let mut enc = png::Encoder::new(std::io::BufWriter::new(file), w, h);
         enc.set_color(color);
@@ -113,7 +119,10 @@ mod realsense {
             String::from_utf8_lossy(&out.stdout),
             String::from_utf8_lossy(&out.stderr)
         );
-        views.iter().map(|i| dir.join(format!("view{i}.bag"))).collect()
+        views
+            .iter()
+            .map(|i| dir.join(format!("view{i}.bag")))
+            .collect()
     }
 
     fn one_recording(v: &View, extra: &[&str]) -> (tempfile::TempDir, PathBuf) {
@@ -124,7 +133,10 @@ mod realsense {
     }
 
     /// Reads every frame set until the end of the recording, checking each with `f`.
-    fn read_all(cam: &mut RealsenseCamera, mut f: impl FnMut(&pepper_agent::realsense::RgbdFrame)) -> Vec<u64> {
+    fn read_all(
+        cam: &mut RealsenseCamera,
+        mut f: impl FnMut(&pepper_agent::realsense::RgbdFrame),
+    ) -> Vec<u64> {
         let mut numbers = Vec::new();
         loop {
             match cam.next_frame() {
@@ -163,7 +175,10 @@ mod realsense {
         assert_eq!(cam.depth_intrinsics(), k);
         assert_eq!(cam.depth_scale(), 0.001f32);
         let e = cam.depth_to_color();
-        assert!(e.translation.vector.norm() < 1e-9 && e.rotation.angle() < 1e-6, "{e:?}");
+        assert!(
+            e.translation.vector.norm() < 1e-9 && e.rotation.angle() < 1e-6,
+            "{e:?}"
+        );
         let mut rgb_ptr = None;
         let numbers = read_all(&mut cam, |f| {
             assert_eq!((f.width, f.height), (640, 480));
@@ -171,13 +186,20 @@ mod realsense {
             assert_eq!(f.depth_scale, 0.001f32);
             assert!(f.rgb == v.rgb, "colour differs from the PNG");
             let diff = f.depth.iter().zip(&v.depth).filter(|(a, b)| a != b).count();
-            assert_eq!(diff, 0, "aligned depth differs from the PNG at {diff} pixels");
+            assert_eq!(
+                diff, 0,
+                "aligned depth differs from the PNG at {diff} pixels"
+            );
             // Buffers are reused: same allocation every frame.
             let p = (f.rgb.as_ptr(), f.depth.as_ptr());
             assert_eq!(*rgb_ptr.get_or_insert(p), p);
             // Timestamps as recorded: t0 = 1000 ms, 30 fps.
             let want = 1000.0 + (f.frame_number - 1) as f64 * 1000.0 / 30.0;
-            assert!((f.timestamp_ms - want).abs() < 1e-3, "{} vs {want}", f.timestamp_ms);
+            assert!(
+                (f.timestamp_ms - want).abs() < 1e-3,
+                "{} vs {want}",
+                f.timestamp_ms
+            );
         });
         assert_frames(&numbers, 4);
     }
@@ -198,7 +220,12 @@ mod realsense {
         for (bag, v) in bags.iter().zip([&a, &b]) {
             let mut cam = RealsenseCamera::open(RealsenseSettings::recording(bag)).unwrap();
             let k = cam.intrinsics();
-            assert_eq!((k.width, k.height), (v.width, v.height), "{}", bag.display());
+            assert_eq!(
+                (k.width, k.height),
+                (v.width, v.height),
+                "{}",
+                bag.display()
+            );
             assert_eq!(k.coeffs, v.coeffs);
             let model = match v.model {
                 "inverse_brown_conrady" => Distortion::InverseBrownConrady,
@@ -215,9 +242,12 @@ mod realsense {
                 v.model,
                 v.coeffs
             );
-            if v.coeffs == [0.0; 5] {
-                assert_eq!(same, n, "zero coefficients: alignment must be the identity");
-            }
+            // Equal intrinsics and identity extrinsics: the align block maps every
+            // pixel to itself, also with non-zero distortion (measured, 2.56.5).
+            assert_eq!(
+                same, n,
+                "alignment with equal intrinsics must be the identity"
+            );
         }
     }
 
@@ -242,15 +272,26 @@ mod realsense {
         }
         cam.reopen().unwrap();
         let again = cam.next_frame().unwrap();
-        assert!(again.frame_number <= first.frame_number + 1, "{}", again.frame_number);
+        assert!(
+            again.frame_number <= first.frame_number + 1,
+            "{}",
+            again.frame_number
+        );
     }
 
     #[test]
     fn missing_file_is_named() {
         let path = PathBuf::from("/nonexistent/pepper/view3.bag");
         let err = RealsenseCamera::open(RealsenseSettings::recording(&path)).unwrap_err();
-        assert!(matches!(err, RealsenseError::FileNotFound { .. }), "{err:?}");
-        assert!(err.to_string().contains("/nonexistent/pepper/view3.bag"), "{err}");
+        assert!(
+            matches!(err, RealsenseError::FileNotFound { .. }),
+            "{err:?}"
+        );
+        eprintln!("{err}");
+        assert!(
+            err.to_string().contains("/nonexistent/pepper/view3.bag"),
+            "{err}"
+        );
     }
 
     #[test]
@@ -258,8 +299,15 @@ mod realsense {
         let (_dir, bag) = one_recording(&synthetic(64, 48), &["--depth-only", "--frames", "2"]);
         let err = RealsenseCamera::open(RealsenseSettings::recording(&bag)).unwrap_err();
         let msg = err.to_string();
-        assert!(matches!(err, RealsenseError::MissingStream { .. }), "{err:?}");
-        assert!(msg.contains("colour rgb8") && msg.contains("depth z16 64x48@30"), "{msg}");
+        eprintln!("{msg}");
+        assert!(
+            matches!(err, RealsenseError::MissingStream { .. }),
+            "{err:?}"
+        );
+        assert!(
+            msg.contains("colour rgb8") && msg.contains("depth z16 64x48@30"),
+            "{msg}"
+        );
         assert!(msg.contains(&bag.display().to_string()), "{msg}");
     }
 
@@ -270,8 +318,14 @@ mod realsense {
         s.streams = StreamSettings::D435_VGA;
         let err = RealsenseCamera::open(s).unwrap_err();
         let msg = err.to_string();
-        assert!(matches!(err, RealsenseError::MissingStream { .. }), "{err:?}");
-        assert!(msg.contains("640x480@30") && msg.contains("64x48@30"), "{msg}");
+        assert!(
+            matches!(err, RealsenseError::MissingStream { .. }),
+            "{err:?}"
+        );
+        assert!(
+            msg.contains("640x480@30") && msg.contains("64x48@30"),
+            "{msg}"
+        );
     }
 
     #[test]
@@ -281,13 +335,21 @@ mod realsense {
         let cut = dir.path().join("cut.bag");
         std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
         let err = RealsenseCamera::open(RealsenseSettings::recording(&cut)).unwrap_err();
-        assert!(matches!(err, RealsenseError::BadRecording { .. }), "{err:?}");
+        eprintln!("{err}");
+        assert!(
+            matches!(err, RealsenseError::BadRecording { .. }),
+            "{err:?}"
+        );
         assert!(err.to_string().contains("cut.bag"), "{err}");
 
         let junk = dir.path().join("junk.bag");
         std::fs::write(&junk, b"not a bag at all\n").unwrap();
         let err = RealsenseCamera::open(RealsenseSettings::recording(&junk)).unwrap_err();
-        assert!(matches!(err, RealsenseError::BadRecording { .. }), "{err:?}");
+        eprintln!("{err}");
+        assert!(
+            matches!(err, RealsenseError::BadRecording { .. }),
+            "{err:?}"
+        );
     }
 
     #[test]
@@ -305,10 +367,14 @@ mod realsense {
             }
             other => panic!("expected NoDevice, got {other:?}"),
         }
+        eprintln!("{err}");
         assert!(err.to_string().contains("no-such-serial"), "{err}");
         let first = RealsenseCamera::open(RealsenseSettings::live(None, StreamSettings::D435_VGA));
         if serials.is_empty() {
-            assert!(matches!(first, Err(RealsenseError::NoDevice { serial: None, .. })), "{first:?}");
+            assert!(
+                matches!(first, Err(RealsenseError::NoDevice { serial: None, .. })),
+                "{first:?}"
+            );
         } else {
             let mut cam = first.unwrap();
             assert!(matches!(cam.next_frame(), Ok(f) if f.width == 640));

@@ -246,13 +246,12 @@ impl Session {
                 // the streams it holds, for a clear error before the pipeline's.
                 {
                     let mut probe = Context::new().map_err(ctx_err)?;
-                    let dev =
-                        probe
-                            .add_device(path)
-                            .map_err(|e| RealsenseError::BadRecording {
-                                path: path.clone(),
-                                reason: e.to_string(),
-                            })?;
+                    let dev = probe
+                        .add_device(path)
+                        .map_err(|e| RealsenseError::BadRecording {
+                            path: path.clone(),
+                            reason: e.to_string(),
+                        })?;
                     check_streams(device, &streams_of(&dev), req)?;
                 }
                 config.enable_device_from_file(path, false).map_err(|e| {
@@ -288,11 +287,7 @@ impl Session {
                 false
             }
         };
-        let (w, h, fps) = (
-            req.width as usize,
-            req.height as usize,
-            req.fps as usize,
-        );
+        let (w, h, fps) = (req.width as usize, req.height as usize, req.fps as usize);
         config
             .enable_stream(Rs2StreamKind::Depth, None, w, h, Rs2Format::Z16, fps)
             .map_err(|e| sdk(device, "enabling the depth stream")(e.into()))?;
@@ -549,7 +544,10 @@ impl RealsenseCamera {
             match session.pipeline.wait(Some(slice)) {
                 Ok(set) => return Ok(set),
                 Err(FrameWaitError::DidTimeoutBeforeFrameArrival) => {
-                    let end = matches!(self.timeout_error(Duration::ZERO), RealsenseError::EndOfRecording { .. });
+                    let end = matches!(
+                        self.timeout_error(Duration::ZERO),
+                        RealsenseError::EndOfRecording { .. }
+                    );
                     if end || start.elapsed() >= timeout {
                         return Err(self.timeout_error(start.elapsed()));
                     }
@@ -567,7 +565,11 @@ impl RealsenseCamera {
 
     /// Aligns and copies a frame set. `Ok(false)` for a set without a matched
     /// depth + colour pair, which the caller skips.
-    fn take_pair(&mut self, set: CompositeFrame, timeout: Duration) -> Result<bool, RealsenseError> {
+    fn take_pair(
+        &mut self,
+        set: CompositeFrame,
+        timeout: Duration,
+    ) -> Result<bool, RealsenseError> {
         let Some(session) = self.session.as_mut() else {
             return Ok(false);
         };
@@ -585,11 +587,12 @@ impl RealsenseCamera {
                 reason,
             })?;
             if let Some(pb) = &pb {
-                pb.set_real_time(false).map_err(|reason| RealsenseError::Sdk {
-                    device: self.device.clone(),
-                    what: "switching playback to non-real-time",
-                    reason,
-                })?;
+                pb.set_real_time(false)
+                    .map_err(|reason| RealsenseError::Sdk {
+                        device: self.device.clone(),
+                        what: "switching playback to non-real-time",
+                        reason,
+                    })?;
             }
             session.playback = pb;
         }

@@ -17,7 +17,11 @@ pub(crate) fn intrinsics(k: &sys::rs2_intrinsics) -> Result<Intrinsics, String> 
         }
         sys::rs2_distortion_RS2_DISTORTION_INVERSE_BROWN_CONRADY => Distortion::InverseBrownConrady,
         sys::rs2_distortion_RS2_DISTORTION_BROWN_CONRADY => Distortion::BrownConrady,
-        other => return Err(format!("distortion model {other} is not supported (fisheye?)")),
+        other => {
+            return Err(format!(
+                "distortion model {other} is not supported (fisheye?)"
+            ));
+        }
     };
     let (width, height) = match (u32::try_from(k.width), u32::try_from(k.height)) {
         (Ok(w), Ok(h)) => (w, h),
@@ -120,8 +124,12 @@ pub(crate) fn format_name(f: Rs2Format) -> String {
     format!("{f:?}").to_lowercase()
 }
 
-/// A request, e.g. `colour rgb8 640x480@30` (`any` for zero fields).
+/// A request, e.g. `colour rgb8 640x480@30` (`any` for zero fields, nothing when
+/// all are zero).
 pub(crate) fn request_name(kind: Rs2StreamKind, format: Rs2Format, req: (u32, u32, u32)) -> String {
+    if req == (0, 0, 0) {
+        return format!("{} {}", kind_name(kind), format_name(format));
+    }
     let any = |v: u32| {
         if v == 0 {
             "any".to_string()
@@ -181,7 +189,10 @@ mod tests {
 
     #[test]
     fn intrinsics_keep_every_field_and_map_the_models() {
-        let k = intrinsics(&rs2(sys::rs2_distortion_RS2_DISTORTION_INVERSE_BROWN_CONRADY)).unwrap();
+        let k = intrinsics(&rs2(
+            sys::rs2_distortion_RS2_DISTORTION_INVERSE_BROWN_CONRADY,
+        ))
+        .unwrap();
         assert_eq!((k.width, k.height), (640, 480));
         assert_eq!((k.fx, k.fy, k.ppx, k.ppy), (615.0, 616.0, 321.5, 239.25));
         assert_eq!(k.coeffs, [0.1, -0.2, 0.001, 0.002, 0.03]);
@@ -222,7 +233,10 @@ mod tests {
         };
         let iso = isometry(&e).unwrap();
         let p = iso * nalgebra::Point3::new(1.0, 0.0, 0.0);
-        assert!((p - nalgebra::Point3::new(0.015, 1.0, -0.001)).norm() < 1e-6, "{p:?}");
+        assert!(
+            (p - nalgebra::Point3::new(0.015, 1.0, -0.001)).norm() < 1e-6,
+            "{p:?}"
+        );
         let bad = sys::rs2_extrinsics {
             rotation: [2.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
             translation: [0.0; 3],
@@ -248,6 +262,10 @@ mod tests {
         assert_eq!(
             request_name(Rs2StreamKind::Depth, Rs2Format::Z16, (0, 0, 30)),
             "depth z16 anyxany@30"
+        );
+        assert_eq!(
+            request_name(Rs2StreamKind::Color, Rs2Format::Rgb8, (0, 0, 0)),
+            "colour rgb8"
         );
     }
 }

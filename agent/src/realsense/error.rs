@@ -52,7 +52,9 @@ pub enum RealsenseError {
     },
     /// Frames keep coming but their timestamps do not reach the wanted time (the
     /// wanted time is probably in another clock domain).
-    #[error("{device}: frame timestamps reached {last_ms} ms, not the wanted {wanted_ms} ms, within {waited:?}")]
+    #[error(
+        "{device}: frame timestamps reached {last_ms} ms, not the wanted {wanted_ms} ms, within {waited:?}"
+    )]
     SettleTimeout {
         /// The camera or recording.
         device: String,

@@ -103,8 +103,12 @@ impl Playback {
     pub(crate) fn set_real_time(&self, real_time: bool) -> Result<(), String> {
         let mut err = ptr::null_mut::<sys::rs2_error>();
         // SAFETY: `dev` is a live playback device handle.
-        unsafe { sys::rs2_playback_device_set_real_time(self.dev.as_ptr(), real_time as i32, &mut err) };
-        take_error(err).map_or(Ok(()), |e| Err(format!("rs2_playback_device_set_real_time: {e}")))
+        unsafe {
+            sys::rs2_playback_device_set_real_time(self.dev.as_ptr(), real_time as i32, &mut err)
+        };
+        take_error(err).map_or(Ok(()), |e| {
+            Err(format!("rs2_playback_device_set_real_time: {e}"))
+        })
     }
 
     /// The playback status.
