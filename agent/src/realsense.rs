@@ -27,7 +27,9 @@ mod convert;
 mod error;
 mod playback;
 
-pub use camera::{RealsenseCamera, RealsenseSettings, RgbdFrame, Source, StreamSettings};
+pub use camera::{
+    RealsenseCamera, RealsenseSettings, RgbdFrame, Source, StreamSettings, read_recording,
+};
 pub use convert::StreamInfo;
 pub use error::RealsenseError;
 

@@ -7,6 +7,7 @@ mod realsense {
     use pepper_agent::camera::Distortion;
     use pepper_agent::realsense::{
         RealsenseCamera, RealsenseError, RealsenseSettings, StreamSettings, connected_serials,
+        read_recording,
     };
     use std::path::{Path, PathBuf};
     use std::process::Command;
@@ -242,6 +243,11 @@ mod realsense {
                 v.model,
                 v.coeffs
             );
+            let again = read_recording(bag).unwrap();
+            assert!(again.rgb == f.rgb && again.depth == f.depth);
+            let cam3 = again.depth_camera(nalgebra::Isometry3::identity());
+            assert_eq!(cam3.intrinsics, k);
+            assert_eq!(cam3.depth_scale, 0.001f32);
             // Equal intrinsics and identity extrinsics: the align block maps every
             // pixel to itself, also with non-zero distortion (measured, 2.56.5).
             assert_eq!(

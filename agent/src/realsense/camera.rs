@@ -3,7 +3,7 @@
 use super::convert::{self, StreamInfo};
 use super::error::RealsenseError;
 use super::playback::{Playback, Status};
-use crate::camera::Intrinsics;
+use crate::camera::{DepthCamera, Intrinsics};
 use nalgebra::Isometry3;
 use realsense_rust::config::Config;
 use realsense_rust::context::Context;
@@ -114,6 +114,15 @@ pub struct RgbdFrame {
 }
 
 impl RgbdFrame {
+    /// The core's camera model for this frame, placed at `pose` (camera to base).
+    pub fn depth_camera(&self, pose: Isometry3<f32>) -> DepthCamera {
+        DepthCamera {
+            intrinsics: self.intrinsics,
+            depth_scale: self.depth_scale,
+            pose,
+        }
+    }
+
     fn empty(intrinsics: Intrinsics, depth_scale: f32) -> Self {
         Self {
             width: 0,
@@ -367,6 +376,13 @@ impl Session {
             period_ms: 1000.0 / fps as f64,
         })
     }
+}
+
+/// Reads the first aligned frame of a recording, e.g. a dataset's `view<i>.bag`
+/// (see `DATASET_VIEW_FORMAT.md`).
+pub fn read_recording(path: &std::path::Path) -> Result<RgbdFrame, RealsenseError> {
+    let mut cam = RealsenseCamera::open(RealsenseSettings::recording(path))?;
+    cam.next_frame().cloned()
 }
 
 impl RealsenseCamera {
