@@ -26,6 +26,8 @@ pub mod link;
 pub mod outlier;
 pub mod pipeline;
 pub mod protocol;
+#[cfg(feature = "realsense")]
+pub mod realsense;
 pub mod spatial;
 pub mod variety;
 pub mod viewpoint;
