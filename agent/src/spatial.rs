@@ -17,7 +17,6 @@
 
 use core::cmp::Ordering;
 use heapless::Vec;
-use heapless::binary_heap::{BinaryHeap, Max};
 
 /// Subranges of at most this many points are leaves, scanned linearly.
 pub const LEAF: usize = 8;
@@ -104,7 +103,7 @@ impl<'a> KdTree<'a> {
     /// itself is included (distance 0). `k` is clamped to [`MAX_K`].
     pub fn nearest(&self, query: [f32; 3], k: usize, out: &mut Vec<Neighbour, MAX_K>) {
         self.nearest_unordered(query, k, out);
-        out.sort_unstable_by(|a, b| Candidate(*a).cmp(&Candidate(*b)));
+        out.sort_unstable_by_key(|a| Candidate(*a));
     }
 
     /// The same set as [`nearest`](Self::nearest), in no particular (but
@@ -334,7 +333,7 @@ mod tests {
         let (mut a, mut b) = (Vec::new(), Vec::new());
         tree.nearest(points[42], 20, &mut a);
         tree.nearest_unordered(points[42], 20, &mut b);
-        b.sort_unstable_by(|x, y| Candidate(*x).cmp(&Candidate(*y)));
+        b.sort_unstable_by_key(|x| Candidate(*x));
         assert_eq!(a, b);
     }
 
