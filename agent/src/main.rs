@@ -132,8 +132,25 @@ fn run(cli: Cli) -> Result<()> {
     Ok(())
 }
 
+/// Stack of the thread that runs the command. The fixed-capacity pipelines
+/// are megabytes large and debug builds construct them on the stack before
+/// boxing them (as rustc does for its own deep recursion, we run on a thread
+/// with a stack that fits).
+const STACK_BYTES: usize = 64 << 20;
+
 fn main() -> std::process::ExitCode {
-    match run(Cli::parse()) {
+    let cli = Cli::parse();
+    let worker = std::thread::Builder::new()
+        .name("pepper-agent".into())
+        .stack_size(STACK_BYTES)
+        .spawn(move || run(cli));
+    let result = match worker {
+        Ok(handle) => handle
+            .join()
+            .unwrap_or_else(|_| Err(anyhow::anyhow!("the command panicked"))),
+        Err(e) => Err(anyhow::anyhow!("cannot start the worker thread: {e}")),
+    };
+    match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("pepper-agent: {e:#}");
