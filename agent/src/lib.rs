@@ -22,6 +22,7 @@ pub mod decision;
 pub mod features;
 pub mod hue;
 pub mod outlier;
+pub mod segment;
 pub mod spatial;
 pub mod variety;
 pub mod viewpoint;

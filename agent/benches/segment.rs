@@ -1,0 +1,42 @@
+//! Segmentation of one synthetic 640x480 RGB-D frame (target: under 2 ms on
+//! one core). The frame is the unit tests' scene: a red pepper 25 cm away,
+//! a leaf 30 mm in front of it, another over its rim, a stem, a background at
+//! 800 mm, 1 mm depth noise, depth holes and a specular highlight.
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use pepper_agent::segment::{RgbdFrame, ScratchBuffers, SegmentParams, segment};
+use std::hint::black_box;
+
+#[allow(dead_code)]
+#[path = "../src/segment/test_scene.rs"]
+mod test_scene;
+
+fn bench(c: &mut Criterion) {
+    let scene = test_scene::render(&test_scene::SceneConfig::red(640, 480, 1));
+    let frame = RgbdFrame {
+        width: 640,
+        height: 480,
+        rgb: &scene.rgb,
+        depth: &scene.depth,
+        depth_scale: 0.001,
+    };
+    let params = SegmentParams::DEFAULT;
+    let mut buffers = ScratchBuffers::new(640, 480).expect("scratch");
+    let mut mask = vec![0u8; 640 * 480];
+    let stats = segment(&frame, &params, &mut buffers.scratch(), &mut mask).expect("segment");
+    assert!(stats.pixel_count > 20_000, "{stats:?}");
+    c.bench_function("segment_640x480", |b| {
+        b.iter(|| {
+            segment(
+                black_box(&frame),
+                &params,
+                &mut buffers.scratch(),
+                black_box(&mut mask),
+            )
+            .expect("segment")
+        })
+    });
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);

@@ -1,0 +1,238 @@
+//! Integer Canny edge detection on a 16-bit depth image.
+//!
+//! * **Gradient**: 3x3 Sobel, `i32`; magnitude is the L1 norm `|Gx| + |Gy|`
+//!   (OpenCV's default, `L2gradient = false`), saturated to `u16`.
+//! * **Holes and out-of-range depth**: only depths inside the segmentation's
+//!   depth range are *valid*. A pixel that is not valid has magnitude 0 and is
+//!   never an edge; in the Sobel neighbourhood of a valid pixel, every invalid
+//!   neighbour is replaced by the centre pixel's own depth. So a hole (raw 0),
+//!   or the far background, contributes no gradient at all: it neither creates
+//!   a ring of edges that would eat the pepper nor bends real edges. Holes and
+//!   background still separate objects, because the depth threshold already
+//!   drops them from the mask; the edges are needed only between two valid
+//!   surfaces (a leaf a few cm in front of the pepper).
+//! * **Non-maximum suppression** on 4 direction sectors (0, 45, 90, 135
+//!   degrees, split at 22.5 degrees with OpenCV's fixed-point `tan 22.5`).
+//!   Ties are broken as OpenCV does: along x and y a pixel must be greater than
+//!   its predecessor and at least its successor; diagonally greater than both.
+//!   On an ideal step the edge therefore lies on the last pixel before the
+//!   step (left or upper side).
+//! * **Hysteresis**: magnitude `> high` is strong, `> low` weak; weak pixels
+//!   8-connected (through other weak ones) to a strong one are kept. The walk
+//!   uses an explicit stack in the caller's `queue` buffer; every pixel is
+//!   pushed at most once, so `roi` pixels is enough capacity.
+//! * Work is restricted to a region of interest; pixels on the image border are
+//!   never edges.
+
+use super::{BoundingBox, SegmentError};
+
+// Codes in the `edges` buffer while the detector runs. Direction sectors are
+// written by the gradient pass; states by suppression and hysteresis. Both
+// sets are disjoint so that the 1-pixel ring around the region (which keeps its
+// sector codes) is never taken for a weak edge.
+const SECTOR_H: u8 = 0; // gradient ~horizontal: compare left / right
+const SECTOR_D1: u8 = 1; // gx, gy same sign: compare up-left / down-right
+const SECTOR_V: u8 = 2; // gradient ~vertical: compare up / down
+const SECTOR_D2: u8 = 3; // opposite signs: compare up-right / down-left
+const NONE: u8 = 8;
+const WEAK: u8 = 9;
+const STRONG: u8 = 10;
+
+/// `tan(22.5 deg)` in Q15, as OpenCV's `canny.cpp` (`TG22`).
+const TG22: i64 = 13573;
+
+/// Depth values inside this inclusive raw range are valid surface samples.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct DepthRange {
+    /// Smallest valid raw depth (should be >= 1: 0 means "no data").
+    pub min: u16,
+    /// Largest valid raw depth.
+    pub max: u16,
+}
+
+impl DepthRange {
+    /// Whether `d` is a valid depth.
+    #[inline(always)]
+    pub fn contains(self, d: u16) -> bool {
+        d.wrapping_sub(self.min) <= self.max.wrapping_sub(self.min)
+    }
+}
+
+/// Canny thresholds on the L1 Sobel magnitude, in raw depth units (an ideal
+/// axis-aligned step of `s` units has magnitude `4 s`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct CannyThresholds {
+    /// Weak-edge threshold: magnitude must exceed it.
+    pub low: u32,
+    /// Strong-edge threshold: magnitude must exceed it.
+    pub high: u32,
+}
+
+/// Runs Canny on `depth` (row-major, `width * height`) inside `roi`.
+///
+/// On return, every pixel of `roi` (clipped to the image interior) has
+/// `edges[i] == 1` if it is an edge and `0` otherwise; the rest of `edges`,
+/// all of `grad` and `queue` hold scratch values. Returns the number of edge
+/// pixels. Each buffer must hold at least `width * height` elements.
+#[allow(clippy::too_many_arguments)]
+pub fn canny_depth(
+    depth: &[u16],
+    width: u32,
+    height: u32,
+    roi: BoundingBox,
+    range: DepthRange,
+    thresholds: CannyThresholds,
+    grad: &mut [u16],
+    edges: &mut [u8],
+    queue: &mut [u32],
+) -> Result<u32, SegmentError> {
+    let n = super::frame::pixel_count(width, height)?;
+    super::check_len("depth", depth.len(), n, true)?;
+    super::check_len("scratch.grad", grad.len(), n, false)?;
+    super::check_len("scratch.edges", edges.len(), n, false)?;
+    super::check_len("scratch.queue", queue.len(), n, false)?;
+    let Some(roi) = roi.clip_interior(width, height) else {
+        return Ok(0);
+    };
+    gradient(
+        depth,
+        width as usize,
+        height as usize,
+        roi,
+        range,
+        grad,
+        edges,
+    );
+    Ok(suppress_and_link(
+        width as usize,
+        roi,
+        thresholds,
+        grad,
+        edges,
+        queue,
+    ))
+}
+
+/// Sobel magnitude and direction sector over `roi` grown by one pixel.
+fn gradient(
+    depth: &[u16],
+    w: usize,
+    h: usize,
+    roi: BoundingBox,
+    range: DepthRange,
+    grad: &mut [u16],
+    edges: &mut [u8],
+) {
+    let (x0, x1) = (roi.u_min as usize - 1, roi.u_max as usize + 1);
+    let (y0, y1) = (roi.v_min as usize - 1, roi.v_max as usize + 1);
+    for y in y0..=y1 {
+        let row = y * w;
+        if y == 0 || y == h - 1 {
+            grad[row + x0..=row + x1].fill(0);
+            edges[row + x0..=row + x1].fill(SECTOR_H);
+            continue;
+        }
+        let (up, mid, down) = (
+            &depth[row - w..row],
+            &depth[row..row + w],
+            &depth[row + w..row + 2 * w],
+        );
+        for x in x0..=x1 {
+            let i = row + x;
+            let c = mid[x];
+            if x == 0 || x == w - 1 || !range.contains(c) {
+                grad[i] = 0;
+                edges[i] = SECTOR_H;
+                continue;
+            }
+            let pick = |d: u16| i32::from(if range.contains(d) { d } else { c });
+            let (tl, tc, tr) = (pick(up[x - 1]), pick(up[x]), pick(up[x + 1]));
+            let (ml, mr) = (pick(mid[x - 1]), pick(mid[x + 1]));
+            let (bl, bc, br) = (pick(down[x - 1]), pick(down[x]), pick(down[x + 1]));
+            let gx = (tr + 2 * mr + br) - (tl + 2 * ml + bl);
+            let gy = (bl + 2 * bc + br) - (tl + 2 * tc + tr);
+            let (ax, ay) = (i64::from(gx.unsigned_abs()), i64::from(gy.unsigned_abs()));
+            grad[i] = (ax + ay).min(i64::from(u16::MAX)) as u16;
+            let tg22x = ax * TG22;
+            let y15 = ay << 15;
+            edges[i] = if y15 < tg22x {
+                SECTOR_H
+            } else if y15 > tg22x + (ax << 16) {
+                SECTOR_V
+            } else if (gx ^ gy) < 0 {
+                SECTOR_D2
+            } else {
+                SECTOR_D1
+            };
+        }
+    }
+}
+
+/// Non-maximum suppression, double threshold and hysteresis over `roi`.
+fn suppress_and_link(
+    w: usize,
+    roi: BoundingBox,
+    t: CannyThresholds,
+    grad: &[u16],
+    edges: &mut [u8],
+    queue: &mut [u32],
+) -> u32 {
+    let mut top = 0usize;
+    for y in roi.v_min as usize..=roi.v_max as usize {
+        for x in roi.u_min as usize..=roi.u_max as usize {
+            let i = y * w + x;
+            let m = grad[i];
+            if u32::from(m) <= t.low {
+                edges[i] = NONE;
+                continue;
+            }
+            let keep = match edges[i] {
+                SECTOR_H => m > grad[i - 1] && m >= grad[i + 1],
+                SECTOR_V => m > grad[i - w] && m >= grad[i + w],
+                SECTOR_D1 => m > grad[i - w - 1] && m > grad[i + w + 1],
+                _ => m > grad[i - w + 1] && m > grad[i + w - 1],
+            };
+            edges[i] = if !keep {
+                NONE
+            } else if u32::from(m) > t.high {
+                queue[top] = i as u32;
+                top += 1;
+                STRONG
+            } else {
+                WEAK
+            };
+        }
+    }
+    // Grow strong edges through 8-connected weak ones. Pixels outside the
+    // region hold sector codes, never WEAK, so the walk stays inside.
+    while top > 0 {
+        top -= 1;
+        let i = queue[top] as usize;
+        for j in [
+            i - w - 1,
+            i - w,
+            i - w + 1,
+            i - 1,
+            i + 1,
+            i + w - 1,
+            i + w,
+            i + w + 1,
+        ] {
+            if edges[j] == WEAK {
+                edges[j] = STRONG;
+                queue[top] = j as u32;
+                top += 1;
+            }
+        }
+    }
+    let mut count = 0;
+    for y in roi.v_min as usize..=roi.v_max as usize {
+        let row = &mut edges[y * w + roi.u_min as usize..=y * w + roi.u_max as usize];
+        for e in row {
+            let is_edge = *e == STRONG;
+            count += u32::from(is_edge);
+            *e = u8::from(is_edge);
+        }
+    }
+    count
+}

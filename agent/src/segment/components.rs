@@ -1,0 +1,270 @@
+//! Connected components of the cut mask: choosing the pepper, regrowing it
+//! into its edge band and filling its holes.
+//!
+//! All floods are breadth-first over an explicit queue in the caller's
+//! scratch: a pixel is marked when it is queued, so it is queued at most once
+//! and `width * height` entries always suffice. After a flood, `queue[..n]`
+//! lists exactly the pixels of the component.
+
+use super::BoundingBox;
+use super::codes::{CAND, CUT, KEEP, OTHER, OUTSIDE, TMP};
+
+/// The rule that picks the pepper among the components.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Chooser {
+    /// Smallest eligible area, pixels.
+    pub min_area: u32,
+    /// Aim point, pixels.
+    pub aim: (f32, f32),
+    /// `1 / sigma^2`, pixels^-2.
+    pub inv_sigma2: f32,
+}
+
+impl Chooser {
+    /// `area / (1 + d^2 / sigma^2)`, `d` from the centroid to the aim point.
+    pub(crate) fn score(&self, area: u32, sum_u: u64, sum_v: u64) -> f32 {
+        let a = area as f32;
+        let du = sum_u as f32 / a - self.aim.0;
+        let dv = sum_v as f32 / a - self.aim.1;
+        a / (1.0 + (du * du + dv * dv) * self.inv_sigma2)
+    }
+}
+
+/// Labels every 4-connected component of `CAND` pixels inside `region` as
+/// `OTHER` and returns the seed pixel of the best-scoring eligible one, plus
+/// the number of components.
+pub(crate) fn choose(
+    mask: &mut [u8],
+    w: usize,
+    region: BoundingBox,
+    rule: &Chooser,
+    queue: &mut [u32],
+) -> (Option<usize>, u32) {
+    let mut best: Option<(usize, f32)> = None;
+    let mut count = 0;
+    for y in region.v_min as usize..=region.v_max as usize {
+        for x in region.u_min as usize..=region.u_max as usize {
+            let seed = y * w + x;
+            if mask[seed] != CAND {
+                continue;
+            }
+            count += 1;
+            let (mut su, mut sv) = (0u64, 0u64);
+            let n = flood::<false>(
+                mask,
+                w,
+                region,
+                seed,
+                |c| c == CAND,
+                OTHER,
+                queue,
+                |i, _| {
+                    su += (i % w) as u64;
+                    sv += (i / w) as u64;
+                },
+            );
+            let area = n as u32;
+            if area < rule.min_area {
+                continue;
+            }
+            let s = rule.score(area, su, sv);
+            if best.is_none_or(|(_, b)| s > b) {
+                best = Some((seed, s));
+            }
+        }
+    }
+    (best.map(|(seed, _)| seed), count)
+}
+
+/// Marks the component of `seed` (`OTHER`) as `KEEP`, then grows it by up to
+/// `steps` 4-connected pixels into `CUT` pixels. Returns the kept pixel count
+/// and bounding box.
+pub(crate) fn keep_and_regrow(
+    mask: &mut [u8],
+    w: usize,
+    h: usize,
+    seed: usize,
+    steps: u8,
+    queue: &mut [u32],
+) -> (usize, BoundingBox) {
+    let image = BoundingBox {
+        u_min: 0,
+        v_min: 0,
+        u_max: w as u32 - 1,
+        v_max: h as u32 - 1,
+    };
+    let mut end = flood::<false>(mask, w, image, seed, |c| c == OTHER, KEEP, queue, |_, _| {});
+    let mut start = 0;
+    for _ in 0..steps {
+        let mut next = end;
+        for k in start..end {
+            let i = queue[k] as usize;
+            let (x, y) = (i % w, i / w);
+            let mut visit = |j: usize| {
+                if mask[j] == CUT {
+                    mask[j] = KEEP;
+                    queue[next] = j as u32;
+                    next += 1;
+                }
+            };
+            if x > 0 {
+                visit(i - 1);
+            }
+            if x + 1 < w {
+                visit(i + 1);
+            }
+            if y > 0 {
+                visit(i - w);
+            }
+            if y + 1 < h {
+                visit(i + w);
+            }
+        }
+        if next == end {
+            break;
+        }
+        (start, end) = (end, next);
+    }
+    let first = queue[0] as usize;
+    let mut bb = BoundingBox {
+        u_min: (first % w) as u32,
+        v_min: (first / w) as u32,
+        u_max: (first % w) as u32,
+        v_max: (first / w) as u32,
+    };
+    for &i in &queue[..end] {
+        let (x, y) = (i % w as u32, i / w as u32);
+        bb.u_min = bb.u_min.min(x);
+        bb.u_max = bb.u_max.max(x);
+        bb.v_min = bb.v_min.min(y);
+        bb.v_max = bb.v_max.max(y);
+    }
+    (end, bb)
+}
+
+/// Fills the holes of the kept component (`KEEP`, bounding box `kept`): the
+/// 8-connected regions of other pixels that do not reach the box's border,
+/// have at most `max_hole` pixels and contain no candidate pixel of another
+/// component: neither `OTHER` nor `CUT` (cut pixels left after regrowth lie
+/// beyond an edge, e.g. a small leaf tip in front of the pepper that the
+/// dilated edges removed whole). Depth holes, highlights (failed thresholds)
+/// and the pepper's own edge lines are filled. Returns the pixels filled.
+pub(crate) fn fill_holes(
+    mask: &mut [u8],
+    w: usize,
+    h: usize,
+    kept: BoundingBox,
+    max_hole: u32,
+    queue: &mut [u32],
+) -> u32 {
+    let r = kept.grow(1, w as u32, h as u32);
+    let not_kept = |c: u8| c != KEEP && c != OUTSIDE;
+    // Everything reachable from the border of the grown box is outside.
+    let (x0, x1, y0, y1) = (
+        r.u_min as usize,
+        r.u_max as usize,
+        r.v_min as usize,
+        r.v_max as usize,
+    );
+    for y in y0..=y1 {
+        let step = if y == y0 || y == y1 {
+            1
+        } else {
+            (x1 - x0).max(1)
+        };
+        for x in (x0..=x1).step_by(step) {
+            let i = y * w + x;
+            if not_kept(mask[i]) {
+                flood::<true>(mask, w, r, i, not_kept, OUTSIDE, queue, |_, _| {});
+            }
+        }
+    }
+    let mut filled = 0;
+    let hole = |c: u8| c != KEEP && c != OUTSIDE && c != TMP;
+    for y in y0..=y1 {
+        for x in x0..=x1 {
+            let seed = y * w + x;
+            if !hole(mask[seed]) {
+                continue;
+            }
+            let mut foreign = false;
+            let n = flood::<true>(mask, w, r, seed, hole, TMP, queue, |_, c| {
+                foreign |= c == OTHER || c == CUT;
+            });
+            let fill = !foreign && n as u32 <= max_hole;
+            let code = if fill { KEEP } else { OUTSIDE };
+            for &i in &queue[..n] {
+                mask[i as usize] = code;
+            }
+            if fill {
+                filled += n as u32;
+            }
+        }
+    }
+    filled
+}
+
+/// Breadth-first flood from `seed` over pixels of `region` whose code passes
+/// `member`, 4- or 8-connected; marks them `mark` (which must fail `member`)
+/// and calls `on_push(pixel, old_code)` for each. Returns the pixel count;
+/// the pixels are `queue[..count]`.
+#[allow(clippy::too_many_arguments)]
+fn flood<const EIGHT: bool>(
+    mask: &mut [u8],
+    w: usize,
+    region: BoundingBox,
+    seed: usize,
+    member: impl Fn(u8) -> bool,
+    mark: u8,
+    queue: &mut [u32],
+    mut on_push: impl FnMut(usize, u8),
+) -> usize {
+    on_push(seed, mask[seed]);
+    mask[seed] = mark;
+    queue[0] = seed as u32;
+    let (mut head, mut tail) = (0usize, 1usize);
+    let (x0, x1) = (region.u_min as usize, region.u_max as usize);
+    let (y0, y1) = (region.v_min as usize, region.v_max as usize);
+    while head < tail {
+        let i = queue[head] as usize;
+        head += 1;
+        let (x, y) = (i % w, i / w);
+        let (l, r, u, d) = (x > x0, x < x1, y > y0, y < y1);
+        let mut visit = |j: usize| {
+            let c = mask[j];
+            if member(c) {
+                on_push(j, c);
+                mask[j] = mark;
+                queue[tail] = j as u32;
+                tail += 1;
+            }
+        };
+        if l {
+            visit(i - 1);
+        }
+        if r {
+            visit(i + 1);
+        }
+        if u {
+            visit(i - w);
+        }
+        if d {
+            visit(i + w);
+        }
+        if EIGHT {
+            if u && l {
+                visit(i - w - 1);
+            }
+            if u && r {
+                visit(i - w + 1);
+            }
+            if d && l {
+                visit(i + w - 1);
+            }
+            if d && r {
+                visit(i + w + 1);
+            }
+        }
+    }
+    tail
+}

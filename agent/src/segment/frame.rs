@@ -1,0 +1,89 @@
+//! The input frame and pixel-rectangle helpers.
+
+use super::SegmentError;
+
+/// One RGB-D frame, depth aligned to colour (as `rs2::align` to the colour
+/// stream gives it).
+#[derive(Debug, Clone, Copy)]
+pub struct RgbdFrame<'a> {
+    /// Width in pixels.
+    pub width: u32,
+    /// Height in pixels.
+    pub height: u32,
+    /// Colour, row-major RGB8, `width * height * 3` bytes.
+    pub rgb: &'a [u8],
+    /// Depth, row-major raw units, `width * height`; `0` means no data.
+    pub depth: &'a [u16],
+    /// Metres per raw depth unit (0.001 on a D435 by default).
+    pub depth_scale: f32,
+}
+
+impl RgbdFrame<'_> {
+    /// Checks the buffer lengths against the size; returns the pixel count.
+    pub fn validate(&self) -> Result<usize, SegmentError> {
+        let n = pixel_count(self.width, self.height)?;
+        super::check_len("rgb", self.rgb.len(), n * 3, true)?;
+        super::check_len("depth", self.depth.len(), n, true)?;
+        if !(self.depth_scale.is_finite() && self.depth_scale > 0.0) {
+            return Err(SegmentError::BadDepthScale(self.depth_scale));
+        }
+        Ok(n)
+    }
+}
+
+/// `width * height` if the frame is at least 3x3 and its pixels can be
+/// indexed by `u32`.
+pub(crate) fn pixel_count(width: u32, height: u32) -> Result<usize, SegmentError> {
+    let n = u64::from(width) * u64::from(height);
+    if width < 3 || height < 3 || n > u64::from(u32::MAX) {
+        return Err(SegmentError::BadFrameSize { width, height });
+    }
+    Ok(n as usize)
+}
+
+/// An inclusive pixel rectangle: columns `u_min..=u_max`, rows `v_min..=v_max`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct BoundingBox {
+    /// First column.
+    pub u_min: u32,
+    /// First row.
+    pub v_min: u32,
+    /// Last column (inclusive).
+    pub u_max: u32,
+    /// Last row (inclusive).
+    pub v_max: u32,
+}
+
+impl BoundingBox {
+    /// Width in pixels.
+    pub fn width(&self) -> u32 {
+        self.u_max - self.u_min + 1
+    }
+
+    /// Height in pixels.
+    pub fn height(&self) -> u32 {
+        self.v_max - self.v_min + 1
+    }
+
+    /// Grows the box by `r` pixels on every side, clipped to the image.
+    pub(crate) fn grow(self, r: u32, width: u32, height: u32) -> Self {
+        Self {
+            u_min: self.u_min.saturating_sub(r),
+            v_min: self.v_min.saturating_sub(r),
+            u_max: (self.u_max + r).min(width - 1),
+            v_max: (self.v_max + r).min(height - 1),
+        }
+    }
+
+    /// The part of the box off the image border (`1..=width-2` by
+    /// `1..=height-2`), if any.
+    pub(crate) fn clip_interior(self, width: u32, height: u32) -> Option<Self> {
+        let b = Self {
+            u_min: self.u_min.max(1),
+            v_min: self.v_min.max(1),
+            u_max: self.u_max.min(width.saturating_sub(2)),
+            v_max: self.v_max.min(height.saturating_sub(2)),
+        };
+        (b.u_min <= b.u_max && b.v_min <= b.v_max).then_some(b)
+    }
+}

@@ -1,0 +1,316 @@
+//! Pepper segmentation of one RGB-D frame (paper section 2.2.1).
+//!
+//! "The sweet peppers were segmented from the background and plant using a
+//! combination of empirically chosen depth and color thresholds [...] followed
+//! by Canny edge detection on the depth image to separate the leaves from the
+//! peppers." [`segment`] does this in five steps, without allocating:
+//!
+//! 1. **Thresholds**: a pixel is a candidate when its depth lies in
+//!    `depth_min_m..=depth_max_m` (so no-data pixels and the far background
+//!    drop out) and its colour passes the HSV saturation / value / hue limits.
+//!    The candidates' bounding box is the region of interest of what follows.
+//! 2. **Depth Canny** ([`canny::canny_depth`]) inside that box (grown by the
+//!    dilation radius), on valid depths only: holes and background are
+//!    transparent to the gradient, so they never make edges.
+//! 3. **Cut**: candidates within `edge_dilation_px` (Chebyshev) of an edge are
+//!    removed, separating a leaf in front of the pepper from it.
+//! 4. **Choose**: among the 4-connected components left, the pepper is the one
+//!    maximising `area / (1 + (d / sigma)^2)`, with `d` the distance from its
+//!    centroid to the aim point (the image centre by default: the camera is
+//!    aimed at the pepper) and `sigma = center_sigma_frac * min(width,
+//!    height)`; components under `min_component_px` are ignored. The chosen
+//!    component is then regrown by `regrow_px` pixels into the cut band (never
+//!    through an edge pixel), restoring the border the dilation took.
+//! 5. **Fill** the pepper's enclosed holes up to `max_hole_px` pixels, unless
+//!    they hold pixels of another component (a leaf tip in front).
+//!
+//! The mask is `MASK_ON` (255) on pepper pixels and 0 elsewhere. Filled holes
+//! may have no depth; whoever projects the mask to a point cloud skips raw
+//! depth 0 (see [`SegmentStats::depth_pixel_count`]).
+
+pub mod canny;
+mod colour;
+mod components;
+mod error;
+mod frame;
+mod params;
+mod scratch;
+
+#[cfg(all(test, feature = "std"))]
+mod test_scene;
+#[cfg(all(test, feature = "std"))]
+mod tests;
+
+pub use colour::rgb_to_hsv8;
+pub use error::SegmentError;
+pub use frame::{BoundingBox, RgbdFrame};
+pub use params::{MAX_RADIUS_PX, SegmentParams};
+pub use scratch::Scratch;
+#[cfg(feature = "std")]
+pub use scratch::ScratchBuffers;
+
+use canny::{CannyThresholds, DepthRange};
+use codes::{CAND, CUT, EDGE, KEEP};
+use colour::ColourGate;
+
+/// Mask value of a pepper pixel.
+pub const MASK_ON: u8 = 255;
+
+/// Pixel codes in the mask buffer while [`segment`] runs.
+mod codes {
+    /// Failed the thresholds.
+    pub const BG: u8 = 0;
+    /// Passed the thresholds, not yet labelled.
+    pub const CAND: u8 = 1;
+    /// Candidate removed by the dilated edges (may be regrown).
+    pub const CUT: u8 = 2;
+    /// Candidate on an edge (a barrier to regrowth).
+    pub const EDGE: u8 = 3;
+    /// Labelled, in a component that is not the pepper.
+    pub const OTHER: u8 = 4;
+    /// The pepper.
+    pub const KEEP: u8 = 5;
+    /// Hole filling: connected to the outside, or a hole left open.
+    pub const OUTSIDE: u8 = 6;
+    /// Hole filling: being flooded.
+    pub const TMP: u8 = 7;
+    const _: () = assert!(BG == 0);
+}
+
+/// What [`segment`] found.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct SegmentStats {
+    /// Pepper pixels in the mask.
+    pub pixel_count: u32,
+    /// Pepper pixels whose depth is inside the depth range (the ones that
+    /// project to 3D points).
+    pub depth_pixel_count: u32,
+    /// Bounding box of the pepper pixels; `None` when no pepper was found.
+    pub bbox: Option<BoundingBox>,
+    /// Centroid `(u, v)` of the pepper pixels, pixels; `(0, 0)` when empty.
+    pub centroid: (f32, f32),
+    /// Pixels that passed the depth and colour thresholds.
+    pub candidate_count: u32,
+    /// Depth-edge pixels found by Canny.
+    pub edge_count: u32,
+    /// Connected components among the cut candidates.
+    pub component_count: u32,
+    /// Pixels added by hole filling.
+    pub filled_count: u32,
+}
+
+/// Segments the pepper of `frame` into `mask` (`width * height` bytes,
+/// [`MASK_ON`] or 0).
+///
+/// Errors (frame or mask sizes, too small scratch, bad parameters or depth
+/// scale) are reported before anything is written. Finding no pepper is not
+/// an error: the mask is all 0 and `stats.bbox` is `None`.
+pub fn segment(
+    frame: &RgbdFrame<'_>,
+    params: &SegmentParams,
+    scratch: &mut Scratch<'_>,
+    mask: &mut [u8],
+) -> Result<SegmentStats, SegmentError> {
+    let n = frame.validate()?;
+    check_len("mask", mask.len(), n, true)?;
+    scratch.check(n)?;
+    let t = params.resolve(frame.depth_scale)?;
+    let (w, h) = (frame.width as usize, frame.height as usize);
+    let range = DepthRange {
+        min: t.depth_min,
+        max: t.depth_max,
+    };
+    let mut stats = SegmentStats::default();
+
+    // 1. Thresholds.
+    let Some(cand_box) = threshold(frame, range, &ColourGate::new(params), mask, &mut stats) else {
+        return Ok(stats);
+    };
+
+    // 2. Depth Canny around the candidates.
+    let r = u32::from(params.edge_dilation_px);
+    let roi = cand_box.grow(r, frame.width, frame.height);
+    let thresholds = CannyThresholds {
+        low: t.canny_low,
+        high: t.canny_high,
+    };
+    stats.edge_count = canny::canny_depth(
+        frame.depth,
+        frame.width,
+        frame.height,
+        roi,
+        range,
+        thresholds,
+        scratch.grad,
+        scratch.edges,
+        scratch.queue,
+    )?;
+
+    // 3. Cut the dilated edges out of the candidates.
+    if stats.edge_count > 0
+        && let Some(roi) = roi.clip_interior(frame.width, frame.height)
+    {
+        cut_edges(
+            mask,
+            scratch.edges,
+            w,
+            h,
+            roi,
+            params.edge_dilation_px as usize,
+        );
+    }
+
+    // 4. Choose the pepper and regrow it.
+    let short = frame.width.min(frame.height) as f32;
+    let sigma = params.center_sigma_frac * short;
+    let rule = components::Chooser {
+        min_area: params.min_component_px.max(1),
+        aim: (params.aim_u * (w - 1) as f32, params.aim_v * (h - 1) as f32),
+        inv_sigma2: 1.0 / (sigma * sigma),
+    };
+    let (seed, count) = components::choose(mask, w, cand_box, &rule, scratch.queue);
+    stats.component_count = count;
+    let Some(seed) = seed else {
+        mask.fill(0);
+        return Ok(stats);
+    };
+    let (_, kept) = components::keep_and_regrow(mask, w, h, seed, params.regrow_px, scratch.queue);
+
+    // 5. Fill holes.
+    if params.max_hole_px > 0 {
+        stats.filled_count =
+            components::fill_holes(mask, w, h, kept, params.max_hole_px, scratch.queue);
+    }
+
+    for m in mask.iter_mut() {
+        *m = if *m == KEEP { MASK_ON } else { 0 };
+    }
+    summarise(frame, range, mask, kept, &mut stats);
+    Ok(stats)
+}
+
+/// Writes `CAND` / 0 for every pixel; returns the candidates' bounding box.
+fn threshold(
+    frame: &RgbdFrame<'_>,
+    range: DepthRange,
+    gate: &ColourGate,
+    mask: &mut [u8],
+    stats: &mut SegmentStats,
+) -> Option<BoundingBox> {
+    let w = frame.width as usize;
+    let (mut bb, mut count) = (None::<BoundingBox>, 0u32);
+    let rows = frame
+        .rgb
+        .chunks_exact(3 * w)
+        .zip(frame.depth.chunks_exact(w))
+        .zip(mask.chunks_exact_mut(w));
+    for (v, ((rgb, depth), out)) in rows.enumerate() {
+        let (mut lo, mut hi) = (usize::MAX, 0usize);
+        for (u, ((px, &d), m)) in rgb
+            .chunks_exact(3)
+            .zip(depth)
+            .zip(out.iter_mut())
+            .enumerate()
+        {
+            let on = range.contains(d) && gate.passes(px[0], px[1], px[2]);
+            *m = u8::from(on) * CAND;
+            if on {
+                lo = lo.min(u);
+                hi = u;
+                count += 1;
+            }
+        }
+        if lo <= hi {
+            let (v, lo, hi) = (v as u32, lo as u32, hi as u32);
+            bb = Some(match bb {
+                None => BoundingBox {
+                    u_min: lo,
+                    v_min: v,
+                    u_max: hi,
+                    v_max: v,
+                },
+                Some(b) => BoundingBox {
+                    u_min: b.u_min.min(lo),
+                    u_max: b.u_max.max(hi),
+                    v_max: v,
+                    ..b
+                },
+            });
+        }
+    }
+    stats.candidate_count = count;
+    bb
+}
+
+/// Marks candidates on an edge `EDGE` and candidates within `r` of one `CUT`.
+fn cut_edges(mask: &mut [u8], edges: &[u8], w: usize, h: usize, roi: BoundingBox, r: usize) {
+    for y in roi.v_min as usize..=roi.v_max as usize {
+        for x in roi.u_min as usize..=roi.u_max as usize {
+            let i = y * w + x;
+            if edges[i] == 0 {
+                continue;
+            }
+            for yy in y.saturating_sub(r)..=(y + r).min(h - 1) {
+                let row = &mut mask[yy * w + x.saturating_sub(r)..=yy * w + (x + r).min(w - 1)];
+                for m in row {
+                    if *m == CAND {
+                        *m = CUT;
+                    }
+                }
+            }
+            if mask[i] != 0 {
+                mask[i] = EDGE;
+            }
+        }
+    }
+}
+
+/// Pixel count, depth count and centroid of the final mask inside `kept`.
+fn summarise(
+    frame: &RgbdFrame<'_>,
+    range: DepthRange,
+    mask: &[u8],
+    kept: BoundingBox,
+    stats: &mut SegmentStats,
+) {
+    let w = frame.width as usize;
+    let (mut count, mut with_depth, mut su, mut sv) = (0u32, 0u32, 0u64, 0u64);
+    for v in kept.v_min as usize..=kept.v_max as usize {
+        for u in kept.u_min as usize..=kept.u_max as usize {
+            let i = v * w + u;
+            if mask[i] == MASK_ON {
+                count += 1;
+                with_depth += u32::from(range.contains(frame.depth[i]));
+                su += u as u64;
+                sv += v as u64;
+            }
+        }
+    }
+    stats.pixel_count = count;
+    stats.depth_pixel_count = with_depth;
+    stats.bbox = Some(kept);
+    stats.centroid = (su as f32 / count as f32, sv as f32 / count as f32);
+}
+
+/// Checks a buffer length: equal to `expected` when `exact`, else at least it.
+pub(crate) fn check_len(
+    buffer: &'static str,
+    actual: usize,
+    expected: usize,
+    exact: bool,
+) -> Result<(), SegmentError> {
+    let ok = if exact {
+        actual == expected
+    } else {
+        actual >= expected
+    };
+    if ok {
+        Ok(())
+    } else {
+        Err(SegmentError::BufferSize {
+            buffer,
+            expected,
+            actual,
+        })
+    }
+}
