@@ -19,8 +19,8 @@
 //!   step (left or upper side).
 //! * **Hysteresis**: magnitude `> high` is strong, `> low` weak; weak pixels
 //!   8-connected (through other weak ones) to a strong one are kept. The walk
-//!   uses an explicit stack in the caller's `queue` buffer; every pixel is
-//!   pushed at most once, so `roi` pixels is enough capacity.
+//!   uses an explicit queue in the caller's `queue` buffer; every pixel is
+//!   queued at most once, so `roi` pixels is enough capacity.
 //! * Work is restricted to a region of interest; pixels on the image border are
 //!   never edges.
 
@@ -36,7 +36,8 @@ const SECTOR_V: u8 = 2; // gradient ~vertical: compare up / down
 const SECTOR_D2: u8 = 3; // opposite signs: compare up-right / down-left
 const NONE: u8 = 8;
 const WEAK: u8 = 9;
-const STRONG: u8 = 10;
+/// The code of an edge pixel in the `edges` buffer after [`canny_depth`].
+pub const EDGE: u8 = 10;
 
 /// `tan(22.5 deg)` in Q15, as OpenCV's `canny.cpp` (`TG22`).
 const TG22: i64 = 13573;
@@ -70,10 +71,11 @@ pub struct CannyThresholds {
 
 /// Runs Canny on `depth` (row-major, `width * height`) inside `roi`.
 ///
-/// On return, every pixel of `roi` (clipped to the image interior) has
-/// `edges[i] == 1` if it is an edge and `0` otherwise; the rest of `edges`,
-/// all of `grad` and `queue` hold scratch values. Returns the number of edge
-/// pixels. Each buffer must hold at least `width * height` elements.
+/// Returns the number of edge pixels `n`. On return `queue[..n]` lists them
+/// (row-major indices, in no particular order), and inside `roi` (clipped to
+/// the image interior) `edges[i] == EDGE` exactly at them; `grad` holds the
+/// L1 magnitudes over `roi` grown by a pixel, the rest is scratch. Each buffer
+/// must hold at least `width * height` elements.
 #[allow(clippy::too_many_arguments)]
 pub fn canny_depth(
     depth: &[u16],
@@ -132,30 +134,46 @@ fn gradient(
             edges[row + x0..=row + x1].fill(SECTOR_H);
             continue;
         }
+        // Image-border columns of the grown region get no gradient.
+        let (xa, xb) = (x0.max(1), x1.min(w - 2));
+        for x in (x0..xa).chain(xb + 1..=x1) {
+            grad[row + x] = 0;
+            edges[row + x] = SECTOR_H;
+        }
         let (up, mid, down) = (
-            &depth[row - w..row],
-            &depth[row..row + w],
-            &depth[row + w..row + 2 * w],
+            &depth[row - w + xa - 1..=row - w + xb + 1],
+            &depth[row + xa - 1..=row + xb + 1],
+            &depth[row + w + xa - 1..=row + w + xb + 1],
         );
-        for x in x0..=x1 {
-            let i = row + x;
-            let c = mid[x];
-            if x == 0 || x == w - 1 || !range.contains(c) {
-                grad[i] = 0;
-                edges[i] = SECTOR_H;
+        let out_g = &mut grad[row + xa..=row + xb];
+        let out_e = &mut edges[row + xa..=row + xb];
+        let windows = up.windows(3).zip(mid.windows(3)).zip(down.windows(3));
+        for (((u, m), d), (g, e)) in windows.zip(out_g.iter_mut().zip(out_e.iter_mut())) {
+            let c = m[1];
+            if !range.contains(c) {
+                *g = 0;
+                *e = SECTOR_H;
                 continue;
             }
-            let pick = |d: u16| i32::from(if range.contains(d) { d } else { c });
-            let (tl, tc, tr) = (pick(up[x - 1]), pick(up[x]), pick(up[x + 1]));
-            let (ml, mr) = (pick(mid[x - 1]), pick(mid[x + 1]));
-            let (bl, bc, br) = (pick(down[x - 1]), pick(down[x]), pick(down[x + 1]));
-            let gx = (tr + 2 * mr + br) - (tl + 2 * ml + bl);
-            let gy = (bl + 2 * bc + br) - (tl + 2 * tc + tr);
+            let all_valid = range.contains(u[0])
+                & range.contains(u[1])
+                & range.contains(u[2])
+                & range.contains(m[0])
+                & range.contains(m[2])
+                & range.contains(d[0])
+                & range.contains(d[1])
+                & range.contains(d[2]);
+            let (gx, gy) = if all_valid {
+                sobel([u[0], u[1], u[2], m[0], m[2], d[0], d[1], d[2]].map(i32::from))
+            } else {
+                let pick = |v: u16| i32::from(if range.contains(v) { v } else { c });
+                sobel([u[0], u[1], u[2], m[0], m[2], d[0], d[1], d[2]].map(pick))
+            };
             let (ax, ay) = (i64::from(gx.unsigned_abs()), i64::from(gy.unsigned_abs()));
-            grad[i] = (ax + ay).min(i64::from(u16::MAX)) as u16;
+            *g = (ax + ay).min(i64::from(u16::MAX)) as u16;
             let tg22x = ax * TG22;
             let y15 = ay << 15;
-            edges[i] = if y15 < tg22x {
+            *e = if y15 < tg22x {
                 SECTOR_H
             } else if y15 > tg22x + (ax << 16) {
                 SECTOR_V
@@ -168,6 +186,16 @@ fn gradient(
     }
 }
 
+/// Sobel `(Gx, Gy)` from the 8 neighbours `[tl, tc, tr, ml, mr, bl, bc, br]`.
+#[inline(always)]
+fn sobel(n: [i32; 8]) -> (i32, i32) {
+    let [tl, tc, tr, ml, mr, bl, bc, br] = n;
+    (
+        (tr + 2 * mr + br) - (tl + 2 * ml + bl),
+        (bl + 2 * bc + br) - (tl + 2 * tc + tr),
+    )
+}
+
 /// Non-maximum suppression, double threshold and hysteresis over `roi`.
 fn suppress_and_link(
     w: usize,
@@ -177,7 +205,7 @@ fn suppress_and_link(
     edges: &mut [u8],
     queue: &mut [u32],
 ) -> u32 {
-    let mut top = 0usize;
+    let mut tail = 0usize;
     for y in roi.v_min as usize..=roi.v_max as usize {
         for x in roi.u_min as usize..=roi.u_max as usize {
             let i = y * w + x;
@@ -195,19 +223,22 @@ fn suppress_and_link(
             edges[i] = if !keep {
                 NONE
             } else if u32::from(m) > t.high {
-                queue[top] = i as u32;
-                top += 1;
-                STRONG
+                queue[tail] = i as u32;
+                tail += 1;
+                EDGE
             } else {
                 WEAK
             };
         }
     }
-    // Grow strong edges through 8-connected weak ones. Pixels outside the
-    // region hold sector codes, never WEAK, so the walk stays inside.
-    while top > 0 {
-        top -= 1;
-        let i = queue[top] as usize;
+    // Grow strong edges through 8-connected weak ones, breadth-first with the
+    // queue as an append-only list, so that afterwards `queue[..tail]` lists
+    // every edge pixel. Pixels outside the region hold sector codes, never
+    // WEAK, so the walk stays inside.
+    let mut head = 0;
+    while head < tail {
+        let i = queue[head] as usize;
+        head += 1;
         for j in [
             i - w - 1,
             i - w,
@@ -219,20 +250,12 @@ fn suppress_and_link(
             i + w + 1,
         ] {
             if edges[j] == WEAK {
-                edges[j] = STRONG;
-                queue[top] = j as u32;
-                top += 1;
+                edges[j] = EDGE;
+                queue[tail] = j as u32;
+                tail += 1;
             }
         }
     }
-    let mut count = 0;
-    for y in roi.v_min as usize..=roi.v_max as usize {
-        let row = &mut edges[y * w + roi.u_min as usize..=y * w + roi.u_max as usize];
-        for e in row {
-            let is_edge = *e == STRONG;
-            count += u32::from(is_edge);
-            *e = u8::from(is_edge);
-        }
-    }
+    let count = tail as u32;
     count
 }

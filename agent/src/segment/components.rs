@@ -7,6 +7,31 @@
 //! lists exactly the pixels of the component.
 
 use super::BoundingBox;
+
+/// Division by the image width without a hardware divide (Lemire, Kaser and
+/// Kurz, "Faster remainder by direct computation", 2019): exact for every
+/// `u32` dividend and divisor >= 2.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct RowCol {
+    w: u64,
+    m: u64,
+}
+
+impl RowCol {
+    pub(crate) fn new(w: usize) -> Self {
+        Self {
+            w: w as u64,
+            m: u64::MAX / w as u64 + 1,
+        }
+    }
+
+    /// `(i % w, i / w)`.
+    #[inline(always)]
+    pub(crate) fn split(&self, i: usize) -> (usize, usize) {
+        let y = ((u128::from(self.m) * i as u128) >> 64) as u64;
+        ((i as u64 - y * self.w) as usize, y as usize)
+    }
+}
 use super::codes::{CAND, CUT, KEEP, OTHER, OUTSIDE, TMP};
 
 /// The rule that picks the pepper among the components.
@@ -42,6 +67,7 @@ pub(crate) fn choose(
 ) -> (Option<usize>, u32) {
     let mut best: Option<(usize, f32)> = None;
     let mut count = 0;
+    let rc = RowCol::new(w);
     for y in region.v_min as usize..=region.v_max as usize {
         for x in region.u_min as usize..=region.u_max as usize {
             let seed = y * w + x;
@@ -59,8 +85,9 @@ pub(crate) fn choose(
                 OTHER,
                 queue,
                 |i, _| {
-                    su += (i % w) as u64;
-                    sv += (i / w) as u64;
+                    let (x, y) = rc.split(i);
+                    su += x as u64;
+                    sv += y as u64;
                 },
             );
             let area = n as u32;
@@ -95,11 +122,12 @@ pub(crate) fn keep_and_regrow(
     };
     let mut end = flood::<false>(mask, w, image, seed, |c| c == OTHER, KEEP, queue, |_, _| {});
     let mut start = 0;
+    let rc = RowCol::new(w);
     for _ in 0..steps {
         let mut next = end;
         for k in start..end {
             let i = queue[k] as usize;
-            let (x, y) = (i % w, i / w);
+            let (x, y) = rc.split(i);
             let mut visit = |j: usize| {
                 if mask[j] == CUT {
                     mask[j] = KEEP;
@@ -125,15 +153,16 @@ pub(crate) fn keep_and_regrow(
         }
         (start, end) = (end, next);
     }
-    let first = queue[0] as usize;
+    let (fx, fy) = rc.split(queue[0] as usize);
     let mut bb = BoundingBox {
-        u_min: (first % w) as u32,
-        v_min: (first / w) as u32,
-        u_max: (first % w) as u32,
-        v_max: (first / w) as u32,
+        u_min: fx as u32,
+        v_min: fy as u32,
+        u_max: fx as u32,
+        v_max: fy as u32,
     };
     for &i in &queue[..end] {
-        let (x, y) = (i % w as u32, i / w as u32);
+        let (x, y) = rc.split(i as usize);
+        let (x, y) = (x as u32, y as u32);
         bb.u_min = bb.u_min.min(x);
         bb.u_max = bb.u_max.max(x);
         bb.v_min = bb.v_min.min(y);
@@ -209,6 +238,7 @@ pub(crate) fn fill_holes(
 /// and calls `on_push(pixel, old_code)` for each. Returns the pixel count;
 /// the pixels are `queue[..count]`.
 #[allow(clippy::too_many_arguments)]
+#[inline(always)]
 fn flood<const EIGHT: bool>(
     mask: &mut [u8],
     w: usize,
@@ -225,10 +255,11 @@ fn flood<const EIGHT: bool>(
     let (mut head, mut tail) = (0usize, 1usize);
     let (x0, x1) = (region.u_min as usize, region.u_max as usize);
     let (y0, y1) = (region.v_min as usize, region.v_max as usize);
+    let rc = RowCol::new(w);
     while head < tail {
         let i = queue[head] as usize;
         head += 1;
-        let (x, y) = (i % w, i / w);
+        let (x, y) = rc.split(i);
         let (l, r, u, d) = (x > x0, x < x1, y > y0, y < y1);
         let mut visit = |j: usize| {
             let c = mask[j];
@@ -267,4 +298,22 @@ fn flood<const EIGHT: bool>(
         }
     }
     tail
+}
+
+#[cfg(test)]
+mod tests {
+    use super::RowCol;
+
+    #[test]
+    fn row_col_equals_division() {
+        for w in [3usize, 7, 160, 320, 640, 641, 1280, 4095] {
+            let rc = RowCol::new(w);
+            for i in (0..2_000_000usize)
+                .step_by(997)
+                .chain([0, w - 1, w, w + 1, u32::MAX as usize])
+            {
+                assert_eq!(rc.split(i), (i % w, i / w), "i {i} w {w}");
+            }
+        }
+    }
 }

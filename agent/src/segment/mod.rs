@@ -147,18 +147,8 @@ pub fn segment(
     )?;
 
     // 3. Cut the dilated edges out of the candidates.
-    if stats.edge_count > 0
-        && let Some(roi) = roi.clip_interior(frame.width, frame.height)
-    {
-        cut_edges(
-            mask,
-            scratch.edges,
-            w,
-            h,
-            roi,
-            params.edge_dilation_px as usize,
-        );
-    }
+    let edge_list = &scratch.queue[..stats.edge_count as usize];
+    cut_edges(mask, edge_list, w, h, params.edge_dilation_px as usize);
 
     // 4. Choose the pepper and regrow it.
     let short = frame.width.min(frame.height) as f32;
@@ -242,25 +232,22 @@ fn threshold(
     bb
 }
 
-/// Marks candidates on an edge `EDGE` and candidates within `r` of one `CUT`.
-fn cut_edges(mask: &mut [u8], edges: &[u8], w: usize, h: usize, roi: BoundingBox, r: usize) {
-    for y in roi.v_min as usize..=roi.v_max as usize {
-        for x in roi.u_min as usize..=roi.u_max as usize {
-            let i = y * w + x;
-            if edges[i] == 0 {
-                continue;
-            }
-            for yy in y.saturating_sub(r)..=(y + r).min(h - 1) {
-                let row = &mut mask[yy * w + x.saturating_sub(r)..=yy * w + (x + r).min(w - 1)];
-                for m in row {
-                    if *m == CAND {
-                        *m = CUT;
-                    }
+/// Marks candidates on an edge (`edge_list`) `EDGE` and candidates within
+/// `r` of one `CUT`.
+fn cut_edges(mask: &mut [u8], edge_list: &[u32], w: usize, h: usize, r: usize) {
+    for &i in edge_list {
+        let i = i as usize;
+        let (x, y) = (i % w, i / w);
+        for yy in y.saturating_sub(r)..=(y + r).min(h - 1) {
+            let row = &mut mask[yy * w + x.saturating_sub(r)..=yy * w + (x + r).min(w - 1)];
+            for m in row {
+                if *m == CAND {
+                    *m = CUT;
                 }
             }
-            if mask[i] != 0 {
-                mask[i] = EDGE;
-            }
+        }
+        if mask[i] != 0 {
+            mask[i] = EDGE;
         }
     }
 }

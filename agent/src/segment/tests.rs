@@ -311,7 +311,7 @@ fn edge_set(w: u32, h: u32, edges: &[u8]) -> Vec<(u32, u32)> {
     let mut out = Vec::new();
     for y in 1..h - 1 {
         for x in 1..w - 1 {
-            if edges[(y * w + x) as usize] == 1 {
+            if edges[(y * w + x) as usize] == super::canny::EDGE {
                 out.push((x, y));
             }
         }
