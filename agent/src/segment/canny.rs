@@ -256,6 +256,5 @@ fn suppress_and_link(
             }
         }
     }
-    let count = tail as u32;
-    count
+    tail as u32
 }
