@@ -28,6 +28,7 @@ pub mod pipeline;
 pub mod protocol;
 #[cfg(feature = "realsense")]
 pub mod realsense;
+pub mod segment;
 pub mod spatial;
 pub mod variety;
 pub mod viewpoint;
