@@ -7,6 +7,7 @@
 
 use crate::camera::{Distortion, Intrinsics};
 use crate::decision::Costs;
+use crate::segment::SegmentParams;
 use crate::variety::Variety;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -31,6 +32,32 @@ pub struct BoardProfile {
     pub costs: CostProfile,
     /// The link to the arm controller.
     pub link: LinkProfile,
+    /// Segmentation thresholds per variety (defaults where a key is absent).
+    #[serde(default)]
+    pub segment: SegmentProfile,
+}
+
+/// Segmentation thresholds per variety (paper section 2.2.1: "empirically
+/// chosen depth and color thresholds").
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SegmentProfile {
+    /// For red peppers.
+    #[serde(default)]
+    pub red: SegmentParams,
+    /// For yellow peppers.
+    #[serde(default)]
+    pub yellow: SegmentParams,
+}
+
+impl SegmentProfile {
+    /// The thresholds for one variety.
+    pub fn for_variety(&self, variety: Variety) -> &SegmentParams {
+        match variety {
+            Variety::Red => &self.red,
+            Variety::Yellow => &self.yellow,
+        }
+    }
 }
 
 /// Where frames come from.
@@ -338,6 +365,11 @@ impl BoardProfile {
                 );
             }
         }
+        for v in Variety::ALL {
+            if let Err(e) = self.segment.for_variety(v).validate() {
+                return bad(format!("segment.{v}"), e.to_string());
+            }
+        }
         match &self.link {
             LinkProfile::Serial { path, baud } => {
                 if path.is_empty() {
@@ -439,6 +471,30 @@ mod tests {
                 .to_string();
             assert!(err.contains(&format!("`{key}`")), "{err}");
         }
+    }
+
+    #[test]
+    fn segmentation_thresholds_per_variety() {
+        let b = BoardProfile::load(&repo_file("sim.toml")).unwrap();
+        assert_eq!(b.segment.for_variety(Variety::Red).depth_max_m, 0.5);
+        let text = sim_text().replace(
+            "[segment.yellow]\n",
+            "[segment.yellow]\nmin_saturation = 80\n",
+        );
+        let b = BoardProfile::from_toml(&text, Path::new("x.toml")).unwrap();
+        assert_eq!(b.segment.yellow.min_saturation, 80);
+        assert_eq!(
+            b.segment.red.min_saturation,
+            SegmentParams::default().min_saturation
+        );
+        let text = sim_text().replace(
+            "[segment.red]\ndepth_min_m = 0.12",
+            "[segment.red]\ndepth_min_m = 0.6",
+        );
+        let err = BoardProfile::from_toml(&text, Path::new("x.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("`segment.red`"), "{err}");
     }
 
     #[test]

@@ -104,14 +104,16 @@ pub fn entropy(hist: &[u32; 256]) -> f64 {
         return 0.0;
     }
     let nf = n as f64;
-    -hist
+    let sum: f64 = hist
         .iter()
         .filter(|&&c| c > 0)
         .map(|&c| {
             let p = c as f64 / nf;
             p * libm::log(p)
         })
-        .sum::<f64>()
+        .sum();
+    // `0.0 - sum` rather than `-sum`: a single-hue box gives +0, not -0.
+    0.0 - sum
 }
 
 /// The hue entropy of each candidate box (index `i` = viewpoint `i + 1`) of
@@ -203,6 +205,7 @@ mod tests {
         let mut one = [0u32; 256];
         one[77] = 1000;
         assert_eq!(entropy(&one), 0.0);
+        assert!(entropy(&one).is_sign_positive());
         assert_eq!(entropy(&[0; 256]), 0.0);
         // Two equal bins: ln 2.
         let mut two = [0u32; 256];
