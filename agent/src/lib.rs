@@ -21,6 +21,7 @@ pub mod cloud;
 pub mod decision;
 pub mod features;
 pub mod hue;
+pub mod model;
 pub mod outlier;
 pub mod spatial;
 pub mod variety;
