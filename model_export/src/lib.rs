@@ -1,1 +1,19 @@
-//! The trainer library.
+//! The trainer and evaluator behind `pepper-train`: per-pepper feature
+//! records, PCA, a random forest grown on the agent's fixed-point codes, the
+//! `p_adv` regression, the `.pcm` export, and the paper's evaluation
+//! (leave-one-out, Tables 3-5, Figures 8-9).
+
+pub mod cart;
+pub mod evaluate;
+pub mod forest_train;
+pub mod metrics;
+pub mod pca_fit;
+pub mod records;
+pub mod repeatability;
+pub mod report;
+pub mod sensitivity;
+pub mod synth;
+pub mod train;
+
+#[cfg(test)]
+mod tests;

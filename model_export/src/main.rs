@@ -1,2 +1,428 @@
-//! The `pepper-train` program.
-fn main() {}
+//! The `pepper-train` program: trains, exports, inspects and evaluates models.
+
+use anyhow::{Context, Result, bail};
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use indicatif::{ProgressBar, ProgressStyle};
+use model_export::evaluate::{self, PepperPrediction};
+use model_export::records::{self, PepperFeatures};
+use model_export::report::{self, Settings};
+use model_export::sensitivity::{self, Sweep};
+use model_export::train::{self, TrainParams};
+use model_export::{repeatability, synth};
+use pepper_agent::Variety;
+use pepper_agent::decision::{C_PEPPER_RED_EUR, C_PEPPER_YELLOW_EUR, C_ROBOT_EUR_PER_S, Costs};
+use pepper_agent::model::DEFAULT_CONVENTIONS;
+use pepper_agent::model::file::ModelFile;
+use pepper_agent::viewpoint::CANDIDATES;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Paper Table 4: all five additional viewpoints take 44.08 s; until a board
+/// profile gives measured times, split that equally.
+const DEFAULT_MOVE_TIME_S: f64 = 44.08 / 5.0;
+
+#[derive(Parser)]
+#[command(name = "pepper-train", version, about = "Train, export and evaluate the pepper maturity model")]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Args, Clone)]
+#[group(required = true, multiple = false)]
+struct Source {
+    /// A dataset directory (needs the agent's feature pipeline).
+    #[arg(long)]
+    dataset: Option<PathBuf>,
+    /// A feature CSV as written by `pepper-train features`.
+    #[arg(long)]
+    features: Option<PathBuf>,
+}
+
+#[derive(Args, Clone)]
+struct TrainOpts {
+    /// Trees per forest.
+    #[arg(long, default_value_t = 1000)]
+    trees: usize,
+    /// Components drawn per split (default: 1 for red, 2 for yellow).
+    #[arg(long)]
+    m_try: Option<usize>,
+    /// Random seed.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Worker threads.
+    #[arg(long, default_value_t = 2)]
+    threads: usize,
+    /// Move times of viewpoints 1..=5 in seconds, comma separated.
+    #[arg(long, value_delimiter = ',', num_args = 1)]
+    move_times: Option<Vec<f64>>,
+    /// Cost of misclassifying a pepper, EUR (default: the variety's 2019 mean price).
+    #[arg(long)]
+    c_pepper: Option<f64>,
+    /// Cost of a second of robot time, EUR/s.
+    #[arg(long, default_value_t = C_ROBOT_EUR_PER_S)]
+    c_robot: f64,
+}
+
+#[derive(Clone, Copy, ValueEnum, PartialEq, Eq)]
+enum VarietyArg {
+    Red,
+    Yellow,
+    Both,
+}
+
+impl VarietyArg {
+    fn list(self) -> Vec<Variety> {
+        match self {
+            VarietyArg::Red => vec![Variety::Red],
+            VarietyArg::Yellow => vec![Variety::Yellow],
+            VarietyArg::Both => Variety::ALL.to_vec(),
+        }
+    }
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Train on all main-dataset peppers of a variety and write a .pcm model.
+    Train {
+        #[command(flatten)]
+        source: Source,
+        #[arg(long, value_enum)]
+        variety: VarietyArg,
+        /// Output model file.
+        #[arg(long)]
+        out: PathBuf,
+        /// Feature and hue conventions string stored in the model.
+        #[arg(long, default_value = DEFAULT_CONVENTIONS)]
+        conventions: String,
+        #[command(flatten)]
+        opts: TrainOpts,
+    },
+    /// Leave-one-out evaluation: Tables 3 and 4.
+    Evaluate {
+        #[command(flatten)]
+        source: Source,
+        #[arg(long, value_enum, default_value = "both")]
+        variety: VarietyArg,
+        /// Write the JSON report here.
+        #[arg(long)]
+        json: Option<PathBuf>,
+        #[command(flatten)]
+        opts: TrainOpts,
+    },
+    /// Print a model file's contents and size.
+    Inspect {
+        /// The model file.
+        model: PathBuf,
+    },
+    /// Write the per-pepper feature CSV.
+    Features {
+        #[command(flatten)]
+        source: Source,
+        /// Output CSV.
+        #[arg(long)]
+        csv: PathBuf,
+    },
+    /// Sweep c_pepper and c_robot: Figures 8 and 9 (PNG, SVG, CSV, JSON).
+    Sensitivity {
+        #[command(flatten)]
+        source: Source,
+        #[arg(long, value_enum, default_value = "both")]
+        variety: VarietyArg,
+        /// Directory for the figures and CSVs.
+        #[arg(long, default_value = ".")]
+        out_dir: PathBuf,
+        /// Write the JSON report here.
+        #[arg(long)]
+        json: Option<PathBuf>,
+        #[command(flatten)]
+        opts: TrainOpts,
+    },
+    /// CCF and MCA on the repeatability records: Table 5.
+    Repeatability {
+        #[command(flatten)]
+        source: Source,
+        #[arg(long, value_enum, default_value = "both")]
+        variety: VarietyArg,
+        /// Write the JSON report here.
+        #[arg(long)]
+        json: Option<PathBuf>,
+        #[command(flatten)]
+        opts: TrainOpts,
+    },
+    /// Write a synthetic feature CSV (paper-sized, NOT real data) for dry runs.
+    Synth {
+        /// Output CSV.
+        #[arg(long)]
+        csv: PathBuf,
+        /// Seed.
+        #[arg(long, default_value_t = 7)]
+        seed: u64,
+    },
+}
+
+fn load(source: &Source) -> Result<Vec<PepperFeatures>> {
+    match (&source.features, &source.dataset) {
+        (Some(csv), _) => records::read_csv_file(csv),
+        (None, Some(dir)) => bail!(
+            "--dataset {}: extracting features from images needs the agent's feature pipeline \
+             (segmentation, cloud, pepper_agent::features), which is not wired into pepper-train yet; \
+             pass --features FILE.csv instead",
+            dir.display()
+        ),
+        (None, None) => bail!("give --dataset DIR or --features FILE.csv"),
+    }
+}
+
+impl TrainOpts {
+    fn params(&self, v: Variety) -> Result<TrainParams> {
+        let mut p = TrainParams::paper(v);
+        p.n_trees = self.trees;
+        p.seed = self.seed;
+        if let Some(m) = self.m_try {
+            if !(1..=5).contains(&m) {
+                bail!("--m-try {m}: expected 1..=5");
+            }
+            p.m_try = m;
+        }
+        if p.n_trees == 0 {
+            bail!("--trees must be at least 1");
+        }
+        Ok(p)
+    }
+    fn move_times(&self) -> Result<[f64; CANDIDATES]> {
+        match &self.move_times {
+            None => Ok([DEFAULT_MOVE_TIME_S; CANDIDATES]),
+            Some(v) => {
+                let t: [f64; CANDIDATES] = v
+                    .as_slice()
+                    .try_into()
+                    .map_err(|_| anyhow::anyhow!("--move-times needs 5 values, got {}", v.len()))?;
+                if t.iter().any(|x| !(x.is_finite() && *x >= 0.0)) {
+                    bail!("--move-times must be finite and >= 0, got {t:?}");
+                }
+                Ok(t)
+            }
+        }
+    }
+    fn costs(&self, v: Variety) -> Costs {
+        Costs {
+            c_pepper: self.c_pepper.unwrap_or(match v {
+                Variety::Red => C_PEPPER_RED_EUR,
+                Variety::Yellow => C_PEPPER_YELLOW_EUR,
+            }),
+            c_robot: self.c_robot,
+        }
+    }
+    fn settings(&self, v: Variety) -> Result<Settings> {
+        let p = self.params(v)?;
+        Ok(Settings {
+            trees: p.n_trees,
+            m_try: p.m_try,
+            seed: p.seed,
+            costs: self.costs(v),
+            move_times_s: self.move_times()?,
+        })
+    }
+}
+
+fn bar(len: u64, what: &str) -> ProgressBar {
+    let pb = ProgressBar::new(len);
+    if let Ok(style) = ProgressStyle::with_template("{msg:>18} [{bar:40}] {pos}/{len} {elapsed_precise} eta {eta}") {
+        pb.set_style(style.progress_chars("=> "));
+    }
+    pb.set_message(what.to_string());
+    pb
+}
+
+fn of_variety(recs: &[PepperFeatures], v: Variety, repetitions: bool) -> Vec<PepperFeatures> {
+    recs.iter()
+        .filter(|r| r.variety == v && r.repetition.is_some() == repetitions)
+        .cloned()
+        .collect()
+}
+
+fn write_json<T: serde::Serialize>(path: &Path, value: &T) -> Result<()> {
+    let f = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
+    serde_json::to_writer_pretty(std::io::BufWriter::new(f), value).with_context(|| format!("writing {}", path.display()))?;
+    println!("wrote {}", path.display());
+    Ok(())
+}
+
+fn loo(recs: &[PepperFeatures], v: Variety, opts: &TrainOpts) -> Result<(Vec<PepperPrediction>, f64)> {
+    let main = of_variety(recs, v, false);
+    if main.is_empty() {
+        bail!("no {v} peppers in the input");
+    }
+    let tests = main.iter().filter(|r| !r.validation).count();
+    let pb = bar(tests as u64, &format!("{v} LOO folds"));
+    let t0 = Instant::now();
+    let preds = evaluate::loo_predictions(&main, opts.params(v)?, Some(&pb))?;
+    pb.finish_and_clear();
+    let secs = t0.elapsed().as_secs_f64();
+    println!(
+        "{v}: {} folds x {} trees on {} peppers in {secs:.2} s",
+        preds.len(),
+        opts.trees,
+        main.len() - 1
+    );
+    Ok((preds, secs))
+}
+
+fn run(cmd: Cmd) -> Result<()> {
+    match cmd {
+        Cmd::Train { source, variety, out, conventions, opts } => {
+            let [v] = variety.list()[..] else {
+                bail!("--variety both: train one variety at a time");
+            };
+            let recs = load(&source)?;
+            let main = of_variety(&recs, v, false);
+            let refs: Vec<&PepperFeatures> = main.iter().collect();
+            let params = opts.params(v)?;
+            let pb = bar(params.n_trees as u64, &format!("{v} trees"));
+            let t0 = Instant::now();
+            let trained = train::train(&refs, params, Some(&pb))?;
+            pb.finish_and_clear();
+            let secs = t0.elapsed().as_secs_f64();
+            let file = trained.model_file(v, &conventions, opts.move_times()?)?;
+            file.write(&out)?;
+            let bytes = file.to_bytes().len();
+            let ex = trained.pca.explained();
+            println!(
+                "{v}: trained {} trees on {} peppers ({} rows) in {secs:.2} s",
+                params.n_trees, trained.n_peppers, trained.n_rows
+            );
+            println!(
+                "PCA explained variance: {} (sum {:.4})",
+                ex.map(|x| format!("{x:.4}")).join(" "),
+                ex.iter().sum::<f64>()
+            );
+            println!(
+                "p_adv = {:.4} + {:.4} p_class ({} OOB pairs)",
+                trained.regression.intercept, trained.regression.slope, trained.n_regression_pairs
+            );
+            println!(
+                "wrote {}: {bytes} bytes, {} nodes ({:.1} bytes/node)",
+                out.display(),
+                file.parts().nodes.len(),
+                bytes as f64 / file.parts().nodes.len() as f64
+            );
+        }
+        Cmd::Inspect { model } => {
+            let bytes = std::fs::metadata(&model).with_context(|| format!("reading {}", model.display()))?.len();
+            let f = ModelFile::read(&model)?;
+            let p = f.parts();
+            let m = f.model();
+            println!("{}: {bytes} bytes, format version {}", model.display(), pepper_agent::model::file::FORMAT_VERSION);
+            println!("variety      {}", p.variety);
+            println!("conventions  {}", p.conventions);
+            let sizes: Vec<usize> = (0..m.forest().n_trees()).filter_map(|t| m.forest().tree(t).map(<[_]>::len)).collect();
+            let (mn, mx) = (sizes.iter().min().copied().unwrap_or(0), sizes.iter().max().copied().unwrap_or(0));
+            println!(
+                "forest       {} trees, {} nodes (per tree {mn}..{mx}, mean {:.1})",
+                sizes.len(),
+                p.nodes.len(),
+                p.nodes.len() as f64 / sizes.len().max(1) as f64
+            );
+            println!("regression   p_adv = {:.4} + {:.4} p_class", p.regression.intercept, p.regression.slope);
+            println!("pca shift    {:?}", p.pca.shift());
+            println!("explained    {:?}", p.training.explained_variance.map(|x| (x * 1e4).round() / 1e4));
+            println!(
+                "training     seed {}, m_try {}, {} peppers, {} rows",
+                p.training.seed, p.training.m_try, p.training.n_peppers, p.training.n_rows
+            );
+            for vp in &p.viewpoints {
+                println!("viewpoint {}  t_av {:.3} s", vp.id, vp.t_av);
+            }
+        }
+        Cmd::Features { source, csv } => {
+            let recs = load(&source)?;
+            records::write_csv_file(&csv, &recs)?;
+            println!("wrote {}: {} peppers, {} rows", csv.display(), recs.len(), 7 * recs.len());
+        }
+        Cmd::Synth { csv, seed } => {
+            let mut recs = synth::dataset(Variety::Red, &synth::SynthSpec::paper(Variety::Red), seed);
+            recs.extend(synth::dataset(Variety::Yellow, &synth::SynthSpec::paper(Variety::Yellow), seed + 1));
+            records::write_csv_file(&csv, &recs)?;
+            println!("wrote {} (synthetic, not real data): {} records", csv.display(), recs.len());
+        }
+        Cmd::Evaluate { source, variety, json, opts } => {
+            let recs = load(&source)?;
+            let t0 = Instant::now();
+            let mut out = Vec::new();
+            for v in variety.list() {
+                let (preds, secs) = loo(&recs, v, &opts)?;
+                let e = report::variety_evaluation(v, &preds, opts.settings(v)?, secs);
+                println!("\n{}\n{}", report::table3(&e), report::table4(&e));
+                out.push(e);
+            }
+            println!("total evaluation time {:.2} s on {} threads", t0.elapsed().as_secs_f64(), opts.threads);
+            if let Some(path) = json {
+                write_json(&path, &report::EvaluationReport { schema: report::EVALUATION_SCHEMA, varieties: out })?;
+            }
+        }
+        Cmd::Sensitivity { source, variety, out_dir, json, opts } => {
+            let recs = load(&source)?;
+            std::fs::create_dir_all(&out_dir).with_context(|| format!("creating {}", out_dir.display()))?;
+            let mut out = Vec::new();
+            for v in variety.list() {
+                let (preds, _) = loo(&recs, v, &opts)?;
+                let settings = opts.settings(v)?;
+                let mt = settings.move_times_s;
+                let cp = sensitivity::sweep(&preds, Sweep::CPepper, &sensitivity::grid(Sweep::CPepper), settings.costs, &mt);
+                let cr = sensitivity::sweep(&preds, Sweep::CRobot, &sensitivity::grid(Sweep::CRobot), settings.costs, &mt);
+                for (which, pts, fig) in [(Sweep::CPepper, &cp, "figure8"), (Sweep::CRobot, &cr, "figure9")] {
+                    let stem = out_dir.join(format!("{fig}_{v}"));
+                    sensitivity::plot(&stem, v, which, pts)?;
+                    sensitivity::write_csv(&stem.with_extension("csv"), v, which, pts)?;
+                    println!("wrote {}.{{png,svg,csv}}", stem.display());
+                }
+                println!("{}", report::sweep_table(&format!("{v}: c_pepper sweep (c_robot {:.2e})", settings.costs.c_robot), &cp));
+                println!("{}", report::sweep_table(&format!("{v}: c_robot sweep (c_pepper {})", settings.costs.c_pepper), &cr));
+                out.push(report::VarietySensitivity { variety: v, settings, c_pepper_sweep: cp, c_robot_sweep: cr });
+            }
+            if let Some(path) = json {
+                write_json(&path, &report::SensitivityReport { schema: report::SENSITIVITY_SCHEMA, varieties: out })?;
+            }
+        }
+        Cmd::Repeatability { source, variety, json, opts } => {
+            let recs = load(&source)?;
+            let mut out = Vec::new();
+            for v in variety.list() {
+                let main = of_variety(&recs, v, false);
+                let reps = of_variety(&recs, v, true);
+                if reps.is_empty() {
+                    bail!("no {v} repeatability records (rows with a repetition) in the input");
+                }
+                let refs: Vec<&PepperFeatures> = main.iter().collect();
+                let params = opts.params(v)?;
+                let pb = bar(params.n_trees as u64, &format!("{v} trees"));
+                let trained = train::train(&refs, params, Some(&pb))?;
+                pb.finish_and_clear();
+                let preds: Vec<PepperPrediction> = reps.iter().map(|r| evaluate::predict(&trained, r)).collect();
+                let settings = opts.settings(v)?;
+                let rows = repeatability::table(&preds, settings.costs, &settings.move_times_s, settings.seed);
+                println!("{}", report::table5(v, &rows));
+                let e = report::variety_evaluation(v, &preds, settings, 0.0);
+                out.push(report::VarietyRepeatability { variety: v, settings, rows, predictions: e.predictions });
+            }
+            if let Some(path) = json {
+                write_json(&path, &report::RepeatabilityReport { schema: report::REPEATABILITY_SCHEMA, varieties: out })?;
+            }
+        }
+    }
+    Ok(())
+}
+
+fn main() -> Result<()> {
+    let cli = Cli::parse();
+    let threads = match &cli.cmd {
+        Cmd::Train { opts, .. }
+        | Cmd::Evaluate { opts, .. }
+        | Cmd::Sensitivity { opts, .. }
+        | Cmd::Repeatability { opts, .. } => opts.threads,
+        _ => 1,
+    };
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads.max(1)).build()?;
+    pool.install(|| run(cli.cmd))
+}

@@ -1,0 +1,322 @@
+//! CART classification trees with the Gini criterion, grown on the agent's
+//! `i16` PCA codes so the exported thresholds are exact.
+//!
+//! * Rows carry integer weights (the bootstrap multiplicity of their pepper).
+//! * At each node `m_try` of the 5 components are drawn without replacement;
+//!   if none of them can split the node (all codes equal), the remaining
+//!   components are tried in the drawn order until one can (as scikit-learn
+//!   does), so a node only becomes a leaf when it is pure or all its rows have
+//!   identical codes.
+//! * A split on component `f` between adjacent distinct codes `a < b` uses the
+//!   threshold `t = a` and sends `x <= t` left. The best split maximises
+//!   `(l0^2 + l1^2) / n_l + (r0^2 + r1^2) / n_r`, i.e. minimises the weighted
+//!   Gini impurity of the children; ties keep the first found (drawn component
+//!   order, then the lowest threshold).
+//! * Trees are fully grown (MATLAB's `TreeBagger` default, minimum leaf size 1).
+//! * A leaf votes for the weighted majority; a tie is immature.
+
+use pepper_agent::model::N_COMPONENTS;
+use rand::RngExt;
+
+/// Codes of one row.
+pub type Codes = [i16; N_COMPONENTS];
+
+/// A node of a trainer-side tree (root at index 0).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TreeNode {
+    /// A leaf voting `mature`.
+    Leaf(bool),
+    /// `codes[feature] <= threshold` goes to `left`, else `right`.
+    Split {
+        /// Component.
+        feature: u8,
+        /// Threshold.
+        threshold: i16,
+        /// Left node index.
+        left: u32,
+        /// Right node index.
+        right: u32,
+    },
+}
+
+/// A trainer-side tree; nodes are in preorder (a parent before its children).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Tree {
+    /// Nodes, root first.
+    pub nodes: Vec<TreeNode>,
+}
+
+impl Tree {
+    /// The tree's vote for one code vector.
+    pub fn predict(&self, codes: &Codes) -> bool {
+        let mut i = 0usize;
+        loop {
+            match self.nodes[i] {
+                TreeNode::Leaf(m) => return m,
+                TreeNode::Split {
+                    feature,
+                    threshold,
+                    left,
+                    right,
+                } => {
+                    i = if codes[usize::from(feature)] <= threshold {
+                        left as usize
+                    } else {
+                        right as usize
+                    }
+                }
+            }
+        }
+    }
+    /// Number of split nodes.
+    pub fn n_splits(&self) -> usize {
+        self.nodes.iter().filter(|n| matches!(n, TreeNode::Split { .. })).count()
+    }
+}
+
+/// Gini impurity `1 - sum p_k^2` of weighted class counts.
+pub fn gini(w0: f64, w1: f64) -> f64 {
+    let n = w0 + w1;
+    if n <= 0.0 {
+        return 0.0;
+    }
+    1.0 - (w0 / n).powi(2) - (w1 / n).powi(2)
+}
+
+struct Grower<'a, R> {
+    codes: &'a [Codes],
+    labels: &'a [bool],
+    weights: &'a [u32],
+    m_try: usize,
+    rng: &'a mut R,
+    nodes: Vec<TreeNode>,
+    keys: Vec<u64>,
+}
+
+/// Grows one tree on the rows `rows` (indices into `codes`, `labels`,
+/// `weights`; rows with weight 0 are ignored).
+pub fn grow<R: rand::Rng>(
+    codes: &[Codes],
+    labels: &[bool],
+    weights: &[u32],
+    rows: &[u32],
+    m_try: usize,
+    rng: &mut R,
+) -> Tree {
+    let mut rows: Vec<u32> = rows.iter().copied().filter(|&r| weights[r as usize] > 0).collect();
+    let mut g = Grower {
+        codes,
+        labels,
+        weights,
+        m_try: m_try.clamp(1, N_COMPONENTS),
+        rng,
+        nodes: Vec::new(),
+        keys: Vec::with_capacity(rows.len()),
+    };
+    g.build(&mut rows);
+    Tree { nodes: g.nodes }
+}
+
+impl<R: rand::Rng> Grower<'_, R> {
+    fn counts(&self, rows: &[u32]) -> (u64, u64) {
+        let (mut w0, mut w1) = (0u64, 0u64);
+        for &r in rows {
+            let w = u64::from(self.weights[r as usize]);
+            if self.labels[r as usize] {
+                w1 += w;
+            } else {
+                w0 += w;
+            }
+        }
+        (w0, w1)
+    }
+
+    /// Best split on feature `f`: (score, threshold).
+    fn best_on(&mut self, rows: &[u32], f: usize, w0: u64, w1: u64) -> Option<(f64, i16)> {
+        self.keys.clear();
+        for &r in rows {
+            let c = self.codes[r as usize][f];
+            self.keys.push((((i32::from(c) + 32768) as u64) << 32) | u64::from(r));
+        }
+        self.keys.sort_unstable();
+        let code = |k: u64| ((k >> 32) as i32 - 32768) as i16;
+        let (mut l0, mut l1) = (0u64, 0u64);
+        let mut best: Option<(f64, i16)> = None;
+        for k in 0..self.keys.len() - 1 {
+            let r = (self.keys[k] & 0xFFFF_FFFF) as usize;
+            let w = u64::from(self.weights[r]);
+            if self.labels[r] {
+                l1 += w;
+            } else {
+                l0 += w;
+            }
+            let (a, b) = (code(self.keys[k]), code(self.keys[k + 1]));
+            if a == b {
+                continue;
+            }
+            let (r0, r1) = (w0 - l0, w1 - l1);
+            let nl = (l0 + l1) as f64;
+            let nr = (r0 + r1) as f64;
+            let score = ((l0 * l0 + l1 * l1) as f64) / nl + ((r0 * r0 + r1 * r1) as f64) / nr;
+            if best.is_none_or(|(s, _)| score > s) {
+                best = Some((score, a));
+            }
+        }
+        best
+    }
+
+    fn build(&mut self, rows: &mut [u32]) -> u32 {
+        let idx = self.nodes.len() as u32;
+        let (w0, w1) = self.counts(rows);
+        if w0 == 0 || w1 == 0 {
+            self.nodes.push(TreeNode::Leaf(w1 > w0));
+            return idx;
+        }
+        let mut perm = [0u8, 1, 2, 3, 4];
+        for i in 0..N_COMPONENTS - 1 {
+            let j = self.rng.random_range(i..N_COMPONENTS);
+            perm.swap(i, j);
+        }
+        let mut best: Option<(f64, u8, i16)> = None;
+        for (k, &f) in perm.iter().enumerate() {
+            if k >= self.m_try && best.is_some() {
+                break;
+            }
+            if let Some((s, t)) = self.best_on(rows, usize::from(f), w0, w1)
+                && best.is_none_or(|(bs, _, _)| s > bs)
+            {
+                best = Some((s, f, t));
+            }
+        }
+        let Some((_, feature, threshold)) = best else {
+            self.nodes.push(TreeNode::Leaf(w1 > w0));
+            return idx;
+        };
+        // Partition: rows with code <= threshold first.
+        let f = usize::from(feature);
+        let mut split = 0;
+        for i in 0..rows.len() {
+            if self.codes[rows[i] as usize][f] <= threshold {
+                rows.swap(i, split);
+                split += 1;
+            }
+        }
+        self.nodes.push(TreeNode::Leaf(false)); // placeholder
+        let (lo, hi) = rows.split_at_mut(split);
+        let left = self.build(lo);
+        let right = self.build(hi);
+        self.nodes[idx as usize] = TreeNode::Split {
+            feature,
+            threshold,
+            left,
+            right,
+        };
+        idx
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    fn c1(x: i16) -> Codes {
+        [x, 0, 0, 0, 0]
+    }
+
+    #[test]
+    fn gini_by_hand() {
+        assert_eq!(gini(5.0, 5.0), 0.5);
+        assert_eq!(gini(3.0, 0.0), 0.0);
+        assert!((gini(1.0, 3.0) - 0.375).abs() < 1e-15); // 1 - 1/16 - 9/16
+        assert!((gini(2.0, 1.0) - 4.0 / 9.0).abs() < 1e-15);
+    }
+
+    #[test]
+    fn separable_1d_set_is_one_split_at_the_lower_code() {
+        // Codes 1..=4 immature, 10..=12 mature on component 0 only; the other
+        // components are constant, so whatever is drawn, component 0 splits.
+        let codes: Vec<Codes> = [1, 2, 3, 4, 10, 11, 12].map(c1).to_vec();
+        let labels = [false, false, false, false, true, true, true];
+        let w = [1; 7];
+        let rows: Vec<u32> = (0..7).collect();
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let t = grow(&codes, &labels, &w, &rows, 1, &mut rng);
+        assert_eq!(
+            t.nodes,
+            vec![
+                TreeNode::Split { feature: 0, threshold: 4, left: 1, right: 2 },
+                TreeNode::Leaf(false),
+                TreeNode::Leaf(true),
+            ]
+        );
+        assert!(!t.predict(&c1(4)));
+        assert!(t.predict(&c1(5)));
+    }
+
+    #[test]
+    fn best_gini_split_by_hand() {
+        // x: 1 1 2 3 3 4, y: 0 0 1 0 1 1. Candidate thresholds:
+        // t=1: L {0,0} R {1,0,1,1}: score 4/2 + (1+9)/4 = 4.5
+        // t=2: L {0,0,1} R {0,1,1}: (4+1)/3 + (1+4)/3 = 3.33
+        // t=3: L {0,0,1,0,1} R {1}: (9+4)/5 + 1 = 3.6
+        // -> t = 1, then the right side {2:1, 3:0, 3:1, 4:1} splits again.
+        let codes: Vec<Codes> = [1, 1, 2, 3, 3, 4].map(c1).to_vec();
+        let labels = [false, false, true, false, true, true];
+        let rows: Vec<u32> = (0..6).collect();
+        let mut rng = ChaCha8Rng::seed_from_u64(2);
+        let t = grow(&codes, &labels, &[1; 6], &rows, 5, &mut rng);
+        assert_eq!(t.nodes[0], TreeNode::Split { feature: 0, threshold: 1, left: 1, right: 2 });
+        // Code 3 holds both classes: the leaf for x = 3 is a tie (1 vs 1) ->
+        // immature. Training accuracy is otherwise perfect.
+        assert!(!t.predict(&c1(1)));
+        assert!(t.predict(&c1(2)));
+        assert!(!t.predict(&c1(3)));
+        assert!(t.predict(&c1(4)));
+        // With weight 2 on the mature x = 3 row, x = 3 becomes mature.
+        let t = grow(&codes, &labels, &[1, 1, 1, 1, 2, 1], &rows, 5, &mut rng);
+        assert!(t.predict(&c1(3)));
+    }
+
+    #[test]
+    fn xor_needs_two_levels_and_is_learnt_exactly() {
+        // mature iff (c0 > 0) xor (c1 > 0); each quadrant twice. No single
+        // split improves Gini, but a fully grown tree still separates it.
+        let mut codes = Vec::new();
+        let mut labels = Vec::new();
+        for &(a, b) in &[(-5, -5), (-3, -4), (5, 5), (4, 3), (-5, 5), (-4, 3), (5, -5), (3, -4)] {
+            codes.push([a, b, 7, 7, 7]);
+            labels.push((a > 0) ^ (b > 0));
+        }
+        let rows: Vec<u32> = (0..8).collect();
+        for seed in 0..20 {
+            let mut rng = ChaCha8Rng::seed_from_u64(seed);
+            let t = grow(&codes, &labels, &[1; 8], &rows, 2, &mut rng);
+            for (c, &l) in codes.iter().zip(&labels) {
+                assert_eq!(t.predict(c), l, "seed {seed}");
+            }
+            // Only components 0 and 1 can split.
+            for n in &t.nodes {
+                if let TreeNode::Split { feature, .. } = n {
+                    assert!(*feature < 2);
+                }
+            }
+            assert!(t.n_splits() >= 3);
+        }
+        // Probe the quadrant centres.
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        let t = grow(&codes, &labels, &[1; 8], &rows, 5, &mut rng);
+        assert!(!t.predict(&[-4, -4, 7, 7, 7]));
+        assert!(t.predict(&[-4, 4, 7, 7, 7]));
+    }
+
+    #[test]
+    fn zero_weight_rows_are_ignored_and_pure_sets_are_one_leaf() {
+        let codes: Vec<Codes> = [1, 2, 3].map(c1).to_vec();
+        let labels = [true, false, true];
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        let t = grow(&codes, &labels, &[1, 0, 3], &[0, 1, 2], 1, &mut rng);
+        assert_eq!(t.nodes, vec![TreeNode::Leaf(true)]);
+    }
+}

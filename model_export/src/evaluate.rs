@@ -1,0 +1,321 @@
+//! Leave-one-out evaluation (paper section 2.3.2) and the comparison methods.
+//!
+//! Each fold leaves out one non-validation pepper, refits PCA, forest and
+//! regression on all other peppers of the variety (validation peppers always
+//! included) and classifies the left-out pepper's view 0, each 0+i and all six
+//! once ([`PepperPrediction`]). The methods and cost sweeps are then cheap
+//! functions of those predictions ([`outcomes`], [`summarise`]).
+//!
+//! Methods (all decide with the same rule, [`dynamic_decision`]):
+//! * single: view 0;
+//! * dynamic: if eq. 1 fires for `j = next_best(entropies)`, classify 0+j;
+//! * random: for exactly the peppers where dynamic fired, add a uniformly
+//!   drawn viewpoint 1..=5 (generator seeded by seed and pepper id);
+//! * all: all six viewpoints for every pepper (all five move times);
+//! * upper bound: for exactly the peppers where dynamic fired, the cheapest
+//!   viewpoint (by `t_av`, ties to the lower id) whose 0+i classification is
+//!   correct; if none is correct, the cheapest viewpoint is still added (its
+//!   time is paid) and the pepper counts as misclassified.
+
+use crate::metrics::{Confusion, sensing_cost};
+use crate::records::PepperFeatures;
+use crate::train::{self, TrainParams, Trained};
+use anyhow::{Result, bail};
+use indicatif::ProgressBar;
+use pepper_agent::decision::Costs;
+use pepper_agent::model::{Classification, Regression, dynamic_decision};
+use pepper_agent::viewpoint::CANDIDATES;
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+use serde::Serialize;
+use std::collections::BTreeMap;
+
+/// Everything a method needs about one test pepper.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PepperPrediction {
+    /// Pepper id.
+    pub pepper_id: u32,
+    /// Repetition (repeatability set) or `None`.
+    pub repetition: Option<u8>,
+    /// Class 2..=4.
+    pub class: u8,
+    /// Ground truth.
+    pub mature: bool,
+    /// Box entropies of view 0.
+    pub entropies: [f64; CANDIDATES],
+    /// View 0.
+    pub view0: Classification,
+    /// View 0 + view `i + 1`.
+    pub pairs: [Classification; CANDIDATES],
+    /// All six.
+    pub all: Classification,
+    /// The regression of the model that classified it.
+    pub regression: Regression,
+}
+
+/// Classifies one pepper's combinations with a trained model.
+pub fn predict(model: &Trained, p: &PepperFeatures) -> PepperPrediction {
+    let c = model.classify_all(p);
+    PepperPrediction {
+        pepper_id: p.pepper_id,
+        repetition: p.repetition,
+        class: p.class,
+        mature: p.mature,
+        entropies: p.entropies,
+        view0: c[0],
+        pairs: [c[1], c[2], c[3], c[4], c[5]],
+        all: c[6],
+        regression: model.regression,
+    }
+}
+
+/// SplitMix64: decorrelated seeds per fold and pepper.
+pub fn mix_seed(seed: u64, k: u64) -> u64 {
+    let mut z = seed ^ k.wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// Leave-one-out predictions over the non-validation main-dataset peppers of
+/// `records` (one variety; repeatability records are ignored). Fold `k`
+/// trains with seed `mix_seed(params.seed, pepper_id)`. Folds and trees run on
+/// the current rayon pool; `progress` advances per fold.
+pub fn loo_predictions(
+    records: &[PepperFeatures],
+    params: TrainParams,
+    progress: Option<&ProgressBar>,
+) -> Result<Vec<PepperPrediction>> {
+    let main: Vec<&PepperFeatures> = records.iter().filter(|r| r.repetition.is_none()).collect();
+    if let Some(v) = main.first().map(|r| r.variety)
+        && main.iter().any(|r| r.variety != v)
+    {
+        bail!("leave-one-out needs records of one variety");
+    }
+    let tests: Vec<usize> = (0..main.len()).filter(|&i| !main[i].validation).collect();
+    if tests.is_empty() {
+        bail!("no non-validation peppers to leave out");
+    }
+    tests
+        .par_iter()
+        .map(|&k| {
+            let train_set: Vec<&PepperFeatures> =
+                main.iter().enumerate().filter(|&(i, _)| i != k).map(|(_, r)| *r).collect();
+            let p = TrainParams {
+                seed: mix_seed(params.seed, u64::from(main[k].pepper_id)),
+                ..params
+            };
+            let model = train::train(&train_set, p, None)?;
+            let pred = predict(&model, main[k]);
+            if let Some(pb) = progress {
+                pb.inc(1);
+            }
+            Ok(pred)
+        })
+        .collect()
+}
+
+/// The compared methods.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Method {
+    /// View 0 only.
+    Single,
+    /// The paper's dynamic viewpoint selection.
+    Dynamic,
+    /// A random additional viewpoint where dynamic fired.
+    Random,
+    /// All six viewpoints.
+    All,
+    /// The cheapest correct additional viewpoint where dynamic fired.
+    UpperBound,
+}
+
+impl Method {
+    /// All methods in table order.
+    pub const ALL: [Method; 5] = [Method::Single, Method::Dynamic, Method::Random, Method::All, Method::UpperBound];
+    /// The paper's name.
+    pub fn title(self) -> &'static str {
+        match self {
+            Method::Single => "Single viewpoint",
+            Method::Dynamic => "Dynamic viewpoint selection",
+            Method::Random => "Random viewpoint",
+            Method::All => "All viewpoints",
+            Method::UpperBound => "Upper bound",
+        }
+    }
+}
+
+/// What a method did with one pepper.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub struct Outcome {
+    /// Predicted mature.
+    pub predicted_mature: bool,
+    /// The additional viewpoint (1..=5) if one was added.
+    pub added: Option<u8>,
+    /// All five additional viewpoints were taken.
+    pub all_views: bool,
+}
+
+/// Viewpoint ids 1..=5 sorted by move time, ties to the lower id.
+pub fn by_move_time(move_times: &[f64; CANDIDATES]) -> [u8; CANDIDATES] {
+    let mut ids = [1u8, 2, 3, 4, 5];
+    ids.sort_by(|&a, &b| move_times[usize::from(a) - 1].total_cmp(&move_times[usize::from(b) - 1]).then(a.cmp(&b)));
+    ids
+}
+
+/// Applies `method` to every prediction.
+pub fn outcomes(
+    method: Method,
+    preds: &[PepperPrediction],
+    costs: Costs,
+    move_times: &[f64; CANDIDATES],
+    seed: u64,
+) -> Vec<Outcome> {
+    let order = by_move_time(move_times);
+    preds
+        .iter()
+        .map(|p| {
+            let (j, d) = dynamic_decision(p.view0.certainty, p.regression, &p.entropies, move_times, costs);
+            let single = Outcome { predicted_mature: p.view0.mature, added: None, all_views: false };
+            let with = |i: u8| Outcome {
+                predicted_mature: p.pairs[usize::from(i) - 1].mature,
+                added: Some(i),
+                all_views: false,
+            };
+            match method {
+                Method::Single => single,
+                Method::All => Outcome { predicted_mature: p.all.mature, added: None, all_views: true },
+                _ if !d.add_view => single,
+                Method::Dynamic => with(j),
+                Method::Random => {
+                    let k = (u64::from(p.pepper_id) << 8) | u64::from(p.repetition.unwrap_or(0));
+                    let mut rng = ChaCha8Rng::seed_from_u64(mix_seed(seed, k));
+                    with(rng.random_range(1..=CANDIDATES as u8))
+                }
+                Method::UpperBound => {
+                    let i = order
+                        .into_iter()
+                        .find(|&i| p.pairs[usize::from(i) - 1].mature == p.mature)
+                        .unwrap_or(order[0]);
+                    with(i)
+                }
+            }
+        })
+        .collect()
+}
+
+/// Correct / total of one maturity class.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct ClassCount {
+    /// Peppers.
+    pub n: u32,
+    /// Correctly classified.
+    pub correct: u32,
+}
+
+/// Table 3 and Table 4 figures of one method.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct MethodResult {
+    /// Method.
+    pub method: Method,
+    /// Confusion counts.
+    pub confusion: Confusion,
+    /// Classification accuracy.
+    pub ca: f64,
+    /// Sensitivity TP/(TP+FN).
+    pub sensitivity: f64,
+    /// Specificity TN/(TN+FP).
+    pub specificity: f64,
+    /// Per maturity class (keys "2", "3", "4").
+    pub per_class: BTreeMap<u8, ClassCount>,
+    /// Uses of each additional viewpoint 1..=5 (`n_i` of eq. 7).
+    pub uses: [u32; CANDIDATES],
+    /// Share of peppers with at least one additional viewpoint.
+    pub share_additional: f64,
+    /// Average additional cycle time over all peppers, s.
+    pub mean_additional_time_s: f64,
+    /// `(FN + FP) * c_pepper`, EUR.
+    pub misclassification_cost: f64,
+    /// `sum n_i t_i c_robot`, EUR.
+    pub sensing_cost: f64,
+    /// Sum of both, EUR (eq. 7).
+    pub total_cost: f64,
+    /// Total per pepper, EUR.
+    pub cost_per_pepper: f64,
+}
+
+/// Sums outcomes into a [`MethodResult`].
+pub fn summarise(
+    method: Method,
+    preds: &[PepperPrediction],
+    outs: &[Outcome],
+    costs: Costs,
+    move_times: &[f64; CANDIDATES],
+) -> MethodResult {
+    let mut confusion = Confusion::default();
+    let mut per_class: BTreeMap<u8, ClassCount> = BTreeMap::new();
+    let mut uses = [0u32; CANDIDATES];
+    let mut with_extra = 0u32;
+    for (p, o) in preds.iter().zip(outs) {
+        confusion.add(p.mature, o.predicted_mature);
+        let c = per_class.entry(p.class).or_default();
+        c.n += 1;
+        c.correct += u32::from(p.mature == o.predicted_mature);
+        if o.all_views {
+            uses.iter_mut().for_each(|u| *u += 1);
+            with_extra += 1;
+        } else if let Some(i) = o.added {
+            uses[usize::from(i) - 1] += 1;
+            with_extra += 1;
+        }
+    }
+    let n = preds.len().max(1) as f64;
+    let time: f64 = uses.iter().zip(move_times).map(|(&u, &t)| f64::from(u) * t).sum();
+    let misclassification_cost = confusion.misclassification_cost(costs.c_pepper);
+    let sensing = sensing_cost(&uses, move_times, costs.c_robot);
+    let total = misclassification_cost + sensing;
+    MethodResult {
+        method,
+        confusion,
+        ca: confusion.ca(),
+        sensitivity: confusion.sensitivity(),
+        specificity: confusion.specificity(),
+        per_class,
+        uses,
+        share_additional: f64::from(with_extra) / n,
+        mean_additional_time_s: time / n,
+        misclassification_cost,
+        sensing_cost: sensing,
+        total_cost: total,
+        cost_per_pepper: total / n,
+    }
+}
+
+/// All methods at one cost setting.
+pub fn all_methods(
+    preds: &[PepperPrediction],
+    costs: Costs,
+    move_times: &[f64; CANDIDATES],
+    seed: u64,
+) -> Vec<MethodResult> {
+    Method::ALL
+        .iter()
+        .map(|&m| summarise(m, preds, &outcomes(m, preds, costs, move_times, seed), costs, move_times))
+        .collect()
+}
+
+/// Share of the peppers where dynamic fired whose dynamic viewpoint is the
+/// upper bound's viewpoint (paper: 29% red, 18% yellow).
+pub fn dynamic_matches_upper_bound(
+    preds: &[PepperPrediction],
+    costs: Costs,
+    move_times: &[f64; CANDIDATES],
+) -> f64 {
+    let d = outcomes(Method::Dynamic, preds, costs, move_times, 0);
+    let u = outcomes(Method::UpperBound, preds, costs, move_times, 0);
+    let fired = d.iter().filter(|o| o.added.is_some()).count();
+    let same = d.iter().zip(&u).filter(|(a, b)| a.added.is_some() && a.added == b.added).count();
+    if fired == 0 { f64::NAN } else { same as f64 / fired as f64 }
+}

@@ -1,0 +1,163 @@
+//! Random forest training: bootstrap by pepper, one CART per tree, trees in
+//! parallel, deterministic by seed whatever the thread count.
+//!
+//! Tree `t` draws from `ChaCha8Rng::seed_from_u64(seed)` on stream `t`: it
+//! draws `n_peppers` peppers with replacement (a pepper's rows are all in the
+//! sample, weighted by how often it was drawn, or all out) and then grows the
+//! tree with the same generator.
+
+use crate::cart::{self, Codes, Tree, TreeNode};
+use anyhow::{Result, bail};
+use indicatif::ProgressBar;
+use pepper_agent::model::{Child, Classification, MAX_TREE_NODES, Node};
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+
+/// Rows to train on: codes, labels and the pepper (group) of each row.
+#[derive(Debug, Clone, Copy)]
+pub struct TrainSet<'a> {
+    /// Codes per row.
+    pub codes: &'a [Codes],
+    /// Mature per row.
+    pub labels: &'a [bool],
+    /// Pepper index (0..n_groups) per row.
+    pub group: &'a [u32],
+    /// Number of peppers.
+    pub n_groups: usize,
+}
+
+/// Forest hyper-parameters.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ForestParams {
+    /// Number of trees (the paper: 1000).
+    pub n_trees: usize,
+    /// Components drawn per split (the paper: 1 for red, 2 for yellow).
+    pub m_try: usize,
+    /// Seed.
+    pub seed: u64,
+}
+
+/// A trained forest with the bootstrap multiplicity of each pepper per tree.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrainedForest {
+    /// Trees.
+    pub trees: Vec<Tree>,
+    /// `in_bag[t][g]`: how often tree `t` drew pepper `g`.
+    pub in_bag: Vec<Vec<u16>>,
+}
+
+/// The generator of tree `t`.
+pub fn tree_rng(seed: u64, t: usize) -> ChaCha8Rng {
+    let mut r = ChaCha8Rng::seed_from_u64(seed);
+    r.set_stream(t as u64);
+    r
+}
+
+/// Draws `n` peppers with replacement: multiplicity per pepper.
+pub fn bootstrap_peppers(n: usize, rng: &mut ChaCha8Rng) -> Vec<u16> {
+    let mut counts = vec![0u16; n];
+    for _ in 0..n {
+        counts[rng.random_range(0..n)] += 1;
+    }
+    counts
+}
+
+fn train_tree(set: &TrainSet, params: &ForestParams, t: usize) -> (Tree, Vec<u16>) {
+    let mut rng = tree_rng(params.seed, t);
+    let counts = bootstrap_peppers(set.n_groups, &mut rng);
+    let weights: Vec<u32> = set.group.iter().map(|&g| u32::from(counts[g as usize])).collect();
+    let rows: Vec<u32> = (0..set.codes.len() as u32).collect();
+    let tree = cart::grow(set.codes, set.labels, &weights, &rows, params.m_try, &mut rng);
+    (tree, counts)
+}
+
+/// Trains a forest on the current rayon pool; `progress` advances per tree.
+pub fn train(set: &TrainSet, params: &ForestParams, progress: Option<&ProgressBar>) -> Result<TrainedForest> {
+    if params.n_trees == 0 {
+        bail!("the forest needs at least one tree");
+    }
+    if set.n_groups == 0 || set.codes.is_empty() {
+        bail!("no training rows");
+    }
+    if set.codes.len() != set.labels.len() || set.codes.len() != set.group.len() {
+        bail!("codes, labels and groups differ in length");
+    }
+    if set.group.iter().any(|&g| g as usize >= set.n_groups) {
+        bail!("a row's pepper index is out of range");
+    }
+    let (trees, in_bag) = (0..params.n_trees)
+        .into_par_iter()
+        .map(|t| {
+            let r = train_tree(set, params, t);
+            if let Some(p) = progress {
+                p.inc(1);
+            }
+            r
+        })
+        .unzip();
+    Ok(TrainedForest { trees, in_bag })
+}
+
+impl TrainedForest {
+    /// Votes `[immature, mature]` of all trees.
+    pub fn votes(&self, codes: &Codes) -> [u32; 2] {
+        let mut v = [0; 2];
+        for t in &self.trees {
+            v[usize::from(t.predict(codes))] += 1;
+        }
+        v
+    }
+    /// The forest's classification.
+    pub fn classify(&self, codes: &Codes) -> Classification {
+        Classification::from_votes(self.votes(codes))
+    }
+    /// Votes of the trees for which pepper `group` was out of bag.
+    pub fn oob_votes(&self, group: usize, codes: &Codes) -> [u32; 2] {
+        let mut v = [0; 2];
+        for (t, bag) in self.trees.iter().zip(&self.in_bag) {
+            if bag[group] == 0 {
+                v[usize::from(t.predict(codes))] += 1;
+            }
+        }
+        v
+    }
+    /// Packs the trees into the agent's node table: `(nodes, tree_starts)`.
+    pub fn pack(&self) -> Result<(Vec<Node>, Vec<u32>)> {
+        let mut nodes = Vec::new();
+        let mut starts = Vec::with_capacity(self.trees.len());
+        for (ti, tree) in self.trees.iter().enumerate() {
+            starts.push(nodes.len() as u32);
+            // Split nodes keep their preorder; leaves fold into their parents.
+            let mut index = vec![u16::MAX; tree.nodes.len()];
+            let mut k = 0usize;
+            for (i, n) in tree.nodes.iter().enumerate() {
+                if matches!(n, TreeNode::Split { .. }) {
+                    if k >= MAX_TREE_NODES {
+                        bail!("tree {ti} has more than {MAX_TREE_NODES} splits");
+                    }
+                    index[i] = k as u16;
+                    k += 1;
+                }
+            }
+            let child = |i: u32| -> Child {
+                match tree.nodes[i as usize] {
+                    TreeNode::Leaf(m) => Child::leaf(m),
+                    TreeNode::Split { .. } => Child::node(index[i as usize]).unwrap_or(Child::leaf(false)),
+                }
+            };
+            if k == 0 {
+                // A single-leaf tree: one node with the leaf on both sides.
+                let m = matches!(tree.nodes.first(), Some(TreeNode::Leaf(true)));
+                nodes.push(Node { feature: 0, threshold: 0, left: Child::leaf(m), right: Child::leaf(m) });
+            } else {
+                for n in &tree.nodes {
+                    if let &TreeNode::Split { feature, threshold, left, right } = n {
+                        nodes.push(Node { feature, threshold, left: child(left), right: child(right) });
+                    }
+                }
+            }
+        }
+        Ok((nodes, starts))
+    }
+}

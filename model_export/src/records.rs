@@ -1,0 +1,332 @@
+//! The per-pepper feature record and its CSV form.
+//!
+//! One CSV row per pepper and viewpoint combination, 7 rows per pepper:
+//!
+//! `pepper_id,variety,class,mature,split,repetition,viewpoints,<12 features>,entropy_1..entropy_5`
+//!
+//! * `split` is `train` or `validation` (the 15 hyper-parameter peppers, always
+//!   in training);
+//! * `repetition` is empty for the main dataset and `1`..`3` for the
+//!   repeatability dataset (same pepper, twisted 120 degrees each time);
+//! * `viewpoints` is `0`, `0+1` .. `0+5` or `0+1+2+3+4+5`;
+//! * the features are named by [`FEATURE_NAMES`];
+//! * `entropy_i` is the hue entropy of box `i` of viewpoint 0 (the same on all
+//!   7 rows of a pepper).
+//!
+//! A header line is required; columns are found by name, so readers such as
+//! pandas (`pd.read_csv`) and R (`read.csv`) can use the file as it is.
+
+use anyhow::{Context, Result, anyhow, bail};
+use pepper_agent::Variety;
+use pepper_agent::model::{FEATURE_NAMES, N_FEATURES};
+use pepper_agent::viewpoint::CANDIDATES;
+use std::collections::BTreeMap;
+use std::path::Path;
+
+/// Feature vector of one viewpoint combination.
+pub type Features = [f64; N_FEATURES];
+
+/// Everything the trainer needs about one pepper (one repetition).
+#[derive(Debug, Clone, PartialEq)]
+pub struct PepperFeatures {
+    /// Pepper id (unique within a variety).
+    pub pepper_id: u32,
+    /// Variety.
+    pub variety: Variety,
+    /// Maturity class 2, 3 or 4 (paper Table 1).
+    pub class: u8,
+    /// Mature (class 3 or 4).
+    pub mature: bool,
+    /// In the validation set (always trained on, never left out).
+    pub validation: bool,
+    /// Repeatability repetition 1..=3; `None` in the main dataset.
+    pub repetition: Option<u8>,
+    /// Features of viewpoint 0 alone.
+    pub view0: Features,
+    /// Features of viewpoint 0 merged with viewpoint `i + 1`.
+    pub pairs: [Features; CANDIDATES],
+    /// Features of all six viewpoints merged.
+    pub all: Features,
+    /// Hue entropies of boxes 1..=5 of viewpoint 0.
+    pub entropies: [f64; CANDIDATES],
+}
+
+/// A viewpoint combination of a CSV row.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum Combination {
+    /// Viewpoint 0 alone.
+    View0,
+    /// Viewpoint 0 and viewpoint `i` (1..=5).
+    Pair(u8),
+    /// All six viewpoints.
+    All,
+}
+
+impl Combination {
+    /// The 7 combinations in row order.
+    pub const ALL: [Combination; 7] = [
+        Combination::View0,
+        Combination::Pair(1),
+        Combination::Pair(2),
+        Combination::Pair(3),
+        Combination::Pair(4),
+        Combination::Pair(5),
+        Combination::All,
+    ];
+    /// The CSV spelling: `0`, `0+3`, `0+1+2+3+4+5`.
+    pub fn label(self) -> String {
+        match self {
+            Combination::View0 => "0".into(),
+            Combination::Pair(i) => format!("0+{i}"),
+            Combination::All => "0+1+2+3+4+5".into(),
+        }
+    }
+    /// Parses the CSV spelling.
+    pub fn parse(s: &str) -> Option<Self> {
+        Combination::ALL.into_iter().find(|c| c.label() == s)
+    }
+}
+
+impl PepperFeatures {
+    /// The features of one combination.
+    pub fn features(&self, c: Combination) -> &Features {
+        match c {
+            Combination::View0 => &self.view0,
+            Combination::Pair(i) => &self.pairs[usize::from(i) - 1],
+            Combination::All => &self.all,
+        }
+    }
+    /// The 7 training rows: view 0, 0+1..0+5, all six.
+    pub fn rows(&self) -> [&Features; 7] {
+        Combination::ALL.map(|c| self.features(c))
+    }
+}
+
+/// The CSV header.
+pub fn header() -> Vec<String> {
+    let mut h: Vec<String> = [
+        "pepper_id",
+        "variety",
+        "class",
+        "mature",
+        "split",
+        "repetition",
+        "viewpoints",
+    ]
+    .map(String::from)
+    .to_vec();
+    h.extend(FEATURE_NAMES.iter().map(|s| s.to_string()));
+    h.extend((1..=CANDIDATES).map(|i| format!("entropy_{i}")));
+    h
+}
+
+/// Writes records as CSV (7 rows each, in the given order).
+pub fn write_csv<W: std::io::Write>(out: W, records: &[PepperFeatures]) -> Result<()> {
+    let mut w = csv::Writer::from_writer(out);
+    w.write_record(header())?;
+    for r in records {
+        for c in Combination::ALL {
+            let mut row = vec![
+                r.pepper_id.to_string(),
+                r.variety.name().to_string(),
+                r.class.to_string(),
+                r.mature.to_string(),
+                if r.validation { "validation" } else { "train" }.to_string(),
+                r.repetition.map(|x| x.to_string()).unwrap_or_default(),
+                c.label(),
+            ];
+            // `{}` of an f64 is the shortest string that parses back exactly.
+            row.extend(r.features(c).iter().map(|x| format!("{x}")));
+            row.extend(r.entropies.iter().map(|x| format!("{x}")));
+            w.write_record(&row)?;
+        }
+    }
+    w.flush()?;
+    Ok(())
+}
+
+/// Writes records to a CSV file.
+pub fn write_csv_file(path: &Path, records: &[PepperFeatures]) -> Result<()> {
+    let f = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
+    write_csv(std::io::BufWriter::new(f), records).with_context(|| format!("writing {}", path.display()))
+}
+
+type Key = (Variety, u32, Option<u8>);
+
+struct Partial {
+    line: u64,
+    class: u8,
+    mature: bool,
+    validation: bool,
+    entropies: [f64; CANDIDATES],
+    rows: BTreeMap<Combination, Features>,
+}
+
+/// Reads records from CSV; `source` names the input in errors. Every pepper
+/// must have all 7 combinations once, with consistent class, split and
+/// entropies; `mature` must be `class >= 3`; values must be finite.
+pub fn read_csv<R: std::io::Read>(input: R, source: &str) -> Result<Vec<PepperFeatures>> {
+    let mut rd = csv::ReaderBuilder::new().trim(csv::Trim::All).from_reader(input);
+    let hdr = rd.headers().with_context(|| format!("{source}: reading the header"))?.clone();
+    let col = |name: &str| -> Result<usize> {
+        hdr.iter()
+            .position(|h| h == name)
+            .ok_or_else(|| anyhow!("{source}: the header has no column {name:?}"))
+    };
+    let names = header();
+    let idx: Vec<usize> = names.iter().map(|n| col(n)).collect::<Result<_>>()?;
+    let mut peppers: BTreeMap<Key, Partial> = BTreeMap::new();
+    for rec in rd.records() {
+        let rec = rec.with_context(|| format!("{source}: bad CSV"))?;
+        let line = rec.position().map_or(0, |p| p.line());
+        let field = |k: usize| rec.get(idx[k]).unwrap_or("");
+        let at = |k: usize| format!("{source} line {line} column {}", names[k]);
+        let pepper_id: u32 = field(0).parse().with_context(|| format!("{}: {:?} is not a pepper id", at(0), field(0)))?;
+        let variety = Variety::from_name(field(1))
+            .ok_or_else(|| anyhow!("{}: {:?} is not red or yellow", at(1), field(1)))?;
+        let class: u8 = field(2).parse().ok().filter(|c| (2..=4).contains(c))
+            .ok_or_else(|| anyhow!("{}: {:?} is not a class 2, 3 or 4", at(2), field(2)))?;
+        let mature = match field(3) {
+            "true" | "1" => true,
+            "false" | "0" => false,
+            s => bail!("{}: {s:?} is not true/false", at(3)),
+        };
+        if mature != (class >= 3) {
+            bail!("{}: mature = {mature} contradicts class {class}", at(3));
+        }
+        let validation = match field(4) {
+            "train" => false,
+            "validation" => true,
+            s => bail!("{}: {s:?} is not train or validation", at(4)),
+        };
+        let repetition = match field(5) {
+            "" => None,
+            s => Some(s.parse::<u8>().ok().filter(|r| (1..=3).contains(r))
+                .ok_or_else(|| anyhow!("{}: {s:?} is not empty or 1..=3", at(5)))?),
+        };
+        let comb = Combination::parse(field(6))
+            .ok_or_else(|| anyhow!("{}: {:?} is not 0, 0+i or 0+1+2+3+4+5", at(6), field(6)))?;
+        let num = |k: usize| -> Result<f64> {
+            let v: f64 = field(k).parse().map_err(|_| anyhow!("{}: {:?} is not a number", at(k), field(k)))?;
+            if !v.is_finite() {
+                bail!("{}: {v} is not finite", at(k));
+            }
+            Ok(v)
+        };
+        let mut feats = [0.0; N_FEATURES];
+        for (j, f) in feats.iter_mut().enumerate() {
+            *f = num(7 + j)?;
+        }
+        let mut ent = [0.0; CANDIDATES];
+        for (j, e) in ent.iter_mut().enumerate() {
+            *e = num(7 + N_FEATURES + j)?;
+        }
+        let key = (variety, pepper_id, repetition);
+        let p = peppers.entry(key).or_insert(Partial {
+            line,
+            class,
+            mature,
+            validation,
+            entropies: ent,
+            rows: BTreeMap::new(),
+        });
+        if (p.class, p.validation) != (class, validation) {
+            bail!("{source} line {line}: pepper {pepper_id} has class/split different from line {}", p.line);
+        }
+        if p.entropies != ent {
+            bail!("{source} line {line}: pepper {pepper_id} has entropies different from line {}", p.line);
+        }
+        if p.rows.insert(comb, feats).is_some() {
+            bail!("{source} line {line}: pepper {pepper_id} has viewpoints {} twice", comb.label());
+        }
+    }
+    let mut out = Vec::with_capacity(peppers.len());
+    for ((variety, pepper_id, repetition), p) in peppers {
+        let get = |c: Combination| {
+            p.rows.get(&c).copied().ok_or_else(|| {
+                anyhow!("{source}: pepper {pepper_id} ({variety}, line {}) has no row for viewpoints {}", p.line, c.label())
+            })
+        };
+        let mut pairs = [[0.0; N_FEATURES]; CANDIDATES];
+        for (i, pr) in pairs.iter_mut().enumerate() {
+            *pr = get(Combination::Pair(i as u8 + 1))?;
+        }
+        out.push(PepperFeatures {
+            pepper_id,
+            variety,
+            class: p.class,
+            mature: p.mature,
+            validation: p.validation,
+            repetition,
+            view0: get(Combination::View0)?,
+            pairs,
+            all: get(Combination::All)?,
+            entropies: p.entropies,
+        });
+    }
+    Ok(out)
+}
+
+/// Reads a CSV file of records.
+pub fn read_csv_file(path: &Path) -> Result<Vec<PepperFeatures>> {
+    let f = std::fs::File::open(path).with_context(|| format!("opening {}", path.display()))?;
+    read_csv(std::io::BufReader::new(f), &path.display().to_string())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::synth;
+
+    #[test]
+    fn csv_round_trips_exactly() {
+        let recs = synth::dataset(Variety::Red, &synth::SynthSpec::small(), 3);
+        let mut buf = Vec::new();
+        write_csv(&mut buf, &recs).unwrap();
+        let text = String::from_utf8(buf.clone()).unwrap();
+        let first = text.lines().next().unwrap();
+        assert!(first.starts_with("pepper_id,variety,class,mature,split,repetition,viewpoints,hue_mean,"));
+        assert!(first.ends_with("entropy_5"));
+        assert_eq!(text.lines().count(), 1 + 7 * recs.len());
+        let mut back = read_csv(&buf[..], "mem").unwrap();
+        let mut want = recs.clone();
+        let key = |r: &PepperFeatures| (r.variety, r.pepper_id, r.repetition);
+        back.sort_by_key(key);
+        want.sort_by_key(key);
+        assert_eq!(back, want);
+    }
+
+    #[test]
+    fn csv_errors_name_line_and_column() {
+        let recs = synth::dataset(Variety::Yellow, &synth::SynthSpec::small(), 4);
+        let mut buf = Vec::new();
+        write_csv(&mut buf, &recs[..1]).unwrap();
+        let text = String::from_utf8(buf).unwrap();
+        let lines: Vec<&str> = text.lines().collect();
+        let try_edit = |line: usize, col: usize, val: &str| {
+            let mut l: Vec<String> = lines.iter().map(|s| s.to_string()).collect();
+            let mut f: Vec<&str> = l[line].split(',').collect();
+            f[col] = val;
+            l[line] = f.join(",");
+            read_csv(l.join("\n").as_bytes(), "t.csv").unwrap_err().to_string()
+        };
+        let e = try_edit(2, 2, "5");
+        assert!(e.contains("t.csv line 3 column class"), "{e}");
+        let e = try_edit(1, 9, "nan");
+        assert!(e.contains("line 2 column hue_median") && e.contains("not finite"), "{e}");
+        let flip = if recs[0].mature { "false" } else { "true" };
+        let e = try_edit(1, 3, flip);
+        assert!(e.contains("contradicts"), "{e}");
+        let e = try_edit(3, 6, "0+1");
+        assert!(e.contains("twice"), "{e}");
+        let e = try_edit(3, 6, "0+9");
+        assert!(e.contains("column viewpoints"), "{e}");
+        let e = try_edit(4, 20, "0.5");
+        assert!(e.contains("entropies different"), "{e}");
+        let short = lines[..7].join("\n");
+        let e = read_csv(short.as_bytes(), "s.csv").unwrap_err().to_string();
+        assert!(e.contains("no row for viewpoints 0+1+2+3+4+5"), "{e}");
+        let e = read_csv("a,b\n1,2\n".as_bytes(), "h.csv").unwrap_err().to_string();
+        assert!(e.contains("no column \"pepper_id\""), "{e}");
+    }
+}

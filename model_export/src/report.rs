@@ -1,0 +1,275 @@
+//! JSON reports (schema in `docs/evaluation.md`) and the paper-style text tables.
+
+use crate::evaluate::{self, Method, MethodResult, PepperPrediction, outcomes};
+use crate::repeatability::{METHODS, RepeatabilityRow};
+use crate::sensitivity::SweepPoint;
+use pepper_agent::Variety;
+use pepper_agent::decision::Costs;
+use pepper_agent::model::Regression;
+use pepper_agent::viewpoint::CANDIDATES;
+use serde::Serialize;
+use std::fmt::Write;
+
+/// Schema name of the evaluation JSON.
+pub const EVALUATION_SCHEMA: &str = "pepper-evaluation-v1";
+/// Schema name of the sensitivity JSON.
+pub const SENSITIVITY_SCHEMA: &str = "pepper-sensitivity-v1";
+/// Schema name of the repeatability JSON.
+pub const REPEATABILITY_SCHEMA: &str = "pepper-repeatability-v1";
+
+/// Training settings echoed in reports.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Settings {
+    /// Trees.
+    pub trees: usize,
+    /// Components per split.
+    pub m_try: usize,
+    /// Seed.
+    pub seed: u64,
+    /// Costs.
+    pub costs: Costs,
+    /// Move times of viewpoints 1..=5, s.
+    pub move_times_s: [f64; CANDIDATES],
+}
+
+/// One left-out pepper, as classified.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct PredictionRecord {
+    /// Pepper id.
+    pub pepper_id: u32,
+    /// Repetition or null.
+    pub repetition: Option<u8>,
+    /// Class.
+    pub class: u8,
+    /// Truth.
+    pub mature: bool,
+    /// Votes `[immature, mature]` of view 0.
+    pub view0_votes: [u32; 2],
+    /// Votes of 0+1..0+5.
+    pub pair_votes: [[u32; 2]; CANDIDATES],
+    /// Votes of all six.
+    pub all_votes: [u32; 2],
+    /// Regression of the fold's model.
+    pub regression: Regression,
+    /// The dynamic method's added viewpoint, or null.
+    pub dynamic_added: Option<u8>,
+    /// The upper bound's added viewpoint, or null.
+    pub upper_bound_added: Option<u8>,
+}
+
+/// The evaluation of one variety.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct VarietyEvaluation {
+    /// Variety.
+    pub variety: Variety,
+    /// Left-out peppers.
+    pub n_test_peppers: usize,
+    /// Settings.
+    pub settings: Settings,
+    /// Methods in table order.
+    pub methods: Vec<MethodResult>,
+    /// Share of fired peppers where dynamic picked the upper bound's viewpoint.
+    pub dynamic_matches_upper_bound: f64,
+    /// Mean regression over the folds.
+    pub mean_regression: Regression,
+    /// Per-pepper predictions.
+    pub predictions: Vec<PredictionRecord>,
+    /// Wall time of the leave-one-out run, s.
+    pub seconds: f64,
+}
+
+/// The evaluation JSON.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct EvaluationReport {
+    /// [`EVALUATION_SCHEMA`].
+    pub schema: &'static str,
+    /// Per variety.
+    pub varieties: Vec<VarietyEvaluation>,
+}
+
+/// Builds the evaluation of one variety from its LOO predictions.
+pub fn variety_evaluation(
+    variety: Variety,
+    preds: &[PepperPrediction],
+    settings: Settings,
+    seconds: f64,
+) -> VarietyEvaluation {
+    let Settings { costs, move_times_s: mt, seed, .. } = settings;
+    let dyn_o = outcomes(Method::Dynamic, preds, costs, &mt, seed);
+    let ub_o = outcomes(Method::UpperBound, preds, costs, &mt, seed);
+    let n = preds.len().max(1) as f64;
+    let predictions = preds
+        .iter()
+        .zip(dyn_o.iter().zip(&ub_o))
+        .map(|(p, (d, u))| PredictionRecord {
+            pepper_id: p.pepper_id,
+            repetition: p.repetition,
+            class: p.class,
+            mature: p.mature,
+            view0_votes: p.view0.votes,
+            pair_votes: p.pairs.map(|c| c.votes),
+            all_votes: p.all.votes,
+            regression: p.regression,
+            dynamic_added: d.added,
+            upper_bound_added: u.added,
+        })
+        .collect();
+    VarietyEvaluation {
+        variety,
+        n_test_peppers: preds.len(),
+        settings,
+        methods: evaluate::all_methods(preds, costs, &mt, seed),
+        dynamic_matches_upper_bound: evaluate::dynamic_matches_upper_bound(preds, costs, &mt),
+        mean_regression: Regression {
+            intercept: preds.iter().map(|p| p.regression.intercept).sum::<f64>() / n,
+            slope: preds.iter().map(|p| p.regression.slope).sum::<f64>() / n,
+        },
+        predictions,
+        seconds,
+    }
+}
+
+fn f3(x: f64) -> String {
+    if x.is_nan() { "  -  ".into() } else { format!("{x:.3}") }
+}
+
+/// Table 3 (CA, sensitivity, specificity; CA per class for dynamic).
+pub fn table3(e: &VarietyEvaluation) -> String {
+    let mut s = String::new();
+    let _ = writeln!(s, "Table 3 ({} peppers, n = {}): CA, sensitivity TP/(TP+FN), specificity TN/(TN+FP)", e.variety, e.n_test_peppers);
+    let _ = writeln!(s, "{:<29} {:<5} {:>6} {:>6} {:>6}   TP FN TN FP", "Method", "Class", "CA", "Sens.", "Spec.");
+    for m in &e.methods {
+        if m.method == Method::Dynamic {
+            for (class, c) in &m.per_class {
+                let ca = if c.n == 0 { f64::NAN } else { f64::from(c.correct) / f64::from(c.n) };
+                let _ = writeln!(s, "{:<29} {:<5} {:>6}", m.method.title(), class, f3(ca));
+            }
+        }
+        let c = m.confusion;
+        let _ = writeln!(
+            s,
+            "{:<29} {:<5} {:>6} {:>6} {:>6}   {:>2} {:>2} {:>2} {:>2}",
+            m.method.title(), "All", f3(m.ca), f3(m.sensitivity), f3(m.specificity), c.tp, c.fn_, c.tn, c.fp
+        );
+    }
+    s
+}
+
+/// Table 4 (additional viewpoints, cycle time, costs).
+pub fn table4(e: &VarietyEvaluation) -> String {
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "Table 4 ({} peppers, c_pepper {} EUR, c_robot {:.3e} EUR/s)",
+        e.variety, e.settings.costs.c_pepper, e.settings.costs.c_robot
+    );
+    let _ = write!(s, "{:<40}", "");
+    for m in &e.methods {
+        let _ = write!(s, " {:>12}", short(m.method));
+    }
+    let _ = writeln!(s);
+    let row = |s: &mut String, name: &str, f: &dyn Fn(&MethodResult) -> String| {
+        let _ = write!(s, "{name:<40}");
+        for m in &e.methods {
+            let _ = write!(s, " {:>12}", f(m));
+        }
+        let _ = writeln!(s);
+    };
+    row(&mut s, "Peppers using additional viewpoint(s) (%)", &|m| format!("{:.0}%", 100.0 * m.share_additional));
+    row(&mut s, "Average additional cycle time (s)", &|m| format!("{:.2}", m.mean_additional_time_s));
+    row(&mut s, "Costs: misclassification (EUR)", &|m| format!("{:.2}", m.misclassification_cost));
+    row(&mut s, "Costs: additional sensing (EUR)", &|m| format!("{:.2}", m.sensing_cost));
+    row(&mut s, "Costs: total (EUR)", &|m| format!("{:.2}", m.total_cost));
+    row(&mut s, "Costs per pepper (EUR/piece)", &|m| format!("{:.3}", m.cost_per_pepper));
+    let _ = writeln!(s, "Dynamic chose the upper bound's viewpoint for {:.0}% of the peppers it added one for", 100.0 * e.dynamic_matches_upper_bound);
+    s
+}
+
+fn short(m: Method) -> &'static str {
+    match m {
+        Method::Single => "Single",
+        Method::Dynamic => "Dynamic",
+        Method::Random => "Random",
+        Method::All => "All",
+        Method::UpperBound => "Upper bound",
+    }
+}
+
+/// A sensitivity sweep as a short text table (every 10th point).
+pub fn sweep_table(title: &str, points: &[SweepPoint]) -> String {
+    let mut s = format!("{title}\n{:>10} {:>10} {:>8} {:>8} {:>8}\n", "c_pepper", "c_robot", "views", "CA dyn", "CA ub");
+    for p in points.iter().step_by(10.max(points.len() / 10)).chain(points.last()) {
+        let _ = writeln!(
+            s,
+            "{:>10.3} {:>10.2e} {:>8.3} {:>8} {:>8}",
+            p.c_pepper, p.c_robot, p.avg_viewpoints, f3(p.ca_dynamic), f3(p.ca_upper_bound)
+        );
+    }
+    s
+}
+
+/// The sensitivity JSON of one variety.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct VarietySensitivity {
+    /// Variety.
+    pub variety: Variety,
+    /// Settings (the fixed cost of each sweep is taken from here).
+    pub settings: Settings,
+    /// `c_pepper` sweep (Figure 8).
+    pub c_pepper_sweep: Vec<SweepPoint>,
+    /// `c_robot` sweep (Figure 9).
+    pub c_robot_sweep: Vec<SweepPoint>,
+}
+
+/// The sensitivity JSON.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SensitivityReport {
+    /// [`SENSITIVITY_SCHEMA`].
+    pub schema: &'static str,
+    /// Per variety.
+    pub varieties: Vec<VarietySensitivity>,
+}
+
+/// The repeatability JSON of one variety.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct VarietyRepeatability {
+    /// Variety.
+    pub variety: Variety,
+    /// Settings.
+    pub settings: Settings,
+    /// Table 5 rows.
+    pub rows: Vec<RepeatabilityRow>,
+    /// Per-repetition predictions.
+    pub predictions: Vec<PredictionRecord>,
+}
+
+/// The repeatability JSON.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RepeatabilityReport {
+    /// [`REPEATABILITY_SCHEMA`].
+    pub schema: &'static str,
+    /// Per variety.
+    pub varieties: Vec<VarietyRepeatability>,
+}
+
+/// Table 5 (CCF and MCA per class and method).
+pub fn table5(variety: Variety, rows: &[RepeatabilityRow]) -> String {
+    let mut s = format!("Table 5 ({variety} peppers): CCF / MCA\n{:<6}", "Class");
+    for m in METHODS {
+        let _ = write!(s, " {:>13}", short(m));
+    }
+    let _ = writeln!(s);
+    for class in [Some(2u8), Some(3), Some(4), None] {
+        let name = class.map_or("All".to_string(), |c| c.to_string());
+        let _ = write!(s, "{name:<6}");
+        for m in METHODS {
+            if let Some(r) = rows.iter().find(|r| r.method == m && r.class == class) {
+                let cell = format!("{:.2} / {:.2}", r.ccf, r.mca);
+                let _ = write!(s, " {cell:>13}");
+            }
+        }
+        let n = rows.iter().find(|r| r.class == class).map_or(0, |r| r.n_peppers);
+        let _ = writeln!(s, "   (n = {n})");
+    }
+    s
+}

@@ -1,0 +1,169 @@
+//! The training pipeline for one variety: 7 rows per pepper, PCA, quantised
+//! codes, the forest, and the `p_adv` regression on out-of-bag certainties.
+
+use crate::cart::Codes;
+use crate::forest_train::{self, ForestParams, TrainSet, TrainedForest};
+use crate::pca_fit::{self, PcaFit};
+use crate::records::{Combination, Features, PepperFeatures};
+use anyhow::{Result, bail};
+use indicatif::ProgressBar;
+use pepper_agent::Variety;
+use pepper_agent::model::file::{ModelFile, ModelParts, TrainingInfo};
+use pepper_agent::model::{Classification, Regression, ViewpointTime};
+use pepper_agent::viewpoint::CANDIDATES;
+
+/// Training hyper-parameters.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct TrainParams {
+    /// Trees (paper: 1000).
+    pub n_trees: usize,
+    /// Components per split (paper: red 1, yellow 2).
+    pub m_try: usize,
+    /// Seed.
+    pub seed: u64,
+}
+
+impl TrainParams {
+    /// The paper's settings for a variety (section 2.2.3.1), seed 1.
+    pub fn paper(variety: Variety) -> Self {
+        TrainParams {
+            n_trees: 1000,
+            m_try: match variety {
+                Variety::Red => 1,
+                Variety::Yellow => 2,
+            },
+            seed: 1,
+        }
+    }
+}
+
+/// A trained model, trainer side.
+#[derive(Debug, Clone)]
+pub struct Trained {
+    /// The PCA.
+    pub pca: PcaFit,
+    /// The forest.
+    pub forest: TrainedForest,
+    /// The `p_adv` regression.
+    pub regression: Regression,
+    /// Training peppers.
+    pub n_peppers: usize,
+    /// Training rows.
+    pub n_rows: usize,
+    /// Pairs the regression was fitted on.
+    pub n_regression_pairs: usize,
+    /// Parameters used.
+    pub params: TrainParams,
+}
+
+/// Least-squares line `y = a + b x` through `pairs`; a zero-variance `x`
+/// gives the flat line through the mean of `y`.
+pub fn fit_regression(pairs: &[(f64, f64)]) -> Result<Regression> {
+    if pairs.is_empty() {
+        bail!("no out-of-bag pairs to fit the p_adv regression");
+    }
+    let n = pairs.len() as f64;
+    let mx = pairs.iter().map(|p| p.0).sum::<f64>() / n;
+    let my = pairs.iter().map(|p| p.1).sum::<f64>() / n;
+    let sxx: f64 = pairs.iter().map(|p| (p.0 - mx).powi(2)).sum();
+    let sxy: f64 = pairs.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum();
+    let slope = if sxx > 1e-15 { sxy / sxx } else { 0.0 };
+    Ok(Regression {
+        intercept: my - slope * mx,
+        slope,
+    })
+}
+
+/// Trains on `peppers` (all their 7 rows). Uses the current rayon pool;
+/// `progress` advances per tree.
+pub fn train(peppers: &[&PepperFeatures], params: TrainParams, progress: Option<&ProgressBar>) -> Result<Trained> {
+    if peppers.len() < 2 {
+        bail!("training needs at least 2 peppers, got {}", peppers.len());
+    }
+    let mut rows: Vec<Features> = Vec::with_capacity(7 * peppers.len());
+    let mut labels = Vec::with_capacity(rows.capacity());
+    let mut group = Vec::with_capacity(rows.capacity());
+    for (g, p) in peppers.iter().enumerate() {
+        for f in p.rows() {
+            rows.push(*f);
+            labels.push(p.mature);
+            group.push(g as u32);
+        }
+    }
+    let pca = pca_fit::fit(&rows)?;
+    let codes: Vec<Codes> = rows.iter().map(|r| pca.quantised.project(r)).collect();
+    let set = TrainSet {
+        codes: &codes,
+        labels: &labels,
+        group: &group,
+        n_groups: peppers.len(),
+    };
+    let fp = ForestParams {
+        n_trees: params.n_trees,
+        m_try: params.m_try,
+        seed: params.seed,
+    };
+    let forest = forest_train::train(&set, &fp, progress)?;
+    // Regression pairs: OOB certainty of view 0 -> OOB certainty of 0+i.
+    let mut pairs = Vec::with_capacity(CANDIDATES * peppers.len());
+    for (g, p) in peppers.iter().enumerate() {
+        let v0 = forest.oob_votes(g, &pca.quantised.project(&p.view0));
+        if v0[0] + v0[1] == 0 {
+            continue;
+        }
+        let x = Classification::from_votes(v0).certainty;
+        for pair in &p.pairs {
+            let y = Classification::from_votes(forest.oob_votes(g, &pca.quantised.project(pair))).certainty;
+            pairs.push((x, y));
+        }
+    }
+    let regression = fit_regression(&pairs)?;
+    Ok(Trained {
+        pca,
+        forest,
+        regression,
+        n_peppers: peppers.len(),
+        n_rows: rows.len(),
+        n_regression_pairs: pairs.len(),
+        params,
+    })
+}
+
+impl Trained {
+    /// Codes of a feature vector (the agent's routine).
+    pub fn codes(&self, x: &Features) -> Codes {
+        self.pca.quantised.project(x)
+    }
+    /// In-memory classification.
+    pub fn classify(&self, x: &Features) -> Classification {
+        self.forest.classify(&self.codes(x))
+    }
+    /// Classifications of a pepper's 7 combinations in [`Combination::ALL`] order.
+    pub fn classify_all(&self, p: &PepperFeatures) -> [Classification; 7] {
+        Combination::ALL.map(|c| self.classify(p.features(c)))
+    }
+    /// The exportable model file.
+    pub fn model_file(&self, variety: Variety, conventions: &str, move_times: [f64; CANDIDATES]) -> Result<ModelFile> {
+        let (nodes, tree_starts) = self.forest.pack()?;
+        let parts = ModelParts {
+            variety,
+            conventions: conventions.to_string(),
+            pca: self.pca.quantised,
+            nodes,
+            tree_starts,
+            regression: self.regression,
+            viewpoints: std::array::from_fn(|i| ViewpointTime {
+                id: i as u8 + 1,
+                t_av: move_times[i],
+            }),
+            training: TrainingInfo {
+                seed: self.params.seed,
+                m_try: self.params.m_try as u8,
+                n_peppers: self.n_peppers as u32,
+                n_rows: self.n_rows as u32,
+                explained_variance: self.pca.explained(),
+            },
+        };
+        Ok(ModelFile::new(parts)?)
+    }
+}
