@@ -10,7 +10,11 @@ use std::hint::black_box;
 fn bench(c: &mut Criterion) {
     for variety in Variety::ALL {
         let recs = dataset(variety, &SynthSpec::paper(variety), 7);
-        let main: Vec<&PepperFeatures> = recs.iter().filter(|r| r.repetition.is_none()).skip(1).collect();
+        let main: Vec<&PepperFeatures> = recs
+            .iter()
+            .filter(|r| r.repetition.is_none())
+            .skip(1)
+            .collect();
         let params = TrainParams::paper(variety);
         c.bench_function(&format!("train_forest_1000_{variety}"), |b| {
             b.iter(|| black_box(train(black_box(&main), params, None).unwrap().regression))

@@ -100,8 +100,12 @@ pub fn loo_predictions(
     tests
         .par_iter()
         .map(|&k| {
-            let train_set: Vec<&PepperFeatures> =
-                main.iter().enumerate().filter(|&(i, _)| i != k).map(|(_, r)| *r).collect();
+            let train_set: Vec<&PepperFeatures> = main
+                .iter()
+                .enumerate()
+                .filter(|&(i, _)| i != k)
+                .map(|(_, r)| *r)
+                .collect();
             let p = TrainParams {
                 seed: mix_seed(params.seed, u64::from(main[k].pepper_id)),
                 ..params
@@ -134,7 +138,13 @@ pub enum Method {
 
 impl Method {
     /// All methods in table order.
-    pub const ALL: [Method; 5] = [Method::Single, Method::Dynamic, Method::Random, Method::All, Method::UpperBound];
+    pub const ALL: [Method; 5] = [
+        Method::Single,
+        Method::Dynamic,
+        Method::Random,
+        Method::All,
+        Method::UpperBound,
+    ];
     /// The paper's name.
     pub fn title(self) -> &'static str {
         match self {
@@ -161,7 +171,11 @@ pub struct Outcome {
 /// Viewpoint ids 1..=5 sorted by move time, ties to the lower id.
 pub fn by_move_time(move_times: &[f64; CANDIDATES]) -> [u8; CANDIDATES] {
     let mut ids = [1u8, 2, 3, 4, 5];
-    ids.sort_by(|&a, &b| move_times[usize::from(a) - 1].total_cmp(&move_times[usize::from(b) - 1]).then(a.cmp(&b)));
+    ids.sort_by(|&a, &b| {
+        move_times[usize::from(a) - 1]
+            .total_cmp(&move_times[usize::from(b) - 1])
+            .then(a.cmp(&b))
+    });
     ids
 }
 
@@ -177,8 +191,18 @@ pub fn outcomes(
     preds
         .iter()
         .map(|p| {
-            let (j, d) = dynamic_decision(p.view0.certainty, p.regression, &p.entropies, move_times, costs);
-            let single = Outcome { predicted_mature: p.view0.mature, added: None, all_views: false };
+            let (j, d) = dynamic_decision(
+                p.view0.certainty,
+                p.regression,
+                &p.entropies,
+                move_times,
+                costs,
+            );
+            let single = Outcome {
+                predicted_mature: p.view0.mature,
+                added: None,
+                all_views: false,
+            };
             let with = |i: u8| Outcome {
                 predicted_mature: p.pairs[usize::from(i) - 1].mature,
                 added: Some(i),
@@ -186,7 +210,11 @@ pub fn outcomes(
             };
             match method {
                 Method::Single => single,
-                Method::All => Outcome { predicted_mature: p.all.mature, added: None, all_views: true },
+                Method::All => Outcome {
+                    predicted_mature: p.all.mature,
+                    added: None,
+                    all_views: true,
+                },
                 _ if !d.add_view => single,
                 Method::Dynamic => with(j),
                 Method::Random => {
@@ -272,7 +300,11 @@ pub fn summarise(
         }
     }
     let n = preds.len().max(1) as f64;
-    let time: f64 = uses.iter().zip(move_times).map(|(&u, &t)| f64::from(u) * t).sum();
+    let time: f64 = uses
+        .iter()
+        .zip(move_times)
+        .map(|(&u, &t)| f64::from(u) * t)
+        .sum();
     let misclassification_cost = confusion.misclassification_cost(costs.c_pepper);
     let sensing = sensing_cost(&uses, move_times, costs.c_robot);
     let total = misclassification_cost + sensing;
@@ -302,7 +334,15 @@ pub fn all_methods(
 ) -> Vec<MethodResult> {
     Method::ALL
         .iter()
-        .map(|&m| summarise(m, preds, &outcomes(m, preds, costs, move_times, seed), costs, move_times))
+        .map(|&m| {
+            summarise(
+                m,
+                preds,
+                &outcomes(m, preds, costs, move_times, seed),
+                costs,
+                move_times,
+            )
+        })
         .collect()
 }
 
@@ -316,6 +356,14 @@ pub fn dynamic_matches_upper_bound(
     let d = outcomes(Method::Dynamic, preds, costs, move_times, 0);
     let u = outcomes(Method::UpperBound, preds, costs, move_times, 0);
     let fired = d.iter().filter(|o| o.added.is_some()).count();
-    let same = d.iter().zip(&u).filter(|(a, b)| a.added.is_some() && a.added == b.added).count();
-    if fired == 0 { f64::NAN } else { same as f64 / fired as f64 }
+    let same = d
+        .iter()
+        .zip(&u)
+        .filter(|(a, b)| a.added.is_some() && a.added == b.added)
+        .count();
+    if fired == 0 {
+        f64::NAN
+    } else {
+        same as f64 / fired as f64
+    }
 }

@@ -66,14 +66,29 @@ pub fn bootstrap_peppers(n: usize, rng: &mut ChaCha8Rng) -> Vec<u16> {
 fn train_tree(set: &TrainSet, params: &ForestParams, t: usize) -> (Tree, Vec<u16>) {
     let mut rng = tree_rng(params.seed, t);
     let counts = bootstrap_peppers(set.n_groups, &mut rng);
-    let weights: Vec<u32> = set.group.iter().map(|&g| u32::from(counts[g as usize])).collect();
+    let weights: Vec<u32> = set
+        .group
+        .iter()
+        .map(|&g| u32::from(counts[g as usize]))
+        .collect();
     let rows: Vec<u32> = (0..set.codes.len() as u32).collect();
-    let tree = cart::grow(set.codes, set.labels, &weights, &rows, params.m_try, &mut rng);
+    let tree = cart::grow(
+        set.codes,
+        set.labels,
+        &weights,
+        &rows,
+        params.m_try,
+        &mut rng,
+    );
     (tree, counts)
 }
 
 /// Trains a forest on the current rayon pool; `progress` advances per tree.
-pub fn train(set: &TrainSet, params: &ForestParams, progress: Option<&ProgressBar>) -> Result<TrainedForest> {
+pub fn train(
+    set: &TrainSet,
+    params: &ForestParams,
+    progress: Option<&ProgressBar>,
+) -> Result<TrainedForest> {
     if params.n_trees == 0 {
         bail!("the forest needs at least one tree");
     }
@@ -143,17 +158,35 @@ impl TrainedForest {
             let child = |i: u32| -> Child {
                 match tree.nodes[i as usize] {
                     TreeNode::Leaf(m) => Child::leaf(m),
-                    TreeNode::Split { .. } => Child::node(index[i as usize]).unwrap_or(Child::leaf(false)),
+                    TreeNode::Split { .. } => {
+                        Child::node(index[i as usize]).unwrap_or(Child::leaf(false))
+                    }
                 }
             };
             if k == 0 {
                 // A single-leaf tree: one node with the leaf on both sides.
                 let m = matches!(tree.nodes.first(), Some(TreeNode::Leaf(true)));
-                nodes.push(Node { feature: 0, threshold: 0, left: Child::leaf(m), right: Child::leaf(m) });
+                nodes.push(Node {
+                    feature: 0,
+                    threshold: 0,
+                    left: Child::leaf(m),
+                    right: Child::leaf(m),
+                });
             } else {
                 for n in &tree.nodes {
-                    if let &TreeNode::Split { feature, threshold, left, right } = n {
-                        nodes.push(Node { feature, threshold, left: child(left), right: child(right) });
+                    if let &TreeNode::Split {
+                        feature,
+                        threshold,
+                        left,
+                        right,
+                    } = n
+                    {
+                        nodes.push(Node {
+                            feature,
+                            threshold,
+                            left: child(left),
+                            right: child(right),
+                        });
                     }
                 }
             }

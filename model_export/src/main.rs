@@ -22,7 +22,11 @@ use std::time::Instant;
 const DEFAULT_MOVE_TIME_S: f64 = 44.08 / 5.0;
 
 #[derive(Parser)]
-#[command(name = "pepper-train", version, about = "Train, export and evaluate the pepper maturity model")]
+#[command(
+    name = "pepper-train",
+    version,
+    about = "Train, export and evaluate the pepper maturity model"
+)]
 struct Cli {
     #[command(subcommand)]
     cmd: Cmd,
@@ -228,7 +232,9 @@ impl TrainOpts {
 
 fn bar(len: u64, what: &str) -> ProgressBar {
     let pb = ProgressBar::new(len);
-    if let Ok(style) = ProgressStyle::with_template("{msg:>18} [{bar:40}] {pos}/{len} {elapsed_precise} eta {eta}") {
+    if let Ok(style) =
+        ProgressStyle::with_template("{msg:>18} [{bar:40}] {pos}/{len} {elapsed_precise} eta {eta}")
+    {
         pb.set_style(style.progress_chars("=> "));
     }
     pb.set_message(what.to_string());
@@ -244,12 +250,17 @@ fn of_variety(recs: &[PepperFeatures], v: Variety, repetitions: bool) -> Vec<Pep
 
 fn write_json<T: serde::Serialize>(path: &Path, value: &T) -> Result<()> {
     let f = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
-    serde_json::to_writer_pretty(std::io::BufWriter::new(f), value).with_context(|| format!("writing {}", path.display()))?;
+    serde_json::to_writer_pretty(std::io::BufWriter::new(f), value)
+        .with_context(|| format!("writing {}", path.display()))?;
     println!("wrote {}", path.display());
     Ok(())
 }
 
-fn loo(recs: &[PepperFeatures], v: Variety, opts: &TrainOpts) -> Result<(Vec<PepperPrediction>, f64)> {
+fn loo(
+    recs: &[PepperFeatures],
+    v: Variety,
+    opts: &TrainOpts,
+) -> Result<(Vec<PepperPrediction>, f64)> {
     let main = of_variety(recs, v, false);
     if main.is_empty() {
         bail!("no {v} peppers in the input");
@@ -271,7 +282,13 @@ fn loo(recs: &[PepperFeatures], v: Variety, opts: &TrainOpts) -> Result<(Vec<Pep
 
 fn run(cmd: Cmd) -> Result<()> {
     match cmd {
-        Cmd::Train { source, variety, out, conventions, opts } => {
+        Cmd::Train {
+            source,
+            variety,
+            out,
+            conventions,
+            opts,
+        } => {
             let [v] = variety.list()[..] else {
                 bail!("--variety both: train one variety at a time");
             };
@@ -309,24 +326,43 @@ fn run(cmd: Cmd) -> Result<()> {
             );
         }
         Cmd::Inspect { model } => {
-            let bytes = std::fs::metadata(&model).with_context(|| format!("reading {}", model.display()))?.len();
+            let bytes = std::fs::metadata(&model)
+                .with_context(|| format!("reading {}", model.display()))?
+                .len();
             let f = ModelFile::read(&model)?;
             let p = f.parts();
             let m = f.model();
-            println!("{}: {bytes} bytes, format version {}", model.display(), pepper_agent::model::file::FORMAT_VERSION);
+            println!(
+                "{}: {bytes} bytes, format version {}",
+                model.display(),
+                pepper_agent::model::file::FORMAT_VERSION
+            );
             println!("variety      {}", p.variety);
             println!("conventions  {}", p.conventions);
-            let sizes: Vec<usize> = (0..m.forest().n_trees()).filter_map(|t| m.forest().tree(t).map(<[_]>::len)).collect();
-            let (mn, mx) = (sizes.iter().min().copied().unwrap_or(0), sizes.iter().max().copied().unwrap_or(0));
+            let sizes: Vec<usize> = (0..m.forest().n_trees())
+                .filter_map(|t| m.forest().tree(t).map(<[_]>::len))
+                .collect();
+            let (mn, mx) = (
+                sizes.iter().min().copied().unwrap_or(0),
+                sizes.iter().max().copied().unwrap_or(0),
+            );
             println!(
                 "forest       {} trees, {} nodes (per tree {mn}..{mx}, mean {:.1})",
                 sizes.len(),
                 p.nodes.len(),
                 p.nodes.len() as f64 / sizes.len().max(1) as f64
             );
-            println!("regression   p_adv = {:.4} + {:.4} p_class", p.regression.intercept, p.regression.slope);
+            println!(
+                "regression   p_adv = {:.4} + {:.4} p_class",
+                p.regression.intercept, p.regression.slope
+            );
             println!("pca shift    {:?}", p.pca.shift());
-            println!("explained    {:?}", p.training.explained_variance.map(|x| (x * 1e4).round() / 1e4));
+            println!(
+                "explained    {:?}",
+                p.training
+                    .explained_variance
+                    .map(|x| (x * 1e4).round() / 1e4)
+            );
             println!(
                 "training     seed {}, m_try {}, {} peppers, {} rows",
                 p.training.seed, p.training.m_try, p.training.n_peppers, p.training.n_rows
@@ -338,15 +374,34 @@ fn run(cmd: Cmd) -> Result<()> {
         Cmd::Features { source, csv } => {
             let recs = load(&source)?;
             records::write_csv_file(&csv, &recs)?;
-            println!("wrote {}: {} peppers, {} rows", csv.display(), recs.len(), 7 * recs.len());
+            println!(
+                "wrote {}: {} peppers, {} rows",
+                csv.display(),
+                recs.len(),
+                7 * recs.len()
+            );
         }
         Cmd::Synth { csv, seed } => {
-            let mut recs = synth::dataset(Variety::Red, &synth::SynthSpec::paper(Variety::Red), seed);
-            recs.extend(synth::dataset(Variety::Yellow, &synth::SynthSpec::paper(Variety::Yellow), seed + 1));
+            let mut recs =
+                synth::dataset(Variety::Red, &synth::SynthSpec::paper(Variety::Red), seed);
+            recs.extend(synth::dataset(
+                Variety::Yellow,
+                &synth::SynthSpec::paper(Variety::Yellow),
+                seed + 1,
+            ));
             records::write_csv_file(&csv, &recs)?;
-            println!("wrote {} (synthetic, not real data): {} records", csv.display(), recs.len());
+            println!(
+                "wrote {} (synthetic, not real data): {} records",
+                csv.display(),
+                recs.len()
+            );
         }
-        Cmd::Evaluate { source, variety, json, opts } => {
+        Cmd::Evaluate {
+            source,
+            variety,
+            json,
+            opts,
+        } => {
             let recs = load(&source)?;
             let t0 = Instant::now();
             let mut out = Vec::new();
@@ -356,36 +411,99 @@ fn run(cmd: Cmd) -> Result<()> {
                 println!("\n{}\n{}", report::table3(&e), report::table4(&e));
                 out.push(e);
             }
-            println!("total evaluation time {:.2} s on {} threads", t0.elapsed().as_secs_f64(), opts.threads);
+            println!(
+                "total evaluation time {:.2} s on {} threads",
+                t0.elapsed().as_secs_f64(),
+                opts.threads
+            );
             if let Some(path) = json {
-                write_json(&path, &report::EvaluationReport { schema: report::EVALUATION_SCHEMA, varieties: out })?;
+                write_json(
+                    &path,
+                    &report::EvaluationReport {
+                        schema: report::EVALUATION_SCHEMA,
+                        varieties: out,
+                    },
+                )?;
             }
         }
-        Cmd::Sensitivity { source, variety, out_dir, json, opts } => {
+        Cmd::Sensitivity {
+            source,
+            variety,
+            out_dir,
+            json,
+            opts,
+        } => {
             let recs = load(&source)?;
-            std::fs::create_dir_all(&out_dir).with_context(|| format!("creating {}", out_dir.display()))?;
+            std::fs::create_dir_all(&out_dir)
+                .with_context(|| format!("creating {}", out_dir.display()))?;
             let mut out = Vec::new();
             for v in variety.list() {
                 let (preds, _) = loo(&recs, v, &opts)?;
                 let settings = opts.settings(v)?;
                 let mt = settings.move_times_s;
-                let cp = sensitivity::sweep(&preds, Sweep::CPepper, &sensitivity::grid(Sweep::CPepper), settings.costs, &mt);
-                let cr = sensitivity::sweep(&preds, Sweep::CRobot, &sensitivity::grid(Sweep::CRobot), settings.costs, &mt);
-                for (which, pts, fig) in [(Sweep::CPepper, &cp, "figure8"), (Sweep::CRobot, &cr, "figure9")] {
+                let cp = sensitivity::sweep(
+                    &preds,
+                    Sweep::CPepper,
+                    &sensitivity::grid(Sweep::CPepper),
+                    settings.costs,
+                    &mt,
+                );
+                let cr = sensitivity::sweep(
+                    &preds,
+                    Sweep::CRobot,
+                    &sensitivity::grid(Sweep::CRobot),
+                    settings.costs,
+                    &mt,
+                );
+                for (which, pts, fig) in [
+                    (Sweep::CPepper, &cp, "figure8"),
+                    (Sweep::CRobot, &cr, "figure9"),
+                ] {
                     let stem = out_dir.join(format!("{fig}_{v}"));
                     sensitivity::plot(&stem, v, which, pts)?;
                     sensitivity::write_csv(&stem.with_extension("csv"), v, which, pts)?;
                     println!("wrote {}.{{png,svg,csv}}", stem.display());
                 }
-                println!("{}", report::sweep_table(&format!("{v}: c_pepper sweep (c_robot {:.2e})", settings.costs.c_robot), &cp));
-                println!("{}", report::sweep_table(&format!("{v}: c_robot sweep (c_pepper {})", settings.costs.c_pepper), &cr));
-                out.push(report::VarietySensitivity { variety: v, settings, c_pepper_sweep: cp, c_robot_sweep: cr });
+                println!(
+                    "{}",
+                    report::sweep_table(
+                        &format!(
+                            "{v}: c_pepper sweep (c_robot {:.2e})",
+                            settings.costs.c_robot
+                        ),
+                        &cp
+                    )
+                );
+                println!(
+                    "{}",
+                    report::sweep_table(
+                        &format!("{v}: c_robot sweep (c_pepper {})", settings.costs.c_pepper),
+                        &cr
+                    )
+                );
+                out.push(report::VarietySensitivity {
+                    variety: v,
+                    settings,
+                    c_pepper_sweep: cp,
+                    c_robot_sweep: cr,
+                });
             }
             if let Some(path) = json {
-                write_json(&path, &report::SensitivityReport { schema: report::SENSITIVITY_SCHEMA, varieties: out })?;
+                write_json(
+                    &path,
+                    &report::SensitivityReport {
+                        schema: report::SENSITIVITY_SCHEMA,
+                        varieties: out,
+                    },
+                )?;
             }
         }
-        Cmd::Repeatability { source, variety, json, opts } => {
+        Cmd::Repeatability {
+            source,
+            variety,
+            json,
+            opts,
+        } => {
             let recs = load(&source)?;
             let mut out = Vec::new();
             for v in variety.list() {
@@ -399,15 +517,34 @@ fn run(cmd: Cmd) -> Result<()> {
                 let pb = bar(params.n_trees as u64, &format!("{v} trees"));
                 let trained = train::train(&refs, params, Some(&pb))?;
                 pb.finish_and_clear();
-                let preds: Vec<PepperPrediction> = reps.iter().map(|r| evaluate::predict(&trained, r)).collect();
+                let preds: Vec<PepperPrediction> = reps
+                    .iter()
+                    .map(|r| evaluate::predict(&trained, r))
+                    .collect();
                 let settings = opts.settings(v)?;
-                let rows = repeatability::table(&preds, settings.costs, &settings.move_times_s, settings.seed);
+                let rows = repeatability::table(
+                    &preds,
+                    settings.costs,
+                    &settings.move_times_s,
+                    settings.seed,
+                );
                 println!("{}", report::table5(v, &rows));
                 let e = report::variety_evaluation(v, &preds, settings, 0.0);
-                out.push(report::VarietyRepeatability { variety: v, settings, rows, predictions: e.predictions });
+                out.push(report::VarietyRepeatability {
+                    variety: v,
+                    settings,
+                    rows,
+                    predictions: e.predictions,
+                });
             }
             if let Some(path) = json {
-                write_json(&path, &report::RepeatabilityReport { schema: report::REPEATABILITY_SCHEMA, varieties: out })?;
+                write_json(
+                    &path,
+                    &report::RepeatabilityReport {
+                        schema: report::REPEATABILITY_SCHEMA,
+                        varieties: out,
+                    },
+                )?;
             }
         }
     }
@@ -423,6 +560,8 @@ fn main() -> Result<()> {
         | Cmd::Repeatability { opts, .. } => opts.threads,
         _ => 1,
     };
-    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads.max(1)).build()?;
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads.max(1))
+        .build()?;
     pool.install(|| run(cli.cmd))
 }

@@ -19,7 +19,11 @@ pub struct Confusion {
 }
 
 fn ratio(a: u32, b: u32) -> f64 {
-    if b == 0 { f64::NAN } else { f64::from(a) / f64::from(b) }
+    if b == 0 {
+        f64::NAN
+    } else {
+        f64::from(a) / f64::from(b)
+    }
 }
 
 impl Confusion {
@@ -61,7 +65,11 @@ impl Confusion {
 /// Sensing cost `sum_i n_i t_i c_robot` (eq. 7, second term): `n[i]` uses of
 /// viewpoint `i + 1` with move time `t[i]`.
 pub fn sensing_cost(n: &[u32; 5], t: &[f64; 5], c_robot: f64) -> f64 {
-    n.iter().zip(t).map(|(&n, &t)| f64::from(n) * t).sum::<f64>() * c_robot
+    n.iter()
+        .zip(t)
+        .map(|(&n, &t)| f64::from(n) * t)
+        .sum::<f64>()
+        * c_robot
 }
 
 #[cfg(test)]
@@ -73,7 +81,12 @@ mod tests {
     fn paper_red_single_viewpoint_numbers() {
         // Red test set: 36 mature, 18 immature; TP 34, FN 2, TN 15, FP 3
         // (Table 3 single viewpoint and Table 4 misclassification cost).
-        let c = Confusion { tp: 34, fn_: 2, tn: 15, fp: 3 };
+        let c = Confusion {
+            tp: 34,
+            fn_: 2,
+            tn: 15,
+            fp: 3,
+        };
         assert_eq!(c.n(), 54);
         assert_eq!((c.ca() * 1000.0).round() / 1000.0, 0.907);
         assert_eq!((c.sensitivity() * 1000.0).round() / 1000.0, 0.944);
@@ -102,7 +115,15 @@ mod tests {
         c.add(false, true);
         c.add(false, false);
         c.add(false, false);
-        assert_eq!(c, Confusion { tp: 1, fn_: 1, tn: 2, fp: 1 });
+        assert_eq!(
+            c,
+            Confusion {
+                tp: 1,
+                fn_: 1,
+                tn: 2,
+                fp: 1
+            }
+        );
         assert_eq!(c.ca(), 0.6);
         assert_eq!(c.sensitivity(), 0.5);
         assert!((c.specificity() - 2.0 / 3.0).abs() < 1e-15);

@@ -34,11 +34,21 @@ impl PcaFit {
     /// Share of the total variance each of the 5 components explains.
     pub fn explained(&self) -> [f64; N_COMPONENTS] {
         let total: f64 = self.eigenvalues.iter().sum();
-        std::array::from_fn(|i| if total > 0.0 { (self.eigenvalues[i] / total).clamp(0.0, 1.0) } else { 0.0 })
+        std::array::from_fn(|i| {
+            if total > 0.0 {
+                (self.eigenvalues[i] / total).clamp(0.0, 1.0)
+            } else {
+                0.0
+            }
+        })
     }
     /// Floating-point projection `v_i . (x - mean)` (feature units).
     pub fn project_f64(&self, x: &[f64; N_FEATURES]) -> [f64; N_COMPONENTS] {
-        std::array::from_fn(|i| (0..N_FEATURES).map(|j| self.components[i][j] * (x[j] - self.mean[j])).sum())
+        std::array::from_fn(|i| {
+            (0..N_FEATURES)
+                .map(|j| self.components[i][j] * (x[j] - self.mean[j]))
+                .sum()
+        })
     }
 }
 
@@ -62,7 +72,11 @@ pub fn fit(rows: &[[f64; N_FEATURES]]) -> Result<PcaFit> {
     cov /= n - 1.0;
     let eig = SymmetricEigen::new(cov);
     let mut order: Vec<usize> = (0..N_FEATURES).collect();
-    order.sort_by(|&a, &b| eig.eigenvalues[b].total_cmp(&eig.eigenvalues[a]).then(a.cmp(&b)));
+    order.sort_by(|&a, &b| {
+        eig.eigenvalues[b]
+            .total_cmp(&eig.eigenvalues[a])
+            .then(a.cmp(&b))
+    });
     let eigenvalues = std::array::from_fn(|k| eig.eigenvalues[order[k]].max(0.0));
     let components: [[f64; N_FEATURES]; N_COMPONENTS] = std::array::from_fn(|k| {
         let v = eig.eigenvectors.column(order[k]);
@@ -80,7 +94,11 @@ pub fn fit(rows: &[[f64; N_FEATURES]]) -> Result<PcaFit> {
         components,
         eigenvalues,
         scale: [1.0; N_COMPONENTS],
-        quantised: Pca::new([0; N_FEATURES], [[0; N_FEATURES]; N_COMPONENTS], [0; N_COMPONENTS])?,
+        quantised: Pca::new(
+            [0; N_FEATURES],
+            [[0; N_FEATURES]; N_COMPONENTS],
+            [0; N_COMPONENTS],
+        )?,
     };
     let mut max_abs = [0.0f64; N_COMPONENTS];
     for r in rows {
@@ -91,7 +109,11 @@ pub fn fit(rows: &[[f64; N_FEATURES]]) -> Result<PcaFit> {
     let mut weights = [[0i32; N_FEATURES]; N_COMPONENTS];
     let mut shift = [0u8; N_COMPONENTS];
     for i in 0..N_COMPONENTS {
-        let s = if max_abs[i] > 1e-9 { CODE_RANGE / max_abs[i] } else { 1.0 };
+        let s = if max_abs[i] > 1e-9 {
+            CODE_RANGE / max_abs[i]
+        } else {
+            1.0
+        };
         fit.scale[i] = s;
         let vmax = components[i].iter().fold(0.0f64, |m, v| m.max(v.abs())) * s;
         // The largest shift whose weights stay within 2^30.
@@ -138,7 +160,11 @@ mod tests {
         assert!((f.components[1][3] - 1.0).abs() < 1e-9);
         // Variance of t over 0..48 is 48 * (48^2 - 1) / 12 / 47 = 196, times 5 along
         // the unit direction.
-        assert!((f.eigenvalues[0] - 196.0 * 5.0).abs() < 1e-6, "{}", f.eigenvalues[0]);
+        assert!(
+            (f.eigenvalues[0] - 196.0 * 5.0).abs() < 1e-6,
+            "{}",
+            f.eigenvalues[0]
+        );
         let ex = f.explained();
         assert!(ex[0] > 0.9999 && ex[0] <= 1.0);
         // Codes use most of i16 and match the float projection times the scale.
@@ -147,7 +173,10 @@ mod tests {
             let c = f.quantised.project(r);
             let p = f.project_f64(r);
             for i in 0..2 {
-                assert!((f64::from(c[i]) - p[i] * f.scale[i]).abs() <= 1.0, "{c:?} {p:?}");
+                assert!(
+                    (f64::from(c[i]) - p[i] * f.scale[i]).abs() <= 1.0,
+                    "{c:?} {p:?}"
+                );
             }
             max0 = max0.max(c[0].abs());
         }

@@ -148,7 +148,8 @@ pub fn write_csv<W: std::io::Write>(out: W, records: &[PepperFeatures]) -> Resul
 /// Writes records to a CSV file.
 pub fn write_csv_file(path: &Path, records: &[PepperFeatures]) -> Result<()> {
     let f = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
-    write_csv(std::io::BufWriter::new(f), records).with_context(|| format!("writing {}", path.display()))
+    write_csv(std::io::BufWriter::new(f), records)
+        .with_context(|| format!("writing {}", path.display()))
 }
 
 type Key = (Variety, u32, Option<u8>);
@@ -166,8 +167,13 @@ struct Partial {
 /// must have all 7 combinations once, with consistent class, split and
 /// entropies; `mature` must be `class >= 3`; values must be finite.
 pub fn read_csv<R: std::io::Read>(input: R, source: &str) -> Result<Vec<PepperFeatures>> {
-    let mut rd = csv::ReaderBuilder::new().trim(csv::Trim::All).from_reader(input);
-    let hdr = rd.headers().with_context(|| format!("{source}: reading the header"))?.clone();
+    let mut rd = csv::ReaderBuilder::new()
+        .trim(csv::Trim::All)
+        .from_reader(input);
+    let hdr = rd
+        .headers()
+        .with_context(|| format!("{source}: reading the header"))?
+        .clone();
     let col = |name: &str| -> Result<usize> {
         hdr.iter()
             .position(|h| h == name)
@@ -181,10 +187,15 @@ pub fn read_csv<R: std::io::Read>(input: R, source: &str) -> Result<Vec<PepperFe
         let line = rec.position().map_or(0, |p| p.line());
         let field = |k: usize| rec.get(idx[k]).unwrap_or("");
         let at = |k: usize| format!("{source} line {line} column {}", names[k]);
-        let pepper_id: u32 = field(0).parse().with_context(|| format!("{}: {:?} is not a pepper id", at(0), field(0)))?;
+        let pepper_id: u32 = field(0)
+            .parse()
+            .with_context(|| format!("{}: {:?} is not a pepper id", at(0), field(0)))?;
         let variety = Variety::from_name(field(1))
             .ok_or_else(|| anyhow!("{}: {:?} is not red or yellow", at(1), field(1)))?;
-        let class: u8 = field(2).parse().ok().filter(|c| (2..=4).contains(c))
+        let class: u8 = field(2)
+            .parse()
+            .ok()
+            .filter(|c| (2..=4).contains(c))
             .ok_or_else(|| anyhow!("{}: {:?} is not a class 2, 3 or 4", at(2), field(2)))?;
         let mature = match field(3) {
             "true" | "1" => true,
@@ -201,13 +212,19 @@ pub fn read_csv<R: std::io::Read>(input: R, source: &str) -> Result<Vec<PepperFe
         };
         let repetition = match field(5) {
             "" => None,
-            s => Some(s.parse::<u8>().ok().filter(|r| (1..=3).contains(r))
-                .ok_or_else(|| anyhow!("{}: {s:?} is not empty or 1..=3", at(5)))?),
+            s => Some(
+                s.parse::<u8>()
+                    .ok()
+                    .filter(|r| (1..=3).contains(r))
+                    .ok_or_else(|| anyhow!("{}: {s:?} is not empty or 1..=3", at(5)))?,
+            ),
         };
         let comb = Combination::parse(field(6))
             .ok_or_else(|| anyhow!("{}: {:?} is not 0, 0+i or 0+1+2+3+4+5", at(6), field(6)))?;
         let num = |k: usize| -> Result<f64> {
-            let v: f64 = field(k).parse().map_err(|_| anyhow!("{}: {:?} is not a number", at(k), field(k)))?;
+            let v: f64 = field(k)
+                .parse()
+                .map_err(|_| anyhow!("{}: {:?} is not a number", at(k), field(k)))?;
             if !v.is_finite() {
                 bail!("{}: {v} is not finite", at(k));
             }
@@ -231,13 +248,22 @@ pub fn read_csv<R: std::io::Read>(input: R, source: &str) -> Result<Vec<PepperFe
             rows: BTreeMap::new(),
         });
         if (p.class, p.validation) != (class, validation) {
-            bail!("{source} line {line}: pepper {pepper_id} has class/split different from line {}", p.line);
+            bail!(
+                "{source} line {line}: pepper {pepper_id} has class/split different from line {}",
+                p.line
+            );
         }
         if p.entropies != ent {
-            bail!("{source} line {line}: pepper {pepper_id} has entropies different from line {}", p.line);
+            bail!(
+                "{source} line {line}: pepper {pepper_id} has entropies different from line {}",
+                p.line
+            );
         }
         if p.rows.insert(comb, feats).is_some() {
-            bail!("{source} line {line}: pepper {pepper_id} has viewpoints {} twice", comb.label());
+            bail!(
+                "{source} line {line}: pepper {pepper_id} has viewpoints {} twice",
+                comb.label()
+            );
         }
     }
     let mut out = Vec::with_capacity(peppers.len());
@@ -285,7 +311,11 @@ mod tests {
         write_csv(&mut buf, &recs).unwrap();
         let text = String::from_utf8(buf.clone()).unwrap();
         let first = text.lines().next().unwrap();
-        assert!(first.starts_with("pepper_id,variety,class,mature,split,repetition,viewpoints,hue_mean,"));
+        assert!(
+            first.starts_with(
+                "pepper_id,variety,class,mature,split,repetition,viewpoints,hue_mean,"
+            )
+        );
         assert!(first.ends_with("entropy_5"));
         assert_eq!(text.lines().count(), 1 + 7 * recs.len());
         let mut back = read_csv(&buf[..], "mem").unwrap();
@@ -308,12 +338,17 @@ mod tests {
             let mut f: Vec<&str> = l[line].split(',').collect();
             f[col] = val;
             l[line] = f.join(",");
-            read_csv(l.join("\n").as_bytes(), "t.csv").unwrap_err().to_string()
+            read_csv(l.join("\n").as_bytes(), "t.csv")
+                .unwrap_err()
+                .to_string()
         };
         let e = try_edit(2, 2, "5");
         assert!(e.contains("t.csv line 3 column class"), "{e}");
         let e = try_edit(1, 9, "nan");
-        assert!(e.contains("line 2 column hue_median") && e.contains("not finite"), "{e}");
+        assert!(
+            e.contains("line 2 column hue_median") && e.contains("not finite"),
+            "{e}"
+        );
         let flip = if recs[0].mature { "false" } else { "true" };
         let e = try_edit(1, 3, flip);
         assert!(e.contains("contradicts"), "{e}");
@@ -326,7 +361,9 @@ mod tests {
         let short = lines[..7].join("\n");
         let e = read_csv(short.as_bytes(), "s.csv").unwrap_err().to_string();
         assert!(e.contains("no row for viewpoints 0+1+2+3+4+5"), "{e}");
-        let e = read_csv("a,b\n1,2\n".as_bytes(), "h.csv").unwrap_err().to_string();
+        let e = read_csv("a,b\n1,2\n".as_bytes(), "h.csv")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("no column \"pepper_id\""), "{e}");
     }
 }

@@ -12,7 +12,12 @@ use serde::Serialize;
 use std::collections::BTreeMap;
 
 /// The methods of Table 5.
-pub const METHODS: [Method; 4] = [Method::Single, Method::Dynamic, Method::All, Method::UpperBound];
+pub const METHODS: [Method; 4] = [
+    Method::Single,
+    Method::Dynamic,
+    Method::All,
+    Method::UpperBound,
+];
 
 /// One cell group of Table 5.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -46,7 +51,10 @@ pub fn table(
         // pepper id -> (class, truth, predicted per repetition)
         let mut by: BTreeMap<u32, (u8, bool, Vec<bool>)> = BTreeMap::new();
         for (p, o) in preds.iter().zip(&outs) {
-            by.entry(p.pepper_id).or_insert((p.class, p.mature, Vec::new())).2.push(o.predicted_mature);
+            by.entry(p.pepper_id)
+                .or_insert((p.class, p.mature, Vec::new()))
+                .2
+                .push(o.predicted_mature);
         }
         for class in [Some(2), Some(3), Some(4), None] {
             let (mut n, mut cons, mut maj) = (0u32, 0u32, 0u32);
@@ -60,7 +68,13 @@ pub fn table(
                 let majority = 2 * mature > reps.len();
                 maj += u32::from(majority == *truth);
             }
-            let ratio = |a: u32| if n == 0 { f64::NAN } else { f64::from(a) / f64::from(n) };
+            let ratio = |a: u32| {
+                if n == 0 {
+                    f64::NAN
+                } else {
+                    f64::from(a) / f64::from(n)
+                }
+            };
             rows.push(RepeatabilityRow {
                 method: m,
                 class,

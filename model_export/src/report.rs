@@ -94,7 +94,12 @@ pub fn variety_evaluation(
     settings: Settings,
     seconds: f64,
 ) -> VarietyEvaluation {
-    let Settings { costs, move_times_s: mt, seed, .. } = settings;
+    let Settings {
+        costs,
+        move_times_s: mt,
+        seed,
+        ..
+    } = settings;
     let dyn_o = outcomes(Method::Dynamic, preds, costs, &mt, seed);
     let ub_o = outcomes(Method::UpperBound, preds, costs, &mt, seed);
     let n = preds.len().max(1) as f64;
@@ -130,18 +135,34 @@ pub fn variety_evaluation(
 }
 
 fn f3(x: f64) -> String {
-    if x.is_nan() { "  -  ".into() } else { format!("{x:.3}") }
+    if x.is_nan() {
+        "  -  ".into()
+    } else {
+        format!("{x:.3}")
+    }
 }
 
 /// Table 3 (CA, sensitivity, specificity; CA per class for dynamic).
 pub fn table3(e: &VarietyEvaluation) -> String {
     let mut s = String::new();
-    let _ = writeln!(s, "Table 3 ({} peppers, n = {}): CA, sensitivity TP/(TP+FN), specificity TN/(TN+FP)", e.variety, e.n_test_peppers);
-    let _ = writeln!(s, "{:<29} {:<5} {:>6} {:>6} {:>6}   TP FN TN FP", "Method", "Class", "CA", "Sens.", "Spec.");
+    let _ = writeln!(
+        s,
+        "Table 3 ({} peppers, n = {}): CA, sensitivity TP/(TP+FN), specificity TN/(TN+FP)",
+        e.variety, e.n_test_peppers
+    );
+    let _ = writeln!(
+        s,
+        "{:<29} {:<5} {:>6} {:>6} {:>6}   TP FN TN FP",
+        "Method", "Class", "CA", "Sens.", "Spec."
+    );
     for m in &e.methods {
         if m.method == Method::Dynamic {
             for (class, c) in &m.per_class {
-                let ca = if c.n == 0 { f64::NAN } else { f64::from(c.correct) / f64::from(c.n) };
+                let ca = if c.n == 0 {
+                    f64::NAN
+                } else {
+                    f64::from(c.correct) / f64::from(c.n)
+                };
                 let _ = writeln!(s, "{:<29} {:<5} {:>6}", m.method.title(), class, f3(ca));
             }
         }
@@ -149,7 +170,15 @@ pub fn table3(e: &VarietyEvaluation) -> String {
         let _ = writeln!(
             s,
             "{:<29} {:<5} {:>6} {:>6} {:>6}   {:>2} {:>2} {:>2} {:>2}",
-            m.method.title(), "All", f3(m.ca), f3(m.sensitivity), f3(m.specificity), c.tp, c.fn_, c.tn, c.fp
+            m.method.title(),
+            "All",
+            f3(m.ca),
+            f3(m.sensitivity),
+            f3(m.specificity),
+            c.tp,
+            c.fn_,
+            c.tn,
+            c.fp
         );
     }
     s
@@ -175,13 +204,29 @@ pub fn table4(e: &VarietyEvaluation) -> String {
         }
         let _ = writeln!(s);
     };
-    row(&mut s, "Peppers using additional viewpoint(s) (%)", &|m| format!("{:.0}%", 100.0 * m.share_additional));
-    row(&mut s, "Average additional cycle time (s)", &|m| format!("{:.2}", m.mean_additional_time_s));
-    row(&mut s, "Costs: misclassification (EUR)", &|m| format!("{:.2}", m.misclassification_cost));
-    row(&mut s, "Costs: additional sensing (EUR)", &|m| format!("{:.2}", m.sensing_cost));
-    row(&mut s, "Costs: total (EUR)", &|m| format!("{:.2}", m.total_cost));
-    row(&mut s, "Costs per pepper (EUR/piece)", &|m| format!("{:.3}", m.cost_per_pepper));
-    let _ = writeln!(s, "Dynamic chose the upper bound's viewpoint for {:.0}% of the peppers it added one for", 100.0 * e.dynamic_matches_upper_bound);
+    row(&mut s, "Peppers using additional viewpoint(s) (%)", &|m| {
+        format!("{:.0}%", 100.0 * m.share_additional)
+    });
+    row(&mut s, "Average additional cycle time (s)", &|m| {
+        format!("{:.2}", m.mean_additional_time_s)
+    });
+    row(&mut s, "Costs: misclassification (EUR)", &|m| {
+        format!("{:.2}", m.misclassification_cost)
+    });
+    row(&mut s, "Costs: additional sensing (EUR)", &|m| {
+        format!("{:.2}", m.sensing_cost)
+    });
+    row(&mut s, "Costs: total (EUR)", &|m| {
+        format!("{:.2}", m.total_cost)
+    });
+    row(&mut s, "Costs per pepper (EUR/piece)", &|m| {
+        format!("{:.3}", m.cost_per_pepper)
+    });
+    let _ = writeln!(
+        s,
+        "Dynamic chose the upper bound's viewpoint for {:.0}% of the peppers it added one for",
+        100.0 * e.dynamic_matches_upper_bound
+    );
     s
 }
 
@@ -197,12 +242,23 @@ fn short(m: Method) -> &'static str {
 
 /// A sensitivity sweep as a short text table (every 10th point).
 pub fn sweep_table(title: &str, points: &[SweepPoint]) -> String {
-    let mut s = format!("{title}\n{:>10} {:>10} {:>8} {:>8} {:>8}\n", "c_pepper", "c_robot", "views", "CA dyn", "CA ub");
-    for p in points.iter().step_by(10.max(points.len() / 10)).chain(points.last()) {
+    let mut s = format!(
+        "{title}\n{:>10} {:>10} {:>8} {:>8} {:>8}\n",
+        "c_pepper", "c_robot", "views", "CA dyn", "CA ub"
+    );
+    for p in points
+        .iter()
+        .step_by(10.max(points.len() / 10))
+        .chain(points.last())
+    {
         let _ = writeln!(
             s,
             "{:>10.3} {:>10.2e} {:>8.3} {:>8} {:>8}",
-            p.c_pepper, p.c_robot, p.avg_viewpoints, f3(p.ca_dynamic), f3(p.ca_upper_bound)
+            p.c_pepper,
+            p.c_robot,
+            p.avg_viewpoints,
+            f3(p.ca_dynamic),
+            f3(p.ca_upper_bound)
         );
     }
     s
@@ -268,7 +324,10 @@ pub fn table5(variety: Variety, rows: &[RepeatabilityRow]) -> String {
                 let _ = write!(s, " {cell:>13}");
             }
         }
-        let n = rows.iter().find(|r| r.class == class).map_or(0, |r| r.n_peppers);
+        let n = rows
+            .iter()
+            .find(|r| r.class == class)
+            .map_or(0, |r| r.n_peppers);
         let _ = writeln!(s, "   (n = {n})");
     }
     s

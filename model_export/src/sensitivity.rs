@@ -53,7 +53,11 @@ pub fn grid(sweep: Sweep) -> Vec<f64> {
 }
 
 /// Evaluates one point.
-pub fn point(preds: &[PepperPrediction], costs: Costs, move_times: &[f64; CANDIDATES]) -> SweepPoint {
+pub fn point(
+    preds: &[PepperPrediction],
+    costs: Costs,
+    move_times: &[f64; CANDIDATES],
+) -> SweepPoint {
     let d = outcomes(Method::Dynamic, preds, costs, move_times, 0);
     let u = outcomes(Method::UpperBound, preds, costs, move_times, 0);
     let (mut cd, mut cu) = (Confusion::default(), Confusion::default());
@@ -86,7 +90,10 @@ pub fn sweep(
         .iter()
         .map(|&v| {
             let costs = match which {
-                Sweep::CPepper => Costs { c_pepper: v, ..base },
+                Sweep::CPepper => Costs {
+                    c_pepper: v,
+                    ..base
+                },
                 Sweep::CRobot => Costs { c_robot: v, ..base },
             };
             point(preds, costs, move_times)
@@ -96,10 +103,24 @@ pub fn sweep(
 
 /// CSV of sweep points (one header line).
 pub fn write_csv(path: &Path, variety: Variety, which: Sweep, points: &[SweepPoint]) -> Result<()> {
-    let mut w = csv::Writer::from_path(path).with_context(|| format!("creating {}", path.display()))?;
+    let mut w =
+        csv::Writer::from_path(path).with_context(|| format!("creating {}", path.display()))?;
     w.write_record([
-        "variety", "sweep", "c_pepper", "c_robot", "avg_viewpoints", "ca_dynamic", "ca_upper_bound",
-        "dyn_tp", "dyn_fn", "dyn_tn", "dyn_fp", "ub_tp", "ub_fn", "ub_tn", "ub_fp",
+        "variety",
+        "sweep",
+        "c_pepper",
+        "c_robot",
+        "avg_viewpoints",
+        "ca_dynamic",
+        "ca_upper_bound",
+        "dyn_tp",
+        "dyn_fn",
+        "dyn_tn",
+        "dyn_fp",
+        "ub_tp",
+        "ub_fn",
+        "ub_tn",
+        "ub_fp",
     ])?;
     let name = match which {
         Sweep::CPepper => "c_pepper",
@@ -115,8 +136,14 @@ pub fn write_csv(path: &Path, variety: Variety, which: Sweep, points: &[SweepPoi
             format!("{}", p.avg_viewpoints),
             format!("{}", p.ca_dynamic),
             format!("{}", p.ca_upper_bound),
-            d.tp.to_string(), d.fn_.to_string(), d.tn.to_string(), d.fp.to_string(),
-            u.tp.to_string(), u.fn_.to_string(), u.tn.to_string(), u.fp.to_string(),
+            d.tp.to_string(),
+            d.fn_.to_string(),
+            d.tn.to_string(),
+            d.fp.to_string(),
+            u.tp.to_string(),
+            u.fn_.to_string(),
+            u.tn.to_string(),
+            u.fp.to_string(),
         ])?;
     }
     w.flush()?;
@@ -146,7 +173,11 @@ where
         Sweep::CPepper => (1.0, 1.0, "Pepper price (EUR per piece)"),
         Sweep::CRobot => (1e-3, 1e4, "Robot cost (10^-4 EUR/s)"),
     };
-    let x0 = if which == Sweep::CRobot { 1e-4 * unit } else { 0.0 };
+    let x0 = if which == Sweep::CRobot {
+        1e-4 * unit
+    } else {
+        0.0
+    };
     let title = format!(
         "{} peppers: {}",
         match variety {
@@ -182,24 +213,36 @@ where
     let (lo, hi) = realistic_range(variety, which);
     let green = RGBColor(120, 200, 120).mix(0.25);
     chart
-        .draw_series(std::iter::once(Rectangle::new([(lo * unit, 1.0), (hi * unit, 2.0)], green.filled())))
+        .draw_series(std::iter::once(Rectangle::new(
+            [(lo * unit, 1.0), (hi * unit, 2.0)],
+            green.filled(),
+        )))
         .map_err(err)?;
     let x = |p: &SweepPoint| match which {
         Sweep::CPepper => p.c_pepper,
         Sweep::CRobot => p.c_robot * unit,
     };
     chart
-        .draw_series(LineSeries::new(points.iter().map(|p| (x(p), p.avg_viewpoints)), BLACK.stroke_width(2)))
+        .draw_series(LineSeries::new(
+            points.iter().map(|p| (x(p), p.avg_viewpoints)),
+            BLACK.stroke_width(2),
+        ))
         .map_err(err)?
         .label("Average number of viewpoints")
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.stroke_width(2)));
     chart
-        .draw_secondary_series(LineSeries::new(points.iter().map(|p| (x(p), p.ca_dynamic)), BLUE.stroke_width(2)))
+        .draw_secondary_series(LineSeries::new(
+            points.iter().map(|p| (x(p), p.ca_dynamic)),
+            BLUE.stroke_width(2),
+        ))
         .map_err(err)?
         .label("CA dynamic viewpoint selection")
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLUE.stroke_width(2)));
     chart
-        .draw_secondary_series(LineSeries::new(points.iter().map(|p| (x(p), p.ca_upper_bound)), RED.stroke_width(2)))
+        .draw_secondary_series(LineSeries::new(
+            points.iter().map(|p| (x(p), p.ca_upper_bound)),
+            RED.stroke_width(2),
+        ))
         .map_err(err)?
         .label("CA upper bound")
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RED.stroke_width(2)));
@@ -218,9 +261,19 @@ where
 pub fn plot(stem: &Path, variety: Variety, which: Sweep, points: &[SweepPoint]) -> Result<()> {
     let png = stem.with_extension("png");
     let svg = stem.with_extension("svg");
-    draw(BitMapBackend::new(&png, (900, 560)).into_drawing_area(), variety, which, points)
-        .with_context(|| format!("drawing {}", png.display()))?;
-    draw(SVGBackend::new(&svg, (900, 560)).into_drawing_area(), variety, which, points)
-        .with_context(|| format!("drawing {}", svg.display()))?;
+    draw(
+        BitMapBackend::new(&png, (900, 560)).into_drawing_area(),
+        variety,
+        which,
+        points,
+    )
+    .with_context(|| format!("drawing {}", png.display()))?;
+    draw(
+        SVGBackend::new(&svg, (900, 560)).into_drawing_area(),
+        variety,
+        which,
+        points,
+    )
+    .with_context(|| format!("drawing {}", svg.display()))?;
     Ok(())
 }

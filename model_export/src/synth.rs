@@ -140,7 +140,9 @@ pub fn dataset(variety: Variety, spec: &SynthSpec, seed: u64) -> Vec<PepperFeatu
         for j in 0..n {
             let sides = sides_for(class, spec.side_spread, &mut rng);
             let validation = j < spec.validation_per_class;
-            out.push(pepper(variety, id, class, validation, None, sides, spec.noise, &mut rng));
+            out.push(pepper(
+                variety, id, class, validation, None, sides, spec.noise, &mut rng,
+            ));
             id += 1;
         }
     }
@@ -151,7 +153,16 @@ pub fn dataset(variety: Variety, spec: &SynthSpec, seed: u64) -> Vec<PepperFeatu
             let sides = sides_for(class, spec.side_spread, &mut rng);
             for r in 0..3u8 {
                 let turned = std::array::from_fn(|v| sides[(v + 2 * usize::from(r)) % 6]);
-                out.push(pepper(variety, id, class, false, Some(r + 1), turned, spec.noise, &mut rng));
+                out.push(pepper(
+                    variety,
+                    id,
+                    class,
+                    false,
+                    Some(r + 1),
+                    turned,
+                    spec.noise,
+                    &mut rng,
+                ));
             }
             id += 1;
         }

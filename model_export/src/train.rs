@@ -76,7 +76,11 @@ pub fn fit_regression(pairs: &[(f64, f64)]) -> Result<Regression> {
 
 /// Trains on `peppers` (all their 7 rows). Uses the current rayon pool;
 /// `progress` advances per tree.
-pub fn train(peppers: &[&PepperFeatures], params: TrainParams, progress: Option<&ProgressBar>) -> Result<Trained> {
+pub fn train(
+    peppers: &[&PepperFeatures],
+    params: TrainParams,
+    progress: Option<&ProgressBar>,
+) -> Result<Trained> {
     if peppers.len() < 2 {
         bail!("training needs at least 2 peppers, got {}", peppers.len());
     }
@@ -113,7 +117,8 @@ pub fn train(peppers: &[&PepperFeatures], params: TrainParams, progress: Option<
         }
         let x = Classification::from_votes(v0).certainty;
         for pair in &p.pairs {
-            let y = Classification::from_votes(forest.oob_votes(g, &pca.quantised.project(pair))).certainty;
+            let y = Classification::from_votes(forest.oob_votes(g, &pca.quantised.project(pair)))
+                .certainty;
             pairs.push((x, y));
         }
     }
@@ -143,7 +148,12 @@ impl Trained {
         Combination::ALL.map(|c| self.classify(p.features(c)))
     }
     /// The exportable model file.
-    pub fn model_file(&self, variety: Variety, conventions: &str, move_times: [f64; CANDIDATES]) -> Result<ModelFile> {
+    pub fn model_file(
+        &self,
+        variety: Variety,
+        conventions: &str,
+        move_times: [f64; CANDIDATES],
+    ) -> Result<ModelFile> {
         let (nodes, tree_starts) = self.forest.pack()?;
         let parts = ModelParts {
             variety,

@@ -240,7 +240,7 @@ mod tests {
     fn model_classifies_and_decides_end_to_end() {
         // PCA: component 0 = hue_mean (weight 1.0), others zero.
         let mut w = [[0i32; N_FEATURES]; N_COMPONENTS];
-        w[0][0] = 1 << 14; // 1.0 at shift 30 with 16 feature fraction bits
+        w[0][0] = 1 << 10; // 1.0 at shift 30 with 20 feature fraction bits
         let pca = Pca::new([0; N_FEATURES], w, [30; N_COMPONENTS]).unwrap();
         // One stump: hue_mean <= 50 -> mature (a red pepper's hue is low).
         let nodes = [Node {

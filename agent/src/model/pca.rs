@@ -17,8 +17,9 @@
 
 use super::{N_COMPONENTS, N_FEATURES};
 
-/// Fraction bits of the quantised features (`q = round(x * 65536)`).
-pub const FEATURE_FRAC_BITS: u32 = 16;
+/// Fraction bits of the quantised features (`q = round(x * 2^20)`): a
+/// resolution of about 1e-6 and a range of +-2048 feature units.
+pub const FEATURE_FRAC_BITS: u32 = 20;
 /// Largest per-component shift accepted.
 pub const MAX_SHIFT: u8 = 62;
 
@@ -140,12 +141,14 @@ mod tests {
 
     #[test]
     fn feature_quantisation_rounds_half_away_and_saturates() {
-        assert_eq!(quantise_feature(1.0), 65536);
-        assert_eq!(quantise_feature(-2.5), -163840);
-        // 0.5 / 65536 is exactly half a step: away from zero.
-        let half = 0.5 / 65536.0;
+        assert_eq!(quantise_feature(1.0), 1 << 20);
+        assert_eq!(quantise_feature(-2.5), -2_621_440);
+        assert_eq!(quantise_feature(2047.0), 2047 << 20);
+        // 0.5 / 2^20 is exactly half a step: away from zero.
+        let half = 0.5 / 1_048_576.0;
         assert_eq!(quantise_feature(half), 1);
         assert_eq!(quantise_feature(-half), -1);
+        assert_eq!(quantise_feature(2048.0), i32::MAX);
         assert_eq!(quantise_feature(1e12), i32::MAX);
         assert_eq!(quantise_feature(-1e12), i32::MIN);
         assert_eq!(quantise_feature(f64::NAN), 0);
@@ -174,23 +177,28 @@ mod tests {
         mean[0] = quantise_feature(40.0);
         mean[4] = quantise_feature(200.0);
         let mut w = [[0; N_FEATURES]; N_COMPONENTS];
-        // shift 20, feature bits 16: W = v * s * 2^4.
+        // shift 24, feature bits 20: W = v * s * 2^4.
         w[0][0] = 10 * 16;
         w[0][4] = -5 * 16;
         w[1][4] = 25 * 16;
-        let pca = Pca::new(mean, w, [20; N_COMPONENTS]).unwrap();
+        let pca = Pca::new(mean, w, [24; N_COMPONENTS]).unwrap();
         let mut x = [0.0; N_FEATURES];
         x[0] = 43.0;
         x[4] = 190.0;
         // c0 = 10 * (3 - 0.5 * -10) = 80; c1 = 100 * 0.25 * -10 = -250.
         assert_eq!(pca.project(&x), [80, -250, 0, 0, 0]);
-        // A fraction: hue 40.07 -> c0 = 10 * 0.07 = 0.7 -> 1; red 200.02 ->
-        // c0 += -0.1 -> 0.6 -> 1, c1 = 0.5 -> 1 (half away from zero).
+        // Fractions: hue 40.07 -> c0 = 10 * 0.07 = 0.7; red 200.03 -> c0 +=
+        // -0.15 -> 0.55 -> 1, c1 = 0.75 -> 1; red 199.97 -> c0 = 0.85 -> 1,
+        // c1 = -0.75 -> -1; red 200.01 -> c0 = 0.65 -> 1, c1 = 0.25 -> 0.
         x[0] = 40.07;
-        x[4] = 200.02;
+        x[4] = 200.03;
         assert_eq!(pca.project(&x), [1, 1, 0, 0, 0]);
-        x[4] = 199.98;
+        x[4] = 199.97;
         assert_eq!(pca.project(&x), [1, -1, 0, 0, 0]);
+        x[4] = 200.01;
+        assert_eq!(pca.project(&x), [1, 0, 0, 0, 0]);
+        x[0] = 39.93;
+        assert_eq!(pca.project(&x), [-1, 0, 0, 0, 0]); // -0.7 - 0.05
         // Saturation to i16.
         x[4] = 2000.0;
         assert_eq!(pca.project(&x)[1], i16::MAX);
