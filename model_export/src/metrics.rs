@@ -102,7 +102,8 @@ mod tests {
         let cost = sensing_cost(&[54; 5], &t, C_ROBOT_EUR_PER_S);
         assert_eq!((cost * 100.0).round() / 100.0, 1.13);
         // Red dynamic: 3.14 s average over 54 peppers -> EUR 0.08.
-        let dyn_cost = 54.0 * 3.14 * C_ROBOT_EUR_PER_S;
+        let mean_time_s = 314.0 / 100.0; // Table 4's 3.14 s, not pi
+        let dyn_cost = 54.0 * mean_time_s * C_ROBOT_EUR_PER_S;
         assert_eq!((dyn_cost * 100.0).round() / 100.0, 0.08);
     }
 

@@ -87,6 +87,7 @@ fn entropy_of(f: f64, rng: &mut ChaCha8Rng) -> f64 {
 }
 
 /// Records of one pepper whose sides 0..6 have coloured shares `sides`.
+#[allow(clippy::too_many_arguments)]
 fn pepper(
     variety: Variety,
     id: u32,

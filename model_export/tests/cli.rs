@@ -1,0 +1,147 @@
+//! The `pepper-train` commands end to end on a synthetic feature CSV.
+use std::path::Path;
+use std::process::Command;
+
+fn run(args: &[&str]) -> (bool, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_pepper-train"))
+        .args(args)
+        .output()
+        .unwrap();
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    (out.status.success(), text)
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+#[test]
+fn every_command_works_on_a_feature_csv() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let csv = d.join("synth.csv");
+    let (ok, out) = run(&["synth", "--csv", s(&csv)]);
+    assert!(ok, "{out}");
+    // features: CSV in, identical CSV out.
+    let csv2 = d.join("copy.csv");
+    let (ok, out) = run(&["features", "--features", s(&csv), "--csv", s(&csv2)]);
+    assert!(ok, "{out}");
+    assert_eq!(std::fs::read(&csv).unwrap(), std::fs::read(&csv2).unwrap());
+    // train + inspect.
+    let model = d.join("red.pcm");
+    let (ok, out) = run(&[
+        "train",
+        "--features",
+        s(&csv),
+        "--variety",
+        "red",
+        "--out",
+        s(&model),
+        "--trees",
+        "40",
+        "--move-times",
+        "6,7,8,9,10",
+    ]);
+    assert!(ok, "{out}");
+    assert!(out.contains("bytes"), "{out}");
+    let (ok, out) = run(&["inspect", s(&model)]);
+    assert!(ok, "{out}");
+    assert!(
+        out.contains("40 trees")
+            && out.contains("variety      red")
+            && out.contains("viewpoint 5  t_av 10.000 s"),
+        "{out}"
+    );
+    // A corrupted model is refused with the file named.
+    let mut b = std::fs::read(&model).unwrap();
+    b[20] ^= 0x10;
+    let bad = d.join("bad.pcm");
+    std::fs::write(&bad, &b).unwrap();
+    let (ok, out) = run(&["inspect", s(&bad)]);
+    assert!(
+        !ok && out.contains("bad.pcm") && out.contains("CRC-32 mismatch"),
+        "{out}"
+    );
+    // evaluate with JSON.
+    let json = d.join("eval.json");
+    let (ok, out) = run(&[
+        "evaluate",
+        "--features",
+        s(&csv),
+        "--variety",
+        "both",
+        "--json",
+        s(&json),
+        "--trees",
+        "20",
+    ]);
+    assert!(ok, "{out}");
+    assert!(
+        out.contains("Table 3 (red") && out.contains("Table 4 (yellow"),
+        "{out}"
+    );
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(v["schema"], "pepper-evaluation-v1");
+    assert_eq!(v["varieties"].as_array().unwrap().len(), 2);
+    assert_eq!(v["varieties"][0]["methods"].as_array().unwrap().len(), 5);
+    // sensitivity: figures and CSVs.
+    let figs = d.join("figs");
+    let (ok, out) = run(&[
+        "sensitivity",
+        "--features",
+        s(&csv),
+        "--variety",
+        "yellow",
+        "--out-dir",
+        s(&figs),
+        "--trees",
+        "20",
+        "--json",
+        s(&d.join("sens.json")),
+    ]);
+    assert!(ok, "{out}");
+    for f in [
+        "figure8_yellow.png",
+        "figure8_yellow.svg",
+        "figure8_yellow.csv",
+        "figure9_yellow.png",
+        "figure9_yellow.csv",
+    ] {
+        assert!(figs.join(f).exists(), "{f}: {out}");
+    }
+    // repeatability.
+    let (ok, out) = run(&[
+        "repeatability",
+        "--features",
+        s(&csv),
+        "--variety",
+        "red",
+        "--trees",
+        "20",
+    ]);
+    assert!(ok, "{out}");
+    assert!(
+        out.contains("Table 5 (red") && out.contains("(n = 35)"),
+        "{out}"
+    );
+    // --dataset needs the feature pipeline: a clear error, not a panic.
+    let (ok, out) = run(&["evaluate", "--dataset", s(d)]);
+    assert!(!ok && out.contains("--features FILE.csv"), "{out}");
+    let (ok, out) = run(&[
+        "train",
+        "--features",
+        s(&csv),
+        "--variety",
+        "red",
+        "--out",
+        s(&model),
+        "--move-times",
+        "1,2",
+    ]);
+    assert!(!ok && out.contains("needs 5 values"), "{out}");
+}
