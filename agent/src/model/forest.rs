@@ -181,7 +181,11 @@ impl<'a> Forest<'a> {
         }
         for t in 0..starts.len() {
             let start = starts[t];
-            let min = if t == 0 { 0 } else { starts[t - 1] + 1 };
+            let min = if t == 0 {
+                0
+            } else {
+                starts[t - 1].saturating_add(1)
+            };
             if start < min || start as usize >= nodes.len() {
                 return Err(ForestError::BadStart {
                     tree: t,
