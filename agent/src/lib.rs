@@ -23,6 +23,7 @@ pub mod features;
 pub mod hue;
 #[cfg(feature = "std")]
 pub mod link;
+pub mod model;
 pub mod outlier;
 pub mod pipeline;
 pub mod protocol;
