@@ -18,13 +18,11 @@
 
 use anyhow::{Context, Result, anyhow, bail};
 use pepper_agent::Variety;
-use pepper_agent::model::{FEATURE_NAMES, N_FEATURES};
+pub use pepper_agent::features::Features;
+use pepper_agent::model::FEATURE_NAMES;
 use pepper_agent::viewpoint::CANDIDATES;
 use std::collections::BTreeMap;
 use std::path::Path;
-
-/// Feature vector of one viewpoint combination.
-pub type Features = [f64; N_FEATURES];
 
 /// Everything the trainer needs about one pepper (one repetition).
 #[derive(Debug, Clone, PartialEq)]
