@@ -19,7 +19,7 @@
 use anyhow::{Context, Result, anyhow, bail};
 use pepper_agent::Variety;
 pub use pepper_agent::features::Features;
-use pepper_agent::model::FEATURE_NAMES;
+use pepper_agent::model::{FEATURE_NAMES, N_FEATURES};
 use pepper_agent::viewpoint::CANDIDATES;
 use std::collections::BTreeMap;
 use std::path::Path;
