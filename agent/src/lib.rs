@@ -18,6 +18,8 @@
 
 pub mod camera;
 pub mod cloud;
+#[cfg(feature = "std")]
+pub mod dataset;
 pub mod decision;
 pub mod features;
 pub mod hue;

@@ -1,0 +1,153 @@
+//! Errors of the dataset loader: each names the file and what is wrong.
+
+use std::path::PathBuf;
+
+use crate::camera::CameraError;
+
+/// What went wrong reading or writing a dataset.
+#[derive(Debug, thiserror::Error)]
+pub enum DatasetError {
+    /// A file could not be read or written.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The operating-system error.
+        source: std::io::Error,
+    },
+    /// A view (its JSON or its image files) is not in the shot's folder.
+    #[error("missing view {viewpoint}: {path} does not exist")]
+    MissingView {
+        /// The viewpoint asked for.
+        viewpoint: u8,
+        /// The file that should hold it.
+        path: PathBuf,
+    },
+    /// The shot is not in this dataset's labels.
+    #[error("{source_name}: no shot for pepper {pepper_id} repetition {repetition:?}")]
+    UnknownShot {
+        /// The dataset.
+        source_name: String,
+        /// The pepper asked for.
+        pepper_id: u32,
+        /// The repetition asked for.
+        repetition: Option<u8>,
+    },
+    /// A viewpoint outside 0..=5.
+    #[error("viewpoint {0} does not exist (the paper's viewpoints are 0..=5)")]
+    BadViewpoint(u8),
+    /// `labels.csv` has a bad header.
+    #[error("{path}: bad header {found:?}, expected {expected:?}")]
+    CsvHeader {
+        /// The file.
+        path: PathBuf,
+        /// The header found.
+        found: String,
+        /// The header expected.
+        expected: &'static str,
+    },
+    /// A row of `labels.csv` is bad.
+    #[error("{path}: line {line}, column {column}: {message}")]
+    Csv {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line number.
+        line: usize,
+        /// Column name (or "row" for the row as a whole).
+        column: &'static str,
+        /// What is wrong.
+        message: String,
+    },
+    /// A view's JSON is not valid JSON.
+    #[error("{path}: not valid JSON: {source}")]
+    JsonSyntax {
+        /// The file.
+        path: PathBuf,
+        /// The parser's error (with line and column).
+        source: serde_json::Error,
+    },
+    /// A field of a view's JSON is missing or has a bad value.
+    #[error("{path}: field `{field}`: {message}")]
+    JsonField {
+        /// The file.
+        path: PathBuf,
+        /// Dotted path of the field, e.g. `intrinsics.intrinsic_matrix`.
+        field: String,
+        /// What is wrong.
+        message: String,
+    },
+    /// A PNG cannot be decoded or encoded.
+    #[error("{path}: PNG error: {message}")]
+    Png {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
+    /// A PNG has the wrong bit depth or colour type.
+    #[error("{path}: expected {expected}, found {found}")]
+    PngFormat {
+        /// The file.
+        path: PathBuf,
+        /// What the format requires, e.g. "8-bit RGB".
+        expected: &'static str,
+        /// What the file holds, e.g. "16-bit Grayscale".
+        found: String,
+    },
+    /// Colour, depth, mask and JSON of one view disagree on the image size.
+    #[error("{path}: image is {found_width}x{found_height}, but {reference} says {width}x{height}")]
+    SizeMismatch {
+        /// The file whose size is wrong.
+        path: PathBuf,
+        /// Its width.
+        found_width: u32,
+        /// Its height.
+        found_height: u32,
+        /// Where the expected size comes from (usually the view's JSON).
+        reference: String,
+        /// Expected width.
+        width: u32,
+        /// Expected height.
+        height: u32,
+    },
+    /// The view's camera is unusable.
+    #[error("{path}: bad camera: {source}")]
+    Camera {
+        /// The view's JSON.
+        path: PathBuf,
+        /// The camera error.
+        source: CameraError,
+    },
+    /// The view is a RealSense recording, which this build cannot read.
+    #[error("{path}: RealSense recordings need the `realsense` feature")]
+    NeedsRealsense {
+        /// The `.bag` file.
+        path: PathBuf,
+    },
+    /// A dataset source specification (such as `sim:SEED`) is not understood.
+    #[error("dataset {spec:?}: {message}")]
+    BadSpec {
+        /// The specification given.
+        spec: String,
+        /// What is wrong.
+        message: String,
+    },
+    /// A simulated or other generated source failed.
+    #[error("{source_name}: {message}")]
+    Source {
+        /// The dataset.
+        source_name: String,
+        /// What is wrong.
+        message: String,
+    },
+}
+
+impl DatasetError {
+    /// An I/O error on `path`.
+    pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
+        DatasetError::Io {
+            path: path.into(),
+            source,
+        }
+    }
+}

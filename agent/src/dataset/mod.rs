@@ -1,0 +1,111 @@
+//! Datasets of pepper shots: the labels, the views of each shot, and the
+//! sources they come from (a folder on disk, or the simulator in memory).
+//!
+//! The on-disk layout is described in `docs/dataset-format.md`: a
+//! `labels.csv`, and per shot a folder with `view<i>_color.png`,
+//! `view<i>_depth.png`, an optional `view<i>_mask.png` and `view<i>.json` for
+//! the six viewpoints. The trainer and the agent read every dataset through
+//! [`DatasetSource`], so simulated data and real recordings look the same.
+
+mod error;
+mod folder;
+mod labels;
+mod png_io;
+mod view_json;
+
+pub use error::DatasetError;
+pub use folder::{FolderDataset, view_files, write_view};
+pub use labels::{
+    LABELS_HEADER, ShotLabel, Split, format_labels, parse_labels, read_labels, write_labels,
+};
+pub use png_io::{
+    Image, read_gray8, read_gray16, read_rgb8, write_gray8, write_gray16, write_rgb8,
+};
+pub use view_json::{ViewMeta, distortion_name};
+
+use std::path::PathBuf;
+
+use crate::camera::DepthCamera;
+
+/// Number of viewpoints per shot (paper section 2.1).
+pub const VIEWPOINTS: u8 = 6;
+
+/// One RGB-D view of one shot, as the agent consumes it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct View {
+    /// Viewpoint number (0..=5).
+    pub viewpoint: u8,
+    /// The camera as the robot reports it (intrinsics, depth scale, pose).
+    pub camera: DepthCamera,
+    /// Image width in pixels.
+    pub width: u32,
+    /// Image height in pixels.
+    pub height: u32,
+    /// Colour, 8-bit RGB, row-major (`3 * width * height` bytes).
+    pub rgb: Vec<u8>,
+    /// Depth aligned to colour, in depth units, 0 = no data (`width * height`).
+    pub depth: Vec<u16>,
+    /// Ground-truth mask of visible pepper pixels (255 = pepper), when known.
+    pub truth_mask: Option<Vec<u8>>,
+}
+
+impl View {
+    /// The metadata written to `view<i>.json` for this view.
+    pub fn meta(&self) -> ViewMeta {
+        ViewMeta::from_camera(self.viewpoint, &self.camera)
+    }
+}
+
+/// A source of labelled pepper shots: a folder of recordings, or the simulator.
+pub trait DatasetSource: Send + Sync {
+    /// A short human-readable name (a path, or `sim:SEED`) used in messages.
+    fn describe(&self) -> String;
+
+    /// All shots, in a fixed order.
+    fn labels(&self) -> &[ShotLabel];
+
+    /// Loads one view of one shot.
+    fn load_view(&self, shot: &ShotLabel, viewpoint: u8) -> Result<View, DatasetError>;
+
+    /// Loads all six views of one shot, in viewpoint order.
+    fn load_shot(&self, shot: &ShotLabel) -> Result<Vec<View>, DatasetError> {
+        (0..VIEWPOINTS).map(|v| self.load_view(shot, v)).collect()
+    }
+}
+
+/// What a `--dataset` argument names: a folder, or the simulator with a seed
+/// (`sim:SEED`). The simulator itself lives in the `pepper-sim` crate, which
+/// turns a [`DatasetSpec::Sim`] into a source.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum DatasetSpec {
+    /// A dataset folder with `labels.csv`.
+    Folder(PathBuf),
+    /// The simulated paper dataset with this seed.
+    Sim {
+        /// The dataset seed.
+        seed: u64,
+    },
+}
+
+impl DatasetSpec {
+    /// Parses `sim:SEED` or a folder path.
+    pub fn parse(spec: &str) -> Result<Self, DatasetError> {
+        match spec.strip_prefix("sim:") {
+            Some(seed) => seed
+                .parse()
+                .map(|seed| DatasetSpec::Sim { seed })
+                .map_err(|_| DatasetError::BadSpec {
+                    spec: spec.to_string(),
+                    message: format!("{seed:?} is not a u64 seed (use sim:SEED)"),
+                }),
+            None if spec.is_empty() => Err(DatasetError::BadSpec {
+                spec: spec.to_string(),
+                message: "empty; give a dataset folder or sim:SEED".to_string(),
+            }),
+            None => Ok(DatasetSpec::Folder(PathBuf::from(spec))),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,242 @@
+use std::path::Path;
+
+use super::*;
+use crate::Variety;
+use crate::camera::Intrinsics;
+use crate::viewpoint::camera_pose;
+use nalgebra::Point3;
+
+fn label(id: u32, repetition: Option<u8>) -> ShotLabel {
+    ShotLabel {
+        pepper_id: id,
+        variety: Variety::Yellow,
+        class: 3,
+        mature: true,
+        coloured_fraction: 0.625,
+        split: if repetition.is_some() {
+            Split::Repeatability
+        } else {
+            Split::Train
+        },
+        repetition,
+    }
+}
+
+fn small_view(viewpoint: u8) -> View {
+    let (w, h) = (8u32, 6u32);
+    let n = (w * h) as usize;
+    View {
+        viewpoint,
+        camera: DepthCamera {
+            intrinsics: Intrinsics::pinhole(w, h, 7.7, 7.6, 3.9, 2.8),
+            depth_scale: 0.001,
+            pose: camera_pose(Point3::new(0.6, 0.01, 0.4), 60.0, 45.0, 0.25),
+        },
+        width: w,
+        height: h,
+        rgb: (0..n * 3).map(|i| (i * 7 % 256) as u8).collect(),
+        depth: (0..n).map(|i| (i as u16) * 1000 + 3).collect(),
+        truth_mask: Some((0..n).map(|i| if i % 3 == 0 { 255 } else { 0 }).collect()),
+    }
+}
+
+/// A dataset folder with one shot (pepper 7) and all six views.
+fn make_dataset(root: &Path) -> (ShotLabel, Vec<View>) {
+    let l = label(7, None);
+    write_labels(&root.join("labels.csv"), &[l]).unwrap();
+    let dir = root.join(l.shot_dir());
+    std::fs::create_dir_all(&dir).unwrap();
+    let views: Vec<View> = (0..VIEWPOINTS).map(small_view).collect();
+    for v in &views {
+        write_view(&dir, v).unwrap();
+    }
+    (l, views)
+}
+
+#[test]
+fn labels_round_trip_and_shot_dirs() {
+    let labels = vec![label(1, None), label(2, Some(0)), label(2, Some(2))];
+    let text = format_labels(&labels);
+    assert!(text.starts_with(LABELS_HEADER));
+    assert_eq!(
+        text.lines().nth(2).unwrap(),
+        "2,yellow,3,true,0.625,repeatability,0"
+    );
+    assert_eq!(parse_labels(&text, Path::new("l.csv")).unwrap(), labels);
+    assert_eq!(labels[0].shot_dir(), Path::new("peppers/1"));
+    assert_eq!(labels[2].shot_dir(), Path::new("repeatability/2_r2"));
+}
+
+#[test]
+fn folder_round_trip_is_exact() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (l, views) = make_dataset(tmp.path());
+    let ds = FolderDataset::open(tmp.path()).unwrap();
+    assert_eq!(ds.labels(), &[l]);
+    let loaded = ds.load_shot(&l).unwrap();
+    for (a, b) in views.iter().zip(&loaded) {
+        assert_eq!(a.rgb, b.rgb);
+        assert_eq!(a.depth, b.depth);
+        assert_eq!(a.truth_mask, b.truth_mask);
+        assert_eq!(a.meta(), b.meta());
+        // The pose survives the JSON to float precision.
+        let d = (a.camera.pose.translation.vector - b.camera.pose.translation.vector).norm();
+        assert!(d < 1e-6);
+    }
+    // Reading what was read gives the identical camera (idempotent).
+    assert_eq!(loaded[2].meta().camera(), loaded[2].camera);
+}
+
+fn err_of(root: &Path, l: &ShotLabel, vp: u8) -> String {
+    let ds = FolderDataset::open(root).unwrap();
+    ds.load_view(l, vp).unwrap_err().to_string()
+}
+
+#[test]
+fn missing_view_names_the_file() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (l, _) = make_dataset(tmp.path());
+    let dir = tmp.path().join(l.shot_dir());
+    std::fs::remove_file(dir.join("view3.json")).unwrap();
+    let e = err_of(tmp.path(), &l, 3);
+    assert!(
+        e.contains("missing view 3") && e.contains("view3.json"),
+        "{e}"
+    );
+    std::fs::remove_file(dir.join("view4_depth.png")).unwrap();
+    let e = err_of(tmp.path(), &l, 4);
+    assert!(e.contains("view4_depth.png"), "{e}");
+    let other = label(99, None);
+    let e = err_of(tmp.path(), &other, 0);
+    assert!(e.contains("peppers/99/view0.json"), "{e}");
+}
+
+#[test]
+fn size_mismatch_names_both_files() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (l, _) = make_dataset(tmp.path());
+    let dir = tmp.path().join(l.shot_dir());
+    write_gray16(&dir.join("view1_depth.png"), 4, 6, &[1u16; 24]).unwrap();
+    let e = err_of(tmp.path(), &l, 1);
+    assert!(
+        e.contains("view1_depth.png")
+            && e.contains("4x6")
+            && e.contains("view1.json")
+            && e.contains("8x6"),
+        "{e}"
+    );
+}
+
+#[test]
+fn bad_json_names_the_field() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (l, _) = make_dataset(tmp.path());
+    let json = tmp.path().join(l.shot_dir()).join("view0.json");
+    let good = std::fs::read_to_string(&json).unwrap();
+    let cases = [
+        (
+            good.replace("\"depth_scale\"", "\"depth_scal\""),
+            "`depth_scale`: is missing",
+        ),
+        (
+            good.replace("\"none\"", "\"fisheye\""),
+            "`intrinsics.distortion_model`",
+        ),
+        (
+            good.replacen("\"viewpoint\": 0", "\"viewpoint\": 2", 1),
+            "`viewpoint`: is 2",
+        ),
+        (
+            good.replace("\"width\": 8", "\"width\": -8"),
+            "`intrinsics.width`",
+        ),
+        (good.replace("{", "["), "not valid JSON"),
+    ];
+    for (text, want) in cases {
+        std::fs::write(&json, text).unwrap();
+        let e = err_of(tmp.path(), &l, 0);
+        assert!(e.contains(want) && e.contains("view0.json"), "{want}: {e}");
+    }
+}
+
+#[test]
+fn bad_csv_names_line_and_column() {
+    let p = Path::new("labels.csv");
+    let row = |r: &str| format!("{LABELS_HEADER}\n1,red,2,false,0.3,train,\n{r}\n");
+    let cases = [
+        ("2,green,2,false,0.3,train,", "line 3, column variety"),
+        ("2,red,5,false,0.3,train,", "line 3, column class"),
+        ("2,red,3,false,0.6,train,", "line 3, column mature"),
+        (
+            "2,red,2,false,1.3,train,",
+            "line 3, column coloured_fraction",
+        ),
+        ("2,red,2,false,0.3,test,", "line 3, column split"),
+        (
+            "2,red,2,false,0.3,repeatability,",
+            "line 3, column repetition",
+        ),
+        ("2,red,2,false,0.3,train,1", "line 3, column repetition"),
+        ("x,red,2,false,0.3,train,", "line 3, column pepper_id"),
+        ("1,red,2,false,0.3,train,", "line 3, column pepper_id"),
+        ("2,red,2,false", "line 3, column row"),
+    ];
+    for (r, want) in cases {
+        let e = parse_labels(&row(r), p).unwrap_err().to_string();
+        assert!(e.contains(want) && e.contains("labels.csv"), "{r}: {e}");
+    }
+    let e = parse_labels("id,class\n", p).unwrap_err().to_string();
+    assert!(e.contains("bad header"), "{e}");
+}
+
+#[test]
+fn bad_png_format_is_named() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (l, _) = make_dataset(tmp.path());
+    let dir = tmp.path().join(l.shot_dir());
+    // Depth written as 8-bit, colour written as grayscale.
+    write_gray8(&dir.join("view2_depth.png"), 8, 6, &[0u8; 48]).unwrap();
+    let e = err_of(tmp.path(), &l, 2);
+    assert!(
+        e.contains("view2_depth.png")
+            && e.contains("expected 16-bit Grayscale")
+            && e.contains("8-bit Grayscale"),
+        "{e}"
+    );
+    write_gray16(&dir.join("view5_color.png"), 8, 6, &[0u16; 48]).unwrap();
+    let e = err_of(tmp.path(), &l, 5);
+    assert!(
+        e.contains("expected 8-bit RGB") && e.contains("16-bit Grayscale"),
+        "{e}"
+    );
+    std::fs::write(dir.join("view0_color.png"), b"not a png").unwrap();
+    let e = err_of(tmp.path(), &l, 0);
+    assert!(e.contains("view0_color.png: PNG error"), "{e}");
+}
+
+#[test]
+fn bag_views_need_the_realsense_feature() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (l, _) = make_dataset(tmp.path());
+    let dir = tmp.path().join(l.shot_dir());
+    std::fs::remove_file(dir.join("view1_color.png")).unwrap();
+    std::fs::write(dir.join("view1.bag"), b"#ROSBAG V2.0\n").unwrap();
+    let e = err_of(tmp.path(), &l, 1);
+    assert!(
+        e.contains("view1.bag") && e.contains("`realsense` feature"),
+        "{e}"
+    );
+}
+
+#[test]
+fn specs_parse() {
+    assert_eq!(
+        DatasetSpec::parse("sim:42").unwrap(),
+        DatasetSpec::Sim { seed: 42 }
+    );
+    assert_eq!(
+        DatasetSpec::parse("data/red").unwrap(),
+        DatasetSpec::Folder("data/red".into())
+    );
+    assert!(DatasetSpec::parse("sim:x").is_err());
+}
