@@ -27,6 +27,7 @@ pub mod hue;
 pub mod link;
 pub mod model;
 pub mod outlier;
+pub mod perception;
 pub mod pipeline;
 pub mod protocol;
 #[cfg(feature = "realsense")]

@@ -1,0 +1,161 @@
+//! One view at a time, from an RGB-D frame to the pepper's features: segment
+//! the pepper (paper 2.2.1), back-project its pixels into the voxel grid, then
+//! filter and compute features and box entropies on demand.
+//!
+//! This is the single code path of the agent (on the arm) and the trainer (on
+//! datasets), so there is no training/serving skew. [`Perception`] borrows all
+//! of its memory; [`PerceptionBuffers`] (std) owns one set, allocated once.
+
+use crate::camera::DepthCamera;
+use crate::features::Features;
+use crate::pipeline::{CloudPipeline, CloudSummary, PipelineError};
+use crate::segment::{self, RgbdFrame, Scratch, SegmentError, SegmentParams, SegmentStats};
+use crate::viewpoint::CANDIDATES;
+
+/// Errors from perception.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum PerceptionError {
+    /// Segmentation refused the frame or its buffers.
+    #[error("segmentation: {0}")]
+    Segment(#[from] SegmentError),
+    /// The cloud could not be built, filtered or described.
+    #[error(transparent)]
+    Pipeline(#[from] PipelineError),
+}
+
+/// What one view contributed.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ViewStats {
+    /// Segmentation's statistics.
+    pub segment: SegmentStats,
+    /// Points back-projected into the grid.
+    pub points: usize,
+}
+
+/// What the views added so far describe.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Description {
+    /// The 12 colour features.
+    pub features: Features,
+    /// Voxels and outlier statistics.
+    pub cloud: CloudSummary,
+}
+
+/// Segmentation + cloud pipeline over borrowed memory, for clouds of up to `N`
+/// voxels.
+pub struct Perception<'a, const N: usize> {
+    pipeline: &'a mut CloudPipeline<N>,
+    scratch: Scratch<'a>,
+    mask: &'a mut [u8],
+}
+
+impl<'a, const N: usize> Perception<'a, N> {
+    /// Perception over a pipeline, segmentation scratch and a mask buffer of at
+    /// least the frame's pixel count.
+    pub fn new(
+        pipeline: &'a mut CloudPipeline<N>,
+        scratch: Scratch<'a>,
+        mask: &'a mut [u8],
+    ) -> Self {
+        Perception {
+            pipeline,
+            scratch,
+            mask,
+        }
+    }
+
+    /// Forgets every view (the next pepper).
+    pub fn clear(&mut self) {
+        self.pipeline.clear();
+    }
+
+    /// Segments one view and adds its pepper pixels to the cloud.
+    pub fn add_view(
+        &mut self,
+        camera: &DepthCamera,
+        rgb: &[u8],
+        depth: &[u16],
+        params: &SegmentParams,
+    ) -> Result<ViewStats, PerceptionError> {
+        let k = &camera.intrinsics;
+        let frame = RgbdFrame {
+            width: k.width,
+            height: k.height,
+            rgb,
+            depth,
+            depth_scale: camera.depth_scale,
+        };
+        let n = (k.width as usize) * (k.height as usize);
+        let actual = self.mask.len();
+        let mask = self.mask.get_mut(..n).ok_or(SegmentError::BufferSize {
+            buffer: "mask",
+            expected: n,
+            actual,
+        })?;
+        let stats = segment::segment(&frame, params, &mut self.scratch, mask)?;
+        let points = self.pipeline.add_view(camera, rgb, depth, mask)?;
+        Ok(ViewStats {
+            segment: stats,
+            points,
+        })
+    }
+
+    /// The mask of the last view added.
+    pub fn last_mask(&self) -> &[u8] {
+        self.mask
+    }
+
+    /// Filters the cloud of the views added so far and computes its features.
+    pub fn describe(&mut self) -> Result<Description, PerceptionError> {
+        let cloud = self.pipeline.filter()?;
+        let features = self.pipeline.features()?;
+        Ok(Description { features, cloud })
+    }
+
+    /// The five box entropies of the filtered cloud (call after
+    /// [`describe`](Self::describe) on the initial view alone).
+    pub fn box_entropies(&self, initial: &DepthCamera) -> [f64; CANDIDATES] {
+        self.pipeline.box_entropies(&initial.pose)
+    }
+
+    /// The filtered cloud (after [`describe`](Self::describe)).
+    pub fn filtered(&self) -> &[crate::cloud::ColoredPoint] {
+        self.pipeline.filtered()
+    }
+}
+
+#[cfg(feature = "std")]
+pub use owned::PerceptionBuffers;
+
+#[cfg(feature = "std")]
+mod owned {
+    use super::*;
+    use crate::pipeline::AGENT_VOXELS;
+    use crate::segment::ScratchBuffers;
+
+    /// Memory for one [`Perception`] at a given frame size, allocated once.
+    pub struct PerceptionBuffers {
+        pipeline: Box<CloudPipeline<AGENT_VOXELS>>,
+        scratch: ScratchBuffers,
+        mask: Vec<u8>,
+    }
+
+    impl PerceptionBuffers {
+        /// Buffers for `width x height` frames with the paper's cloud settings.
+        ///
+        /// The pipeline is about a megabyte: call this on a thread with a
+        /// large stack in debug builds (see the `pepper-agent` binary).
+        pub fn new(width: u32, height: u32) -> Result<Self, PerceptionError> {
+            Ok(PerceptionBuffers {
+                pipeline: Box::new(CloudPipeline::paper()),
+                scratch: ScratchBuffers::new(width, height)?,
+                mask: vec![0; width as usize * height as usize],
+            })
+        }
+
+        /// A [`Perception`] over these buffers.
+        pub fn perception(&mut self) -> Perception<'_, AGENT_VOXELS> {
+            Perception::new(&mut self.pipeline, self.scratch.scratch(), &mut self.mask)
+        }
+    }
+}
