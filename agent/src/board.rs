@@ -107,6 +107,10 @@ pub struct CameraProfile {
     /// Recording folder for `kind = "folder"`.
     #[serde(default)]
     pub folder: Option<PathBuf>,
+    /// Spool directory of the emulated arm's frames for `kind = "sim"`
+    /// (`pepper-agent run --spool DIR` overrides it).
+    #[serde(default)]
+    pub spool: Option<PathBuf>,
 }
 
 fn default_settle() -> f64 {

@@ -32,6 +32,8 @@ pub mod pipeline;
 pub mod protocol;
 #[cfg(feature = "realsense")]
 pub mod realsense;
+#[cfg(feature = "std")]
+pub mod runtime;
 pub mod segment;
 pub mod spatial;
 pub mod variety;

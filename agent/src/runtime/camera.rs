@@ -1,0 +1,438 @@
+//! One [`Camera`] trait for every frame source of the agent:
+//!
+//! * [`SpoolCamera`] (`[camera] kind = "sim"`): frames the emulated arm puts
+//!   into the spool directory (see [`super::spool`]);
+//! * [`FolderCamera`] (`kind = "folder"`): a recording folder in the dataset
+//!   format, looked up by pepper id and viewpoint;
+//! * the D435 (`kind = "realsense"`, feature `realsense`): the live camera,
+//!   through [`crate::realsense::RealsenseCamera`].
+//!
+//! A camera fills buffers allocated once at the board's frame size and lends
+//! them out as a [`Frame`]; a frame of another size is refused.
+
+use std::fs::File;
+use std::io::BufReader;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use nalgebra::Isometry3;
+use png::{BitDepth, ColorType, Decoder, Transformations};
+
+use super::spool::FrameKey;
+use crate::board::{BoardProfile, CameraKind};
+use crate::camera::DepthCamera;
+use crate::dataset::{ShotLabel, ViewMeta, read_labels, view_files};
+
+/// What the agent asks a camera for.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CaptureRequest {
+    /// The request the frame answers (names spooled frames).
+    pub key: FrameKey,
+    /// The camera pose the arm controller reported (camera to base).
+    pub reported_pose: Isometry3<f32>,
+}
+
+/// One RGB-D frame, borrowed from the camera's buffers.
+#[derive(Debug, Clone, Copy)]
+pub struct Frame<'a> {
+    /// Intrinsics, depth scale and pose of this frame.
+    pub camera: DepthCamera,
+    /// RGB8, row-major.
+    pub rgb: &'a [u8],
+    /// Depth in depth units, aligned to colour; 0 = no data.
+    pub depth: &'a [u16],
+}
+
+/// Why a frame could not be taken.
+#[derive(Debug, thiserror::Error)]
+pub enum CaptureError {
+    /// No frame within the camera's frame timeout.
+    #[error("{camera}: no frame {what} within {waited:?}")]
+    Timeout {
+        /// The camera.
+        camera: String,
+        /// What was waited for.
+        what: String,
+        /// How long.
+        waited: Duration,
+    },
+    /// A file could not be read.
+    #[error("{path}: {message}")]
+    File {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
+    /// The frame does not have the board's size.
+    #[error(
+        "{path}: frame is {width}x{height}, the board profile's camera is {want_width}x{want_height}"
+    )]
+    Size {
+        /// Where the frame came from.
+        path: String,
+        /// Frame width.
+        width: u32,
+        /// Frame height.
+        height: u32,
+        /// Board width.
+        want_width: u32,
+        /// Board height.
+        want_height: u32,
+    },
+    /// The recording has no such pepper.
+    #[error("{folder}: no shot of pepper {pepper_id} in labels.csv")]
+    UnknownPepper {
+        /// The recording folder.
+        folder: PathBuf,
+        /// The pepper.
+        pepper_id: u32,
+    },
+    /// The camera device failed.
+    #[error("{0}")]
+    Device(String),
+}
+
+/// A source of RGB-D frames.
+pub trait Camera: Send {
+    /// A name for messages.
+    fn name(&self) -> &str;
+
+    /// The frame answering `request`. Blocks until the frame is there (at
+    /// most the camera's frame timeout), so call it off the async executor.
+    fn capture(&mut self, request: &CaptureRequest) -> Result<Frame<'_>, CaptureError>;
+}
+
+/// Frame memory at a fixed size, allocated once.
+#[derive(Debug, Clone)]
+pub struct FrameBuffers {
+    width: u32,
+    height: u32,
+    rgb: Vec<u8>,
+    depth: Vec<u16>,
+    raw16: Vec<u8>,
+}
+
+impl FrameBuffers {
+    /// Buffers for `width x height` frames.
+    pub fn new(width: u32, height: u32) -> Self {
+        let n = width as usize * height as usize;
+        FrameBuffers {
+            width,
+            height,
+            rgb: vec![0; 3 * n],
+            depth: vec![0; n],
+            raw16: vec![0; 2 * n],
+        }
+    }
+
+    /// Reads viewpoint `viewpoint` of a folder in the dataset view format
+    /// (`view<i>.json`, `view<i>_color.png`, `view<i>_depth.png`) into the
+    /// buffers; returns the camera of its JSON.
+    pub fn read_view(&mut self, dir: &Path, viewpoint: u8) -> Result<DepthCamera, CaptureError> {
+        let files = view_files(dir, viewpoint);
+        let meta = ViewMeta::read(&files.json).map_err(|e| CaptureError::File {
+            path: files.json.clone(),
+            message: e.to_string(),
+        })?;
+        if meta.viewpoint != viewpoint {
+            return Err(CaptureError::File {
+                path: files.json,
+                message: format!(
+                    "field `viewpoint` is {}, expected {viewpoint}",
+                    meta.viewpoint
+                ),
+            });
+        }
+        let (w, h) = (meta.intrinsics.width, meta.intrinsics.height);
+        if (w, h) != (self.width, self.height) {
+            return Err(CaptureError::Size {
+                path: files.json.display().to_string(),
+                width: w,
+                height: h,
+                want_width: self.width,
+                want_height: self.height,
+            });
+        }
+        decode_into(&files.color, ColorType::Rgb, BitDepth::Eight, (w, h), &mut self.rgb)?;
+        decode_into(
+            &files.depth,
+            ColorType::Grayscale,
+            BitDepth::Sixteen,
+            (w, h),
+            &mut self.raw16,
+        )?;
+        for (d, b) in self.depth.iter_mut().zip(self.raw16.chunks_exact(2)) {
+            *d = u16::from_be_bytes([b[0], b[1]]);
+        }
+        Ok(meta.camera())
+    }
+
+    /// The frame in the buffers, seen by `camera`.
+    pub fn frame(&self, camera: DepthCamera) -> Frame<'_> {
+        Frame {
+            camera,
+            rgb: &self.rgb,
+            depth: &self.depth,
+        }
+    }
+}
+
+/// Decodes a PNG of the given format and size into `out` (exactly its size).
+fn decode_into(
+    path: &Path,
+    color: ColorType,
+    depth: BitDepth,
+    size: (u32, u32),
+    out: &mut [u8],
+) -> Result<(), CaptureError> {
+    let err = |message: String| CaptureError::File {
+        path: path.to_path_buf(),
+        message,
+    };
+    let file = File::open(path).map_err(|e| err(e.to_string()))?;
+    let mut decoder = Decoder::new(BufReader::new(file));
+    decoder.set_transformations(Transformations::IDENTITY);
+    let mut reader = decoder.read_info().map_err(|e| err(e.to_string()))?;
+    let info = reader.info();
+    if info.color_type != color || info.bit_depth != depth {
+        return Err(err(format!(
+            "expected a {}-bit {color:?} PNG, found {}-bit {:?}",
+            depth as u8, info.bit_depth as u8, info.color_type
+        )));
+    }
+    if (info.width, info.height) != size {
+        return Err(err(format!(
+            "image is {}x{}, its JSON says {}x{}",
+            info.width, info.height, size.0, size.1
+        )));
+    }
+    if reader.output_buffer_size() != Some(out.len()) {
+        return Err(err(format!(
+            "decoded size {:?} bytes, expected {}",
+            reader.output_buffer_size(),
+            out.len()
+        )));
+    }
+    reader.next_frame(out).map_err(|e| err(e.to_string()))?;
+    Ok(())
+}
+
+/// The `sim` camera: frames from the spool directory of the emulated arm.
+#[derive(Debug)]
+pub struct SpoolCamera {
+    name: String,
+    spool: PathBuf,
+    timeout: Duration,
+    keep: bool,
+    buffers: FrameBuffers,
+}
+
+impl SpoolCamera {
+    /// A spool camera on `spool` for `width x height` frames, waiting at most
+    /// `timeout` for a frame to appear.
+    pub fn new(spool: impl Into<PathBuf>, width: u32, height: u32, timeout: Duration) -> Self {
+        let spool = spool.into();
+        SpoolCamera {
+            name: format!("spool {}", spool.display()),
+            spool,
+            timeout,
+            keep: false,
+            buffers: FrameBuffers::new(width, height),
+        }
+    }
+
+    /// Keep frames after reading them (default: delete them).
+    pub fn keep_frames(mut self, keep: bool) -> Self {
+        self.keep = keep;
+        self
+    }
+}
+
+impl Camera for SpoolCamera {
+    fn name(&self) -> &str {
+        &self.name
+    }
+
+    fn capture(&mut self, request: &CaptureRequest) -> Result<Frame<'_>, CaptureError> {
+        let dir = request.key.dir(&self.spool);
+        let start = Instant::now();
+        while !dir.is_dir() {
+            if start.elapsed() >= self.timeout {
+                return Err(CaptureError::Timeout {
+                    camera: self.name.clone(),
+                    what: dir.display().to_string(),
+                    waited: start.elapsed(),
+                });
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        let camera = self.buffers.read_view(&dir, request.key.viewpoint)?;
+        if !self.keep
+            && let Err(e) = std::fs::remove_dir_all(&dir)
+        {
+            tracing::warn!("cannot remove spooled frame {}: {e}", dir.display());
+        }
+        Ok(self.buffers.frame(camera))
+    }
+}
+
+/// The `folder` camera: a recording in the dataset format, looked up by
+/// pepper id (its main shot) and viewpoint.
+#[derive(Debug)]
+pub struct FolderCamera {
+    name: String,
+    root: PathBuf,
+    labels: Vec<ShotLabel>,
+    buffers: FrameBuffers,
+}
+
+impl FolderCamera {
+    /// Opens the recording folder `root` (reads its `labels.csv`).
+    pub fn open(root: impl Into<PathBuf>, width: u32, height: u32) -> Result<Self, CaptureError> {
+        let root = root.into();
+        let labels_path = root.join("labels.csv");
+        let labels = read_labels(&labels_path).map_err(|e| CaptureError::File {
+            path: labels_path,
+            message: e.to_string(),
+        })?;
+        Ok(FolderCamera {
+            name: format!("recording {}", root.display()),
+            root,
+            labels,
+            buffers: FrameBuffers::new(width, height),
+        })
+    }
+}
+
+impl Camera for FolderCamera {
+    fn name(&self) -> &str {
+        &self.name
+    }
+
+    fn capture(&mut self, request: &CaptureRequest) -> Result<Frame<'_>, CaptureError> {
+        let id = request.key.pepper_id;
+        let label = self
+            .labels
+            .iter()
+            .filter(|l| l.pepper_id == id)
+            .min_by_key(|l| l.repetition)
+            .ok_or_else(|| CaptureError::UnknownPepper {
+                folder: self.root.clone(),
+                pepper_id: id,
+            })?;
+        let dir = self.root.join(label.shot_dir());
+        let camera = self.buffers.read_view(&dir, request.key.viewpoint)?;
+        Ok(self.buffers.frame(camera))
+    }
+}
+
+/// The D435 as a [`Camera`]: the first frame at least the board's settle time
+/// after the request (the arm has arrived), with the device's intrinsics and
+/// the pose the arm reported.
+#[cfg(feature = "realsense")]
+pub struct RealsenseFrames {
+    camera: crate::realsense::RealsenseCamera,
+    settle: Duration,
+    name: String,
+    width: u32,
+    height: u32,
+}
+
+#[cfg(feature = "realsense")]
+impl RealsenseFrames {
+    /// Wraps an open camera; frames must be `width x height`.
+    pub fn new(
+        camera: crate::realsense::RealsenseCamera,
+        settle: Duration,
+        width: u32,
+        height: u32,
+    ) -> Self {
+        let name = format!("realsense {}", camera.device());
+        RealsenseFrames {
+            camera,
+            settle,
+            name,
+            width,
+            height,
+        }
+    }
+}
+
+#[cfg(feature = "realsense")]
+impl Camera for RealsenseFrames {
+    fn name(&self) -> &str {
+        &self.name
+    }
+
+    fn capture(&mut self, request: &CaptureRequest) -> Result<Frame<'_>, CaptureError> {
+        let (want_width, want_height) = (self.width, self.height);
+        let f = self
+            .camera
+            .settle(self.settle)
+            .map_err(|e| CaptureError::Device(e.to_string()))?;
+        if (f.width, f.height) != (want_width, want_height) {
+            return Err(CaptureError::Size {
+                path: self.name.clone(),
+                width: f.width,
+                height: f.height,
+                want_width,
+                want_height,
+            });
+        }
+        Ok(Frame {
+            camera: f.depth_camera(request.reported_pose),
+            rgb: &f.rgb,
+            depth: &f.depth,
+        })
+    }
+}
+
+/// Opens the camera a board profile names. `spool` overrides the profile's
+/// spool directory of a `sim` camera.
+pub fn open(board: &BoardProfile, spool: Option<&Path>) -> Result<Box<dyn Camera>, CaptureError> {
+    let c = &board.camera;
+    match c.kind {
+        CameraKind::Sim => {
+            let dir = spool.map(Path::to_path_buf).or_else(|| c.spool.clone()).ok_or_else(|| {
+                CaptureError::Device(format!(
+                    "board `{}`: key `camera.spool`: a sim camera needs the spool directory (set it in the profile or pass --spool DIR)",
+                    board.name
+                ))
+            })?;
+            let timeout = Duration::from_secs_f64(c.frame_timeout_s);
+            Ok(Box::new(SpoolCamera::new(dir, c.width, c.height, timeout)))
+        }
+        CameraKind::Folder => {
+            let dir = c.folder.clone().ok_or_else(|| {
+                CaptureError::Device(format!(
+                    "board `{}`: key `camera.folder`: a folder camera needs the recording folder",
+                    board.name
+                ))
+            })?;
+            Ok(Box::new(FolderCamera::open(dir, c.width, c.height)?))
+        }
+        #[cfg(feature = "realsense")]
+        CameraKind::Realsense => {
+            use crate::realsense::{RealsenseCamera, RealsenseSettings, StreamSettings};
+            let streams = StreamSettings {
+                width: c.width,
+                height: c.height,
+                fps: c.fps,
+            };
+            let cam = RealsenseCamera::open(RealsenseSettings::live(c.serial.clone(), streams))
+                .map_err(|e| CaptureError::Device(e.to_string()))?;
+            Ok(Box::new(RealsenseFrames::new(
+                cam,
+                Duration::from_secs_f64(c.settle_time_s),
+                c.width,
+                c.height,
+            )))
+        }
+        #[cfg(not(feature = "realsense"))]
+        CameraKind::Realsense => Err(CaptureError::Device(format!(
+            "board `{}`: key `camera.kind`: \"realsense\" needs a build with the `realsense` feature (cargo build --release --features realsense)",
+            board.name
+        ))),
+    }
+}

@@ -1,0 +1,183 @@
+//! The decision log: one JSON object per line per pepper request, appended
+//! and flushed as soon as the pepper is done. Opening an existing log appends
+//! (a restart never truncates it). `docs/runtime.md` documents the schema.
+
+use std::fs::{File, OpenOptions};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use serde::Serialize;
+
+use super::classifier::{RuleInputs, ViewTimings};
+
+/// How a pepper request ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Outcome {
+    /// A verdict was sent.
+    Verdict,
+    /// An error reply was sent (no pepper found, camera failure).
+    Error,
+    /// The controller rebooted mid-pepper: nothing was sent.
+    Abandoned,
+}
+
+/// The final answer, as sent.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct LoggedVerdict {
+    /// Mature.
+    pub mature: bool,
+    /// Certainty of the final classification.
+    pub certainty: f64,
+    /// Viewpoints used.
+    pub viewpoints: Vec<u8>,
+}
+
+/// Stage times of one pepper, milliseconds.
+#[derive(Debug, Clone, PartialEq, Default, Serialize)]
+pub struct PepperTimings {
+    /// Waiting for and reading the initial frame.
+    pub capture0_ms: f64,
+    /// The initial view's perception and vote.
+    pub view0: ViewTimings,
+    /// Entropies and eq. 1.
+    pub decide_ms: f64,
+    /// From sending MoveTo to Arrived (or giving up).
+    pub move_ms: Option<f64>,
+    /// Reading the extra frame.
+    pub capture1_ms: Option<f64>,
+    /// The merged cloud's perception and vote.
+    pub view1: Option<ViewTimings>,
+    /// From the Classify to the reply.
+    pub total_ms: f64,
+}
+
+/// One line of the decision log.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct LogRecord {
+    /// Wall-clock time of the reply, ms since the Unix epoch.
+    pub time_unix_ms: u64,
+    /// The controller's boot nonce (16 hex digits).
+    pub controller_nonce: String,
+    /// The Classify's sequence number.
+    pub classify_seq: u32,
+    /// The pepper.
+    pub pepper_id: u32,
+    /// The model's variety.
+    pub variety: String,
+    /// How it ended.
+    pub outcome: Outcome,
+    /// Viewpoints whose frames were used, in order.
+    pub views: Vec<u8>,
+    /// The certainty after each of those views.
+    pub certainties: Vec<f64>,
+    /// The eq. 1 inputs and outcome, once viewpoint 0 was classified.
+    pub rule: Option<RuleInputs>,
+    /// The next-best viewpoint (eq. 3), once viewpoint 0 was classified.
+    pub chosen_box: Option<u8>,
+    /// Hue entropies of boxes 1..=5 of viewpoint 0.
+    pub entropies: Option<[f64; 5]>,
+    /// The verdict, when one was sent.
+    pub verdict: Option<LoggedVerdict>,
+    /// A move was decided but did not complete.
+    pub degraded: bool,
+    /// Why it was degraded, or why it failed.
+    pub reason: Option<String>,
+    /// Stage times.
+    pub timings: PepperTimings,
+}
+
+/// An append-only JSON-lines file.
+#[derive(Debug)]
+pub struct DecisionLog {
+    path: PathBuf,
+    file: File,
+    written: u64,
+}
+
+impl DecisionLog {
+    /// Opens `path` for appending, creating it (and its directory) if needed.
+    pub fn open(path: &Path) -> std::io::Result<Self> {
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir)?;
+        }
+        let file = OpenOptions::new().create(true).append(true).open(path)?;
+        Ok(DecisionLog {
+            path: path.to_path_buf(),
+            file,
+            written: 0,
+        })
+    }
+
+    /// The file.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Lines written by this process.
+    pub fn written(&self) -> u64 {
+        self.written
+    }
+
+    /// Appends one record as a line and flushes it to the file.
+    pub fn append(&mut self, record: &LogRecord) -> std::io::Result<()> {
+        let mut line = serde_json::to_vec(record).map_err(std::io::Error::other)?;
+        line.push(b'\n');
+        // One write call per line: with O_APPEND the line lands whole.
+        self.file.write_all(&line)?;
+        self.file.flush()?;
+        self.written += 1;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn record(seq: u32) -> LogRecord {
+        LogRecord {
+            time_unix_ms: 1,
+            controller_nonce: format!("{:016x}", 5),
+            classify_seq: seq,
+            pepper_id: 9,
+            variety: "red".into(),
+            outcome: Outcome::Verdict,
+            views: vec![0],
+            certainties: vec![0.75],
+            rule: None,
+            chosen_box: Some(2),
+            entropies: Some([0.0; 5]),
+            verdict: Some(LoggedVerdict {
+                mature: true,
+                certainty: 0.75,
+                viewpoints: vec![0],
+            }),
+            degraded: false,
+            reason: None,
+            timings: PepperTimings::default(),
+        }
+    }
+
+    #[test]
+    fn reopening_appends_lines() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("sub/decisions.jsonl");
+        let mut log = DecisionLog::open(&path).unwrap();
+        log.append(&record(1)).unwrap();
+        drop(log);
+        let mut log = DecisionLog::open(&path).unwrap();
+        log.append(&record(2)).unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        let lines: Vec<serde_json::Value> = text
+            .lines()
+            .map(|l| serde_json::from_str(l).unwrap())
+            .collect();
+        assert_eq!(lines.len(), 2);
+        assert_eq!(lines[0]["classify_seq"], 1);
+        assert_eq!(lines[1]["classify_seq"], 2);
+        assert_eq!(lines[1]["outcome"], "verdict");
+        assert_eq!(lines[1]["controller_nonce"], "0000000000000005");
+        assert_eq!(lines[1]["verdict"]["viewpoints"][0], 0);
+    }
+}

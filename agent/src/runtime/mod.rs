@@ -1,0 +1,27 @@
+//! The agent's runtime on the robot (std): load the model and the board
+//! profile, take frames from a [`camera::Camera`], classify peppers with
+//! [`classifier::PepperClassifier`], talk to the arm controller through a
+//! [`crate::link::reliable::Endpoint`] ([`session`]), and append one JSON line
+//! per pepper to the [`log::DecisionLog`].
+//!
+//! `docs/runtime.md` describes the session state machine, the timeouts, the
+//! decision log schema and the frame spool of the simulated board.
+//!
+//! * [`setup`]: model and board loading with errors naming file, key and why;
+//! * [`spool`]: the frame spool shared by the emulated arm (writer) and the
+//!   `sim` camera (reader);
+//! * [`camera`]: one [`camera::Camera`] trait for the spool, a recording folder
+//!   and (feature `realsense`) the D435;
+//! * [`classifier`]: perception + model + eq. 1 over buffers allocated once,
+//!   and [`classifier::classify_offline`], the same decision without a link;
+//! * [`log`]: the decision log;
+//! * [`session`]: the agent's side of the conversation, with reconnects;
+//! * [`demo`]: the simulated board end to end (`pepper-agent demo`).
+
+pub mod camera;
+pub mod classifier;
+pub mod demo;
+pub mod log;
+pub mod session;
+pub mod setup;
+pub mod spool;

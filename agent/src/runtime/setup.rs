@@ -1,0 +1,114 @@
+//! Loading what `pepper-agent run` needs: the model file and the board
+//! profile, checked against each other and against this build's feature
+//! extractor. Errors name the file, the key and why.
+
+use std::path::{Path, PathBuf};
+
+use crate::board::{BoardError, BoardProfile};
+use crate::decision::Costs;
+use crate::features::CONVENTIONS;
+use crate::model::file::{ModelFile, ModelFileError};
+use crate::segment::SegmentParams;
+use crate::viewpoint::CANDIDATES;
+
+/// Why the agent cannot start.
+#[derive(Debug, thiserror::Error)]
+pub enum SetupError {
+    /// The model file is unreadable or invalid.
+    #[error(transparent)]
+    Model(#[from] ModelFileError),
+    /// The board profile is unreadable or invalid.
+    #[error(transparent)]
+    Board(#[from] BoardError),
+    /// The model was trained with other feature or hue conventions than this
+    /// agent computes: its votes would be meaningless.
+    #[error(
+        "model file {file}: key `conventions`: the model was trained with \"{found}\" but this agent computes \"{expected}\"; retrain the model with this version of pepper-train"
+    )]
+    Conventions {
+        /// The model file.
+        file: PathBuf,
+        /// The model's conventions string.
+        found: String,
+        /// This build's [`CONVENTIONS`].
+        expected: &'static str,
+    },
+}
+
+/// Reads a `.pcm` model and refuses one whose conventions string differs from
+/// [`CONVENTIONS`].
+pub fn load_model(path: &Path) -> Result<ModelFile, SetupError> {
+    let model = ModelFile::read(path)?;
+    let found = &model.parts().conventions;
+    if found != CONVENTIONS {
+        return Err(SetupError::Conventions {
+            file: path.to_path_buf(),
+            found: found.clone(),
+            expected: CONVENTIONS,
+        });
+    }
+    Ok(model)
+}
+
+/// A loaded model and board profile.
+#[derive(Debug, Clone)]
+pub struct Setup {
+    /// The board profile.
+    pub board: BoardProfile,
+    /// Where it came from.
+    pub board_path: PathBuf,
+    /// The model.
+    pub model: ModelFile,
+    /// Where it came from.
+    pub model_path: PathBuf,
+}
+
+impl Setup {
+    /// Loads and checks both files. A model whose move-time table differs
+    /// from the board's is accepted with a warning: the board's times (measured
+    /// on this arm) price eq. 1.
+    pub fn load(board: &Path, model: &Path) -> Result<Self, SetupError> {
+        let board_profile = BoardProfile::load(board)?;
+        let model_file = load_model(model)?;
+        let setup = Setup {
+            board: board_profile,
+            board_path: board.to_path_buf(),
+            model: model_file,
+            model_path: model.to_path_buf(),
+        };
+        let trained = setup.model.model().move_times();
+        let here = setup.move_times();
+        if trained
+            .iter()
+            .zip(&here)
+            .any(|(a, b)| (a - b).abs() > 1e-9)
+        {
+            tracing::warn!(
+                model = %model.display(),
+                board = %board.display(),
+                "the model was trained for move times {trained:?} s, the board profile says {here:?} s; the board's times price eq. 1"
+            );
+        }
+        Ok(setup)
+    }
+
+    /// The board's move times `t_av` of viewpoints 1..=5.
+    pub fn move_times(&self) -> [f64; CANDIDATES] {
+        self.board.move_times()
+    }
+
+    /// Costs for the model's variety.
+    pub fn costs(&self) -> Costs {
+        self.board
+            .costs
+            .for_variety(self.model.parts().variety)
+    }
+
+    /// Segmentation thresholds for the model's variety.
+    pub fn segment_params(&self) -> SegmentParams {
+        *self
+            .board
+            .segment
+            .for_variety(self.model.parts().variety)
+    }
+}

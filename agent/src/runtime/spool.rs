@@ -1,0 +1,124 @@
+//! The frame spool of the simulated board: a directory where the emulated arm
+//! (`pepper-sim arm`), which owns the scene as real hardware would, puts each
+//! frame it takes, and where the agent's `sim` camera picks it up.
+//!
+//! One frame is one sub-directory holding one view in the dataset format
+//! (`view<i>.json`, `view<i>_color.png`, `view<i>_depth.png`, see
+//! [`crate::dataset::write_view`]). It is named after the request it answers,
+//! so a reader never takes a stale frame:
+//!
+//! * `c-<controller nonce, 16 hex>-<classify seq>-p<pepper id>-v0` for the
+//!   initial view of a `Classify`;
+//! * `m-<agent nonce, 16 hex>-<move seq>-p<pepper id>-v<viewpoint>` for the
+//!   view after a `MoveTo`.
+//!
+//! The nonces are the boot nonces of the heartbeats, so numbers restarting
+//! after a reboot never collide. The writer fills `.tmp-<name>` and renames it
+//! into place (atomic on one file system); the reader deletes a frame after
+//! reading it.
+
+use std::path::{Path, PathBuf};
+
+use crate::dataset::{DatasetError, View, write_view};
+
+/// Which request a frame answers.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum FrameRequest {
+    /// The initial view sent with a `Classify` (numbered by the controller).
+    Classify,
+    /// The view after a `MoveTo` (numbered by the agent).
+    MoveTo,
+}
+
+/// The name of a spooled frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct FrameKey {
+    /// The request kind.
+    pub request: FrameRequest,
+    /// Boot nonce of the side that numbered the request.
+    pub nonce: u64,
+    /// The request's sequence number.
+    pub seq: u32,
+    /// The pepper.
+    pub pepper_id: u32,
+    /// The viewpoint of the view (0 for a `Classify`).
+    pub viewpoint: u8,
+}
+
+impl FrameKey {
+    /// The directory name of the frame.
+    pub fn dir_name(&self) -> String {
+        let kind = match self.request {
+            FrameRequest::Classify => 'c',
+            FrameRequest::MoveTo => 'm',
+        };
+        format!(
+            "{kind}-{:016x}-{}-p{}-v{}",
+            self.nonce, self.seq, self.pepper_id, self.viewpoint
+        )
+    }
+
+    /// The frame's directory in `spool`.
+    pub fn dir(&self, spool: &Path) -> PathBuf {
+        spool.join(self.dir_name())
+    }
+}
+
+/// Writes `view` as the frame `key` into `spool` atomically; returns its
+/// directory. `view.viewpoint` must be `key.viewpoint`.
+pub fn write_frame(spool: &Path, key: &FrameKey, view: &View) -> Result<PathBuf, DatasetError> {
+    if view.viewpoint != key.viewpoint {
+        return Err(DatasetError::BadViewpoint(view.viewpoint));
+    }
+    let dest = key.dir(spool);
+    let tmp = spool.join(format!(".tmp-{}", key.dir_name()));
+    if tmp.exists() {
+        std::fs::remove_dir_all(&tmp).map_err(|e| DatasetError::io(&tmp, e))?;
+    }
+    std::fs::create_dir_all(&tmp).map_err(|e| DatasetError::io(&tmp, e))?;
+    write_view(&tmp, view)?;
+    if dest.exists() {
+        std::fs::remove_dir_all(&dest).map_err(|e| DatasetError::io(&dest, e))?;
+    }
+    std::fs::rename(&tmp, &dest).map_err(|e| DatasetError::io(&dest, e))?;
+    Ok(dest)
+}
+
+/// Removes every frame and temporary frame from `spool` (the writer does this
+/// at boot); creates the directory if it is missing.
+pub fn clear(spool: &Path) -> std::io::Result<()> {
+    std::fs::create_dir_all(spool)?;
+    for entry in std::fs::read_dir(spool)? {
+        let entry = entry?;
+        let name = entry.file_name();
+        let name = name.to_string_lossy();
+        let ours = name.starts_with("c-") || name.starts_with("m-") || name.starts_with(".tmp-");
+        if ours && entry.file_type()?.is_dir() {
+            std::fs::remove_dir_all(entry.path())?;
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_carry_kind_nonce_seq_pepper_and_viewpoint() {
+        let k = FrameKey {
+            request: FrameRequest::MoveTo,
+            nonce: 0xabc,
+            seq: 7,
+            pepper_id: 12,
+            viewpoint: 3,
+        };
+        assert_eq!(k.dir_name(), "m-0000000000000abc-7-p12-v3");
+        let c = FrameKey {
+            request: FrameRequest::Classify,
+            viewpoint: 0,
+            ..k
+        };
+        assert_eq!(c.dir_name(), "c-0000000000000abc-7-p12-v0");
+    }
+}
