@@ -100,6 +100,19 @@ impl<'a, const N: usize> Perception<'a, N> {
         })
     }
 
+    /// Adds one view with a mask computed earlier (by [`add_view`](Self::add_view)
+    /// and [`last_mask`](Self::last_mask)), skipping segmentation. Returns the
+    /// number of points added.
+    pub fn add_masked_view(
+        &mut self,
+        camera: &DepthCamera,
+        rgb: &[u8],
+        depth: &[u16],
+        mask: &[u8],
+    ) -> Result<usize, PerceptionError> {
+        Ok(self.pipeline.add_view(camera, rgb, depth, mask)?)
+    }
+
     /// The mask of the last view added.
     pub fn last_mask(&self) -> &[u8] {
         self.mask

@@ -5,6 +5,7 @@
 
 pub mod cart;
 pub mod evaluate;
+pub mod extract;
 pub mod forest_train;
 pub mod metrics;
 pub mod pca_fit;

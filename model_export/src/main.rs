@@ -8,8 +8,10 @@ use model_export::records::{self, PepperFeatures};
 use model_export::report::{self, Settings};
 use model_export::sensitivity::{self, Sweep};
 use model_export::train::{self, TrainParams};
-use model_export::{repeatability, synth};
+use model_export::{extract, repeatability, synth};
 use pepper_agent::Variety;
+use pepper_agent::board::BoardProfile;
+use pepper_agent::dataset::{DatasetSource, DatasetSpec, FolderDataset};
 use pepper_agent::decision::{C_PEPPER_RED_EUR, C_PEPPER_YELLOW_EUR, C_ROBOT_EUR_PER_S, Costs};
 use pepper_agent::model::DEFAULT_CONVENTIONS;
 use pepper_agent::model::file::ModelFile;
@@ -19,7 +21,6 @@ use std::time::Instant;
 
 /// Paper Table 4: all five additional viewpoints take 44.08 s; until a board
 /// profile gives measured times, split that equally.
-const DEFAULT_MOVE_TIME_S: f64 = 44.08 / 5.0;
 
 #[derive(Parser)]
 #[command(
@@ -35,9 +36,10 @@ struct Cli {
 #[derive(Args, Clone)]
 #[group(required = true, multiple = false)]
 struct Source {
-    /// A dataset directory (needs the agent's feature pipeline).
+    /// A dataset: a folder in the dataset format, or `sim:SEED` for the
+    /// simulated board in memory. Features come from the agent's perception.
     #[arg(long)]
-    dataset: Option<PathBuf>,
+    dataset: Option<String>,
     /// A feature CSV as written by `pepper-train features`.
     #[arg(long)]
     features: Option<PathBuf>,
@@ -57,9 +59,14 @@ struct TrainOpts {
     /// Worker threads.
     #[arg(long, default_value_t = 2)]
     threads: usize,
-    /// Move times of viewpoints 1..=5 in seconds, comma separated.
+    /// Move times of viewpoints 1..=5 in seconds, comma separated (default:
+    /// the board profile's).
     #[arg(long, value_delimiter = ',', num_args = 1)]
     move_times: Option<Vec<f64>>,
+    /// Board profile: move times, and for --dataset the camera size and
+    /// segmentation thresholds (default: the built-in boards/sim.toml).
+    #[arg(long)]
+    board: Option<PathBuf>,
     /// Cost of misclassifying a pepper, EUR (default: the variety's 2019 mean price).
     #[arg(long)]
     c_pepper: Option<f64>,
@@ -123,6 +130,10 @@ enum Cmd {
     Features {
         #[command(flatten)]
         source: Source,
+        /// Board profile: camera size and segmentation thresholds (default:
+        /// the built-in boards/sim.toml).
+        #[arg(long)]
+        board: Option<PathBuf>,
         /// Output CSV.
         #[arg(long)]
         csv: PathBuf,
@@ -165,17 +176,50 @@ enum Cmd {
     },
 }
 
-fn load(source: &Source) -> Result<Vec<PepperFeatures>> {
+/// The simulated board's profile, built in so that the trainer runs anywhere.
+const SIM_BOARD: &str = include_str!("../../boards/sim.toml");
+
+fn board(path: Option<&Path>) -> Result<BoardProfile> {
+    Ok(match path {
+        Some(p) => BoardProfile::load(p)?,
+        None => BoardProfile::from_toml(SIM_BOARD, Path::new("boards/sim.toml (built in)"))?,
+    })
+}
+
+fn load(source: &Source, board_path: Option<&Path>) -> Result<Vec<PepperFeatures>> {
     match (&source.features, &source.dataset) {
         (Some(csv), _) => records::read_csv_file(csv),
-        (None, Some(dir)) => bail!(
-            "--dataset {}: extracting features from images needs the agent's feature pipeline \
-             (segmentation, cloud, pepper_agent::features), which is not wired into pepper-train yet; \
-             pass --features FILE.csv instead",
-            dir.display()
-        ),
-        (None, None) => bail!("give --dataset DIR or --features FILE.csv"),
+        (None, Some(spec)) => {
+            let board = board(board_path)?;
+            let source = open_dataset(spec)?;
+            let pb = bar(source.labels().len() as u64, "features");
+            let t0 = Instant::now();
+            let recs = extract::records(
+                source.as_ref(),
+                &board,
+                rayon::current_num_threads(),
+                &|| pb.inc(1),
+            )?;
+            pb.finish_and_clear();
+            eprintln!(
+                "{}: features of {} shots in {:.1} s",
+                source.describe(),
+                recs.len(),
+                t0.elapsed().as_secs_f64()
+            );
+            Ok(recs)
+        }
+        (None, None) => bail!("give --dataset DIR|sim:SEED or --features FILE.csv"),
     }
+}
+
+fn open_dataset(spec: &str) -> Result<Box<dyn DatasetSource>> {
+    Ok(match DatasetSpec::parse(spec)? {
+        DatasetSpec::Folder(dir) => Box::new(FolderDataset::open(dir)?),
+        DatasetSpec::Sim { seed } => {
+            bail!("--dataset sim:{seed}: the simulated board is not linked yet")
+        }
+    })
 }
 
 impl TrainOpts {
@@ -196,7 +240,7 @@ impl TrainOpts {
     }
     fn move_times(&self) -> Result<[f64; CANDIDATES]> {
         match &self.move_times {
-            None => Ok([DEFAULT_MOVE_TIME_S; CANDIDATES]),
+            None => Ok(board(self.board.as_deref())?.move_times()),
             Some(v) => {
                 let t: [f64; CANDIDATES] = v
                     .as_slice()
@@ -292,7 +336,7 @@ fn run(cmd: Cmd) -> Result<()> {
             let [v] = variety.list()[..] else {
                 bail!("--variety both: train one variety at a time");
             };
-            let recs = load(&source)?;
+            let recs = load(&source, opts.board.as_deref())?;
             let main = of_variety(&recs, v, false);
             let refs: Vec<&PepperFeatures> = main.iter().collect();
             let params = opts.params(v)?;
@@ -371,8 +415,8 @@ fn run(cmd: Cmd) -> Result<()> {
                 println!("viewpoint {}  t_av {:.3} s", vp.id, vp.t_av);
             }
         }
-        Cmd::Features { source, csv } => {
-            let recs = load(&source)?;
+        Cmd::Features { source, csv, board } => {
+            let recs = load(&source, board.as_deref())?;
             records::write_csv_file(&csv, &recs)?;
             println!(
                 "wrote {}: {} peppers, {} rows",
@@ -402,7 +446,7 @@ fn run(cmd: Cmd) -> Result<()> {
             json,
             opts,
         } => {
-            let recs = load(&source)?;
+            let recs = load(&source, opts.board.as_deref())?;
             let t0 = Instant::now();
             let mut out = Vec::new();
             for v in variety.list() {
@@ -433,7 +477,7 @@ fn run(cmd: Cmd) -> Result<()> {
             json,
             opts,
         } => {
-            let recs = load(&source)?;
+            let recs = load(&source, opts.board.as_deref())?;
             std::fs::create_dir_all(&out_dir)
                 .with_context(|| format!("creating {}", out_dir.display()))?;
             let mut out = Vec::new();
@@ -504,7 +548,7 @@ fn run(cmd: Cmd) -> Result<()> {
             json,
             opts,
         } => {
-            let recs = load(&source)?;
+            let recs = load(&source, opts.board.as_deref())?;
             let mut out = Vec::new();
             for v in variety.list() {
                 let main = of_variety(&recs, v, false);

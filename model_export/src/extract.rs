@@ -1,0 +1,147 @@
+//! Features of every shot of a dataset, computed with the agent's own
+//! perception (`pepper_agent::perception`): segmentation, back-projection,
+//! voxel grid, outlier removal, colour features and box entropies. One code
+//! path for training and deployment, so there is no training/serving skew.
+//!
+//! Per shot, each of the six views is segmented once; the seven viewpoint
+//! combinations (0, 0+i for i = 1..=5, all six) are then gridded from the
+//! masked views.
+
+use crate::records::PepperFeatures;
+use pepper_agent::board::BoardProfile;
+use pepper_agent::dataset::{DatasetError, DatasetSource, ShotLabel, Split, View};
+use pepper_agent::features::FEATURE_COUNT;
+use pepper_agent::perception::{Perception, PerceptionBuffers, PerceptionError};
+use pepper_agent::pipeline::AGENT_VOXELS;
+use pepper_agent::viewpoint::CANDIDATES;
+use rayon::prelude::*;
+
+/// Stack of the extraction threads: the perception buffers are built on it
+/// (about a megabyte, more in debug builds).
+const STACK_BYTES: usize = 64 << 20;
+
+/// Errors extracting features.
+#[derive(Debug, thiserror::Error)]
+pub enum ExtractError {
+    /// A view could not be loaded.
+    #[error(transparent)]
+    Dataset(#[from] DatasetError),
+    /// Perception failed on a view.
+    #[error("{source_name}: pepper {pepper} (repetition {repetition:?}) view {view}: {error}")]
+    Perception {
+        /// The dataset.
+        source_name: String,
+        /// Pepper id.
+        pepper: u32,
+        /// Repetition, for the repeatability set.
+        repetition: Option<u8>,
+        /// Viewpoint.
+        view: u8,
+        /// What went wrong.
+        error: PerceptionError,
+    },
+    /// The worker threads could not be started.
+    #[error("cannot start extraction threads: {0}")]
+    Threads(String),
+}
+
+/// Extracts the records of every shot of `source`, in the source's order,
+/// with `threads` workers. `progress` is called once per shot done.
+pub fn records(
+    source: &dyn DatasetSource,
+    board: &BoardProfile,
+    threads: usize,
+    progress: &(dyn Fn() + Sync),
+) -> Result<Vec<PepperFeatures>, ExtractError> {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads.max(1))
+        .stack_size(STACK_BYTES)
+        .build()
+        .map_err(|e| ExtractError::Threads(e.to_string()))?;
+    let (w, h) = (board.camera.width, board.camera.height);
+    pool.install(|| {
+        source
+            .labels()
+            .par_iter()
+            .map_init(
+                || PerceptionBuffers::new(w, h),
+                |buffers, shot| {
+                    let buffers = buffers
+                        .as_mut()
+                        .map_err(|e| perception_error(source, shot, 0, *e))?;
+                    let rec = shot_record(source, board, buffers, shot);
+                    progress();
+                    rec
+                },
+            )
+            .collect()
+    })
+}
+
+fn perception_error(
+    source: &dyn DatasetSource,
+    shot: &ShotLabel,
+    view: u8,
+    error: PerceptionError,
+) -> ExtractError {
+    ExtractError::Perception {
+        source_name: source.describe(),
+        pepper: shot.pepper_id,
+        repetition: shot.repetition,
+        view,
+        error,
+    }
+}
+
+/// The record of one shot.
+pub fn shot_record(
+    source: &dyn DatasetSource,
+    board: &BoardProfile,
+    buffers: &mut PerceptionBuffers,
+    shot: &ShotLabel,
+) -> Result<PepperFeatures, ExtractError> {
+    let views: Vec<View> = source.load_shot(shot)?;
+    let params = board.segment.for_variety(shot.variety);
+    let err = |view: u8| move |e: PerceptionError| perception_error(source, shot, view, e);
+    let mut p = buffers.perception();
+
+    // Segment every view once; keep the masks.
+    let mut masks: Vec<Vec<u8>> = Vec::with_capacity(views.len());
+    for v in &views {
+        p.clear();
+        p.add_view(&v.camera, &v.rgb, &v.depth, params)
+            .map_err(err(v.viewpoint))?;
+        masks.push(p.last_mask()[..v.rgb.len() / 3].to_vec());
+    }
+    let describe = |p: &mut Perception<'_, AGENT_VOXELS>, ids: &[usize]| {
+        p.clear();
+        for &i in ids {
+            let v = &views[i];
+            p.add_masked_view(&v.camera, &v.rgb, &v.depth, &masks[i])
+                .map_err(err(v.viewpoint))?;
+        }
+        p.describe()
+            .map_err(err(views[ids[ids.len() - 1]].viewpoint))
+    };
+    let view0 = describe(&mut p, &[0])?.features;
+    // Figure 7's boxes are taken on the initial view's cloud.
+    let entropies = p.box_entropies(&views[0].camera);
+    let mut pairs = [[0.0; FEATURE_COUNT]; CANDIDATES];
+    for (i, pair) in pairs.iter_mut().enumerate() {
+        *pair = describe(&mut p, &[0, i + 1])?.features;
+    }
+    let all = describe(&mut p, &[0, 1, 2, 3, 4, 5])?.features;
+    Ok(PepperFeatures {
+        pepper_id: shot.pepper_id,
+        variety: shot.variety,
+        class: shot.class,
+        mature: shot.mature,
+        validation: shot.split == Split::Validation,
+        // The dataset counts repetitions 0..=2, the records 1..=3.
+        repetition: shot.repetition.map(|r| r + 1),
+        view0,
+        pairs,
+        all,
+        entropies,
+    })
+}
