@@ -1,5 +1,6 @@
-//! Hue on a 0..=255 scale, bit for bit OpenCV's 8-bit `COLOR_RGB2HSV_FULL`,
-//! and the rotated hue the features use.
+//! OpenCV's 8-bit RGB to HSV, bit for bit (`COLOR_RGB2HSV` and
+//! `COLOR_RGB2HSV_FULL`): the segmentation thresholds use the first, the
+//! features the second, rotated.
 //!
 //! The paper's entropy uses a 256-bin hue histogram (eq. 2), which implies
 //! OpenCV's 8-bit "full range" hue (0..=255 for 0..360 degrees). OpenCV computes
@@ -37,20 +38,34 @@ const fn round_pos(x: f64) -> i32 {
     r as i32
 }
 
-const fn hdiv_table() -> [i32; 256] {
+/// OpenCV's `hdiv_table180` / `hdiv_table256` (`hrange = 180 | 256`) and
+/// `sdiv_table`, built at compile time.
+const fn div_table(numerator: u32, divisor_scale: f64) -> [i32; 256] {
     let mut t = [0i32; 256];
     let mut i = 1;
     while i < 256 {
-        t[i] = round_pos((256u32 << HSV_SHIFT) as f64 / (6.0 * i as f64));
+        t[i] = round_pos((numerator << HSV_SHIFT) as f64 / (divisor_scale * i as f64));
         i += 1;
     }
     t
 }
 
-const HDIV: [i32; 256] = hdiv_table();
+const HDIV_256: [i32; 256] = div_table(256, 6.0);
+const HDIV_180: [i32; 256] = div_table(180, 6.0);
+const SDIV: [i32; 256] = div_table(255, 1.0);
 
-/// OpenCV's 8-bit full-range hue (0..=255) of an RGB colour.
-pub const fn opencv_hue_full(r: u8, g: u8, b: u8) -> u8 {
+/// The hue scale of an OpenCV 8-bit HSV conversion.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum HueScale {
+    /// `COLOR_RGB2HSV`: hue 0..=179 (degrees / 2).
+    Half,
+    /// `COLOR_RGB2HSV_FULL`: hue 0..=255 (degrees * 256 / 360).
+    Full,
+}
+
+/// OpenCV's 8-bit RGB to HSV (`RGB2HSV_b`), bit for bit: `(h, s, v)` with
+/// the hue on `scale`, saturation and value 0..=255.
+pub const fn opencv_hsv(r: u8, g: u8, b: u8, scale: HueScale) -> (u8, u8, u8) {
     let (r, g, b) = (r as i32, g as i32, b as i32);
     let mut v = b;
     if g > v {
@@ -67,6 +82,7 @@ pub const fn opencv_hue_full(r: u8, g: u8, b: u8) -> u8 {
         vmin = r;
     }
     let diff = v - vmin;
+    let s = (diff * SDIV[v as usize] + (1 << (HSV_SHIFT - 1))) >> HSV_SHIFT;
     // OpenCV's branch-free selection: red max first, then green, else blue.
     let h = if v == r {
         g - b
@@ -75,12 +91,22 @@ pub const fn opencv_hue_full(r: u8, g: u8, b: u8) -> u8 {
     } else {
         r - g + 4 * diff
     };
-    let mut h = (h * HDIV[diff as usize] + (1 << (HSV_SHIFT - 1))) >> HSV_SHIFT;
+    let (table, range) = match scale {
+        HueScale::Half => (&HDIV_180, 180),
+        HueScale::Full => (&HDIV_256, 256),
+    };
+    let mut h = (h * table[diff as usize] + (1 << (HSV_SHIFT - 1))) >> HSV_SHIFT;
     if h < 0 {
-        h += 256;
+        h += range;
     }
     // saturate_cast<uchar>
-    if h > 255 { 255 } else { h as u8 }
+    let h = if h > 255 { 255 } else { h as u8 };
+    (h, s as u8, v as u8)
+}
+
+/// OpenCV's 8-bit full-range hue (0..=255) of an RGB colour.
+pub const fn opencv_hue_full(r: u8, g: u8, b: u8) -> u8 {
+    opencv_hsv(r, g, b, HueScale::Full).0
 }
 
 /// The hue the features use: OpenCV's full-range hue rotated by
@@ -120,8 +146,10 @@ mod tests {
     #[test]
     fn no_table_entry_is_a_rounding_tie() {
         for i in 1..256u32 {
-            let x = (256u32 << HSV_SHIFT) as f64 / (6.0 * i as f64);
-            assert_ne!(x - x.floor(), 0.5, "entry {i}");
+            for (num, scale) in [(256u32, 6.0), (180, 6.0), (255, 1.0)] {
+                let x = (num << HSV_SHIFT) as f64 / (scale * i as f64);
+                assert_ne!(x - x.floor(), 0.5, "entry {i} of {num}/{scale}");
+            }
         }
     }
 
@@ -163,5 +191,34 @@ mod tests {
             }
         }
         assert_eq!(digest.finalize(), want, "hue of all 2^24 colours vs OpenCV");
+    }
+
+    /// `COLOR_RGB2HSV` (hue 0..=179) and its saturation, over all 2^24 colours.
+    #[test]
+    fn half_range_hue_and_saturation_match_opencv() {
+        let text = include_str!("../tests/golden/opencv_hue_full.txt");
+        let want = |key: &str| {
+            text.lines()
+                .find_map(|l| l.strip_prefix(key))
+                .map(|h| u32::from_str_radix(h.trim(), 16).unwrap())
+                .unwrap()
+        };
+        let crc = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
+        let (mut dh, mut ds) = (crc.digest(), crc.digest());
+        let (mut rh, mut rs) = ([0u8; 256], [0u8; 256]);
+        for r in 0..=255u8 {
+            for g in 0..=255u8 {
+                for b in 0..=255u8 {
+                    let (h, s, _) = opencv_hsv(r, g, b, HueScale::Half);
+                    rh[b as usize] = h;
+                    rs[b as usize] = s;
+                }
+                dh.update(&rh);
+                ds.update(&rs);
+            }
+        }
+        assert_eq!(dh.finalize(), want("# crc32-h180 "), "hue 0..179");
+        assert_eq!(ds.finalize(), want("# crc32-s "), "saturation");
+        assert_eq!(opencv_hsv(0, 255, 0, HueScale::Half), (60, 255, 255));
     }
 }

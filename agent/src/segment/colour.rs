@@ -1,44 +1,18 @@
-//! Colour thresholds on OpenCV-style 8-bit HSV, evaluated without divisions.
+//! Colour thresholds on OpenCV's 8-bit HSV, evaluated without divisions.
 
 use super::SegmentParams;
+use crate::hue::{HueScale, opencv_hsv};
 
-/// Converts one RGB8 pixel to 8-bit HSV with OpenCV's formulas
-/// (`cv::COLOR_RGB2HSV`, `CV_8U`): `v = max(r, g, b)`,
-/// `s = round(255 (v - min) / v)`, hue in `0..=179` (degrees / 2).
-///
-/// Rounding is exact (round half up), so at rounding boundaries the result can
-/// differ by one from OpenCV's fixed-point tables.
+/// OpenCV's 8-bit HSV (`cv::COLOR_RGB2HSV`, `CV_8U`), hue in `0..=179`:
+/// [`crate::hue::opencv_hsv`] with the half hue scale, bit for bit OpenCV.
 pub fn rgb_to_hsv8(r: u8, g: u8, b: u8) -> (u8, u8, u8) {
-    let (r, g, b) = (i32::from(r), i32::from(g), i32::from(b));
-    let v = r.max(g).max(b);
-    let diff = v - r.min(g).min(b);
-    let s = if v == 0 {
-        0
-    } else {
-        (510 * diff + v) / (2 * v)
-    };
-    let h = if diff == 0 {
-        0
-    } else {
-        let raw = if v == r {
-            g - b
-        } else if v == g {
-            b - r + 2 * diff
-        } else {
-            r - g + 4 * diff
-        };
-        // round(raw * 30 / diff) = floor((60 raw + diff) / (2 diff)), raw >= -diff.
-        let h = (60 * raw + diff).div_euclid(2 * diff);
-        if h < 0 { h + 180 } else { h }
-    };
-    (h as u8, s as u8, v as u8)
+    opencv_hsv(r, g, b, HueScale::Half)
 }
 
 /// The colour part of the threshold mask, pre-computed from [`SegmentParams`].
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct ColourGate {
-    /// `2 * min_saturation - 1`, or 0 when any saturation passes.
-    sat_k: i32,
+    min_saturation: u8,
     min_value: u8,
     hue_min: u8,
     hue_max: u8,
@@ -50,7 +24,7 @@ impl ColourGate {
         let all_hues =
             (p.hue_min == 0 && p.hue_max >= 179) || p.hue_max.wrapping_add(1) == p.hue_min;
         Self {
-            sat_k: (2 * i32::from(p.min_saturation) - 1).max(0),
+            min_saturation: p.min_saturation,
             min_value: p.min_value,
             hue_min: p.hue_min,
             hue_max: p.hue_max,
@@ -58,23 +32,21 @@ impl ColourGate {
         }
     }
 
-    /// Whether a pixel passes the saturation, value and hue thresholds.
-    /// Equal to thresholding [`rgb_to_hsv8`]'s output.
+    /// Whether a pixel passes the saturation, value and hue thresholds:
+    /// thresholding [`rgb_to_hsv8`]'s output (OpenCV's fixed-point tables, no
+    /// division), with the value test first since it is the cheapest.
     #[inline(always)]
     pub(crate) fn passes(&self, r: u8, g: u8, b: u8) -> bool {
-        let v = r.max(g).max(b);
-        if v < self.min_value {
+        if r.max(g).max(b) < self.min_value {
             return false;
         }
-        let diff = i32::from(v - r.min(g).min(b));
-        // round(255 diff / v) >= k  <=>  510 diff >= (2k - 1) v.
-        if 510 * diff < self.sat_k * i32::from(v) {
+        let (h, s, _) = rgb_to_hsv8(r, g, b);
+        if s < self.min_saturation {
             return false;
         }
         if self.all_hues {
             return true;
         }
-        let (h, _, _) = rgb_to_hsv8(r, g, b);
         if self.hue_min <= self.hue_max {
             (self.hue_min..=self.hue_max).contains(&h)
         } else {
@@ -99,6 +71,7 @@ mod tests {
         assert_eq!(rgb_to_hsv8(0, 0, 0), (0, 0, 0));
         // v = 200, diff = 150: s = 191.25 -> 191, h = 50 * 30 / 150 = 10.
         assert_eq!(rgb_to_hsv8(200, 100, 50), (10, 191, 200));
+        // The whole table is checked against OpenCV in `crate::hue`.
         // A red just past magenta: raw = -10, diff = 200: h = -1.5 -> -1 -> 179.
         assert_eq!(rgb_to_hsv8(200, 0, 10), (179, 255, 200));
     }
