@@ -5,8 +5,11 @@ use clap::{Parser, Subcommand};
 use pepper_agent::features::{self, FEATURE_NAMES};
 use pepper_agent::outlier::OutlierParams;
 use pepper_agent::pipeline::{AGENT_VOXELS, CloudPipeline, VOXEL_SIZE_M};
-use pepper_agent::{ply, viewpoint};
+use pepper_agent::runtime::demo::{DemoOptions, demo};
+use pepper_agent::runtime::run::{RunOptions, run as run_agent};
+use pepper_agent::{Variety, ply, viewpoint};
 use std::path::{Path, PathBuf};
+use std::time::Duration;
 
 #[derive(Parser)]
 #[command(
@@ -61,6 +64,118 @@ enum Command {
         #[arg(long)]
         no_filter: bool,
     },
+    /// Serve the arm controller: classify each pepper it presents, take an
+    /// extra viewpoint when eq. 1 says it pays, answer a verdict, and append
+    /// one JSON line per pepper to the decision log.
+    Run {
+        /// Board profile (camera, viewpoints, costs, link).
+        #[arg(long)]
+        board: PathBuf,
+        /// Model file (.pcm, from `pepper-train train`).
+        #[arg(long)]
+        model: PathBuf,
+        /// Decision log, JSON lines (appended, never truncated).
+        #[arg(long, default_value = "pepper-decisions.jsonl")]
+        log: PathBuf,
+        /// Serial port, instead of the profile's `link.path`.
+        #[arg(long)]
+        port: Option<String>,
+        /// Spool directory of a `sim` camera, instead of the profile's `camera.spool`.
+        #[arg(long)]
+        spool: Option<PathBuf>,
+        /// Seconds to wait for Arrived after a move (default: twice the
+        /// viewpoint's move time plus 5 s).
+        #[arg(long)]
+        arrival_timeout_s: Option<f64>,
+    },
+    /// The simulated board end to end: train a model if none is given, start
+    /// the emulated arm (`pepper-sim arm`) on a pty, classify N peppers, print
+    /// every verdict and the summary.
+    Demo {
+        /// Peppers to classify.
+        #[arg(long, default_value_t = 30)]
+        peppers: usize,
+        /// Seed: the model trains on sim:SEED, the arm shows sim:SEED+1.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Variety.
+        #[arg(long, value_enum, default_value = "red")]
+        variety: VarietyArg,
+        /// Decision log (default: a temporary one).
+        #[arg(long)]
+        log: Option<PathBuf>,
+        /// Use this model instead of training one.
+        #[arg(long)]
+        model: Option<PathBuf>,
+        /// Board profile (default: the built-in boards/sim.toml).
+        #[arg(long)]
+        board: Option<PathBuf>,
+        /// Arm move times are multiplied by this.
+        #[arg(long, default_value_t = 0.02)]
+        time_scale: f64,
+        /// Trees of the trained model.
+        #[arg(long, default_value_t = 300)]
+        trees: usize,
+        /// Peppers shown by the arm (default sim:SEED+1).
+        #[arg(long)]
+        dataset: Option<String>,
+        /// Faults for the emulated arm, KIND[=RATE] (see `pepper-sim arm --help`).
+        #[arg(long = "fault")]
+        faults: Vec<String>,
+        /// Keep the work files (pty, spool, report) here.
+        #[arg(long)]
+        work: Option<PathBuf>,
+    },
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum VarietyArg {
+    Red,
+    Yellow,
+}
+
+/// A flag that turns true on SIGINT or SIGTERM.
+fn shutdown_signal() -> tokio::sync::watch::Receiver<bool> {
+    let (tx, rx) = tokio::sync::watch::channel(false);
+    tokio::spawn(async move {
+        use tokio::signal::unix::{SignalKind, signal};
+        let mut term = match signal(SignalKind::terminate()) {
+            Ok(s) => s,
+            Err(e) => {
+                tracing::warn!("no SIGTERM handler: {e}");
+                let _ = tokio::signal::ctrl_c().await;
+                let _ = tx.send(true);
+                return;
+            }
+        };
+        tokio::select! {
+            _ = tokio::signal::ctrl_c() => {}
+            _ = term.recv() => {}
+        }
+        tracing::info!("shutting down");
+        let _ = tx.send(true);
+        // Keep the sender alive so receivers see `true`, not a closed channel.
+        std::future::pending::<()>().await;
+    });
+    rx
+}
+
+fn runtime() -> Result<tokio::runtime::Runtime> {
+    tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .thread_stack_size(STACK_BYTES)
+        .max_blocking_threads(4)
+        .build()
+        .context("starting the async runtime")
+}
+
+fn init_tracing(default: &str) {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(default));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .try_init();
 }
 
 fn pipeline(input: &Path, f: &FilterArgs) -> Result<Box<CloudPipeline<AGENT_VOXELS>>> {
@@ -127,6 +242,67 @@ fn run(cli: Cli) -> Result<()> {
                 "{}",
                 serde_json::to_string_pretty(&serde_json::Value::Object(obj))?
             );
+        }
+        Command::Run {
+            board,
+            model,
+            log,
+            port,
+            spool,
+            arrival_timeout_s,
+        } => {
+            init_tracing("info");
+            let arrival_timeout = arrival_timeout_s
+                .map(|s| {
+                    Duration::try_from_secs_f64(s)
+                        .with_context(|| format!("--arrival-timeout-s {s}: not a duration"))
+                })
+                .transpose()?;
+            let opts = RunOptions {
+                board,
+                model,
+                log,
+                port,
+                spool,
+                arrival_timeout,
+            };
+            let stats = runtime()?.block_on(async { run_agent(opts, shutdown_signal()).await })?;
+            eprintln!(
+                "pepper-agent: {} verdicts ({} degraded), {} errors, {} abandoned, {} moves, {} reconnects",
+                stats.verdicts, stats.degraded, stats.errors, stats.abandoned, stats.moves, stats.reconnects
+            );
+        }
+        Command::Demo {
+            peppers,
+            seed,
+            variety,
+            log,
+            model,
+            board,
+            time_scale,
+            trees,
+            dataset,
+            faults,
+            work,
+        } => {
+            init_tracing("warn");
+            let opts = DemoOptions {
+                peppers,
+                seed,
+                variety: match variety {
+                    VarietyArg::Red => Variety::Red,
+                    VarietyArg::Yellow => Variety::Yellow,
+                },
+                log,
+                model,
+                board,
+                time_scale,
+                trees,
+                dataset,
+                faults,
+                work,
+            };
+            runtime()?.block_on(async { demo(opts, shutdown_signal()).await })?;
         }
     }
     Ok(())

@@ -1,1 +1,473 @@
-//! Shared helpers of the bench tests.
+//! Shared helpers of the bench tests: build the two programs, make a small
+//! dataset and a small model, run `pepper-agent run` and `pepper-sim arm` as
+//! two processes on a pty the arm publishes, and read back what each side
+//! recorded (the decision log, the arm's report).
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::OnceLock;
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, bail};
+use pepper_agent::Variety;
+use pepper_agent::board::BoardProfile;
+use pepper_agent::camera::{DepthCamera, Intrinsics};
+use pepper_agent::dataset::{ShotLabel, Split, View, write_labels, write_view};
+use pepper_agent::viewpoint::{PAPER_VIEWPOINTS, camera_pose};
+use serde_json::Value;
+
+#[allow(dead_code, missing_docs)]
+#[path = "../../agent/src/segment/test_scene.rs"]
+pub mod test_scene;
+
+/// The repository root.
+pub fn repo_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+/// `boards/sim.toml`.
+pub fn sim_board() -> PathBuf {
+    repo_root().join("boards/sim.toml")
+}
+
+/// The two programs under test.
+#[derive(Debug, Clone)]
+pub struct Binaries {
+    /// `pepper-agent`.
+    pub agent: PathBuf,
+    /// `pepper-sim`.
+    pub sim: PathBuf,
+}
+
+/// Builds `pepper-agent` and `pepper-sim` once (same profile as this test,
+/// release unless `PEPPER_TEST_DEBUG` is set) and returns their paths.
+pub fn binaries() -> &'static Binaries {
+    static BINS: OnceLock<Binaries> = OnceLock::new();
+    BINS.get_or_init(|| {
+        let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+        let release = std::env::var_os("PEPPER_TEST_DEBUG").is_none();
+        let mut cmd = Command::new(cargo);
+        cmd.current_dir(repo_root())
+            .args(["build", "-q", "-p", "pepper-agent", "-p", "pepper-sim", "--bins"]);
+        if release {
+            cmd.arg("--release");
+        }
+        let status = cmd.status().expect("running cargo build");
+        assert!(status.success(), "cargo build of the programs failed");
+        let target = std::env::var_os("CARGO_TARGET_DIR")
+            .map(PathBuf::from)
+            .unwrap_or_else(|| repo_root().join("target"));
+        let dir = target.join(if release { "release" } else { "debug" });
+        Binaries {
+            agent: dir.join("pepper-agent"),
+            sim: dir.join("pepper-sim"),
+        }
+    })
+}
+
+/// Writes a small dataset folder (`labels.csv` plus six views per pepper)
+/// of synthetic scenes: the segmentation tests' pepper, coloured between
+/// green and red by its class, seen from the paper's six viewpoints.
+/// Classes alternate 2, 3, 4; the coloured fractions overlap near 0.5 so
+/// that some peppers are uncertain.
+pub fn write_dataset(dir: &Path, peppers: u32, seed: u64) -> Result<Vec<ShotLabel>> {
+    use rand::{RngExt, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let (w, h) = (640, 480);
+    let intrinsics = Intrinsics::pinhole(w, h, 615.0, 615.0, 320.0, 240.0);
+    let centre = nalgebra::Point3::new(0.6, 0.0, 1.0);
+    let mut labels = Vec::new();
+    for id in 1..=peppers {
+        let class = 2 + ((id - 1) % 3) as u8;
+        let fraction: f32 = match class {
+            2 => rng.random_range(0.05..0.6),
+            3 => rng.random_range(0.4..0.95),
+            _ => rng.random_range(0.8..1.0),
+        };
+        let label = ShotLabel {
+            pepper_id: id,
+            variety: Variety::Red,
+            class,
+            mature: ShotLabel::class_is_mature(class),
+            coloured_fraction: fraction,
+            split: Split::Train,
+            repetition: None,
+        };
+        let shot = dir.join(label.shot_dir());
+        std::fs::create_dir_all(&shot)?;
+        for (vp, az, tilt) in PAPER_VIEWPOINTS {
+            // Each side shows a different share of colour.
+            let f = (fraction + rng.random_range(-0.25f32..0.25)).clamp(0.0, 1.0);
+            let green = [60.0, 120.0, 35.0];
+            let red = [190.0, 25.0, 20.0];
+            let rgb = std::array::from_fn(|c| green[c] + (red[c] - green[c]) * f);
+            let mut cfg = test_scene::SceneConfig::red(w, h, seed ^ (u64::from(id) << 8) ^ u64::from(vp));
+            cfg.pepper_rgb = rgb;
+            let scene = test_scene::render(&cfg);
+            let mut pose = camera_pose(centre, az, tilt, 0.285);
+            // The arm's repeatability: a fraction of a millimetre.
+            pose.translation.vector.x += rng.random_range(-0.0005f32..0.0005);
+            let view = View {
+                viewpoint: vp,
+                camera: DepthCamera {
+                    intrinsics,
+                    depth_scale: 0.001,
+                    pose,
+                },
+                width: w,
+                height: h,
+                rgb: scene.rgb,
+                depth: scene.depth,
+                truth_mask: None,
+            };
+            write_view(&shot, &view)?;
+        }
+        labels.push(label);
+    }
+    write_labels(&dir.join("labels.csv"), &labels)?;
+    Ok(labels)
+}
+
+/// Trains a `trees`-tree model on every shot of the dataset folder with the
+/// agent's own perception and writes it to `out`.
+pub fn train_model(dataset: &Path, board: &BoardProfile, trees: usize, out: &Path) -> Result<()> {
+    use model_export::train::{TrainParams, train};
+    let source = pepper_agent::dataset::FolderDataset::open(dataset)?;
+    let records = model_export::extract::records(&source, board, 2, &|| {})?;
+    let refs: Vec<_> = records.iter().collect();
+    let mut params = TrainParams::paper(Variety::Red);
+    params.n_trees = trees;
+    let trained = train(&refs, params, None)?;
+    let file = trained.model_file(
+        Variety::Red,
+        pepper_agent::features::CONVENTIONS,
+        board.move_times(),
+    )?;
+    file.write(out)?;
+    Ok(())
+}
+
+/// A dataset and a model shared by the tests of one test binary.
+#[derive(Debug)]
+pub struct Fixture {
+    /// Holds the files.
+    pub dir: tempfile::TempDir,
+    /// The dataset folder (or `sim:SEED`).
+    pub dataset: String,
+    /// The model.
+    pub model: PathBuf,
+    /// The board profile the bench runs use (the sim board with costs that
+    /// make extra views pay often, so that the move faults are exercised).
+    pub board: PathBuf,
+    /// Peppers in the dataset.
+    pub peppers: usize,
+}
+
+/// The shared fixture: 36 synthetic peppers, a 50-tree model.
+pub fn fixture() -> &'static Fixture {
+    static FIXTURE: OnceLock<Fixture> = OnceLock::new();
+    FIXTURE.get_or_init(|| {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let data = dir.path().join("dataset");
+        let n = 36;
+        write_dataset(&data, n, 7).expect("writing the dataset");
+        let text = std::fs::read_to_string(sim_board()).expect("sim board");
+        // Cheap robot time: eq. 1 fires whenever the regression predicts a gain.
+        let text = text.replace("c_robot = 4.76e-4", "c_robot = 1.0e-6");
+        let board_path = dir.path().join("bench.toml");
+        std::fs::write(&board_path, text).expect("writing the board");
+        let board = BoardProfile::load(&board_path).expect("bench board");
+        let model = dir.path().join("model.pcm");
+        train_model(&data, &board, 50, &model).expect("training");
+        Fixture {
+            dataset: data.display().to_string(),
+            dir,
+            model,
+            board: board_path,
+            peppers: n as usize,
+        }
+    })
+}
+
+/// One bench run's settings.
+#[derive(Debug, Clone)]
+pub struct RunSpec {
+    /// Peppers.
+    pub peppers: usize,
+    /// Skip this many first.
+    pub skip: usize,
+    /// `--fault` arguments.
+    pub faults: Vec<String>,
+    /// Fault seed.
+    pub fault_seed: u64,
+    /// Arm time scale.
+    pub time_scale: f64,
+    /// Agent arrival timeout, s.
+    pub arrival_timeout_s: f64,
+    /// Arm delay for `delay`, s.
+    pub delay_s: f64,
+    /// Give up after this long.
+    pub timeout: Duration,
+}
+
+impl Default for RunSpec {
+    fn default() -> Self {
+        RunSpec {
+            peppers: 6,
+            skip: 0,
+            faults: Vec::new(),
+            fault_seed: 1,
+            time_scale: 0.01,
+            arrival_timeout_s: 1.0,
+            delay_s: 1.5,
+            timeout: Duration::from_secs(60),
+        }
+    }
+}
+
+/// What one bench run left behind.
+#[derive(Debug)]
+pub struct RunResult {
+    /// The arm's pepper lines.
+    pub peppers: Vec<Value>,
+    /// The arm's summary line.
+    pub summary: Value,
+    /// The agent's decision log lines.
+    pub log: Vec<Value>,
+    /// The agent's stderr.
+    pub agent_stderr: String,
+    /// The arm's stderr.
+    pub arm_stderr: String,
+    /// Wall time of the run.
+    pub elapsed: Duration,
+}
+
+fn json_lines(path: &Path) -> Result<Vec<Value>> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("{}", path.display()))?;
+    text.lines()
+        .map(|l| serde_json::from_str(l).with_context(|| format!("{}: {l}", path.display())))
+        .collect()
+}
+
+fn wait_for(child: &mut Child, timeout: Duration) -> Result<std::process::ExitStatus> {
+    let start = Instant::now();
+    loop {
+        if let Some(s) = child.try_wait()? {
+            return Ok(s);
+        }
+        if start.elapsed() > timeout {
+            let _ = child.kill();
+            bail!("process did not finish within {timeout:?}");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+fn terminate(child: &mut Child) {
+    let _ = Command::new("kill")
+        .arg("-TERM")
+        .arg(child.id().to_string())
+        .status();
+    if wait_for(child, Duration::from_secs(5)).is_err() {
+        let _ = child.kill();
+        let _ = child.wait();
+    }
+}
+
+fn read_all(path: &Path) -> String {
+    std::fs::read_to_string(path).unwrap_or_default()
+}
+
+/// The agent process, started on its own (for the fuzz test).
+pub struct AgentProcess {
+    /// The process.
+    pub child: Child,
+    /// Its stderr file.
+    pub stderr: PathBuf,
+}
+
+impl AgentProcess {
+    /// Starts `pepper-agent run` on `port` with the fixture's model.
+    pub fn start(dir: &Path, port: &Path, arrival_timeout_s: f64) -> Result<Self> {
+        let f = fixture();
+        let stderr = dir.join("agent.stderr");
+        let child = Command::new(&binaries().agent)
+            .arg("run")
+            .arg("--board")
+            .arg(&f.board)
+            .arg("--model")
+            .arg(&f.model)
+            .arg("--log")
+            .arg(dir.join("decisions.jsonl"))
+            .arg("--port")
+            .arg(port)
+            .arg("--spool")
+            .arg(dir.join("spool"))
+            .arg("--arrival-timeout-s")
+            .arg(arrival_timeout_s.to_string())
+            .env("RUST_LOG", "info")
+            .stdout(Stdio::null())
+            .stderr(std::fs::File::create(&stderr)?)
+            .spawn()
+            .context("starting pepper-agent")?;
+        Ok(AgentProcess { child, stderr })
+    }
+
+    /// Stops it with SIGTERM.
+    pub fn stop(mut self) -> String {
+        terminate(&mut self.child);
+        read_all(&self.stderr)
+    }
+}
+
+/// Runs the agent and the emulated arm as two processes until the arm has
+/// presented every pepper.
+pub fn run_bench(spec: &RunSpec) -> Result<RunResult> {
+    let f = fixture();
+    let bins = binaries();
+    let dir = tempfile::tempdir()?;
+    let tty = dir.path().join("arm.tty");
+    let spool = dir.path().join("spool");
+    let report = dir.path().join("report.jsonl");
+    let arm_err = dir.path().join("arm.stderr");
+    let start = Instant::now();
+    let mut arm = Command::new(&bins.sim);
+    arm.arg("arm")
+        .arg("--port")
+        .arg(&tty)
+        .arg("--create-pty")
+        .arg("--dataset")
+        .arg(&f.dataset)
+        .arg("--spool")
+        .arg(&spool)
+        .arg("--board")
+        .arg(&f.board)
+        .arg("--time-scale")
+        .arg(spec.time_scale.to_string())
+        .arg("--peppers")
+        .arg(spec.peppers.to_string())
+        .arg("--skip")
+        .arg(spec.skip.to_string())
+        .arg("--fault-seed")
+        .arg(spec.fault_seed.to_string())
+        .arg("--delay-s")
+        .arg(spec.delay_s.to_string())
+        .arg("--classify-timeout-s")
+        .arg("20")
+        .arg("--report")
+        .arg(&report)
+        .env("RUST_LOG", "info")
+        .stdout(Stdio::null())
+        .stderr(std::fs::File::create(&arm_err)?);
+    for fault in &spec.faults {
+        arm.arg("--fault").arg(fault);
+    }
+    let mut arm = arm.spawn().context("starting pepper-sim arm")?;
+    let agent = AgentProcess::start(dir.path(), &tty, spec.arrival_timeout_s)?;
+    let status = wait_for(&mut arm, spec.timeout);
+    let agent_stderr = agent.stop();
+    let arm_stderr = read_all(&arm_err);
+    let status = status.with_context(|| format!("arm:\n{arm_stderr}\nagent:\n{agent_stderr}"))?;
+    if !status.success() {
+        bail!("arm failed ({status}):\n{arm_stderr}\nagent:\n{agent_stderr}");
+    }
+    let lines = json_lines(&report)?;
+    let summary = lines
+        .iter()
+        .find(|l| l["type"] == "summary")
+        .cloned()
+        .context("no summary line in the arm's report")?;
+    let peppers = lines.into_iter().filter(|l| l["type"] == "pepper").collect();
+    let log_path = dir.path().join("decisions.jsonl");
+    let log = if log_path.exists() {
+        json_lines(&log_path)?
+    } else {
+        Vec::new()
+    };
+    Ok(RunResult {
+        peppers,
+        summary,
+        log,
+        agent_stderr,
+        arm_stderr,
+        elapsed: start.elapsed(),
+    })
+}
+
+/// The invariants of every run, faults or not: every pepper got a verdict,
+/// no move was executed twice, and the decision log has one line per
+/// Classify the agent executed, among them every verdict the arm accepted,
+/// with the same values.
+pub fn check_invariants(r: &RunResult, peppers: usize) -> Result<()> {
+    let ctx = || format!("arm:\n{}\nagent:\n{}", r.arm_stderr, r.agent_stderr);
+    if r.peppers.len() != peppers {
+        bail!("{} pepper lines, expected {peppers}\n{}", r.peppers.len(), ctx());
+    }
+    for p in &r.peppers {
+        if p["outcome"] != "verdict" {
+            bail!("pepper without a verdict: {p}\n{}", ctx());
+        }
+    }
+    for m in r.summary["moves"].as_array().context("moves")? {
+        if m["executions"] != 1 {
+            bail!("a move was executed {} times: {m}", m["executions"]);
+        }
+    }
+    let mut seen = std::collections::HashSet::new();
+    for l in &r.log {
+        let key = (
+            l["controller_nonce"].as_str().unwrap_or("").to_string(),
+            l["classify_seq"].as_u64(),
+        );
+        if !seen.insert(key.clone()) {
+            bail!("decision log has two lines for classify {key:?}");
+        }
+    }
+    for p in &r.peppers {
+        let v = &p["verdict"];
+        let matching: Vec<&Value> = r
+            .log
+            .iter()
+            .filter(|l| {
+                l["pepper_id"] == p["pepper_id"]
+                    && l["classify_seq"] == v["seq"]
+                    && l["outcome"] == "verdict"
+            })
+            .collect();
+        let [line] = matching[..] else {
+            bail!(
+                "pepper {}: {} log lines for the accepted verdict (seq {})\n{}",
+                p["pepper_id"],
+                matching.len(),
+                v["seq"],
+                ctx()
+            );
+        };
+        let logged = &line["verdict"];
+        if logged["mature"] != v["mature"]
+            || logged["viewpoints"] != v["viewpoints"]
+            || line["degraded"] != v["degraded"]
+            || (logged["certainty"].as_f64().unwrap_or(-1.0) as f32 as f64
+                - v["certainty"].as_f64().unwrap_or(-2.0))
+            .abs()
+                > 1e-6
+        {
+            bail!("pepper {}: log {line} differs from the verdict {v}", p["pepper_id"]);
+        }
+        // A pepper asked once has exactly one line.
+        let lines = r.log.iter().filter(|l| l["pepper_id"] == p["pepper_id"]).count();
+        let attempts = p["attempts"].as_u64().unwrap_or(0) as usize;
+        if lines == 0 || lines > attempts {
+            bail!(
+                "pepper {}: {lines} log lines for {attempts} attempts",
+                p["pepper_id"]
+            );
+        }
+    }
+    Ok(())
+}
+
+/// Total faults of `kind` the arm injected (dice rolls that fired).
+pub fn injected(r: &RunResult, kind: &str) -> u64 {
+    r.summary["faults"][kind].as_u64().unwrap_or(0)
+}

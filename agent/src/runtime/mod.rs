@@ -16,12 +16,14 @@
 //!   and [`classifier::classify_offline`], the same decision without a link;
 //! * [`log`]: the decision log;
 //! * [`session`]: the agent's side of the conversation, with reconnects;
+//! * [`run`]: `pepper-agent run`;
 //! * [`demo`]: the simulated board end to end (`pepper-agent demo`).
 
 pub mod camera;
 pub mod classifier;
 pub mod demo;
 pub mod log;
+pub mod run;
 pub mod session;
 pub mod setup;
 pub mod spool;

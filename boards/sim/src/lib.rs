@@ -1,1 +1,4 @@
 //! The simulated board.
+#![warn(missing_docs)]
+
+pub mod arm;

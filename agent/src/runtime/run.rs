@@ -1,0 +1,69 @@
+//! `pepper-agent run`: load, open, serve.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::Duration;
+
+use anyhow::{Context, Result, bail};
+use tokio::sync::watch;
+
+use super::camera;
+use super::classifier::{ClassifierConfig, PepperClassifier};
+use super::log::DecisionLog;
+use super::session::{Agent, Backoff, SessionConfig, SessionStats, Worker, open_serial};
+use super::setup::Setup;
+use crate::board::LinkProfile;
+use crate::link::reliable::fresh_nonce;
+
+/// What `pepper-agent run` is told.
+#[derive(Debug, Clone)]
+pub struct RunOptions {
+    /// Board profile.
+    pub board: PathBuf,
+    /// Model file.
+    pub model: PathBuf,
+    /// Decision log (appended).
+    pub log: PathBuf,
+    /// Serial port, overriding the profile's `link.path`.
+    pub port: Option<String>,
+    /// Spool directory of a `sim` camera, overriding `camera.spool`.
+    pub spool: Option<PathBuf>,
+    /// Arrival timeout for every move, overriding twice the move time + 5 s.
+    pub arrival_timeout: Option<Duration>,
+}
+
+/// Loads the model and board, opens camera, log and link, and serves until
+/// `shutdown` turns true.
+pub async fn run(opts: RunOptions, mut shutdown: watch::Receiver<bool>) -> Result<SessionStats> {
+    let setup = Setup::load(&opts.board, &opts.model)?;
+    let (path, baud) = match (&setup.board.link, &opts.port) {
+        (LinkProfile::Serial { baud, .. }, Some(p)) => (p.clone(), *baud),
+        (LinkProfile::Serial { path, baud }, None) => (path.clone(), *baud),
+        (LinkProfile::Can { .. }, Some(p)) => (p.clone(), 115_200),
+        (LinkProfile::Can { interface }, None) => bail!(
+            "{}: key `link.kind`: CAN ({interface}) is not served by `run` yet; use a serial link or --port PATH",
+            opts.board.display()
+        ),
+    };
+    let camera = camera::open(&setup.board, opts.spool.as_deref())?;
+    let model = Arc::new(setup.model.clone());
+    let c = &setup.board.camera;
+    let classifier = PepperClassifier::new(model, ClassifierConfig::from_setup(&setup), c.width, c.height)
+        .context("perception buffers")?;
+    let log = DecisionLog::open(&opts.log)
+        .with_context(|| format!("decision log {}", opts.log.display()))?;
+    tracing::info!(
+        model = %opts.model.display(),
+        board = %opts.board.display(),
+        camera = camera.name(),
+        log = %opts.log.display(),
+        "agent ready; opening {path}"
+    );
+    let Some(link) = open_serial(&path, baud, Backoff::default(), &mut shutdown).await else {
+        return Ok(SessionStats::default());
+    };
+    let mut cfg = SessionConfig::with_nonce(fresh_nonce());
+    cfg.arrival_timeout = opts.arrival_timeout;
+    let agent = Agent::new(link, Worker { camera, classifier }, log, setup.board.clone(), cfg);
+    Ok(agent.serve(shutdown).await?)
+}
