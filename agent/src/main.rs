@@ -88,6 +88,23 @@ enum Command {
         #[arg(long)]
         arrival_timeout_s: Option<f64>,
     },
+    /// Classify the peppers of a dataset folder as `run` would (viewpoint 0,
+    /// eq. 1, the chosen view if it pays), without arm or link; print one
+    /// JSON line per pepper.
+    Offline {
+        /// Board profile (segmentation thresholds, costs, move times).
+        #[arg(long)]
+        board: PathBuf,
+        /// Model file.
+        #[arg(long)]
+        model: PathBuf,
+        /// Dataset folder.
+        #[arg(long)]
+        dataset: PathBuf,
+        /// Only the first N main-dataset shots of the model's variety.
+        #[arg(long)]
+        peppers: Option<usize>,
+    },
     /// The simulated board end to end: train a model if none is given, start
     /// the emulated arm (`pepper-sim arm`) on a pty, classify N peppers, print
     /// every verdict and the summary.
@@ -269,9 +286,20 @@ fn run(cli: Cli) -> Result<()> {
             let stats = runtime()?.block_on(async { run_agent(opts, shutdown_signal()).await })?;
             eprintln!(
                 "pepper-agent: {} verdicts ({} degraded), {} errors, {} abandoned, {} moves, {} reconnects",
-                stats.verdicts, stats.degraded, stats.errors, stats.abandoned, stats.moves, stats.reconnects
+                stats.verdicts,
+                stats.degraded,
+                stats.errors,
+                stats.abandoned,
+                stats.moves,
+                stats.reconnects
             );
         }
+        Command::Offline {
+            board,
+            model,
+            dataset,
+            peppers,
+        } => offline(&board, &model, &dataset, peppers)?,
         Command::Demo {
             peppers,
             seed,
@@ -304,6 +332,42 @@ fn run(cli: Cli) -> Result<()> {
             };
             runtime()?.block_on(async { demo(opts, shutdown_signal()).await })?;
         }
+    }
+    Ok(())
+}
+
+fn offline(board: &Path, model: &Path, dataset: &Path, peppers: Option<usize>) -> Result<()> {
+    use pepper_agent::dataset::{DatasetSource, FolderDataset};
+    use pepper_agent::runtime::classifier::{ClassifierConfig, PepperClassifier, classify_offline};
+    use pepper_agent::runtime::setup::Setup;
+    let setup = Setup::load(board, model)?;
+    let source = FolderDataset::open(dataset)?;
+    let variety = setup.model.parts().variety;
+    let c = &setup.board.camera;
+    let mut classifier = PepperClassifier::new(
+        std::sync::Arc::new(setup.model.clone()),
+        ClassifierConfig::from_setup(&setup),
+        c.width,
+        c.height,
+    )?;
+    let shots = source
+        .labels()
+        .iter()
+        .filter(|l| l.repetition.is_none() && l.variety == variety)
+        .take(peppers.unwrap_or(usize::MAX));
+    for shot in shots {
+        let v = classify_offline(&mut classifier, &source, shot)?;
+        let line = serde_json::json!({
+            "pepper_id": v.pepper_id,
+            "truth_mature": shot.mature,
+            "mature": v.mature,
+            "certainty": v.certainty,
+            "viewpoints": v.viewpoints,
+            "rule": v.first.rule,
+            "chosen_box": v.first.viewpoint,
+            "entropies": v.first.entropies,
+        });
+        println!("{line}");
     }
     Ok(())
 }

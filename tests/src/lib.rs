@@ -30,37 +30,66 @@ pub fn sim_board() -> PathBuf {
     repo_root().join("boards/sim.toml")
 }
 
-/// The two programs under test.
-#[derive(Debug, Clone)]
+/// The programs under test, built in release and copied to a private
+/// directory (the shared target directory may be rebuilt meanwhile).
+#[derive(Debug)]
 pub struct Binaries {
+    /// Holds the copies.
+    _dir: tempfile::TempDir,
     /// `pepper-agent`.
     pub agent: PathBuf,
     /// `pepper-sim`.
     pub sim: PathBuf,
+    /// `pepper-train`.
+    pub train: PathBuf,
+    /// `bench-dataset` (this crate's dataset writer).
+    pub dataset: PathBuf,
 }
 
-/// Builds `pepper-agent` and `pepper-sim` once (same profile as this test,
-/// release unless `PEPPER_TEST_DEBUG` is set) and returns their paths.
+/// Builds the programs once (release: perception, rendering and PNG
+/// coding are slow in debug) and returns their paths.
 pub fn binaries() -> &'static Binaries {
     static BINS: OnceLock<Binaries> = OnceLock::new();
     BINS.get_or_init(|| {
         let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-        let release = std::env::var_os("PEPPER_TEST_DEBUG").is_none();
-        let mut cmd = Command::new(cargo);
-        cmd.current_dir(repo_root())
-            .args(["build", "-q", "-p", "pepper-agent", "-p", "pepper-sim", "--bins"]);
-        if release {
-            cmd.arg("--release");
-        }
-        let status = cmd.status().expect("running cargo build");
-        assert!(status.success(), "cargo build of the programs failed");
+        let status = Command::new(cargo)
+            .current_dir(repo_root())
+            .args([
+                "build",
+                "-q",
+                "--release",
+                "-p",
+                "pepper-agent",
+                "-p",
+                "pepper-sim",
+                "-p",
+                "model-export",
+                "-p",
+                "pepper-bench-tests",
+                "--bins",
+            ])
+            .status()
+            .expect("running cargo build");
+        assert!(
+            status.success(),
+            "cargo build --release of the programs failed"
+        );
         let target = std::env::var_os("CARGO_TARGET_DIR")
             .map(PathBuf::from)
             .unwrap_or_else(|| repo_root().join("target"));
-        let dir = target.join(if release { "release" } else { "debug" });
+        let dir = tempfile::tempdir().expect("tempdir");
+        let copy = |name: &str| {
+            let to = dir.path().join(name);
+            std::fs::copy(target.join("release").join(name), &to)
+                .unwrap_or_else(|e| panic!("copying {name}: {e}"));
+            to
+        };
         Binaries {
-            agent: dir.join("pepper-agent"),
-            sim: dir.join("pepper-sim"),
+            agent: copy("pepper-agent"),
+            sim: copy("pepper-sim"),
+            train: copy("pepper-train"),
+            dataset: copy("bench-dataset"),
+            _dir: dir,
         }
     })
 }
@@ -101,7 +130,8 @@ pub fn write_dataset(dir: &Path, peppers: u32, seed: u64) -> Result<Vec<ShotLabe
             let green = [60.0, 120.0, 35.0];
             let red = [190.0, 25.0, 20.0];
             let rgb = std::array::from_fn(|c| green[c] + (red[c] - green[c]) * f);
-            let mut cfg = test_scene::SceneConfig::red(w, h, seed ^ (u64::from(id) << 8) ^ u64::from(vp));
+            let mut cfg =
+                test_scene::SceneConfig::red(w, h, seed ^ (u64::from(id) << 8) ^ u64::from(vp));
             cfg.pepper_rgb = rgb;
             let scene = test_scene::render(&cfg);
             let mut pose = camera_pose(centre, az, tilt, 0.285);
@@ -128,23 +158,57 @@ pub fn write_dataset(dir: &Path, peppers: u32, seed: u64) -> Result<Vec<ShotLabe
     Ok(labels)
 }
 
-/// Trains a `trees`-tree model on every shot of the dataset folder with the
-/// agent's own perception and writes it to `out`.
-pub fn train_model(dataset: &Path, board: &BoardProfile, trees: usize, out: &Path) -> Result<()> {
-    use model_export::train::{TrainParams, train};
-    let source = pepper_agent::dataset::FolderDataset::open(dataset)?;
-    let records = model_export::extract::records(&source, board, 2, &|| {})?;
-    let refs: Vec<_> = records.iter().collect();
-    let mut params = TrainParams::paper(Variety::Red);
-    params.n_trees = trees;
-    let trained = train(&refs, params, None)?;
-    let file = trained.model_file(
-        Variety::Red,
-        pepper_agent::features::CONVENTIONS,
-        board.move_times(),
+fn run_ok(cmd: &mut Command) -> Result<String> {
+    let out = cmd.output().with_context(|| format!("running {cmd:?}"))?;
+    if !out.status.success() {
+        bail!(
+            "{cmd:?} failed ({}):\n{}",
+            out.status,
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    Ok(String::from_utf8_lossy(&out.stdout).into_owned())
+}
+
+/// Trains a `trees`-tree red model on the dataset folder with the release
+/// `pepper-train` (the agent's own perception) and writes it to `out`.
+pub fn train_model(dataset: &Path, board: &Path, trees: usize, out: &Path) -> Result<()> {
+    run_ok(
+        Command::new(&binaries().train)
+            .arg("train")
+            .arg("--dataset")
+            .arg(dataset)
+            .arg("--variety")
+            .arg("red")
+            .arg("--trees")
+            .arg(trees.to_string())
+            .arg("--board")
+            .arg(board)
+            .arg("--out")
+            .arg(out),
     )?;
-    file.write(out)?;
     Ok(())
+}
+
+/// The agent's in-process verdicts (`pepper-agent offline`) for the first
+/// `n` peppers of the fixture: one JSON object per pepper.
+pub fn offline_verdicts(n: usize) -> Result<Vec<Value>> {
+    let f = fixture();
+    let text = run_ok(
+        Command::new(&binaries().agent)
+            .arg("offline")
+            .arg("--board")
+            .arg(&f.board)
+            .arg("--model")
+            .arg(&f.model)
+            .arg("--dataset")
+            .arg(&f.dataset)
+            .arg("--peppers")
+            .arg(n.to_string()),
+    )?;
+    text.lines()
+        .map(|l| serde_json::from_str(l).with_context(|| l.to_string()))
+        .collect()
 }
 
 /// A dataset and a model shared by the tests of one test binary.
@@ -170,15 +234,21 @@ pub fn fixture() -> &'static Fixture {
         let dir = tempfile::tempdir().expect("tempdir");
         let data = dir.path().join("dataset");
         let n = 36;
-        write_dataset(&data, n, 7).expect("writing the dataset");
+        run_ok(
+            Command::new(&binaries().dataset)
+                .arg(&data)
+                .arg(n.to_string())
+                .arg("7"),
+        )
+        .expect("writing the dataset");
         let text = std::fs::read_to_string(sim_board()).expect("sim board");
         // Cheap robot time: eq. 1 fires whenever the regression predicts a gain.
         let text = text.replace("c_robot = 4.76e-4", "c_robot = 1.0e-6");
         let board_path = dir.path().join("bench.toml");
         std::fs::write(&board_path, text).expect("writing the board");
-        let board = BoardProfile::load(&board_path).expect("bench board");
+        BoardProfile::load(&board_path).expect("bench board");
         let model = dir.path().join("model.pcm");
-        train_model(&data, &board, 50, &model).expect("training");
+        train_model(&data, &board_path, 50, &model).expect("training");
         Fixture {
             dataset: data.display().to_string(),
             dir,
@@ -377,7 +447,10 @@ pub fn run_bench(spec: &RunSpec) -> Result<RunResult> {
         .find(|l| l["type"] == "summary")
         .cloned()
         .context("no summary line in the arm's report")?;
-    let peppers = lines.into_iter().filter(|l| l["type"] == "pepper").collect();
+    let peppers = lines
+        .into_iter()
+        .filter(|l| l["type"] == "pepper")
+        .collect();
     let log_path = dir.path().join("decisions.jsonl");
     let log = if log_path.exists() {
         json_lines(&log_path)?
@@ -401,7 +474,11 @@ pub fn run_bench(spec: &RunSpec) -> Result<RunResult> {
 pub fn check_invariants(r: &RunResult, peppers: usize) -> Result<()> {
     let ctx = || format!("arm:\n{}\nagent:\n{}", r.arm_stderr, r.agent_stderr);
     if r.peppers.len() != peppers {
-        bail!("{} pepper lines, expected {peppers}\n{}", r.peppers.len(), ctx());
+        bail!(
+            "{} pepper lines, expected {peppers}\n{}",
+            r.peppers.len(),
+            ctx()
+        );
     }
     for p in &r.peppers {
         if p["outcome"] != "verdict" {
@@ -452,10 +529,17 @@ pub fn check_invariants(r: &RunResult, peppers: usize) -> Result<()> {
             .abs()
                 > 1e-6
         {
-            bail!("pepper {}: log {line} differs from the verdict {v}", p["pepper_id"]);
+            bail!(
+                "pepper {}: log {line} differs from the verdict {v}",
+                p["pepper_id"]
+            );
         }
         // A pepper asked once has exactly one line.
-        let lines = r.log.iter().filter(|l| l["pepper_id"] == p["pepper_id"]).count();
+        let lines = r
+            .log
+            .iter()
+            .filter(|l| l["pepper_id"] == p["pepper_id"])
+            .count();
         let attempts = p["attempts"].as_u64().unwrap_or(0) as usize;
         if lines == 0 || lines > attempts {
             bail!(

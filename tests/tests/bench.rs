@@ -1,42 +1,7 @@
 //! The agent and the emulated arm as two processes on a pty: a clean run
 //! matching an in-process run, and one run per fault.
 
-use std::sync::Arc;
-
-use pepper_agent::board::BoardProfile;
-use pepper_agent::dataset::{DatasetSource, FolderDataset};
-use pepper_agent::runtime::classifier::{ClassifierConfig, PepperClassifier, classify_offline};
-use pepper_agent::runtime::setup::Setup;
-use pepper_bench_tests::{RunSpec, check_invariants, fixture, injected, run_bench};
-
-/// The in-process verdicts of the first `n` peppers: (id, mature, certainty, views).
-fn offline(n: usize) -> Vec<(u64, bool, f64, Vec<u8>)> {
-    let f = fixture();
-    let setup = Setup::load(&f.board, &f.model).unwrap();
-    let source = FolderDataset::open(&f.dataset).unwrap();
-    let board: BoardProfile = setup.board.clone();
-    std::thread::Builder::new()
-        .stack_size(64 << 20)
-        .spawn(move || {
-            let mut c = PepperClassifier::new(
-                Arc::new(setup.model.clone()),
-                ClassifierConfig::from_setup(&setup),
-                board.camera.width,
-                board.camera.height,
-            )
-            .unwrap();
-            source.labels()[..n]
-                .iter()
-                .map(|l| {
-                    let v = classify_offline(&mut c, &source, l).unwrap();
-                    (u64::from(v.pepper_id), v.mature, v.certainty, v.viewpoints)
-                })
-                .collect()
-        })
-        .unwrap()
-        .join()
-        .unwrap()
-}
+use pepper_bench_tests::{RunSpec, check_invariants, injected, offline_verdicts, run_bench};
 
 #[test]
 fn clean_run_matches_the_in_process_run() {
@@ -48,23 +13,120 @@ fn clean_run_matches_the_in_process_run() {
     .unwrap();
     eprintln!("clean run of {n} peppers: {:?}", r.elapsed);
     check_invariants(&r, n).unwrap();
-    let want = offline(n);
+    let want = offline_verdicts(n).unwrap();
+    assert_eq!(want.len(), n);
     let mut extra = 0;
-    for (p, (id, mature, certainty, views)) in r.peppers.iter().zip(&want) {
+    for (p, w) in r.peppers.iter().zip(&want) {
         let v = &p["verdict"];
-        assert_eq!(p["pepper_id"].as_u64(), Some(*id));
-        assert_eq!(v["mature"].as_bool(), Some(*mature), "pepper {id}");
-        assert_eq!(v["certainty"].as_f64(), Some(*certainty as f32 as f64), "pepper {id}");
-        let got: Vec<u8> = v["viewpoints"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|x| x.as_u64().unwrap() as u8)
-            .collect();
-        assert_eq!(&got, views, "pepper {id}");
+        let id = &w["pepper_id"];
+        assert_eq!(&p["pepper_id"], id);
+        assert_eq!(v["mature"], w["mature"], "pepper {id}");
+        let certainty = w["certainty"].as_f64().unwrap() as f32;
+        assert_eq!(
+            v["certainty"].as_f64().map(|c| c as f32),
+            Some(certainty),
+            "pepper {id}"
+        );
+        assert_eq!(v["viewpoints"], w["viewpoints"], "pepper {id}");
         assert_eq!(v["degraded"], false);
-        extra += usize::from(views.len() > 1);
+        extra += usize::from(w["viewpoints"].as_array().unwrap().len() > 1);
     }
-    assert!(extra > 0, "no pepper took an extra view: the move path is untested");
+    assert!(
+        extra > 0,
+        "no pepper took an extra view: the move path is untested"
+    );
     assert_eq!(r.log.len(), n);
+}
+
+/// A fault run: invariants hold and the fault was injected.
+fn fault_run(fault: &str, kind: &str, seed: u64) -> pepper_bench_tests::RunResult {
+    let n = 6;
+    let r = run_bench(&RunSpec {
+        peppers: n,
+        faults: vec![fault.to_string()],
+        fault_seed: seed,
+        ..RunSpec::default()
+    })
+    .unwrap();
+    eprintln!("{fault}: {:?}, summary {}", r.elapsed, r.summary);
+    check_invariants(&r, n).unwrap();
+    assert!(
+        injected(&r, kind) > 0,
+        "no {kind} fault was injected: {}",
+        r.summary
+    );
+    r
+}
+
+fn degraded(r: &pepper_bench_tests::RunResult) -> usize {
+    r.peppers
+        .iter()
+        .filter(|p| p["verdict"]["degraded"] == true)
+        .count()
+}
+
+#[test]
+fn dropped_frames_are_resent() {
+    let r = fault_run("drop=0.2", "drop", 1);
+    assert!(r.summary["resends"].as_u64().unwrap() > 0 || r.agent_stderr.contains("resend"));
+}
+
+#[test]
+fn corrupted_frames_are_dropped_and_resent() {
+    fault_run("corrupt=0.25", "corrupt", 2);
+}
+
+#[test]
+fn duplicated_frames_execute_once() {
+    let r = fault_run("duplicate=0.5", "duplicate", 3);
+    assert_eq!(degraded(&r), 0);
+}
+
+#[test]
+fn garbage_between_frames_is_skipped() {
+    let r = fault_run("garbage=0.5", "garbage", 4);
+    assert_eq!(degraded(&r), 0);
+}
+
+#[test]
+fn a_late_arrival_gives_a_degraded_verdict() {
+    let r = fault_run("delay=1", "delay", 5);
+    let moved = r.summary["moves"].as_array().unwrap().len();
+    assert!(moved > 0);
+    // Every move arrives too late: every pepper that moved is degraded, on
+    // its first view only.
+    assert_eq!(degraded(&r), moved);
+    for p in r
+        .peppers
+        .iter()
+        .filter(|p| p["verdict"]["degraded"] == true)
+    {
+        assert_eq!(p["verdict"]["viewpoints"], serde_json::json!([0]));
+    }
+}
+
+#[test]
+fn no_arrival_gives_a_degraded_verdict() {
+    let r = fault_run("no-arrival=1", "no-arrival", 6);
+    let moved = r.summary["moves"].as_array().unwrap().len();
+    assert!(moved > 0);
+    assert_eq!(degraded(&r), moved);
+}
+
+#[test]
+fn a_controller_reboot_abandons_the_pepper_and_replays_nothing() {
+    let r = fault_run("reboot=0.6", "reboot", 7);
+    assert!(r.summary["reboots"].as_u64().unwrap() > 0);
+    assert!(r.peppers.iter().any(|p| p["attempts"].as_u64() > Some(1)));
+}
+
+#[test]
+fn a_disconnect_is_recovered() {
+    let r = fault_run("disconnect=0.6", "disconnect", 8);
+    assert!(r.summary["disconnects"].as_u64().unwrap() > 0);
+    assert!(
+        r.agent_stderr.contains("link reopened"),
+        "the agent never reopened its port:\n{}",
+        r.agent_stderr
+    );
 }

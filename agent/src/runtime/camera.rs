@@ -154,7 +154,13 @@ impl FrameBuffers {
                 want_height: self.height,
             });
         }
-        decode_into(&files.color, ColorType::Rgb, BitDepth::Eight, (w, h), &mut self.rgb)?;
+        decode_into(
+            &files.color,
+            ColorType::Rgb,
+            BitDepth::Eight,
+            (w, h),
+            &mut self.rgb,
+        )?;
         decode_into(
             &files.depth,
             ColorType::Grayscale,

@@ -12,12 +12,12 @@ use super::camera::Frame;
 use super::setup::Setup;
 use crate::dataset::{DatasetError, DatasetSource, ShotLabel};
 use crate::decision::Costs;
+use crate::features::FeatureError;
 use crate::features::Features;
 use crate::model::file::ModelFile;
 use crate::model::{Classification, dynamic_decision};
 use crate::perception::{PerceptionBuffers, PerceptionError, ViewStats};
 use crate::pipeline::{CloudSummary, PipelineError};
-use crate::features::FeatureError;
 use crate::segment::SegmentParams;
 use crate::viewpoint::CANDIDATES;
 
@@ -173,7 +173,9 @@ impl PepperClassifier {
         let view = p.add_view(&frame.camera, frame.rgb, frame.depth, &params)?;
         let segment_ms = ms(t);
         if view.segment.pixel_count == 0 {
-            return Err(ClassifyError::NoPepper("segmentation found no pepper pixels".into()));
+            return Err(ClassifyError::NoPepper(
+                "segmentation found no pepper pixels".into(),
+            ));
         }
         let t = Instant::now();
         let d = p.describe()?;
@@ -280,10 +282,12 @@ pub fn classify_offline(
     shot: &ShotLabel,
 ) -> Result<OfflineVerdict, OfflineError> {
     let pepper_id = shot.pepper_id;
-    let wrap = |viewpoint: u8| move |source: ClassifyError| OfflineError::Classify {
-        pepper_id,
-        viewpoint,
-        source,
+    let wrap = |viewpoint: u8| {
+        move |source: ClassifyError| OfflineError::Classify {
+            pepper_id,
+            viewpoint,
+            source,
+        }
     };
     let v0 = source.load_view(shot, 0)?;
     let f0 = Frame {

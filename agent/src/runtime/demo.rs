@@ -162,7 +162,11 @@ fn print_pepper(p: &ReportedPepper) {
 }
 
 /// Counts and eq. 7 over the arm's report.
-pub fn summarise(peppers: &[ReportedPepper], board: &BoardProfile, variety: Variety) -> DemoSummary {
+pub fn summarise(
+    peppers: &[ReportedPepper],
+    board: &BoardProfile,
+    variety: Variety,
+) -> DemoSummary {
     let costs = board.costs.for_variety(variety);
     let mut s = DemoSummary {
         peppers: peppers.len(),
@@ -272,10 +276,9 @@ async fn train(model: &Path, board: &Path, opts: &DemoOptions) -> Result<()> {
 /// Runs the demo; returns its summary.
 pub async fn demo(opts: DemoOptions, shutdown: watch::Receiver<bool>) -> Result<DemoSummary> {
     let fresh_work = opts.work.is_none();
-    let work = opts
-        .work
-        .clone()
-        .unwrap_or_else(|| std::env::temp_dir().join(format!("pepper-demo-{}", std::process::id())));
+    let work = opts.work.clone().unwrap_or_else(|| {
+        std::env::temp_dir().join(format!("pepper-demo-{}", std::process::id()))
+    });
     std::fs::create_dir_all(&work).with_context(|| format!("creating {}", work.display()))?;
     let result = demo_in(&opts, &work, shutdown).await;
     if fresh_work {
@@ -284,7 +287,11 @@ pub async fn demo(opts: DemoOptions, shutdown: watch::Receiver<bool>) -> Result<
     result
 }
 
-async fn demo_in(opts: &DemoOptions, work: &Path, shutdown: watch::Receiver<bool>) -> Result<DemoSummary> {
+async fn demo_in(
+    opts: &DemoOptions,
+    work: &Path,
+    shutdown: watch::Receiver<bool>,
+) -> Result<DemoSummary> {
     let board_path = match &opts.board {
         Some(b) => b.clone(),
         None => {
@@ -302,7 +309,10 @@ async fn demo_in(opts: &DemoOptions, work: &Path, shutdown: watch::Receiver<bool
                 .parent()
                 .unwrap_or(Path::new("."))
                 .join("pepper-demo-cache")
-                .join(format!("{}-seed{}-trees{}.pcm", opts.variety, opts.seed, opts.trees));
+                .join(format!(
+                    "{}-seed{}-trees{}.pcm",
+                    opts.variety, opts.seed, opts.trees
+                ));
             if !cache.is_file() {
                 train(&cache, &board_path, opts).await?;
             }
@@ -313,7 +323,10 @@ async fn demo_in(opts: &DemoOptions, work: &Path, shutdown: watch::Receiver<bool
     let tty = work.join("arm.tty");
     let spool = work.join("spool");
     let report = work.join("arm-report.jsonl");
-    let log = opts.log.clone().unwrap_or_else(|| work.join("decisions.jsonl"));
+    let log = opts
+        .log
+        .clone()
+        .unwrap_or_else(|| work.join("decisions.jsonl"));
     let dataset = opts
         .dataset
         .clone()

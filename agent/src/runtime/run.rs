@@ -48,8 +48,13 @@ pub async fn run(opts: RunOptions, mut shutdown: watch::Receiver<bool>) -> Resul
     let camera = camera::open(&setup.board, opts.spool.as_deref())?;
     let model = Arc::new(setup.model.clone());
     let c = &setup.board.camera;
-    let classifier = PepperClassifier::new(model, ClassifierConfig::from_setup(&setup), c.width, c.height)
-        .context("perception buffers")?;
+    let classifier = PepperClassifier::new(
+        model,
+        ClassifierConfig::from_setup(&setup),
+        c.width,
+        c.height,
+    )
+    .context("perception buffers")?;
     let log = DecisionLog::open(&opts.log)
         .with_context(|| format!("decision log {}", opts.log.display()))?;
     tracing::info!(
@@ -64,6 +69,12 @@ pub async fn run(opts: RunOptions, mut shutdown: watch::Receiver<bool>) -> Resul
     };
     let mut cfg = SessionConfig::with_nonce(fresh_nonce());
     cfg.arrival_timeout = opts.arrival_timeout;
-    let agent = Agent::new(link, Worker { camera, classifier }, log, setup.board.clone(), cfg);
+    let agent = Agent::new(
+        link,
+        Worker { camera, classifier },
+        log,
+        setup.board.clone(),
+        cfg,
+    );
     Ok(agent.serve(shutdown).await?)
 }

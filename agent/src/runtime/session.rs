@@ -327,14 +327,20 @@ impl<L: Reconnect> Agent<L> {
 
     fn arrival_timeout(&self, viewpoint: u8) -> Duration {
         self.cfg.arrival_timeout.unwrap_or_else(|| {
-            let t = self.board.viewpoint(viewpoint).map_or(0.0, |v| v.move_time_s);
+            let t = self
+                .board
+                .viewpoint(viewpoint)
+                .map_or(0.0, |v| v.move_time_s);
             Duration::from_secs_f64(2.0 * t + 5.0)
         })
     }
 
     /// Serves Classify requests until `shutdown` turns true. Link
     /// disconnects are recovered; other I/O errors end the session.
-    pub async fn serve(mut self, mut shutdown: watch::Receiver<bool>) -> Result<SessionStats, LinkError> {
+    pub async fn serve(
+        mut self,
+        mut shutdown: watch::Receiver<bool>,
+    ) -> Result<SessionStats, LinkError> {
         tracing::info!(
             link = self.endpoint.link().name(),
             nonce = format_args!("{:016x}", self.endpoint.nonce()),
@@ -463,8 +469,12 @@ impl<L: Reconnect> Agent<L> {
                 if let State::Moving { seq, .. } = &self.state
                     && *seq == m.seq
                 {
-                    let State::Moving { mut job, viewpoint, sent, .. } =
-                        std::mem::replace(&mut self.state, State::Idle)
+                    let State::Moving {
+                        mut job,
+                        viewpoint,
+                        sent,
+                        ..
+                    } = std::mem::replace(&mut self.state, State::Idle)
                     else {
                         unreachable!("matched above")
                     };
@@ -503,6 +513,22 @@ impl<L: Reconnect> Agent<L> {
                 reason,
             } => {
                 if matches!(&self.state, State::Moving { seq, .. } if *seq == m.seq) {
+                    if reason == FailReason::PeerRebooted {
+                        // The controller no longer knows this pepper: no verdict.
+                        // (Event::PeerRebooted follows and abandons the queue.)
+                        if let State::Moving { job, .. } =
+                            std::mem::replace(&mut self.state, State::Idle)
+                        {
+                            self.log_job(
+                                &job,
+                                Outcome::Abandoned,
+                                None,
+                                false,
+                                Some("controller rebooted during the move".into()),
+                            );
+                        }
+                        return Ok(());
+                    }
                     let why = match reason {
                         FailReason::Refused(e) => {
                             format!("move refused: code {} {}", e.code.0, e.text)
@@ -526,7 +552,9 @@ impl<L: Reconnect> Agent<L> {
             }
             Event::PeerUp { nonce } => tracing::info!("controller up ({nonce:016x})"),
             Event::PeerDown => tracing::warn!("controller silent: down"),
-            Event::PeerError(e) => tracing::warn!("controller error notice: {} {}", e.code.0, e.text),
+            Event::PeerError(e) => {
+                tracing::warn!("controller error notice: {} {}", e.code.0, e.text)
+            }
         }
         Ok(())
     }
@@ -534,7 +562,13 @@ impl<L: Reconnect> Agent<L> {
     fn abandon_all(&mut self) {
         for (c, nonce) in std::mem::take(&mut self.queue) {
             let job = self.new_job(c, nonce, Isometry3::identity());
-            self.log_job(&job, Outcome::Abandoned, None, false, Some("controller rebooted".into()));
+            self.log_job(
+                &job,
+                Outcome::Abandoned,
+                None,
+                false,
+                Some("controller rebooted".into()),
+            );
         }
         match std::mem::replace(&mut self.state, State::Idle) {
             State::Idle => {}
@@ -544,12 +578,23 @@ impl<L: Reconnect> Agent<L> {
                 self.state = State::Perceiving { job, task };
             }
             State::Moving { job, .. } => {
-                self.log_job(&job, Outcome::Abandoned, None, false, Some("controller rebooted".into()));
+                self.log_job(
+                    &job,
+                    Outcome::Abandoned,
+                    None,
+                    false,
+                    Some("controller rebooted".into()),
+                );
             }
         }
     }
 
-    fn new_job(&self, classify: Classify, controller_nonce: u64, initial_pose: Isometry3<f32>) -> Job {
+    fn new_job(
+        &self,
+        classify: Classify,
+        controller_nonce: u64,
+        initial_pose: Isometry3<f32>,
+    ) -> Job {
         Job {
             classify,
             controller_nonce,
@@ -592,7 +637,10 @@ impl<L: Reconnect> Agent<L> {
     }
 
     fn spawn_step(&mut self, job: Box<Job>, key: FrameKey, pose: Isometry3<f32>, first: bool) {
-        let mut worker = self.worker.take().expect("the worker is home when idle or moving");
+        let mut worker = self
+            .worker
+            .take()
+            .expect("the worker is home when idle or moving");
         let request = CaptureRequest {
             key,
             reported_pose: pose,
@@ -605,11 +653,18 @@ impl<L: Reconnect> Agent<L> {
     }
 
     async fn on_step(&mut self, outcome: StepOutcome) -> Result<(), LinkError> {
-        let State::Perceiving { mut job, .. } = std::mem::replace(&mut self.state, State::Idle) else {
+        let State::Perceiving { mut job, .. } = std::mem::replace(&mut self.state, State::Idle)
+        else {
             return Ok(());
         };
         if job.abandoned {
-            self.log_job(&job, Outcome::Abandoned, None, false, Some("controller rebooted".into()));
+            self.log_job(
+                &job,
+                Outcome::Abandoned,
+                None,
+                false,
+                Some("controller rebooted".into()),
+            );
             return Ok(());
         }
         match outcome.result {
@@ -638,6 +693,10 @@ impl<L: Reconnect> Agent<L> {
                     return self.send_verdict(job, &first.look, true, Some(why)).await;
                 };
                 let timeout = self.arrival_timeout(j);
+                // Ask again (same number: never executed twice) a few times
+                // within the arrival timeout, so that a lost Arrived is
+                // recovered from the controller's reply cache.
+                let resend_after = timeout / self.cfg.endpoint.retry.max_sends.max(1);
                 let seq = self
                     .endpoint
                     .request(
@@ -645,7 +704,7 @@ impl<L: Reconnect> Agent<L> {
                             viewpoint: j,
                             target: Pose::from(&target),
                         },
-                        timeout,
+                        resend_after,
                     )
                     .await;
                 self.stats.moves += 1;
@@ -662,8 +721,13 @@ impl<L: Reconnect> Agent<L> {
                     }
                     Err(e) => {
                         // Not sent: answer from view 0 (degraded), then reconnect.
-                        self.send_verdict(job, &first.look, true, Some(format!("move not sent: {e}")))
-                            .await?;
+                        self.send_verdict(
+                            job,
+                            &first.look,
+                            true,
+                            Some(format!("move not sent: {e}")),
+                        )
+                        .await?;
                         return Err(e);
                     }
                 }
@@ -690,7 +754,8 @@ impl<L: Reconnect> Agent<L> {
     }
 
     async fn on_move_failed(&mut self, why: String) -> Result<(), LinkError> {
-        let State::Moving { mut job, sent, .. } = std::mem::replace(&mut self.state, State::Idle) else {
+        let State::Moving { mut job, sent, .. } = std::mem::replace(&mut self.state, State::Idle)
+        else {
             return Ok(());
         };
         job.timings.move_ms = Some(ms_since(sent));
@@ -787,10 +852,9 @@ mod tests {
 
     #[test]
     fn move_targets_follow_the_viewpoint_geometry() {
-        let board = BoardProfile::load(
-            &Path::new(env!("CARGO_MANIFEST_DIR")).join("../boards/sim.toml"),
-        )
-        .unwrap();
+        let board =
+            BoardProfile::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../boards/sim.toml"))
+                .unwrap();
         let centre = Point3::new(0.6, 0.1, 1.0);
         let initial = camera_pose(centre, 0.0, 0.0, 0.25);
         for id in 1..=5u8 {

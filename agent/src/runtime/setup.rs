@@ -78,11 +78,7 @@ impl Setup {
         };
         let trained = setup.model.model().move_times();
         let here = setup.move_times();
-        if trained
-            .iter()
-            .zip(&here)
-            .any(|(a, b)| (a - b).abs() > 1e-9)
-        {
+        if trained.iter().zip(&here).any(|(a, b)| (a - b).abs() > 1e-9) {
             tracing::warn!(
                 model = %model.display(),
                 board = %board.display(),
@@ -99,16 +95,11 @@ impl Setup {
 
     /// Costs for the model's variety.
     pub fn costs(&self) -> Costs {
-        self.board
-            .costs
-            .for_variety(self.model.parts().variety)
+        self.board.costs.for_variety(self.model.parts().variety)
     }
 
     /// Segmentation thresholds for the model's variety.
     pub fn segment_params(&self) -> SegmentParams {
-        *self
-            .board
-            .segment
-            .for_variety(self.model.parts().variety)
+        *self.board.segment.for_variety(self.model.parts().variety)
     }
 }

@@ -72,7 +72,8 @@ pub struct ArmArgs {
 }
 
 fn seconds(name: &str, v: f64) -> Result<Duration> {
-    Duration::try_from_secs_f64(v).with_context(|| format!("--{name} {v}: not a duration in seconds"))
+    Duration::try_from_secs_f64(v)
+        .with_context(|| format!("--{name} {v}: not a duration in seconds"))
 }
 
 /// Runs `pepper-sim arm`.

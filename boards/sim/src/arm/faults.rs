@@ -98,7 +98,10 @@ impl std::str::FromStr for FaultSpec {
             .find(|k| k.name() == name)
             .ok_or_else(|| {
                 let names: Vec<_> = FaultKind::ALL.iter().map(|k| k.name()).collect();
-                format!("unknown fault `{name}`; expected one of {}", names.join(", "))
+                format!(
+                    "unknown fault `{name}`; expected one of {}",
+                    names.join(", ")
+                )
             })?;
         let rate = match rate {
             None => kind.default_rate(),
@@ -271,7 +274,12 @@ mod tests {
         let s: FaultSpec = "no-arrival".parse().unwrap();
         assert_eq!((s.kind, s.rate), (FaultKind::NoArrival, 0.5));
         assert!("drop=2".parse::<FaultSpec>().unwrap_err().contains("0..=1"));
-        assert!("melt".parse::<FaultSpec>().unwrap_err().contains("unknown fault"));
+        assert!(
+            "melt"
+                .parse::<FaultSpec>()
+                .unwrap_err()
+                .contains("unknown fault")
+        );
     }
 
     #[test]
@@ -310,7 +318,11 @@ mod tests {
         );
         out.clear();
         p.mangle(&frame, &mut out);
-        let flipped: u32 = out.iter().zip(&frame).map(|(a, b)| (a ^ b).count_ones()).sum();
+        let flipped: u32 = out
+            .iter()
+            .zip(&frame)
+            .map(|(a, b)| (a ^ b).count_ones())
+            .sum();
         assert_eq!(flipped, 1);
     }
 

@@ -90,7 +90,9 @@ pub fn open_source(spec: &str) -> Result<Box<dyn DatasetSource>> {
             FolderDataset::open(&dir).with_context(|| format!("dataset {}", dir.display()))?,
         )),
         DatasetSpec::Sim { seed } => {
-            bail!("--dataset sim:{seed}: the simulator's in-memory dataset is not merged yet; write one with `pepper-sim dataset` and pass its folder")
+            bail!(
+                "--dataset sim:{seed}: the simulator's in-memory dataset is not merged yet; write one with `pepper-sim dataset` and pass its folder"
+            )
         }
     }
 }
@@ -222,7 +224,12 @@ impl Arm {
             faults: self
                 .plan
                 .lock()
-                .map(|p| p.injected().into_iter().map(|(k, n)| (k.to_string(), n)).collect())
+                .map(|p| {
+                    p.injected()
+                        .into_iter()
+                        .map(|(k, n)| (k.to_string(), n))
+                        .collect()
+                })
                 .unwrap_or_default(),
             reboots: self.reboots,
             disconnects: self.disconnects,
@@ -247,12 +254,20 @@ impl Arm {
         let mut warned = Instant::now();
         while !(self.endpoint.is_synced() && self.endpoint.peer_is_up()) {
             if warned.elapsed() > Duration::from_secs(10) {
-                tracing::warn!("arm: waiting for the agent on {}", self.port.path().display());
+                tracing::warn!(
+                    "arm: waiting for the agent on {}",
+                    self.port.path().display()
+                );
                 warned = Instant::now();
             }
-            match self.endpoint.next_event().await {
+            // Becoming synchronised is not an event: look again every 10 ms.
+            let ev = tokio::select! {
+                ev = self.endpoint.next_event() => ev,
+                _ = sleep(Duration::from_millis(10)) => continue,
+            };
+            match ev {
                 Ok(Event::Request(m)) => self.refuse(&m, "no pepper in progress").await?,
-                Ok(_) => {}
+                Ok(ev) => tracing::debug!("arm: waiting for sync: {ev:?}"),
                 Err(e) => {
                     tracing::debug!("arm link: {e}");
                     sleep(Duration::from_millis(50)).await;
@@ -282,6 +297,7 @@ impl Arm {
                 break;
             }
             self.wait_synced().await?;
+            tracing::debug!("arm: pepper {} attempt {}", shot.pepper_id, record.attempts);
             let fault = if record.attempts == 1 {
                 if roll(&self.plan, FaultKind::Reboot) {
                     Some(SessionFault::Reboot)
@@ -319,8 +335,11 @@ impl Arm {
                 viewpoint: 0,
             };
             spooled.push(self.spool_view(key, view0.clone()).await?);
-            let fault_at = fault.as_ref().map(|_| {
-                let ms = self.plan.lock().map(|mut p| p.below(150)).unwrap_or(0);
+            tracing::debug!("arm: classify {seq} sent, frame spooled");
+            // A session fault strikes while the agent works on the pepper:
+            // within 20 ms of the Classify, or at once when a move comes.
+            let mut fault_at = fault.as_ref().map(|_| {
+                let ms = self.plan.lock().map(|mut p| p.below(20)).unwrap_or(0);
                 Instant::now() + Duration::from_millis(ms)
             });
             let mut fault = fault;
@@ -355,24 +374,32 @@ impl Arm {
                     Wake::Event(Ok(ev)) => match ev {
                         Event::Request(Message::MoveTo(m)) => {
                             let agent_nonce = self.endpoint.peer_nonce().unwrap_or(0);
-                            let rec = self.moves.entry((agent_nonce, m.seq)).or_insert(MoveRecord {
-                                agent_nonce: format!("{agent_nonce:016x}"),
-                                seq: m.seq,
-                                pepper_id: shot.pepper_id,
-                                viewpoint: m.viewpoint,
-                                executions: 0,
-                                outcome: String::new(),
-                            });
+                            let rec =
+                                self.moves
+                                    .entry((agent_nonce, m.seq))
+                                    .or_insert(MoveRecord {
+                                        agent_nonce: format!("{agent_nonce:016x}"),
+                                        seq: m.seq,
+                                        pepper_id: shot.pepper_id,
+                                        viewpoint: m.viewpoint,
+                                        executions: 0,
+                                        outcome: String::new(),
+                                    });
                             rec.executions += 1;
                             if moving.is_some() {
                                 rec.outcome = "refused: busy".into();
-                                let e = ErrorReport::new(Some(m.seq), ErrorCode::BUSY, "arm is moving");
+                                let e =
+                                    ErrorReport::new(Some(m.seq), ErrorCode::BUSY, "arm is moving");
                                 self.endpoint.reply(Message::Error(e)).await?;
                                 continue;
                             }
                             let Some(vp) = self.cfg.board.viewpoint(m.viewpoint).copied() else {
                                 rec.outcome = "refused: unknown viewpoint".into();
-                                let e = ErrorReport::new(Some(m.seq), ErrorCode::UNREACHABLE, "unknown viewpoint");
+                                let e = ErrorReport::new(
+                                    Some(m.seq),
+                                    ErrorCode::UNREACHABLE,
+                                    "unknown viewpoint",
+                                );
                                 self.endpoint.reply(Message::Error(e)).await?;
                                 continue;
                             };
@@ -381,12 +408,16 @@ impl Arm {
                                 rec.outcome = "no arrival (fault)".into();
                                 continue;
                             }
-                            let mut t = Duration::from_secs_f64(vp.move_time_s * self.cfg.time_scale);
+                            let mut t =
+                                Duration::from_secs_f64(vp.move_time_s * self.cfg.time_scale);
                             if roll(&self.plan, FaultKind::Delay) {
                                 rec.outcome = "delayed (fault)".into();
                                 t += self.cfg.delay;
                             } else {
                                 rec.outcome = "arrived".into();
+                            }
+                            if fault.is_some() {
+                                fault_at = Some(Instant::now());
                             }
                             moving = Some(PendingMove {
                                 seq: m.seq,
@@ -395,7 +426,9 @@ impl Arm {
                                 due: Instant::now() + t,
                             });
                         }
-                        Event::Request(other) => self.refuse(&other, "controller takes MoveTo only").await?,
+                        Event::Request(other) => {
+                            self.refuse(&other, "controller takes MoveTo only").await?
+                        }
                         Event::Reply {
                             request: Message::Classify(c),
                             reply: Message::Verdict(v),
@@ -441,7 +474,10 @@ impl Arm {
                         };
                         spooled.push(self.spool_view(key, view).await?);
                         self.endpoint
-                            .reply(Message::Arrived(Arrived { seq: m.seq, reached }))
+                            .reply(Message::Arrived(Arrived {
+                                seq: m.seq,
+                                reached,
+                            }))
                             .await?;
                     }
                     Wake::Fault => match fault.take() {
@@ -450,8 +486,10 @@ impl Arm {
                             record.faults.push("reboot".into());
                             let cfg = endpoint_config();
                             tracing::warn!("arm: rebooting (new nonce {:016x})", cfg.nonce);
-                            let placeholder = Endpoint::new(self.placeholder_link()?, endpoint_config());
-                            let link = std::mem::replace(&mut self.endpoint, placeholder).into_link();
+                            let placeholder =
+                                Endpoint::new(self.placeholder_link()?, endpoint_config());
+                            let link =
+                                std::mem::replace(&mut self.endpoint, placeholder).into_link();
                             self.endpoint = Endpoint::new(link, cfg);
                             continue 'attempt;
                         }
@@ -481,7 +519,11 @@ impl Arm {
     /// Closes the port, waits, and opens it again; the endpoint fails its
     /// pending requests (not replayed).
     async fn disconnect(&mut self) -> Result<()> {
-        tracing::warn!("arm: closing {} for {:?}", self.port.path().display(), self.cfg.disconnect_gap);
+        tracing::warn!(
+            "arm: closing {} for {:?}",
+            self.port.path().display(),
+            self.cfg.disconnect_gap
+        );
         let old = self.endpoint.replace_link(self.placeholder_link()?);
         drop(old);
         self.port.close();
@@ -491,7 +533,8 @@ impl Arm {
             .open()
             .with_context(|| format!("reopening {}", self.port.path().display()))?;
         let name = self.cfg.port.display().to_string();
-        self.endpoint.replace_link(make_link(stream, &self.plan, &name));
+        self.endpoint
+            .replace_link(make_link(stream, &self.plan, &name));
         Ok(())
     }
 }

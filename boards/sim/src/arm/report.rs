@@ -209,7 +209,8 @@ pub struct ReadReport {
 
 /// Reads a report file.
 pub fn read(path: &Path) -> Result<ReadReport> {
-    let text = std::fs::read_to_string(path).with_context(|| format!("report {}", path.display()))?;
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("report {}", path.display()))?;
     let mut out = ReadReport {
         peppers: Vec::new(),
         summary: None,
