@@ -237,6 +237,8 @@ enum State {
     },
 }
 
+// A short-lived value on the stack; boxing the step would allocate per frame.
+#[allow(clippy::large_enum_variant)]
 enum Wake {
     Event(Result<Event, LinkError>),
     Step(Result<(Box<Worker>, StepOutcome), tokio::task::JoinError>),
