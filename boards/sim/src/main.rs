@@ -1,2 +1,153 @@
-//! The `pepper-sim` program.
-fn main() {}
+//! The `pepper-sim` program: write simulated datasets and preview sheets.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use clap::{Parser, Subcommand, ValueEnum};
+use pepper_agent::Variety;
+use pepper_agent::dataset::{DatasetSource, write_rgb8};
+use pepper_sim::preview::{contact_sheet, depth_false_colour, mask_overlay};
+use pepper_sim::{Rig, SimDataset, SimParams, write_dataset};
+
+#[derive(Parser)]
+#[command(name = "pepper-sim", about = "Simulated pepper lab: datasets and previews")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum VarietyArg {
+    Red,
+    Yellow,
+    Both,
+}
+
+#[derive(clap::Args)]
+struct Common {
+    /// Dataset seed.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Board profile with the camera intrinsics and viewpoints [default:
+    /// boards/sim.toml, or the copy built into the program when that file is
+    /// not in the current directory].
+    #[arg(long)]
+    board: Option<PathBuf>,
+    /// TOML file overriding simulation parameters (`[difficulty]`, `[physical]`).
+    #[arg(long)]
+    params: Option<PathBuf>,
+    /// Which varieties.
+    #[arg(long, value_enum, default_value = "both")]
+    variety: VarietyArg,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Write the paper's dataset (139 peppers plus the repeatability set).
+    Dataset {
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+        #[command(flatten)]
+        common: Common,
+    },
+    /// Write a contact sheet (one pepper per variety and class).
+    Preview {
+        /// Output PNG.
+        #[arg(long)]
+        out: PathBuf,
+        #[command(flatten)]
+        common: Common,
+    },
+    /// Write full-resolution pictures (colour, false-colour depth, mask) of one shot.
+    Frames {
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// Pepper id.
+        #[arg(long)]
+        pepper: u32,
+        /// Repetition (repeatability set) instead of the main shot.
+        #[arg(long)]
+        repetition: Option<u8>,
+        #[command(flatten)]
+        common: Common,
+    },
+}
+
+fn open(c: &Common) -> Result<SimDataset> {
+    let default = PathBuf::from(pepper_sim::rig::DEFAULT_PROFILE);
+    let rig = match &c.board {
+        Some(path) => Rig::load(path)?,
+        None if default.is_file() => Rig::load(&default)?,
+        None => Rig::builtin(),
+    };
+    let params = match &c.params {
+        Some(p) => {
+            let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+            SimParams::from_toml(&text).with_context(|| format!("{}", p.display()))?
+        }
+        None => SimParams::default(),
+    };
+    let variety = match c.variety {
+        VarietyArg::Red => Some(Variety::Red),
+        VarietyArg::Yellow => Some(Variety::Yellow),
+        VarietyArg::Both => None,
+    };
+    Ok(SimDataset::new(c.seed, variety, params, rig))
+}
+
+fn main() -> Result<()> {
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Dataset { out, common } => {
+            let start = Instant::now();
+            let ds = open(&common)?;
+            write_dataset(&ds, &out, true)?;
+            let shots = ds.labels().len();
+            eprintln!(
+                "wrote {} shots ({} views) to {} in {:.1} s",
+                shots,
+                shots * 6,
+                out.display(),
+                start.elapsed().as_secs_f64()
+            );
+        }
+        Command::Preview { out, common } => {
+            let ds = open(&common)?;
+            let sheet = contact_sheet(&ds)?;
+            write_rgb8(&out, sheet.width as u32, sheet.height as u32, &sheet.rgb)?;
+            eprintln!("wrote {}", out.display());
+        }
+        Command::Frames {
+            out,
+            pepper,
+            repetition,
+            common,
+        } => {
+            let ds = open(&common)?;
+            let Some(label) = ds
+                .labels()
+                .iter()
+                .find(|l| l.pepper_id == pepper && l.repetition == repetition)
+                .copied()
+            else {
+                bail!("no shot of pepper {pepper} repetition {repetition:?} in sim:{}", common.seed);
+            };
+            std::fs::create_dir_all(&out)?;
+            for v in ds.load_shot(&label)? {
+                let (w, h) = (v.width, v.height);
+                let name = |s: &str| out.join(format!("p{pepper}_view{}_{s}.png", v.viewpoint));
+                write_rgb8(&name("color"), w, h, &v.rgb)?;
+                write_rgb8(&name("depth"), w, h, &depth_false_colour(&v))?;
+                write_rgb8(&name("mask"), w, h, &mask_overlay(&v))?;
+            }
+            eprintln!(
+                "pepper {pepper}: {} class {}, coloured fraction {:.3}",
+                label.variety, label.class, label.coloured_fraction
+            );
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,111 @@
+//! Pictures for people: depth as false colour, masks as overlays, and a
+//! contact sheet of the dataset's peppers.
+
+use pepper_agent::Variety;
+use pepper_agent::dataset::{DatasetError, DatasetSource, Split, View};
+
+use crate::colour::hsv_to_linear;
+use crate::dataset::SimDataset;
+
+/// An 8-bit RGB picture.
+pub struct Picture {
+    /// Width.
+    pub width: usize,
+    /// Height.
+    pub height: usize,
+    /// RGB bytes.
+    pub rgb: Vec<u8>,
+}
+
+impl Picture {
+    fn new(width: usize, height: usize) -> Self {
+        Self {
+            width,
+            height,
+            rgb: vec![24; width * height * 3],
+        }
+    }
+
+    fn blit_half(&mut self, src: &[u8], sw: usize, sh: usize, ox: usize, oy: usize) {
+        for y in 0..sh / 2 {
+            for x in 0..sw / 2 {
+                for c in 0..3 {
+                    let s: u32 = [(0, 0), (1, 0), (0, 1), (1, 1)]
+                        .iter()
+                        .map(|(dx, dy)| src[((2 * y + dy) * sw + 2 * x + dx) * 3 + c] as u32)
+                        .sum();
+                    let (tx, ty) = (ox + x, oy + y);
+                    if tx < self.width && ty < self.height {
+                        self.rgb[(ty * self.width + tx) * 3 + c] = (s / 4) as u8;
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Depth as false colour: 0.1 m blue to 0.5 m red, no data black, beyond
+/// 0.5 m dark grey.
+pub fn depth_false_colour(view: &View) -> Vec<u8> {
+    let scale = view.camera.depth_scale;
+    let mut out = Vec::with_capacity(view.depth.len() * 3);
+    for &d in &view.depth {
+        let z = d as f32 * scale;
+        let c = if d == 0 {
+            [0, 0, 0]
+        } else if z > 0.5 {
+            [60, 60, 60]
+        } else {
+            let t = ((z - 0.1) / 0.4).clamp(0.0, 1.0) as f64;
+            let l = hsv_to_linear(240.0 * (1.0 - t), 1.0, 1.0);
+            [l.x, l.y, l.z].map(|v| (crate::colour::linear_to_srgb(v) * 255.0) as u8)
+        };
+        out.extend_from_slice(&c);
+    }
+    out
+}
+
+/// The colour image darkened outside the ground-truth mask.
+pub fn mask_overlay(view: &View) -> Vec<u8> {
+    let mut out = view.rgb.clone();
+    if let Some(mask) = &view.truth_mask {
+        for (i, &m) in mask.iter().enumerate() {
+            if m == 0 {
+                for c in 0..3 {
+                    out[i * 3 + c] /= 4;
+                }
+            }
+        }
+    }
+    out
+}
+
+/// A contact sheet: one row per (variety, class) with the first such pepper,
+/// columns = viewpoints 0..=5 colour, viewpoint 0 depth, viewpoint 0 mask
+/// (all at half resolution).
+pub fn contact_sheet(ds: &SimDataset) -> Result<Picture, DatasetError> {
+    let mut rows = Vec::new();
+    for v in Variety::ALL {
+        for class in 2..=4 {
+            if let Some(l) = ds
+                .labels()
+                .iter()
+                .find(|l| l.variety == v && l.class == class && l.split != Split::Repeatability)
+            {
+                rows.push(*l);
+            }
+        }
+    }
+    let (tw, th) = (320usize, 240usize);
+    let mut sheet = Picture::new(tw * 8, th * rows.len().max(1));
+    for (r, label) in rows.iter().enumerate() {
+        let views = ds.load_shot(label)?;
+        let (w, h) = (views[0].width as usize, views[0].height as usize);
+        for (c, view) in views.iter().enumerate() {
+            sheet.blit_half(&view.rgb, w, h, c * tw, r * th);
+        }
+        sheet.blit_half(&depth_false_colour(&views[0]), w, h, 6 * tw, r * th);
+        sheet.blit_half(&mask_overlay(&views[0]), w, h, 7 * tw, r * th);
+    }
+    Ok(sheet)
+}
