@@ -82,17 +82,22 @@ impl ViewMeta {
         }
     }
 
-    /// The camera this metadata describes (the quaternion is normalised).
+    /// The camera this metadata describes. A quaternion that is unit to f32
+    /// precision is used as it is, otherwise it is normalised; so writing a
+    /// camera and reading it back gives the identical camera.
     pub fn camera(&self) -> DepthCamera {
         let [x, y, z, w] = self.rotation_xyzw;
         let [tx, ty, tz] = self.translation;
+        let q = Quaternion::new(w, x, y, z);
+        let rotation = if (q.norm_squared() - 1.0).abs() <= 4.0 * f32::EPSILON {
+            UnitQuaternion::new_unchecked(q)
+        } else {
+            UnitQuaternion::new_normalize(q)
+        };
         DepthCamera {
             intrinsics: self.intrinsics,
             depth_scale: self.depth_scale,
-            pose: Isometry3::from_parts(
-                Translation3::new(tx, ty, tz),
-                UnitQuaternion::new_normalize(Quaternion::new(w, x, y, z)),
-            ),
+            pose: Isometry3::from_parts(Translation3::new(tx, ty, tz), rotation),
         }
     }
 

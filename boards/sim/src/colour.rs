@@ -115,6 +115,6 @@ mod tests {
         let lut = SrgbLut::new();
         assert_eq!(lut.encode(1.0), 255);
         assert_eq!(lut.encode(0.0), 0);
-        assert_eq!(lut.encode(0.214), 128); // sRGB 0.5 ~ linear 0.214
+        assert_eq!(lut.encode(0.2159), 128); // sRGB 128/255 is linear 0.21586
     }
 }

@@ -21,8 +21,10 @@ use crate::rng::{Purpose, stream};
 use crate::scene::{Scene, sample_pepper};
 
 /// Table 1: peppers per class (2, 3, 4) for red and yellow.
-pub const TABLE1: [(Variety, [usize; 3]); 2] =
-    [(Variety::Red, [23, 24, 22]), (Variety::Yellow, [23, 26, 21])];
+pub const TABLE1: [(Variety, [usize; 3]); 2] = [
+    (Variety::Red, [23, 24, 22]),
+    (Variety::Yellow, [23, 26, 21]),
+];
 /// Validation peppers per class per variety (section 2.1).
 pub const VALIDATION_PER_CLASS: usize = 5;
 /// Repeatability peppers per class (2, 3, 4) per variety (section 2.1).
@@ -198,7 +200,11 @@ impl SimDataset {
     }
 
     /// Renders viewpoints of a shot, with their ground truth.
-    pub fn render(&self, shot: &ShotLabel, viewpoints: &[u8]) -> Result<Vec<Rendered>, DatasetError> {
+    pub fn render(
+        &self,
+        shot: &ShotLabel,
+        viewpoints: &[u8],
+    ) -> Result<Vec<Rendered>, DatasetError> {
         let scene = self.scene(shot)?;
         let shadow = ShadowMap::new(&scene);
         viewpoints
@@ -237,7 +243,11 @@ impl DatasetSource for SimDataset {
 
     fn load_shot(&self, shot: &ShotLabel) -> Result<Vec<View>, DatasetError> {
         let all: Vec<u8> = (0..VIEWPOINTS).collect();
-        Ok(self.render(shot, &all)?.into_iter().map(|r| r.view).collect())
+        Ok(self
+            .render(shot, &all)?
+            .into_iter()
+            .map(|r| r.view)
+            .collect())
     }
 }
 

@@ -11,7 +11,10 @@ use pepper_sim::preview::{contact_sheet, depth_false_colour, mask_overlay};
 use pepper_sim::{Rig, SimDataset, SimParams, write_dataset};
 
 #[derive(Parser)]
-#[command(name = "pepper-sim", about = "Simulated pepper lab: datasets and previews")]
+#[command(
+    name = "pepper-sim",
+    about = "Simulated pepper lab: datasets and previews"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -85,7 +88,8 @@ fn open(c: &Common) -> Result<SimDataset> {
     };
     let params = match &c.params {
         Some(p) => {
-            let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+            let text =
+                std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
             SimParams::from_toml(&text).with_context(|| format!("{}", p.display()))?
         }
         None => SimParams::default(),
@@ -133,7 +137,10 @@ fn main() -> Result<()> {
                 .find(|l| l.pepper_id == pepper && l.repetition == repetition)
                 .copied()
             else {
-                bail!("no shot of pepper {pepper} repetition {repetition:?} in sim:{}", common.seed);
+                bail!(
+                    "no shot of pepper {pepper} repetition {repetition:?} in sim:{}",
+                    common.seed
+                );
             };
             std::fs::create_dir_all(&out)?;
             for v in ds.load_shot(&label)? {

@@ -69,8 +69,7 @@ impl Mesh {
     }
 
     fn finish_part(&mut self, first_vertex: usize, first_tri: usize) {
-        self.nrm
-            .resize(self.pos.len(), Vector3::zeros());
+        self.nrm.resize(self.pos.len(), Vector3::zeros());
         for t in first_tri..self.tris.len() {
             let [a, b, c] = self.tris[t].map(|i| i as usize);
             let n = (self.pos[b] - self.pos[a]).cross(&(self.pos[c] - self.pos[a]));

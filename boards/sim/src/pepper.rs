@@ -106,8 +106,8 @@ impl Shape {
         let ph = &p.physical;
         let width = uniform(rng, ph.pepper_width_m[0], ph.pepper_width_m[1]);
         // Blocky bell peppers are about as tall as wide.
-        let height = (width * uniform(rng, 0.9, 1.3))
-            .clamp(ph.pepper_height_m[0], ph.pepper_height_m[1]);
+        let height =
+            (width * uniform(rng, 0.9, 1.3)).clamp(ph.pepper_height_m[0], ph.pepper_height_m[1]);
         let lobes = if rng.random::<f64>() < 0.5 { 3 } else { 4 };
         let phase = uniform(rng, 0.0, TAU);
         let mut grooves = Vec::new();
@@ -255,13 +255,7 @@ pub fn class_fraction_range(class: u8) -> (f64, f64) {
 
 impl Pepper {
     /// Samples a pepper of a variety and class from its own stream.
-    pub fn sample(
-        rng: &mut impl Rng,
-        id: u32,
-        variety: Variety,
-        class: u8,
-        p: &SimParams,
-    ) -> Self {
+    pub fn sample(rng: &mut impl Rng, id: u32, variety: Variety, class: u8, p: &SimParams) -> Self {
         let d = &p.difficulty;
         let (lo, hi) = class_fraction_range(class);
         let coloured_fraction = uniform(rng, lo, hi);
@@ -326,7 +320,12 @@ impl Pepper {
         let total: f64 = w.iter().sum();
         let f: Vec<f64> = mesh.attr.iter().map(|&a| a as f64).collect();
         let mean = f.iter().zip(&w).map(|(f, w)| f * w).sum::<f64>() / total;
-        let var = f.iter().zip(&w).map(|(f, w)| (f - mean).powi(2) * w).sum::<f64>() / total;
+        let var = f
+            .iter()
+            .zip(&w)
+            .map(|(f, w)| (f - mean).powi(2) * w)
+            .sum::<f64>()
+            / total;
         self.field.mean = mean;
         self.field.std = var.sqrt().max(1e-12);
         let f: Vec<f64> = f.iter().map(|x| (x - mean) / self.field.std).collect();

@@ -49,9 +49,17 @@ impl ZBuffer {
         }
         let inv = 1.0 / area;
         let min_x = a[0].min(b[0]).min(c[0]).ceil().max(0.0);
-        let max_x = a[0].max(b[0]).max(c[0]).floor().min(self.width as f32 - 1.0);
+        let max_x = a[0]
+            .max(b[0])
+            .max(c[0])
+            .floor()
+            .min(self.width as f32 - 1.0);
         let min_y = a[1].min(b[1]).min(c[1]).ceil().max(0.0);
-        let max_y = a[1].max(b[1]).max(c[1]).floor().min(self.height as f32 - 1.0);
+        let max_y = a[1]
+            .max(b[1])
+            .max(c[1])
+            .floor()
+            .min(self.height as f32 - 1.0);
         if min_x > max_x || min_y > max_y {
             return;
         }
@@ -93,7 +101,11 @@ mod tests {
     fn nearer_triangle_wins_and_barycentrics_are_perspective_correct() {
         let mut z = ZBuffer::new(10, 10, true);
         // Far square-ish triangle covering everything, then a near one.
-        z.draw([[-5.0, -5.0, 0.5], [30.0, -5.0, 0.5], [-5.0, 30.0, 0.5]], 0, true);
+        z.draw(
+            [[-5.0, -5.0, 0.5], [30.0, -5.0, 0.5], [-5.0, 30.0, 0.5]],
+            0,
+            true,
+        );
         z.draw([[2.0, 2.0, 2.0], [8.0, 2.0, 2.0], [2.0, 8.0, 2.0]], 1, true);
         assert_eq!(z.tri[3 * 10 + 3], 1);
         assert_eq!(z.tri[9 * 10 + 9], 0);
@@ -103,14 +115,25 @@ mod tests {
         let mut z = ZBuffer::new(10, 10, true);
         z.draw([[0.0, 0.0, 1.0], [8.0, 0.0, 0.5], [0.0, 8.0, 1.0]], 7, true);
         let [b1, b2] = z.bary[4];
-        assert!((b1 - 1.0 / 3.0).abs() < 1e-6 && b2.abs() < 1e-6, "{b1} {b2}");
+        assert!(
+            (b1 - 1.0 / 3.0).abs() < 1e-6 && b2.abs() < 1e-6,
+            "{b1} {b2}"
+        );
     }
 
     #[test]
     fn shared_edges_leave_no_cracks() {
         let mut z = ZBuffer::new(20, 20, true);
-        z.draw([[0.0, 0.0, 1.0], [19.0, 0.0, 1.0], [19.0, 19.0, 1.0]], 0, false);
-        z.draw([[0.0, 0.0, 1.0], [19.0, 19.0, 1.0], [0.0, 19.0, 1.0]], 1, false);
+        z.draw(
+            [[0.0, 0.0, 1.0], [19.0, 0.0, 1.0], [19.0, 19.0, 1.0]],
+            0,
+            false,
+        );
+        z.draw(
+            [[0.0, 0.0, 1.0], [19.0, 19.0, 1.0], [0.0, 19.0, 1.0]],
+            1,
+            false,
+        );
         assert!(z.tri.iter().all(|&t| t != NO_TRIANGLE));
     }
 }

@@ -204,11 +204,9 @@ pub fn render_view(
             let (col, s) = if t == NO_TRIANGLE {
                 // Camera-frame ray with z = 1, so the hit parameter is the depth.
                 let dir_cam = match k.model {
-                    Distortion::None => Vector3::new(
-                        (u as f64 - ppx) / fx,
-                        (v as f64 - ppy) / fy,
-                        1.0,
-                    ),
+                    Distortion::None => {
+                        Vector3::new((u as f64 - ppx) / fx, (v as f64 - ppy) / fy, 1.0)
+                    }
                     _ => k
                         .deproject(u as f32, v as f32, 1.0)
                         .map(|p| Vector3::new(p.x as f64, p.y as f64, p.z as f64))
@@ -285,12 +283,25 @@ pub fn render_view(
         }
     }
 
-    let mut noise = PixelNoise::new(stream(seed, id, Purpose::View, shot * 16 + viewpoint as u64));
+    let mut noise = PixelNoise::new(stream(
+        seed,
+        id,
+        Purpose::View,
+        shot * 16 + viewpoint as u64,
+    ));
     for _ in 0..params.physical.blur_passes {
         blur(&mut radiance, w, h);
     }
     let rgb = colour_sensor(&radiance, &mut noise, params);
-    let depth = depth_sensor(&surf, w, h, k.fx as f64, rig.depth_scale, &mut noise, params);
+    let depth = depth_sensor(
+        &surf,
+        w,
+        h,
+        k.fx as f64,
+        rig.depth_scale,
+        &mut noise,
+        params,
+    );
 
     let view = View {
         viewpoint,
@@ -441,12 +452,13 @@ fn stereo_occlusion(z: &[f32], w: usize, h: usize, fb: f64, min_depth: f64) -> V
                 continue;
             }
             let a = xr(u);
-            let (lo, hi, zz) = if u + 1 < w && row[u + 1] > 0.0 && (row[u + 1] - row[u]).abs() < 0.01 {
-                let b = xr(u + 1);
-                (a.min(b), a.max(b), row[u].min(row[u + 1]))
-            } else {
-                (a, a, row[u])
-            };
+            let (lo, hi, zz) =
+                if u + 1 < w && row[u + 1] > 0.0 && (row[u + 1] - row[u]).abs() < 0.01 {
+                    let b = xr(u + 1);
+                    (a.min(b), a.max(b), row[u].min(row[u + 1]))
+                } else {
+                    (a, a, row[u])
+                };
             let (lo, hi) = (
                 ((lo + 0.5).max(0.0)) as usize,
                 (((hi + 0.5).max(0.0)) as usize).min(w + margin - 1),

@@ -174,7 +174,10 @@ impl Scene {
         let yaw = uniform(&mut rng, 0.0, TAU);
         let tilt_axis = Vector3::new(normal(&mut rng), normal(&mut rng), 0.0);
         let tilt = uniform(&mut rng, 0.0, 8f64.to_radians());
-        let hang = UnitQuaternion::from_axis_angle(&nalgebra::Unit::new_normalize(tilt_axis + Vector3::new(1e-9, 0.0, 0.0)), tilt);
+        let hang = UnitQuaternion::from_axis_angle(
+            &nalgebra::Unit::new_normalize(tilt_axis + Vector3::new(1e-9, 0.0, 0.0)),
+            tilt,
+        );
         let rot = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), twist_deg.to_radians())
             * hang
             * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw);
@@ -261,8 +264,10 @@ impl Scene {
             let dir_angle = uniform(&mut rng, 0.0, TAU);
             let axis = Vector3::new(0.0, dir_angle.cos(), dir_angle.sin());
             let normal_dir = unit(
-                Rotation3::from_axis_angle(&nalgebra::Unit::new_normalize(axis), uniform(&mut rng, -0.5, 0.5))
-                    * Vector3::new(-1.0, 0.0, 0.0),
+                Rotation3::from_axis_angle(
+                    &nalgebra::Unit::new_normalize(axis),
+                    uniform(&mut rng, -0.5, 0.5),
+                ) * Vector3::new(-1.0, 0.0, 0.0),
             );
             let length = uniform(&mut rng, 0.07, 0.12);
             let width = uniform(&mut rng, 0.035, 0.06);
@@ -288,8 +293,11 @@ impl Scene {
 
         let mut lrng = stream(seed, id, Purpose::Light, 0);
         let light = sample_light(&mut lrng, params);
-        let wall = Vector3::repeat(uniform(&mut lrng, 0.45, 0.7))
-            .component_mul(&Vector3::new(1.0, uniform(&mut lrng, 0.95, 1.0), uniform(&mut lrng, 0.85, 1.0)));
+        let wall = Vector3::repeat(uniform(&mut lrng, 0.45, 0.7)).component_mul(&Vector3::new(
+            1.0,
+            uniform(&mut lrng, 0.95, 1.0),
+            uniform(&mut lrng, 0.85, 1.0),
+        ));
         let room = Room {
             min: target.coords + Vector3::new(-2.2, -1.6, -TARGET[2]),
             max: target.coords + Vector3::new(1.2, 1.6, 1.6),
@@ -334,7 +342,13 @@ fn sample_light(rng: &mut impl Rng, params: &SimParams) -> Light {
 
 /// The variety of a pepper id's stream is fixed by the plan; this helper is
 /// used by tests to sample a stand-alone pepper.
-pub fn sample_pepper(seed: u64, id: u32, variety: Variety, class: u8, params: &SimParams) -> Pepper {
+pub fn sample_pepper(
+    seed: u64,
+    id: u32,
+    variety: Variety,
+    class: u8,
+    params: &SimParams,
+) -> Pepper {
     let mut rng = stream(seed, id, Purpose::Pepper, 0);
     Pepper::sample(&mut rng, id, variety, class, params)
 }
