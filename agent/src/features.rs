@@ -42,6 +42,11 @@ pub const FEATURE_NAMES: [&str; FEATURE_COUNT] = [
     "rg_trimmed_mean",
 ];
 
+/// Names the feature order and definitions, and the hue convention, so that a
+/// model file trained on one definition is refused by an agent computing
+/// another (the model file stores it; the agent compares).
+pub const CONVENTIONS: &str = "features=hue,red,rg x mean,std(n-1),median,trim_mean(0.05);hue=opencv-hsv-full-rot43;colour=voxel-mean-rounded";
+
 /// A feature vector in [`FEATURE_NAMES`] order.
 pub type Features = [f64; FEATURE_COUNT];
 

@@ -23,12 +23,23 @@ pub mod dataset;
 pub mod decision;
 pub mod features;
 pub mod hue;
+#[cfg(feature = "std")]
+pub mod link;
+pub mod model;
 pub mod outlier;
+pub mod perception;
+pub mod pipeline;
+pub mod protocol;
+#[cfg(feature = "realsense")]
+pub mod realsense;
+pub mod segment;
 pub mod spatial;
 pub mod variety;
 pub mod viewpoint;
 
 #[cfg(feature = "std")]
 pub mod board;
+#[cfg(feature = "std")]
+pub mod ply;
 
 pub use variety::Variety;
