@@ -71,6 +71,12 @@ pub struct SrgbLut(Vec<u8>);
 pub const LUT_SIZE: usize = 16384;
 
 impl SrgbLut {
+    /// The shared table (built once).
+    pub fn shared() -> &'static SrgbLut {
+        static LUT: std::sync::OnceLock<SrgbLut> = std::sync::OnceLock::new();
+        LUT.get_or_init(SrgbLut::new)
+    }
+
     /// Builds the table.
     pub fn new() -> Self {
         Self(

@@ -342,7 +342,7 @@ fn blur(img: &mut [[f32; 3]], w: usize, h: usize) {
 
 /// Shot and read noise on linear values, clipping, sRGB, 8-bit quantisation.
 fn colour_sensor(radiance: &[[f32; 3]], noise: &mut PixelNoise, params: &SimParams) -> Vec<u8> {
-    let lut = SrgbLut::new();
+    let lut = SrgbLut::shared();
     let ph = &params.physical;
     let fw = ph.full_well_electrons as f32;
     let read2 = (ph.read_noise_electrons * ph.read_noise_electrons) as f32;
