@@ -11,7 +11,7 @@ use model_export::train::{self, TrainParams};
 use model_export::{extract, repeatability, synth};
 use pepper_agent::Variety;
 use pepper_agent::board::BoardProfile;
-use pepper_agent::dataset::{DatasetSource, DatasetSpec, FolderDataset};
+use pepper_agent::dataset::DatasetSource;
 use pepper_agent::decision::{C_PEPPER_RED_EUR, C_PEPPER_YELLOW_EUR, C_ROBOT_EUR_PER_S, Costs};
 use pepper_agent::model::DEFAULT_CONVENTIONS;
 use pepper_agent::model::file::ModelFile;
@@ -214,12 +214,7 @@ fn load(source: &Source, board_path: Option<&Path>) -> Result<Vec<PepperFeatures
 }
 
 fn open_dataset(spec: &str) -> Result<Box<dyn DatasetSource>> {
-    Ok(match DatasetSpec::parse(spec)? {
-        DatasetSpec::Folder(dir) => Box::new(FolderDataset::open(dir)?),
-        DatasetSpec::Sim { seed } => {
-            bail!("--dataset sim:{seed}: the simulated board is not linked yet")
-        }
-    })
+    Ok(pepper_sim::open_dataset(spec)?)
 }
 
 impl TrainOpts {

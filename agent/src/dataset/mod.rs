@@ -11,6 +11,7 @@ mod error;
 mod folder;
 mod labels;
 mod png_io;
+mod subset;
 mod view_json;
 
 pub use error::DatasetError;
@@ -21,6 +22,7 @@ pub use labels::{
 pub use png_io::{
     Image, read_gray8, read_gray16, read_rgb8, write_gray8, write_gray16, write_rgb8,
 };
+pub use subset::Subset;
 pub use view_json::{ViewMeta, distortion_name};
 
 use std::path::PathBuf;
