@@ -67,3 +67,17 @@ impl DatasetSource for Box<dyn DatasetSource> {
         self.as_ref().load_view(shot, viewpoint)
     }
 }
+
+impl<T: DatasetSource + ?Sized> DatasetSource for &T {
+    fn describe(&self) -> String {
+        (**self).describe()
+    }
+
+    fn labels(&self) -> &[ShotLabel] {
+        (**self).labels()
+    }
+
+    fn load_view(&self, shot: &ShotLabel, viewpoint: u8) -> Result<View, DatasetError> {
+        (**self).load_view(shot, viewpoint)
+    }
+}

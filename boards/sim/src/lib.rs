@@ -16,6 +16,7 @@ pub mod mesh;
 pub mod params;
 pub mod pepper;
 pub mod preview;
+pub mod quality;
 pub mod raster;
 pub mod render;
 pub mod rig;

@@ -6,9 +6,11 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand, ValueEnum};
 use pepper_agent::Variety;
+use pepper_agent::dataset::Subset;
 use pepper_agent::dataset::{DatasetSource, write_rgb8};
 use pepper_sim::preview::{contact_sheet, depth_false_colour, mask_overlay};
-use pepper_sim::{Rig, SimDataset, SimParams, write_dataset};
+use pepper_sim::rig::profile_or_default;
+use pepper_sim::{Rig, SimDataset, SimParams, quality, write_dataset};
 
 #[derive(Parser)]
 #[command(
@@ -77,15 +79,18 @@ enum Command {
         #[command(flatten)]
         common: Common,
     },
+    /// Measure the agent's segmentation against the ground-truth masks (IoU).
+    Iou {
+        /// At most this many shots of each variety, class and split.
+        #[arg(long, default_value_t = 4)]
+        per_class: usize,
+        #[command(flatten)]
+        common: Common,
+    },
 }
 
 fn open(c: &Common) -> Result<SimDataset> {
-    let default = PathBuf::from(pepper_sim::rig::DEFAULT_PROFILE);
-    let rig = match &c.board {
-        Some(path) => Rig::load(path)?,
-        None if default.is_file() => Rig::load(&default)?,
-        None => Rig::builtin(),
-    };
+    let rig = Rig::from_profile(&profile_or_default(c.board.as_deref())?);
     let params = match &c.params {
         Some(p) => {
             let text =
@@ -105,6 +110,28 @@ fn open(c: &Common) -> Result<SimDataset> {
 fn main() -> Result<()> {
     let cli = Cli::parse();
     match cli.command {
+        Command::Iou { per_class, common } => {
+            let ds = open(&common)?;
+            let board = profile_or_default(common.board.as_deref())?;
+            let shots = Subset::first_per_class(&ds, per_class);
+            let t0 = Instant::now();
+            let ious = quality::segmentation_iou(&shots, &board, shots.labels())?;
+            let q = |x| quality::quantile(&ious, x);
+            println!(
+                "segmentation IoU over {} views of {} shots: median {:.3}, p10 {:.3}, p90 {:.3}, min {:.3} ({:.1} s)",
+                ious.len(),
+                shots.labels().len(),
+                q(0.5),
+                q(0.1),
+                q(0.9),
+                q(0.0),
+                t0.elapsed().as_secs_f64()
+            );
+            for v in 0..6u8 {
+                let of: Vec<_> = ious.iter().filter(|x| x.viewpoint == v).copied().collect();
+                println!("  viewpoint {v}: median {:.3}", quality::quantile(&of, 0.5));
+            }
+        }
         Command::Dataset { out, common } => {
             let start = Instant::now();
             let ds = open(&common)?;

@@ -69,9 +69,23 @@ impl Rig {
     /// The rig of the `boards/sim.toml` profile compiled into the crate (so
     /// tests and `sim:SEED` sources work from any directory).
     pub fn builtin() -> Self {
-        let text = include_str!("../../sim.toml");
-        let profile = BoardProfile::from_toml(text, Path::new(DEFAULT_PROFILE))
-            .expect("boards/sim.toml is valid (checked by the rig tests)");
-        Self::from_profile(&profile)
+        Self::from_profile(&builtin_profile())
+    }
+}
+
+/// The `boards/sim.toml` profile compiled into the crate.
+pub fn builtin_profile() -> BoardProfile {
+    BoardProfile::from_toml(include_str!("../../sim.toml"), Path::new(DEFAULT_PROFILE))
+        .expect("boards/sim.toml is valid (checked by the rig tests)")
+}
+
+/// The board profile at `path`, else `boards/sim.toml` in the current
+/// directory, else the built-in copy.
+pub fn profile_or_default(path: Option<&Path>) -> Result<BoardProfile, BoardError> {
+    let default = Path::new(DEFAULT_PROFILE);
+    match path {
+        Some(p) => BoardProfile::load(p),
+        None if default.is_file() => BoardProfile::load(default),
+        None => Ok(builtin_profile()),
     }
 }
