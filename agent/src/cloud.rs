@@ -15,8 +15,6 @@
 //! never a silent drop.
 
 use crate::camera::{CameraError, DepthCamera};
-use core::hash::{BuildHasherDefault, Hasher};
-use heapless::index_map::IndexMap;
 
 /// Fixed-point scale of accumulated positions: 2^24 units per metre.
 const POS_SCALE: f32 = 16_777_216.0;
@@ -67,46 +65,34 @@ pub enum CloudError {
     Camera(#[from] CameraError),
 }
 
-/// Hashes a packed cell key with one multiplication (Fibonacci hashing): the
-/// keys are dense small integers, for which FNV's byte loop is ten times
-/// slower and no better distributed.
-#[derive(Default)]
-struct CellHasher(u64);
-
-impl Hasher for CellHasher {
-    fn finish(&self) -> u64 {
-        self.0
-    }
-
-    fn write(&mut self, bytes: &[u8]) {
-        for &b in bytes {
-            self.0 = (self.0 ^ b as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
-        }
-    }
-
-    fn write_u64(&mut self, k: u64) {
-        self.0 = (k ^ (k >> 29)).wrapping_mul(0x9E37_79B9_7F4A_7C15) >> 32;
-    }
-}
-
-type CellMap<const N: usize> = IndexMap<u64, Cell, BuildHasherDefault<CellHasher>, N>;
-
 /// Bits per axis of a packed cell key.
 const KEY_BITS: u32 = 21;
 /// Cell indices must lie in `-KEY_HALF..KEY_HALF`.
 const KEY_HALF: i32 = 1 << (KEY_BITS - 1);
 
+/// One occupied cell: its packed key and the fixed-point sums of its points.
 #[derive(Debug, Clone, Copy, Default)]
 struct Cell {
+    key: u64,
     pos: [i64; 3],
     rgb: [u32; 3],
     count: u32,
 }
 
-/// A voxel grid with room for `N` occupied cells (`N` a power of two).
+/// A voxel grid with room for `N` occupied cells.
+///
+/// The cells live in a dense array in the order they were first occupied; an
+/// open-addressing table of `2 N` slots (linear probing, so at most half full)
+/// maps a packed cell key to its cell. Consecutive pixels of a view mostly fall
+/// in the same cell, so the last cell touched is checked before the table.
 pub struct VoxelGrid<const N: usize> {
     size: f32,
-    cells: CellMap<N>,
+    len: usize,
+    /// Index of the cell the previous point fell in (`usize::MAX`: none).
+    last: usize,
+    cells: [Cell; N],
+    /// `2 N` slots: 0 = empty, else the cell's index + 1.
+    slots: [[u32; 2]; N],
 }
 
 /// Coordinates beyond this (metres) are refused: a robot's workspace is far
@@ -116,6 +102,13 @@ pub const MAX_COORD: f32 = 100.0;
 /// The smallest voxel size: at 0.1 mm, +-100 m spans 2^21 cells per axis.
 pub const MIN_VOXEL: f32 = 1.0e-4;
 
+/// The home slot of a packed key in a table of `slots` slots: Fibonacci
+/// hashing (one multiplication, high bits), reduced by a multiply-shift.
+fn home_slot(key: u64, slots: usize) -> usize {
+    let h = (key ^ (key >> 29)).wrapping_mul(0x9E37_79B9_7F4A_7C15) >> 32;
+    ((h * slots as u64) >> 32) as usize
+}
+
 impl<const N: usize> VoxelGrid<N> {
     /// An empty grid with cells of `size` metres.
     pub fn new(size: f32) -> Result<Self, CloudError> {
@@ -124,7 +117,10 @@ impl<const N: usize> VoxelGrid<N> {
         }
         Ok(VoxelGrid {
             size,
-            cells: IndexMap::default(),
+            len: 0,
+            last: usize::MAX,
+            cells: [Cell::default(); N],
+            slots: [[0; 2]; N],
         })
     }
 
@@ -135,50 +131,99 @@ impl<const N: usize> VoxelGrid<N> {
 
     /// Number of occupied cells.
     pub fn len(&self) -> usize {
-        self.cells.len()
+        self.len
     }
 
     /// True if no cell is occupied.
     pub fn is_empty(&self) -> bool {
-        self.cells.is_empty()
+        self.len == 0
     }
 
     /// Empties the grid (the next pepper).
     pub fn clear(&mut self) {
-        self.cells.clear();
+        let slots = self.slots.as_flattened_mut();
+        if self.len * 8 > slots.len() {
+            slots.fill(0);
+        } else {
+            // Few cells: empty just their slots, each found along its probe
+            // sequence (slots emptied before it are skipped, not a stop).
+            for (i, cell) in self.cells[..self.len].iter().enumerate() {
+                let mut s = home_slot(cell.key, slots.len());
+                while slots[s] as usize != i + 1 {
+                    s = if s + 1 == slots.len() { 0 } else { s + 1 };
+                }
+                slots[s] = 0;
+            }
+        }
+        self.len = 0;
+        self.last = usize::MAX;
+    }
+
+    /// The packed key of the cell holding a checked point.
+    fn key(&self, p: [f32; 3]) -> u64 {
+        // floor(v / size) without a float-to-int cast (whose saturation
+        // checks cost more than the rest): |v / size| < 2^20 (see
+        // `MIN_VOXEL`), so adding 1.5 * 2^23 rounds it to an integer held in
+        // the sum's low mantissa bits, exactly; one step down where the
+        // rounding went up gives the floor.
+        const MAGIC: f32 = 12_582_912.0; // 1.5 * 2^23
+        let index = |v: f32| {
+            let q = v / self.size;
+            let s = q + MAGIC;
+            let r = (s.to_bits() as i32).wrapping_sub(MAGIC.to_bits() as i32);
+            let f = r - ((s - MAGIC) > q) as i32;
+            (f.clamp(-KEY_HALF, KEY_HALF - 1) + KEY_HALF) as u64
+        };
+        index(p[0]) | index(p[1]) << KEY_BITS | index(p[2]) << (2 * KEY_BITS)
+    }
+
+    /// The index of the cell with `key`, occupying a new one if needed.
+    fn cell_index(&mut self, key: u64) -> Result<usize, CloudError> {
+        let slots = self.slots.as_flattened_mut();
+        if slots.is_empty() {
+            return Err(CloudError::CapacityExceeded { capacity: N });
+        }
+        let mut s = home_slot(key, slots.len());
+        loop {
+            let v = slots[s] as usize;
+            if v == 0 {
+                break;
+            }
+            if self.cells[v - 1].key == key {
+                return Ok(v - 1);
+            }
+            s = if s + 1 == slots.len() { 0 } else { s + 1 };
+        }
+        // A new cell: the table is at most half full, so the probe ended.
+        let i = self.len;
+        if i == N {
+            return Err(CloudError::CapacityExceeded { capacity: N });
+        }
+        slots[s] = i as u32 + 1;
+        self.cells[i] = Cell {
+            key,
+            ..Cell::default()
+        };
+        self.len += 1;
+        Ok(i)
     }
 
     /// Adds one point.
     pub fn add(&mut self, p: ColoredPoint) -> Result<(), CloudError> {
         let [x, y, z] = p.xyz;
-        let ok = |v: f32| v.is_finite() && v.abs() < MAX_COORD;
+        let ok = |v: f32| v.abs() < MAX_COORD; // false for NaN
         if !(ok(x) && ok(y) && ok(z)) {
             return Err(CloudError::BadPoint { x, y, z });
         }
-        // floor(v / size) without a libm call: truncate, then step down for
-        // negative non-integers. |v / size| < 2^20, so the cast is exact.
-        let index = |v: f32| {
-            let q = v / self.size;
-            let t = q as i32;
-            let f = if (t as f32) > q { t - 1 } else { t };
-            f.clamp(-KEY_HALF, KEY_HALF - 1)
+        let key = self.key(p.xyz);
+        let i = match self.cells.get(self.last) {
+            Some(c) if c.key == key => self.last,
+            _ => self.cell_index(key)?,
         };
-        let pack = |i: i32| (i + KEY_HALF) as u64;
-        let key = pack(index(x)) | pack(index(y)) << KEY_BITS | pack(index(z)) << (2 * KEY_BITS);
+        self.last = i;
         // Truncation toward zero to 2^-24 m (60 nm): exact, deterministic.
         let fixed = |v: f32| (v * POS_SCALE) as i64;
-        let cell = match self.cells.get_mut(&key) {
-            Some(c) => c,
-            None => {
-                self.cells
-                    .insert(key, Cell::default())
-                    .map_err(|_| CloudError::CapacityExceeded { capacity: N })?;
-                // Just inserted.
-                self.cells
-                    .get_mut(&key)
-                    .ok_or(CloudError::CapacityExceeded { capacity: N })?
-            }
-        };
+        let cell = &mut self.cells[i];
         cell.pos[0] += fixed(x);
         cell.pos[1] += fixed(y);
         cell.pos[2] += fixed(z);
@@ -242,7 +287,7 @@ impl<const N: usize> VoxelGrid<N> {
     /// positions and colours (colours rounded to nearest, halves up), in the
     /// order the cells were first occupied.
     pub fn points(&self) -> impl Iterator<Item = ColoredPoint> + '_ {
-        self.cells.values().map(|c| {
+        self.cells[..self.len].iter().map(|c| {
             let n = c.count as i64;
             let mean = |s: i64| (s as f64 / n as f64 / POS_SCALE as f64) as f32;
             let n32 = c.count;

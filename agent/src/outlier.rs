@@ -16,12 +16,32 @@
 //! points) the two give different values for the same `k`, so the kept sets
 //! differ slightly; we follow Open3D, which the experiments used.
 
-use crate::spatial::{KdTree, MAX_K, Neighbour, SpatialError};
-use heapless::Vec;
+use crate::spatial::{Aabb, KdTree, MAX_K, SpatialError};
 
-// The distances are summed in the heap's order, not nanoflann's ascending
-// order: the sums agree with Open3D's to about 1e-16 relative, which can only
-// matter for a point exactly at the threshold.
+/// The first search radius for a query is the previous query's k-th
+/// neighbour distance plus this fraction of the step between them (1.0 would
+/// be the guaranteed bound; smaller balls hold fewer candidates).
+const GUESS_STEP: f64 = 0.25;
+
+/// The next search radius after `r` held too few points: the guaranteed
+/// `bound`, then (rounding can put the k-th neighbour a hair beyond it, and a
+/// NaN step makes it useless) doubling up to the cloud's `span`, then
+/// infinite, which takes every point.
+fn grow(r: f64, bound: f64, span: f64) -> f64 {
+    if r < bound {
+        bound
+    } else if r < span {
+        2.0 * r
+    } else {
+        f64::INFINITY
+    }
+}
+
+/// Distance between two points, in `f64`.
+fn step(q: &[f64; 3], p: &[f32; 3]) -> f64 {
+    let d = [0, 1, 2].map(|a| q[a] - p[a] as f64);
+    libm::sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+}
 
 /// Parameters of the filter.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -64,11 +84,18 @@ pub enum OutlierError {
 }
 
 /// Scratch memory for one run of the filter, sized for clouds of up to `N`
-/// points. Allocate once (it is large: 13 bytes a point) and reuse.
+/// points. Allocate once (it is large: 45 bytes a point: 4 + 1 for the tree, 12 for the
+/// packed coordinates, 12 for gathered candidates, 8 for the values, 8 for
+/// their distances) and reuse.
 pub struct OutlierScratch<const N: usize> {
     order: [u32; N],
     axes: [u8; N],
     values: [f64; N],
+    nx: [f32; N],
+    ny: [f32; N],
+    nz: [f32; N],
+    boxes: [Aabb; N],
+    cand: [f64; N],
 }
 
 impl<const N: usize> OutlierScratch<N> {
@@ -78,6 +105,14 @@ impl<const N: usize> OutlierScratch<N> {
             order: [0; N],
             axes: [0; N],
             values: [0.0; N],
+            nx: [0.0; N],
+            ny: [0.0; N],
+            nz: [0.0; N],
+            boxes: [Aabb {
+                lo: [0.0; 3],
+                hi: [0.0; 3],
+            }; N],
+            cand: [0.0; N],
         }
     }
 }
@@ -126,17 +161,65 @@ pub fn mark_inliers<const N: usize>(
         order,
         axes,
         values,
+        nx,
+        ny,
+        nz,
+        boxes,
+        cand,
     } = scratch;
-    let tree = KdTree::build(points, order, axes)?;
-    let mut nb: Vec<Neighbour, MAX_K> = Vec::new();
-    for (i, p) in points.iter().enumerate() {
-        tree.nearest_unordered(*p, params.k, &mut nb);
-        let sum: f64 = nb.iter().map(|x| libm::sqrt(x.dist2)).sum();
-        values[i] = if nb.is_empty() {
-            -1.0
-        } else {
-            sum / nb.len() as f64
+    let tree = KdTree::build_packed(
+        points,
+        order,
+        axes,
+        [&mut nx[..], &mut ny[..], &mut nz[..]],
+        &mut boxes[..],
+    )?;
+    let too_small = OutlierError::BufferTooSmall {
+        capacity: N,
+        points: n,
+    };
+    let want = params.k.min(n);
+    // Beyond the cloud's diagonal every point is in range.
+    let span = Aabb::around(points.iter().copied()).map_or(0.0, |b| {
+        let d = [0, 1, 2].map(|a| b.hi[a] as f64 - b.lo[a] as f64);
+        libm::sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+    });
+    // Queries go in tree order, so each is close to the one before. If the
+    // previous query's k-th neighbour was at distance `r`, this one's is at
+    // most `r + d` (triangle inequality, `d` the step between them): a ball
+    // of that radius holds at least k points. A smaller guess is tried first;
+    // whenever a ball holds at least `want` points, its `want` smallest
+    // distances are exactly the nearest ones, whatever the radius.
+    let mut prev: Option<([f32; 3], f64)> = None;
+    for &i in tree.order() {
+        let q = points[i as usize];
+        let qd = q.map(|v| v as f64);
+        let (guess, bound) = match prev {
+            None => (f64::INFINITY, f64::INFINITY),
+            Some((p, r)) => {
+                let d = step(&qd, &p);
+                (r + GUESS_STEP * d, r + d)
+            }
         };
+        let mut r = guess;
+        let m = loop {
+            let m = tree.within(q, r * r, cand).ok_or(too_small)?;
+            if m >= want {
+                break m;
+            }
+            r = grow(r, bound, span);
+        };
+        let c = &mut cand[..m];
+        let kth2 = if m > want {
+            // Squared distances are >= +0 (or NaN), whose bit patterns order
+            // as the values do: an integer compare is enough.
+            *c.select_nth_unstable_by_key(want - 1, |d2| d2.to_bits()).1
+        } else {
+            c.iter().copied().fold(f64::NEG_INFINITY, f64::max)
+        };
+        let sum: f64 = c[..want].iter().map(|&d2| libm::sqrt(d2)).sum();
+        values[i as usize] = sum / want as f64;
+        prev = Some((q, libm::sqrt(kth2)));
     }
     let values = &values[..n];
     let valid = n; // every point finds at least itself

@@ -1,25 +1,32 @@
-//! A k-d tree over a caller-provided index buffer, for k-nearest-neighbour
-//! queries on a few thousand points without allocating.
+//! A k-d tree over a caller-provided index buffer, for neighbour queries on
+//! a few thousand points without allocating.
 //!
 //! The tree is implicit: building reorders a slice of point indices in place so
 //! that every subrange `[lo, hi)` longer than a leaf has its median (by the
-//! subrange's split axis, the axis of largest extent) at `(lo + hi) / 2`, points
-//! before it no greater and points after it no smaller on that axis; the split
-//! axis is kept in a byte at the median's position. Leaves of up to
+//! subrange's split axis, the axis of largest extent) at `mid = (lo + hi) / 2`,
+//! points before it no greater and points after it no smaller on that axis;
+//! the split axis is kept in a byte at the median's position. Leaves of up to
 //! [`LEAF`] points are scanned linearly. No node structure is stored, so the
 //! memory is one `u32` and one `u8` per point.
 //!
 //! Why not a crate: kiddo's `ImmutableKdTree` (fastest measured here) allocates
 //! on every build, which the core may not do per frame; its `MutableKdTree`
 //! fails when many points share a coordinate, which back-projected depth
-//! produces. The k best candidates live in a fixed-size max-heap. This tree is exact for any input, duplicates included (it is checked
-//! against brute force in the tests).
+//! produces. This tree is exact for any input, duplicates included (it is
+//! checked against brute force in the tests).
+//!
+//! Pruning compares the squared distance from the query to a subtree's box
+//! with the squared search radius. The per-axis offsets are differences of
+//! `f32` values taken in `f64`, hence exact, and squaring and adding round
+//! monotonically in the same order as [`dist2`], so the bound never exceeds
+//! the computed distance of a point inside: no point is ever pruned that a
+//! linear scan would have kept.
 
 use core::cmp::Ordering;
 use heapless::Vec;
 
 /// Subranges of at most this many points are leaves, scanned linearly.
-pub const LEAF: usize = 8;
+pub const LEAF: usize = 32;
 
 /// Largest `k` a query supports.
 pub const MAX_K: usize = 64;
@@ -54,6 +61,86 @@ pub struct KdTree<'a> {
     points: &'a [[f32; 3]],
     order: &'a [u32],
     axes: &'a [u8],
+    /// Set by [`build_packed`](Self::build_packed).
+    packed: Option<Packed<'a>>,
+}
+
+/// The points' x, y and z in tree order, and the subtrees' boxes.
+#[derive(Clone, Copy)]
+struct Packed<'a> {
+    xyz: [&'a [f32]; 3],
+    boxes: &'a [Aabb],
+}
+
+/// Stores the box of the subtree `[lo, hi)` and its descendants (see
+/// [`KdTree::build_packed`]) and returns it.
+fn fill_boxes(xyz: [&[f32]; 3], lo: usize, hi: usize, boxes: &mut [Aabb]) -> Aabb {
+    let point = |pos: usize| [xyz[0][pos], xyz[1][pos], xyz[2][pos]];
+    let empty = Aabb {
+        lo: [f32::INFINITY; 3],
+        hi: [f32::NEG_INFINITY; 3],
+    };
+    if hi - lo <= LEAF {
+        let b = Aabb::around((lo..hi).map(point)).unwrap_or(empty);
+        if let Some(slot) = boxes.get_mut(lo) {
+            *slot = b;
+        }
+        return b;
+    }
+    let mid = (lo + hi) / 2;
+    let l = fill_boxes(xyz, lo, mid, boxes);
+    let r = fill_boxes(xyz, mid + 1, hi, boxes);
+    let p = point(mid);
+    let mut b = l;
+    for a in 0..3 {
+        b.lo[a] = b.lo[a].min(r.lo[a]).min(p[a]);
+        b.hi[a] = b.hi[a].max(r.hi[a]).max(p[a]);
+    }
+    boxes[mid] = b;
+    b
+}
+
+/// An axis-aligned box, `lo <= hi` per axis.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Aabb {
+    /// Lower corner.
+    pub lo: [f32; 3],
+    /// Upper corner.
+    pub hi: [f32; 3],
+}
+
+impl Aabb {
+    /// The smallest box holding `points` (`None` if there are none).
+    pub fn around(points: impl IntoIterator<Item = [f32; 3]>) -> Option<Aabb> {
+        let mut it = points.into_iter();
+        let first = it.next()?;
+        let mut b = Aabb {
+            lo: first,
+            hi: first,
+        };
+        for p in it {
+            for a in 0..3 {
+                b.lo[a] = b.lo[a].min(p[a]);
+                b.hi[a] = b.hi[a].max(p[a]);
+            }
+        }
+        Some(b)
+    }
+
+    /// Squared distance from `q` to the box (0 inside). The per-axis gaps are
+    /// differences of `f32` values in `f64`, hence exact, and are squared and
+    /// added as [`dist2`] does, so this never exceeds the computed distance
+    /// from `q` to a point in the box.
+    #[inline]
+    pub fn dist2(&self, q: &[f64; 3]) -> f64 {
+        let gap = |a: usize| {
+            (self.lo[a] as f64 - q[a])
+                .max(q[a] - self.hi[a] as f64)
+                .max(0.0)
+        };
+        let (x, y, z) = (gap(0), gap(1), gap(2));
+        x * x + y * y + z * z
+    }
 }
 
 impl<'a> KdTree<'a> {
@@ -85,7 +172,51 @@ impl<'a> KdTree<'a> {
             points,
             order,
             axes,
+            packed: None,
         })
+    }
+
+    /// As [`build`](Self::build), and also copies the points' coordinates in
+    /// tree order into the first `points.len()` entries of `xyz` (one array
+    /// per axis) and stores every subtree's bounding box in `boxes` (at the
+    /// median's position for an inner node, at the first position for a
+    /// leaf), so that [`within`](Self::within) scans contiguous memory and
+    /// prunes by tight boxes.
+    pub fn build_packed(
+        points: &'a [[f32; 3]],
+        buffer: &'a mut [u32],
+        axes: &'a mut [u8],
+        xyz: [&'a mut [f32]; 3],
+        boxes: &'a mut [Aabb],
+    ) -> Result<Self, SpatialError> {
+        let n = points.len();
+        let shortest = xyz
+            .iter()
+            .map(|c| c.len())
+            .chain([boxes.len()])
+            .min()
+            .unwrap_or(0);
+        if shortest < n {
+            return Err(SpatialError::BufferTooSmall {
+                capacity: shortest,
+                points: n,
+            });
+        }
+        let mut tree = Self::build(points, buffer, axes)?;
+        let [xs, ys, zs] = xyz;
+        for (pos, &i) in tree.order.iter().enumerate() {
+            let p = points[i as usize];
+            xs[pos] = p[0];
+            ys[pos] = p[1];
+            zs[pos] = p[2];
+        }
+        let packed = [&xs[..n], &ys[..n], &zs[..n]];
+        fill_boxes(packed, 0, n, boxes);
+        tree.packed = Some(Packed {
+            xyz: packed,
+            boxes: &boxes[..n],
+        });
+        Ok(tree)
     }
 
     /// Number of points in the tree.
@@ -96,6 +227,22 @@ impl<'a> KdTree<'a> {
     /// True if the tree holds no points.
     pub fn is_empty(&self) -> bool {
         self.order.is_empty()
+    }
+
+    /// The point indices in tree order: each subtree is a contiguous run, so consecutive entries are mostly close in space.
+    pub fn order(&self) -> &[u32] {
+        self.order
+    }
+
+    /// The median of an inner node `[lo, hi)`: its position, split axis and
+    /// point.
+    fn median(&self, lo: usize, hi: usize) -> (usize, usize, [f32; 3]) {
+        let mid = (lo + hi) / 2;
+        (
+            mid,
+            self.axes[mid] as usize,
+            self.points[self.order[mid] as usize],
+        )
     }
 
     /// The `k` nearest points to `query` (fewer if the tree holds fewer), sorted
@@ -116,37 +263,159 @@ impl<'a> KdTree<'a> {
         }
         let q = [query[0] as f64, query[1] as f64, query[2] as f64];
         let mut best = KBest::new(k);
-        self.search(&q, 0, self.order.len(), &mut best);
+        self.search(&q, 0, self.order.len(), [0.0; 3], &mut best);
         for c in &best.items[..best.len] {
             // Cannot fail: at most k <= MAX_K items.
             let _ = out.push(c.0);
         }
     }
 
-    fn search(&self, q: &[f64; 3], lo: usize, hi: usize, best: &mut KBest) {
+    /// Writes the squared distances from `query` to every point with
+    /// `dist2 <= r2` into the front of `out` (in tree order) and returns how
+    /// many there are; an infinite `r2` takes every point, even one with a NaN
+    /// distance. `None` if `out` is shorter than the tree.
+    pub fn within(&self, query: [f32; 3], r2: f64, out: &mut [f64]) -> Option<usize> {
+        let out = out.get_mut(..self.order.len())?;
+        let q = [query[0] as f64, query[1] as f64, query[2] as f64];
+        if r2 == f64::INFINITY {
+            for (o, &idx) in out.iter_mut().zip(self.order) {
+                *o = dist2(&q, &self.points[idx as usize]);
+            }
+            return Some(self.order.len());
+        }
+        let mut found = 0;
+        match self.packed {
+            Some(packed) => found = self.range_packed(&q, r2, packed, out),
+            None => self.range(&q, r2, 0, self.order.len(), [0.0; 3], out, &mut found),
+        }
+        Some(found)
+    }
+
+    /// Range search in the subtree `[lo, hi)`, whose box is `off` away from
+    /// `q` per axis. Found distances go to `out[*n..]`: `out` is as long as
+    /// the tree and at most one is found per point visited, so the slots for
+    /// a whole leaf always exist.
+    #[allow(clippy::too_many_arguments)]
+    fn range(
+        &self,
+        q: &[f64; 3],
+        r2: f64,
+        lo: usize,
+        hi: usize,
+        off: [f64; 3],
+        out: &mut [f64],
+        n: &mut usize,
+    ) {
         if hi - lo <= LEAF {
             for &idx in &self.order[lo..hi] {
-                best.offer(q, idx, &self.points[idx as usize]);
+                keep_within(dist2(q, &self.points[idx as usize]), r2, out, n);
             }
             return;
         }
-        let mid = (lo + hi) / 2;
-        let idx = self.order[mid];
-        let p = self.points[idx as usize];
-        best.offer(q, idx, &p);
-        let axis = self.axes[mid] as usize;
+        let (mid, axis, p) = self.median(lo, hi);
+        keep_within(dist2(q, &p), r2, out, n);
         let diff = q[axis] - p[axis] as f64;
         let (near, far) = if diff <= 0.0 {
             ((lo, mid), (mid + 1, hi))
         } else {
             ((mid + 1, hi), (lo, mid))
         };
-        self.search(q, near.0, near.1, best);
-        if best.len < best.k || diff * diff <= best.items[0].0.dist2 {
-            self.search(q, far.0, far.1, best);
+        self.range(q, r2, near.0, near.1, off, out, n);
+        let mut far_off = off;
+        far_off[axis] = diff.abs();
+        let [a, b, c] = far_off;
+        if a * a + b * b + c * c <= r2 {
+            self.range(q, r2, far.0, far.1, far_off, out, n);
+        }
+    }
+
+    /// Calls `visit(lo, hi)` for every run of tree positions `lo..hi` (a
+    /// leaf, or an inner node's median alone) in a subtree whose box is
+    /// within `r2` of `q`, with an explicit stack.
+    fn visit_ball(
+        &self,
+        q: &[f64; 3],
+        r2: f64,
+        boxes: &[Aabb],
+        mut visit: impl FnMut(usize, usize),
+    ) {
+        // A pending sibling per level at most, and the halving split keeps
+        // the depth under 34 levels for u32-indexed points.
+        let mut stack = [(0u32, 0u32); RANGE_STACK];
+        stack[0] = (0, self.order.len() as u32);
+        let mut depth = 1;
+        while depth > 0 {
+            depth -= 1;
+            let (lo, hi) = stack[depth];
+            let (lo, hi) = (lo as usize, hi as usize);
+            let leaf = hi - lo <= LEAF;
+            let mid = (lo + hi) / 2;
+            let Some(b) = boxes.get(if leaf { lo } else { mid }) else {
+                continue;
+            };
+            if b.dist2(q) > r2 {
+                continue;
+            }
+            if leaf {
+                visit(lo, hi);
+                continue;
+            }
+            visit(mid, mid + 1);
+            if depth + 2 <= RANGE_STACK {
+                stack[depth] = (mid as u32 + 1, hi as u32);
+                stack[depth + 1] = (lo as u32, mid as u32);
+                depth += 2;
+            }
+        }
+    }
+
+    /// [`within`](Self::within) over the packed coordinates: a leaf's
+    /// distances are computed together (a loop the compiler vectorises),
+    /// then the ones in range are compacted in place.
+    fn range_packed(&self, q: &[f64; 3], r2: f64, packed: Packed, out: &mut [f64]) -> usize {
+        let [xs, ys, zs] = packed.xyz;
+        let mut n = 0;
+        self.visit_ball(q, r2, packed.boxes, |lo, hi| {
+            if hi - lo == 1 {
+                keep_within(dist2(q, &[xs[lo], ys[lo], zs[lo]]), r2, out, &mut n);
+                return;
+            }
+            // At most one distance is kept per point visited, so the slots
+            // for a whole run exist.
+            if let Some(dst) = out.get_mut(n..n + (hi - lo)) {
+                n += dists_within(q, r2, [&xs[lo..hi], &ys[lo..hi], &zs[lo..hi]], dst);
+            }
+        });
+        n
+    }
+
+    fn search(&self, q: &[f64; 3], lo: usize, hi: usize, off: [f64; 3], best: &mut KBest) {
+        if hi - lo <= LEAF {
+            for &idx in &self.order[lo..hi] {
+                best.offer(q, idx, &self.points[idx as usize]);
+            }
+            return;
+        }
+        let (mid, axis, p) = self.median(lo, hi);
+        best.offer(q, self.order[mid], &p);
+        let diff = q[axis] - p[axis] as f64;
+        let (near, far) = if diff <= 0.0 {
+            ((lo, mid), (mid + 1, hi))
+        } else {
+            ((mid + 1, hi), (lo, mid))
+        };
+        self.search(q, near.0, near.1, off, best);
+        let mut far_off = off;
+        far_off[axis] = diff.abs();
+        let [a, b, c] = far_off;
+        if best.len < best.k || a * a + b * b + c * c <= best.items[0].0.dist2 {
+            self.search(q, far.0, far.1, far_off, best);
         }
     }
 }
+
+/// Pending subtrees of a range search.
+const RANGE_STACK: usize = 64;
 
 /// The `k` best candidates so far, as a binary max-heap in a fixed array: the
 /// worst is at the root, and a better candidate replaces it with one sift-down.
@@ -211,7 +480,42 @@ impl KBest {
     }
 }
 
-fn dist2(q: &[f64; 3], p: &[f32; 3]) -> f64 {
+/// Writes the squared distances (as [`dist2`]) from `q` to the points
+/// `xyz` (one array per axis) that are `<= r2` into the front of `out` and
+/// returns how many there are. All distances are computed first, in a loop the
+/// compiler vectorises, then compacted in place without branches; `out` must
+/// be as long as the points (only the points that fit are measured).
+pub fn dists_within(q: &[f64; 3], r2: f64, xyz: [&[f32]; 3], out: &mut [f64]) -> usize {
+    let [xs, ys, zs] = xyz;
+    let len = out.len().min(xs.len()).min(ys.len()).min(zs.len());
+    let out = &mut out[..len];
+    for (((o, &x), &y), &z) in out.iter_mut().zip(xs).zip(ys).zip(zs) {
+        let (dx, dy, dz) = (q[0] - x as f64, q[1] - y as f64, q[2] - z as f64);
+        *o = dx * dx + dy * dy + dz * dz;
+    }
+    let mut m = 0;
+    for j in 0..len {
+        let d2 = out[j];
+        out[m] = d2;
+        m += (d2 <= r2) as usize;
+    }
+    m
+}
+
+/// Appends `d2` to the found distances when it is within `r2`. Branch-free:
+/// always written (the slot exists, see [`KdTree::range`]), kept or not.
+#[inline(always)]
+fn keep_within(d2: f64, r2: f64, out: &mut [f64], n: &mut usize) {
+    if let Some(o) = out.get_mut(*n) {
+        *o = d2;
+    }
+    *n += (d2 <= r2) as usize;
+}
+
+/// Squared distance from `q` to `p`, in `f64`: the one formula every query
+/// and bound here rounds alike.
+#[inline]
+pub fn dist2(q: &[f64; 3], p: &[f32; 3]) -> f64 {
     let dx = q[0] - p[0] as f64;
     let dy = q[1] - p[1] as f64;
     let dz = q[2] - p[2] as f64;
@@ -250,15 +554,9 @@ fn partition(points: &[[f32; 3]], order: &mut [u32], axes: &mut [u8]) {
     if order.len() <= LEAF {
         return;
     }
-    let mut lo = [f32::INFINITY; 3];
-    let mut hi = [f32::NEG_INFINITY; 3];
-    for &i in order.iter() {
-        for a in 0..3 {
-            lo[a] = lo[a].min(points[i as usize][a]);
-            hi[a] = hi[a].max(points[i as usize][a]);
-        }
-    }
-    let spread = |a: usize| hi[a] - lo[a];
+    let b = Aabb::around(order.iter().map(|&i| points[i as usize]));
+    let Some(b) = b else { return };
+    let spread = |a: usize| b.hi[a] - b.lo[a];
     let axis = if spread(0) >= spread(1) && spread(0) >= spread(2) {
         0
     } else if spread(1) >= spread(2) {
