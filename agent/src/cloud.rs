@@ -102,6 +102,10 @@ pub const MAX_COORD: f32 = 100.0;
 /// The smallest voxel size: at 0.1 mm, +-100 m spans 2^21 cells per axis.
 pub const MIN_VOXEL: f32 = 1.0e-4;
 
+/// Cell indices of accepted points fit the packed key (and the cast-free
+/// floor's range, |v / size| < 2^22), with room for the quotient's rounding.
+const KEY_RANGE_OK: () = assert!(MAX_COORD / MIN_VOXEL < KEY_HALF as f32 * 0.99);
+
 /// The home slot of a packed key in a table of `slots` slots: Fibonacci
 /// hashing (one multiplication, high bits), reduced by a multiply-shift.
 fn home_slot(key: u64, slots: usize) -> usize {
@@ -161,6 +165,7 @@ impl<const N: usize> VoxelGrid<N> {
 
     /// The packed key of the cell holding a checked point.
     fn key(&self, p: [f32; 3]) -> u64 {
+        let () = KEY_RANGE_OK;
         // floor(v / size) without a float-to-int cast (whose saturation
         // checks cost more than the rest): |v / size| < 2^20 (see
         // `MIN_VOXEL`), so adding 1.5 * 2^23 rounds it to an integer held in
@@ -172,7 +177,8 @@ impl<const N: usize> VoxelGrid<N> {
             let s = q + MAGIC;
             let r = (s.to_bits() as i32).wrapping_sub(MAGIC.to_bits() as i32);
             let f = r - ((s - MAGIC) > q) as i32;
-            (f.clamp(-KEY_HALF, KEY_HALF - 1) + KEY_HALF) as u64
+            // In -KEY_HALF..KEY_HALF by `KEY_RANGE_OK`: no clamp needed.
+            (f + KEY_HALF) as u32 as u64
         };
         index(p[0]) | index(p[1]) << KEY_BITS | index(p[2]) << (2 * KEY_BITS)
     }
@@ -385,6 +391,81 @@ mod tests {
         a.sort();
         b.sort();
         assert_eq!(a, b);
+    }
+
+    #[test]
+    fn cell_index_is_the_floor_of_the_quotient() {
+        let mask = (1u64 << KEY_BITS) - 1;
+        for size in [0.005f32, MIN_VOXEL, 0.0123, 1.0] {
+            let g = VoxelGrid::<1>::new(size).unwrap();
+            let mut values = std::vec![0.0f32, -0.0, 1e-30, -1e-30, 99.99, -99.99];
+            for k in -300..300 {
+                let b = k as f32 * size;
+                // Cell boundaries and their neighbouring floats.
+                values.extend([
+                    b,
+                    f32::from_bits(b.to_bits() + 1),
+                    f32::from_bits(b.to_bits().max(1) - 1),
+                ]);
+            }
+            let mut x = 0.123_456_7f32;
+            for _ in 0..2000 {
+                x = (x * 7919.0 + 0.4142).rem_euclid(199.0) - 99.5;
+                values.push(x);
+            }
+            for v in values.into_iter().filter(|v| v.abs() < MAX_COORD) {
+                let key = g.key([v, -v, v * 0.5]);
+                let got = |shift: u32| ((key >> shift) & mask) as i32 - KEY_HALF;
+                let want = |w: f32| (w / size).floor() as i32;
+                assert_eq!(got(0), want(v), "size {size} v {v}");
+                assert_eq!(got(KEY_BITS), want(-v), "size {size} v {}", -v);
+                assert_eq!(
+                    got(2 * KEY_BITS),
+                    want(v * 0.5),
+                    "size {size} v {}",
+                    v * 0.5
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn clear_then_refill_matches_a_fresh_grid() {
+        let cloud = |n: usize, seed: u32| -> std::vec::Vec<ColoredPoint> {
+            (0..n as u32)
+                .map(|i| {
+                    let h = i.wrapping_mul(2_654_435_761).wrapping_add(seed);
+                    pt(
+                        (h % 40) as f32 * 0.003 - 0.06,
+                        (h / 40 % 30) as f32 * 0.0027 - 0.04,
+                        (h / 1200 % 2) as f32 * 0.004,
+                        [(h % 251) as u8, 9, 77],
+                    )
+                })
+                .collect()
+        };
+        let sorted = |g: &VoxelGrid<1024>| {
+            let mut v: std::vec::Vec<_> = g
+                .points()
+                .map(|p| (p.xyz.map(f32::to_bits), p.rgb))
+                .collect();
+            v.sort();
+            v
+        };
+        let mut reused = std::boxed::Box::new(VoxelGrid::<1024>::new(0.005).unwrap());
+        // Few cells (slots emptied one by one), then many (table wiped):
+        // at most 24 x 17 x 2 = 816 cells.
+        for (n, seed) in [(40, 1), (3000, 2), (500, 3)] {
+            let mut fresh = std::boxed::Box::new(VoxelGrid::<1024>::new(0.005).unwrap());
+            reused.clear();
+            assert!(reused.is_empty());
+            for p in cloud(n, seed) {
+                reused.add(p).unwrap();
+                fresh.add(p).unwrap();
+            }
+            assert_eq!(reused.len(), fresh.len());
+            assert_eq!(sorted(&reused), sorted(&fresh));
+        }
     }
 
     #[test]

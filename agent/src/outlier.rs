@@ -316,6 +316,40 @@ mod tests {
     }
 
     #[test]
+    fn voxelised_surface_with_strays_matches_brute_force() {
+        // Voxel means of a curved sheet (one point per 5 mm cell, as the
+        // pipeline gives), with clustered and far stray points.
+        let mut pts: std::vec::Vec<[f32; 3]> = std::vec::Vec::new();
+        for i in 0..30 {
+            for j in 0..28 {
+                let (u, v) = (i as f32 / 15.0 - 1.0, j as f32 / 14.0 - 1.0);
+                if u * u + v * v > 1.0 {
+                    continue;
+                }
+                let z = 0.25 - 0.04 * (1.0 - u * u - v * v).sqrt();
+                pts.push([0.04 * u + 0.0007 * (j % 3) as f32, 0.045 * v, z]);
+            }
+        }
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        for _ in 0..25 {
+            let p = pts[rng.random_range(0..pts.len())];
+            pts.push([p[0], p[1], p[2] - rng.random_range(0.01f32..0.05)]);
+        }
+        pts.extend_from_slice(&[[1.0, 1.0, 1.0], [1.0, 1.0, 1.001], [-0.5, 0.0, 0.3]]);
+        let mut scratch = std::boxed::Box::new(OutlierScratch::<1024>::new());
+        let mut keep = std::vec![false; pts.len()];
+        let stats = mark_inliers(&pts, OutlierParams::default(), &mut scratch, &mut keep).unwrap();
+        let expected = reference(&pts, 50, 1.0);
+        assert_eq!(keep, expected);
+        assert_eq!(stats.kept, expected.iter().filter(|&&k| k).count());
+        // Fewer points than k: every point is every point's neighbour.
+        let few = &pts[..30];
+        let s = mark_inliers(few, OutlierParams::default(), &mut scratch, &mut keep).unwrap();
+        assert_eq!(keep[..30].to_vec(), reference(few, 50, 1.0));
+        assert_eq!(s.kept, keep[..30].iter().filter(|&&k| k).count());
+    }
+
+    #[test]
     fn hand_computed_line() {
         // Points at x = 0, 1, 2, 10 with k = 2 (self + nearest):
         // values 0.5, 0.5, 0.5, 4.0; mean = 5.5 / 4 = 1.375;

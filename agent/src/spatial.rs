@@ -91,11 +91,10 @@ fn fill_boxes(xyz: [&[f32]; 3], lo: usize, hi: usize, boxes: &mut [Aabb]) -> Aab
     let l = fill_boxes(xyz, lo, mid, boxes);
     let r = fill_boxes(xyz, mid + 1, hi, boxes);
     let p = point(mid);
-    let mut b = l;
-    for a in 0..3 {
-        b.lo[a] = b.lo[a].min(r.lo[a]).min(p[a]);
-        b.hi[a] = b.hi[a].max(r.hi[a]).max(p[a]);
-    }
+    let b = Aabb {
+        lo: [0, 1, 2].map(|a| l.lo[a].min(r.lo[a]).min(p[a])),
+        hi: [0, 1, 2].map(|a| l.hi[a].max(r.hi[a]).max(p[a])),
+    };
     boxes[mid] = b;
     b
 }
@@ -119,10 +118,8 @@ impl Aabb {
             hi: first,
         };
         for p in it {
-            for a in 0..3 {
-                b.lo[a] = b.lo[a].min(p[a]);
-                b.hi[a] = b.hi[a].max(p[a]);
-            }
+            b.lo = [0, 1, 2].map(|a| b.lo[a].min(p[a]));
+            b.hi = [0, 1, 2].map(|a| b.hi[a].max(p[a]));
         }
         Some(b)
     }
@@ -612,6 +609,54 @@ mod tests {
             let got: std::vec::Vec<f64> = out.iter().map(|n| n.dist2).collect();
             assert_eq!(got, brute(&points, q, 50), "query {i}");
         }
+    }
+
+    #[test]
+    fn within_matches_brute_force_packed_and_plain() {
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let points: std::vec::Vec<[f32; 3]> = (0..900)
+            .map(|_| {
+                [
+                    rng.random_range(0..20) as f32 * 0.005,
+                    rng.random_range(0..20) as f32 * 0.005,
+                    rng.random_range(-0.01f32..0.01),
+                ]
+            })
+            .collect();
+        let n = points.len();
+        let (mut b1, mut a1) = (std::vec![0u32; n], std::vec![0u8; n]);
+        let plain = KdTree::build(&points, &mut b1, &mut a1).unwrap();
+        let (mut b2, mut a2) = (std::vec![0u32; n], std::vec![0u8; n]);
+        let (mut x, mut y, mut z) = (std::vec![0f32; n], std::vec![0f32; n], std::vec![0f32; n]);
+        let mut boxes = std::vec![Aabb { lo: [0.0; 3], hi: [0.0; 3] }; n];
+        let packed = KdTree::build_packed(
+            &points,
+            &mut b2,
+            &mut a2,
+            [&mut x[..], &mut y[..], &mut z[..]],
+            &mut boxes[..],
+        )
+        .unwrap();
+        let mut out = std::vec![0.0; n];
+        for (i, &q) in points.iter().enumerate().step_by(13) {
+            let qd = q.map(|v| v as f64);
+            for r in [0.0, 0.005, 0.0123, 0.03, f64::INFINITY] {
+                let r2 = r * r;
+                let mut want: std::vec::Vec<f64> = points
+                    .iter()
+                    .map(|p| dist2(&qd, p))
+                    .filter(|&d| d <= r2)
+                    .collect();
+                want.sort_by(f64::total_cmp);
+                for tree in [&plain, &packed] {
+                    let m = tree.within(q, r2, &mut out).unwrap();
+                    let mut got = out[..m].to_vec();
+                    got.sort_by(f64::total_cmp);
+                    assert_eq!(got, want, "query {i} radius {r}");
+                }
+            }
+        }
+        assert_eq!(packed.within(points[0], 1.0, &mut out[..n - 1]), None);
     }
 
     #[test]
