@@ -84,9 +84,9 @@ pub enum OutlierError {
 }
 
 /// Scratch memory for one run of the filter, sized for clouds of up to `N`
-/// points. Allocate once (it is large: 45 bytes a point: 4 + 1 for the tree, 12 for the
-/// packed coordinates, 12 for gathered candidates, 8 for the values, 8 for
-/// their distances) and reuse.
+/// points. Allocate once (it is large: 57 bytes a point: 4 + 1 for the tree
+/// order and axes, 12 for the packed coordinates, 24 for the subtree boxes, 8
+/// for the values, 8 for candidate distances) and reuse.
 pub struct OutlierScratch<const N: usize> {
     order: [u32; N],
     axes: [u8; N],
