@@ -23,6 +23,16 @@ pub enum DatasetError {
         /// The file that should hold it.
         path: PathBuf,
     },
+    /// A view has its JSON but neither its colour PNG nor a RealSense recording.
+    #[error("missing view {viewpoint}: neither {color} nor {bag} exists")]
+    MissingImages {
+        /// The viewpoint asked for.
+        viewpoint: u8,
+        /// The colour PNG that would hold it.
+        color: PathBuf,
+        /// The recording that would hold it instead.
+        bag: PathBuf,
+    },
     /// The shot is not in this dataset's labels.
     #[error("{source_name}: no shot for pepper {pepper_id} repetition {repetition:?}")]
     UnknownShot {
@@ -123,6 +133,16 @@ pub enum DatasetError {
     NeedsRealsense {
         /// The `.bag` file.
         path: PathBuf,
+    },
+    /// A view's RealSense recording cannot be read (missing, truncated, without
+    /// depth z16 or colour rgb8, ...). The SDK's error names the file.
+    #[cfg(feature = "realsense")]
+    #[error("{source}")]
+    Realsense {
+        /// The `.bag` file.
+        path: PathBuf,
+        /// What the RealSense backend reported.
+        source: crate::realsense::RealsenseError,
     },
     /// A dataset source specification (such as `sim:SEED`) is not understood.
     #[error("dataset {spec:?}: {message}")]

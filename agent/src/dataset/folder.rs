@@ -2,6 +2,8 @@
 
 use std::path::{Path, PathBuf};
 
+use crate::camera::DepthCamera;
+
 use super::{
     DatasetError, DatasetSource, ShotLabel, VIEWPOINTS, View, ViewMeta, png_io, read_labels,
 };
@@ -88,6 +90,33 @@ fn check_size(
     Ok(())
 }
 
+/// What a view's image files give: its camera, colour and depth.
+type Images = (DepthCamera, Vec<u8>, Vec<u16>);
+
+/// The first complete frame of `view<i>.bag`: colour, colour-aligned depth,
+/// intrinsics and depth scale from the recording, the pose from the JSON. The
+/// recording must have the JSON's image size.
+#[cfg(feature = "realsense")]
+fn read_bag(files: &ViewFiles, meta: &ViewMeta) -> Result<Images, DatasetError> {
+    let frame =
+        crate::realsense::read_recording(&files.bag).map_err(|source| DatasetError::Realsense {
+            path: files.bag.clone(),
+            source,
+        })?;
+    let want = (meta.intrinsics.width, meta.intrinsics.height);
+    check_size(&files.bag, (frame.width, frame.height), want, &files.json)?;
+    let camera = frame.depth_camera(meta.camera().pose);
+    Ok((camera, frame.rgb, frame.depth))
+}
+
+/// Without the `realsense` feature a recording cannot be read.
+#[cfg(not(feature = "realsense"))]
+fn read_bag(files: &ViewFiles, _meta: &ViewMeta) -> Result<Images, DatasetError> {
+    Err(DatasetError::NeedsRealsense {
+        path: files.bag.clone(),
+    })
+}
+
 impl DatasetSource for FolderDataset {
     fn describe(&self) -> String {
         self.root.display().to_string()
@@ -121,20 +150,27 @@ impl DatasetSource for FolderDataset {
                 ),
             });
         }
-        if !files.color.is_file() {
-            if files.bag.is_file() {
-                return Err(DatasetError::NeedsRealsense { path: files.bag });
-            }
-            return Err(missing(&files.color));
-        }
-        if !files.depth.is_file() {
-            return Err(missing(&files.depth));
-        }
         let want = (meta.intrinsics.width, meta.intrinsics.height);
-        let color = png_io::read_rgb8(&files.color)?;
-        check_size(&files.color, (color.width, color.height), want, &files.json)?;
-        let depth = png_io::read_gray16(&files.depth)?;
-        check_size(&files.depth, (depth.width, depth.height), want, &files.json)?;
+        let (camera, rgb, depth) = if files.color.is_file() {
+            if !files.depth.is_file() {
+                return Err(missing(&files.depth));
+            }
+            let color = png_io::read_rgb8(&files.color)?;
+            check_size(&files.color, (color.width, color.height), want, &files.json)?;
+            let depth = png_io::read_gray16(&files.depth)?;
+            check_size(&files.depth, (depth.width, depth.height), want, &files.json)?;
+            (meta.camera(), color.data, depth.data)
+        } else if files.bag.is_file() {
+            read_bag(&files, &meta)?
+        } else if files.depth.is_file() {
+            return Err(missing(&files.color));
+        } else {
+            return Err(DatasetError::MissingImages {
+                viewpoint,
+                color: files.color,
+                bag: files.bag,
+            });
+        };
         let truth_mask = if files.mask.is_file() {
             let mask = png_io::read_gray8(&files.mask)?;
             check_size(&files.mask, (mask.width, mask.height), want, &files.json)?;
@@ -144,11 +180,11 @@ impl DatasetSource for FolderDataset {
         };
         Ok(View {
             viewpoint,
-            camera: meta.camera(),
+            camera,
             width: want.0,
             height: want.1,
-            rgb: color.data,
-            depth: depth.data,
+            rgb,
+            depth,
             truth_mask,
         })
     }

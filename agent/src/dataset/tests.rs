@@ -222,8 +222,19 @@ fn bag_views_need_the_realsense_feature() {
     std::fs::remove_file(dir.join("view1_color.png")).unwrap();
     std::fs::write(dir.join("view1.bag"), b"#ROSBAG V2.0\n").unwrap();
     let e = err_of(tmp.path(), &l, 1);
+    // With the feature the recording is read, and this one is not readable.
+    let why = if cfg!(feature = "realsense") {
+        "not a readable RealSense recording"
+    } else {
+        "`realsense` feature"
+    };
+    assert!(e.contains("view1.bag") && e.contains(why), "{e}");
+    // Neither PNGs nor a recording: both names are in the message.
+    std::fs::remove_file(dir.join("view1.bag")).unwrap();
+    std::fs::remove_file(dir.join("view1_depth.png")).unwrap();
+    let e = err_of(tmp.path(), &l, 1);
     assert!(
-        e.contains("view1.bag") && e.contains("`realsense` feature"),
+        e.contains("missing view 1") && e.contains("view1_color.png") && e.contains("view1.bag"),
         "{e}"
     );
 }
