@@ -19,7 +19,7 @@ use pepper_agent::realsense::RealsenseError;
 use pepper_agent::segment::SegmentParams;
 use pepper_agent::viewpoint::{PAPER_VIEWPOINTS, camera_pose};
 use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::process::{Child, Command, Stdio};
 
 /// Centre of the pepper in the robot base frame (metres).
 const PEPPER: [f32; 3] = [0.6, 0.0, 0.4];
@@ -176,8 +176,9 @@ fn render(pepper: &Pepper, vp: u8, w: u32, h: u32) -> View {
     }
 }
 
-/// Runs scripts/make-recording.sh; panics with its output if it fails.
-fn record(shot: &Path, out: &Path, views: &[u8], extra: &[&str]) {
+/// Starts scripts/make-recording.sh on `views` of shot folder `shot`, writing
+/// the recordings into `out`.
+fn start_recording(shot: &Path, out: &Path, views: &[u8], extra: &[&str]) -> Child {
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scripts/make-recording.sh");
     let mut cmd = Command::new("bash");
     cmd.arg(&script)
@@ -187,7 +188,15 @@ fn record(shot: &Path, out: &Path, views: &[u8], extra: &[&str]) {
         .arg("--views");
     cmd.args(views.iter().map(|v| v.to_string()));
     // Two pairs: playback never delivers the first depth frame of a recording.
-    let out = cmd.args(["--frames", "2"]).args(extra).output().unwrap();
+    cmd.args(["--frames", "2"]).args(extra);
+    cmd.stdout(Stdio::piped()).stderr(Stdio::piped());
+    cmd.spawn().unwrap()
+}
+
+/// Waits for a recording started by [`start_recording`]; panics with its
+/// output if it failed.
+fn finish_recording(child: Child) {
+    let out = child.wait_with_output().unwrap();
     assert!(
         out.status.success(),
         "make-recording.sh failed: {}\n{}",
@@ -214,19 +223,23 @@ fn make_datasets(root: &Path, peppers: &[Pepper], w: u32, h: u32) -> (PathBuf, P
         std::fs::create_dir_all(dataset).unwrap();
         write_labels(&dataset.join("labels.csv"), &labels).unwrap();
     }
-    for (n, p) in peppers.iter().enumerate() {
+    // One recording process per pepper, in parallel: they mostly wait on the
+    // frame pacing.
+    let mut children = Vec::new();
+    for p in peppers {
         let (from, to) = (png.join(p.label.shot_dir()), bag.join(p.label.shot_dir()));
         std::fs::create_dir_all(&from).unwrap();
         std::fs::create_dir_all(&to).unwrap();
         for vp in 0..6 {
             write_view(&from, &render(p, vp, w, h)).unwrap();
         }
-        record(&from, &to, &all, &[]);
+        children.push(start_recording(&from, &to, &all, &[]));
         copy_files(&from, &to, &all, ".json");
-        if n == 0 {
-            copy_files(&from, &to, &all, "_mask.png");
-        }
     }
+    children.into_iter().for_each(finish_recording);
+    // The masks of the first pepper only, to check both cases.
+    let shot = peppers[0].label.shot_dir();
+    copy_files(&png.join(&shot), &bag.join(&shot), &all, "_mask.png");
     (png, bag)
 }
 
@@ -261,17 +274,6 @@ fn features_of(views: &[View]) -> (Vec<Features>, Vec<Vec<u8>>) {
     (features, masks)
 }
 
-/// Runs `f` on a thread with a stack large enough for the cloud pipeline in
-/// debug builds.
-fn big_stack<T: Send + 'static>(f: impl FnOnce() -> T + Send + 'static) -> T {
-    std::thread::Builder::new()
-        .stack_size(64 << 20)
-        .spawn(f)
-        .unwrap()
-        .join()
-        .unwrap()
-}
-
 #[test]
 fn realsense_recordings_read_like_the_png_folder() {
     let tmp = tempfile::tempdir().unwrap();
@@ -280,51 +282,74 @@ fn realsense_recordings_read_like_the_png_folder() {
     let png = FolderDataset::open(&png).unwrap();
     let bag = FolderDataset::open(&bag).unwrap();
     assert_eq!(png.labels(), bag.labels());
-    for (n, shot) in png.labels().iter().enumerate() {
-        let a = png.load_shot(shot).unwrap();
-        let b = bag.load_shot(shot).unwrap();
-        for (x, y) in a.iter().zip(&b) {
-            let what = format!("pepper {} view {}", shot.pepper_id, x.viewpoint);
-            assert_eq!((y.viewpoint, y.width, y.height), (x.viewpoint, 160, 120));
-            assert!(x.rgb == y.rgb, "{what}: colour differs");
-            let diff = x.depth.iter().zip(&y.depth).filter(|(p, q)| p != q).count();
-            assert_eq!(diff, 0, "{what}: depth differs at {diff} pixels");
-            assert_eq!(y.camera.intrinsics, x.camera.intrinsics, "{what}");
-            assert_eq!(y.camera.depth_scale, 0.001f32, "{what}");
-            assert_eq!(y.camera.pose, x.camera.pose, "{what}");
-            // Masks were copied for the first pepper only.
-            assert_eq!(y.truth_mask.is_some(), n == 0, "{what}");
-            if n == 0 {
-                assert_eq!(y, x, "{what}");
-            }
+    // The shots in parallel (opening a recording mostly waits on the SDK).
+    std::thread::scope(|scope| {
+        let checks: Vec<_> = png
+            .labels()
+            .iter()
+            .enumerate()
+            .map(|(n, shot)| {
+                let (png, bag) = (&png, &bag);
+                std::thread::Builder::new()
+                    // The cloud pipeline needs a large stack in debug builds.
+                    .stack_size(64 << 20)
+                    .spawn_scoped(scope, move || check_shot(png, bag, shot, n))
+                    .unwrap()
+            })
+            .collect();
+        for c in checks {
+            c.join()
+                .expect("a shot check failed (its message is above)");
         }
-        let truth: Vec<Vec<u8>> = a.iter().map(|v| v.truth_mask.clone().unwrap()).collect();
-        let ((fa, masks), (fb, _)) = big_stack(move || (features_of(&a), features_of(&b)));
-        // The scene is a real test of perception: every view segments the
-        // pepper (IoU with the truth mask), and further views change the features.
-        for (vp, (m, t)) in masks.iter().zip(&truth).enumerate() {
-            let both = m
-                .iter()
-                .zip(t)
-                .filter(|(m, t)| **m != 0 && **t != 0)
-                .count();
-            let either = m
-                .iter()
-                .zip(t)
-                .filter(|(m, t)| **m != 0 || **t != 0)
-                .count();
-            let iou = both as f64 / either.max(1) as f64;
-            eprintln!(
-                "pepper {} view {vp}: IoU {iou:.3} of {either} pixels",
-                shot.pepper_id
-            );
-            assert!(iou > 0.8, "pepper {} view {vp}: IoU {iou}", shot.pepper_id);
+    });
+}
+
+/// Shot `shot` (number `n`) of the PNG and the recorded folder: identical
+/// views, and identical features for view 0, 0 + i and all six.
+fn check_shot(png: &FolderDataset, bag: &FolderDataset, shot: &ShotLabel, n: usize) {
+    let a = png.load_shot(shot).unwrap();
+    let b = bag.load_shot(shot).unwrap();
+    for (x, y) in a.iter().zip(&b) {
+        let what = format!("pepper {} view {}", shot.pepper_id, x.viewpoint);
+        assert_eq!((y.viewpoint, y.width, y.height), (x.viewpoint, 160, 120));
+        assert!(x.rgb == y.rgb, "{what}: colour differs");
+        let diff = x.depth.iter().zip(&y.depth).filter(|(p, q)| p != q).count();
+        assert_eq!(diff, 0, "{what}: depth differs at {diff} pixels");
+        assert_eq!(y.camera.intrinsics, x.camera.intrinsics, "{what}");
+        assert_eq!(y.camera.depth_scale, 0.001f32, "{what}");
+        assert_eq!(y.camera.pose, x.camera.pose, "{what}");
+        // Masks were copied for the first pepper only.
+        assert_eq!(y.truth_mask.is_some(), n == 0, "{what}");
+        if n == 0 {
+            assert_eq!(y, x, "{what}");
         }
-        assert!(fa.iter().flatten().all(|x| x.is_finite()), "{fa:?}");
-        assert_ne!(fa[0], fa[6], "all views must describe more than view 0");
-        for (i, (x, y)) in fa.iter().zip(&fb).enumerate() {
-            assert_eq!(x, y, "pepper {} feature set {i}", shot.pepper_id);
-        }
+    }
+    let truth: Vec<Vec<u8>> = a.iter().map(|v| v.truth_mask.clone().unwrap()).collect();
+    let ((fa, masks), (fb, _)) = (features_of(&a), features_of(&b));
+    // The scene is a real test of perception: every view segments the
+    // pepper (IoU with the truth mask), and further views change the features.
+    for (vp, (m, t)) in masks.iter().zip(&truth).enumerate() {
+        let both = m
+            .iter()
+            .zip(t)
+            .filter(|(m, t)| **m != 0 && **t != 0)
+            .count();
+        let either = m
+            .iter()
+            .zip(t)
+            .filter(|(m, t)| **m != 0 || **t != 0)
+            .count();
+        let iou = both as f64 / either.max(1) as f64;
+        eprintln!(
+            "pepper {} view {vp}: IoU {iou:.3} of {either} pixels",
+            shot.pepper_id
+        );
+        assert!(iou > 0.8, "pepper {} view {vp}: IoU {iou}", shot.pepper_id);
+    }
+    assert!(fa.iter().flatten().all(|x| x.is_finite()), "{fa:?}");
+    assert_ne!(fa[0], fa[6], "all views must describe more than view 0");
+    for (i, (x, y)) in fa.iter().zip(&fb).enumerate() {
+        assert_eq!(x, y, "pepper {} feature set {i}", shot.pepper_id);
     }
 }
 
@@ -343,8 +368,10 @@ fn realsense_dataset_errors_name_the_file() {
     for vp in 0..6 {
         write_view(&from, &render(p, vp, 32, 24)).unwrap();
     }
-    record(&from, &to, &[0], &[]);
-    record(&from, &to, &[2], &["--depth-only"]);
+    let good = start_recording(&from, &to, &[0], &[]);
+    let depth_only = start_recording(&from, &to, &[2], &["--depth-only"]);
+    finish_recording(good);
+    finish_recording(depth_only);
     copy_files(&from, &to, &[0, 1, 2, 3, 4, 5], ".json");
     let good = std::fs::read(to.join("view0.bag")).unwrap();
     // 1: truncated; 4: the recording of another size than its JSON; 5: not a bag.
