@@ -6,7 +6,7 @@ use std::time::Duration;
 use anyhow::{Context, Result};
 use clap::{Args, ValueEnum};
 use pepper_agent::Variety;
-use pepper_agent::board::{BoardProfile, LinkProfile};
+use pepper_agent::board::LinkProfile;
 
 use super::faults::FaultSpec;
 use super::{Arm, ArmConfig};
@@ -34,9 +34,10 @@ pub struct ArmArgs {
     /// Spool directory where the frames go (the agent's --spool).
     #[arg(long)]
     spool: PathBuf,
-    /// Board profile: viewpoints and move times.
-    #[arg(long, default_value = "boards/sim.toml")]
-    board: PathBuf,
+    /// Board profile: viewpoints and move times [default: boards/sim.toml,
+    /// or the copy built into the program].
+    #[arg(long)]
+    board: Option<PathBuf>,
     /// Move times are multiplied by this (0.01: a 6.5 s move takes 65 ms).
     #[arg(long, default_value_t = 1.0)]
     time_scale: f64,
@@ -85,7 +86,7 @@ pub fn run(a: ArmArgs) -> Result<()> {
         )
         .with_writer(std::io::stderr)
         .init();
-    let board = BoardProfile::load(&a.board)?;
+    let board = crate::rig::profile_or_default(a.board.as_deref())?;
     let baud = match &board.link {
         LinkProfile::Serial { baud, .. } => *baud,
         LinkProfile::Can { .. } => 115_200,

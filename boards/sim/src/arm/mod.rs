@@ -83,17 +83,20 @@ pub struct ArmConfig {
     pub report: Option<PathBuf>,
 }
 
-/// Opens a `--dataset` argument.
-pub fn open_source(spec: &str) -> Result<Box<dyn DatasetSource>> {
+/// Opens a `--dataset` argument: `sim:SEED` renders the simulated paper
+/// dataset on demand with the arm's own board (camera and viewpoints), a
+/// folder is read as recorded.
+pub fn open_source(spec: &str, board: &BoardProfile) -> Result<Box<dyn DatasetSource>> {
     match DatasetSpec::parse(spec)? {
         DatasetSpec::Folder(dir) => Ok(Box::new(
             FolderDataset::open(&dir).with_context(|| format!("dataset {}", dir.display()))?,
         )),
-        DatasetSpec::Sim { seed } => {
-            bail!(
-                "--dataset sim:{seed}: the simulator's in-memory dataset is not merged yet; write one with `pepper-sim dataset` and pass its folder"
-            )
-        }
+        DatasetSpec::Sim { seed } => Ok(Box::new(crate::SimDataset::new(
+            seed,
+            None,
+            crate::SimParams::default(),
+            crate::Rig::from_profile(board),
+        ))),
     }
 }
 
@@ -151,7 +154,7 @@ fn endpoint_config() -> EndpointConfig {
 impl Arm {
     /// Opens the dataset, the port and the report.
     pub fn new(cfg: ArmConfig) -> Result<Self> {
-        let source: Arc<dyn DatasetSource> = Arc::from(open_source(&cfg.dataset)?);
+        let source: Arc<dyn DatasetSource> = Arc::from(open_source(&cfg.dataset, &cfg.board)?);
         spool::clear(&cfg.spool).with_context(|| format!("spool {}", cfg.spool.display()))?;
         let plan = FaultPlan::new(&cfg.faults, cfg.fault_seed).shared();
         let mut port = ArmPort::new(&cfg.port, cfg.baud, cfg.create_pty);
