@@ -129,9 +129,9 @@ fn every_command_works_on_a_feature_csv() {
         out.contains("Table 5 (red") && out.contains("(n = 35)"),
         "{out}"
     );
-    // --dataset needs the feature pipeline: a clear error, not a panic.
+    // A folder that is not a dataset: a clear error naming the file, not a panic.
     let (ok, out) = run(&["evaluate", "--dataset", s(d)]);
-    assert!(!ok && out.contains("--features FILE.csv"), "{out}");
+    assert!(!ok && out.contains("labels.csv") && !out.contains("panicked"), "{out}");
     let (ok, out) = run(&[
         "train",
         "--features",
