@@ -118,7 +118,7 @@ enum Command {
         /// Variety.
         #[arg(long, value_enum, default_value = "red")]
         variety: VarietyArg,
-        /// Decision log (default: a temporary one).
+        /// Decision log, appended [default: pepper-demo-decisions.jsonl].
         #[arg(long)]
         log: Option<PathBuf>,
         /// Use this model instead of training one.

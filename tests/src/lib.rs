@@ -278,6 +278,8 @@ pub struct RunSpec {
     pub delay_s: f64,
     /// Give up after this long.
     pub timeout: Duration,
+    /// What the arm shows (default: the fixture's dataset folder).
+    pub dataset: Option<String>,
 }
 
 impl Default for RunSpec {
@@ -291,6 +293,7 @@ impl Default for RunSpec {
             arrival_timeout_s: 1.0,
             delay_s: 1.5,
             timeout: Duration::from_secs(60),
+            dataset: None,
         }
     }
 }
@@ -407,7 +410,7 @@ pub fn run_bench(spec: &RunSpec) -> Result<RunResult> {
         .arg(&tty)
         .arg("--create-pty")
         .arg("--dataset")
-        .arg(&f.dataset)
+        .arg(spec.dataset.as_deref().unwrap_or(&f.dataset))
         .arg("--spool")
         .arg(&spool)
         .arg("--board")

@@ -130,3 +130,23 @@ fn a_disconnect_is_recovered() {
         r.agent_stderr
     );
 }
+
+#[test]
+fn the_arm_renders_simulated_peppers_on_demand() {
+    // The simulator's scenes (sim:SEED, rendered by the arm as the agent asks
+    // for views), with the bench model: every pepper answered, moves once.
+    let n = 4;
+    let r = run_bench(&RunSpec {
+        peppers: n,
+        dataset: Some("sim:3".into()),
+        ..RunSpec::default()
+    })
+    .unwrap();
+    eprintln!("sim:3, {n} peppers: {:?}", r.elapsed);
+    check_invariants(&r, n).unwrap();
+    assert!(
+        r.peppers
+            .iter()
+            .all(|p| p["variety"] == "red" || p["variety"] == "yellow")
+    );
+}

@@ -34,7 +34,7 @@ pub struct DemoOptions {
     pub seed: u64,
     /// Variety.
     pub variety: Variety,
-    /// Decision log (default: in the work directory).
+    /// Decision log (default: `pepper-demo-decisions.jsonl`, appended).
     pub log: Option<PathBuf>,
     /// A model to use instead of training one.
     pub model: Option<PathBuf>,
@@ -326,7 +326,7 @@ async fn demo_in(
     let log = opts
         .log
         .clone()
-        .unwrap_or_else(|| work.join("decisions.jsonl"));
+        .unwrap_or_else(|| PathBuf::from("pepper-demo-decisions.jsonl"));
     let dataset = opts
         .dataset
         .clone()
@@ -368,7 +368,22 @@ async fn demo_in(
         opts.time_scale,
         log.display()
     );
+    // Start the agent once the arm has published its pty.
+    let published = std::time::Instant::now();
+    while !tty.exists() {
+        if let Some(s) = child.try_wait().context("waiting for the arm")? {
+            bail!("the emulated arm exited at start ({s}); see its messages above");
+        }
+        if published.elapsed() > Duration::from_secs(30) {
+            bail!(
+                "the emulated arm did not publish {} within 30 s",
+                tty.display()
+            );
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
     let (stop_agent, agent_shutdown) = watch::channel(false);
+    let run_log = log.clone();
     let run_opts = RunOptions {
         board: board_path.clone(),
         model,
@@ -414,6 +429,7 @@ async fn demo_in(
     }
     let summary = summarise(&peppers, &board, opts.variety);
     print_summary(&summary);
+    println!("decision log (appended): {}", run_log.display());
     tracing::debug!(?stats, "agent session");
     Ok(summary)
 }
