@@ -115,14 +115,14 @@ fn no_arrival_gives_a_degraded_verdict() {
 
 #[test]
 fn a_controller_reboot_abandons_the_pepper_and_replays_nothing() {
-    let r = fault_run("reboot=0.6", "reboot", 7);
+    let r = fault_run("reboot=1", "reboot", 7);
     assert!(r.summary["reboots"].as_u64().unwrap() > 0);
     assert!(r.peppers.iter().any(|p| p["attempts"].as_u64() > Some(1)));
 }
 
 #[test]
 fn a_disconnect_is_recovered() {
-    let r = fault_run("disconnect=0.6", "disconnect", 8);
+    let r = fault_run("disconnect=1", "disconnect", 8);
     assert!(r.summary["disconnects"].as_u64().unwrap() > 0);
     assert!(
         r.agent_stderr.contains("link reopened"),
