@@ -65,33 +65,83 @@ pub(crate) fn choose(
     rule: &Chooser,
     queue: &mut [u32],
 ) -> (Option<usize>, u32) {
+    choose_among(mask, w, region, CAND, OTHER, rule, queue, |_| true)
+}
+
+/// Labels every 4-connected component of `member` codes in `codes` inside
+/// `region` as `other`, then relabels the best-scoring eligible one `chosen`;
+/// returns its seed pixel (`None`, with every component `other`, if none is
+/// eligible). A component's area and centroid count only its pixels `i`
+/// with `counts(i)`.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn choose_flags(
+    codes: &mut [u8],
+    w: usize,
+    region: BoundingBox,
+    member: u8,
+    other: u8,
+    chosen: u8,
+    rule: &Chooser,
+    queue: &mut [u32],
+    counts: impl Fn(usize) -> bool,
+) -> Option<usize> {
+    let (seed, _) = choose_among(codes, w, region, member, other, rule, queue, counts);
+    let seed = seed?;
+    flood::<false>(
+        codes,
+        w,
+        region,
+        seed,
+        |c| c == other,
+        chosen,
+        queue,
+        |_, _| {},
+    );
+    Some(seed)
+}
+
+/// [`choose`] with the member and label codes and the counted pixels as
+/// parameters.
+#[allow(clippy::too_many_arguments)]
+fn choose_among(
+    mask: &mut [u8],
+    w: usize,
+    region: BoundingBox,
+    member: u8,
+    label: u8,
+    rule: &Chooser,
+    queue: &mut [u32],
+    counts: impl Fn(usize) -> bool,
+) -> (Option<usize>, u32) {
     let mut best: Option<(usize, f32)> = None;
     let mut count = 0;
     let rc = RowCol::new(w);
     for y in region.v_min as usize..=region.v_max as usize {
         for x in region.u_min as usize..=region.u_max as usize {
             let seed = y * w + x;
-            if mask[seed] != CAND {
+            if mask[seed] != member {
                 continue;
             }
             count += 1;
-            let (mut su, mut sv) = (0u64, 0u64);
-            let n = flood::<false>(
+            let (mut su, mut sv, mut area) = (0u64, 0u64, 0u32);
+            flood::<false>(
                 mask,
                 w,
                 region,
                 seed,
-                |c| c == CAND,
-                OTHER,
+                |c| c == member,
+                label,
                 queue,
                 |i, _| {
-                    let (x, y) = rc.split(i);
-                    su += x as u64;
-                    sv += y as u64;
+                    if counts(i) {
+                        let (x, y) = rc.split(i);
+                        su += x as u64;
+                        sv += y as u64;
+                        area += 1;
+                    }
                 },
             );
-            let area = n as u32;
-            if area < rule.min_area {
+            if area < rule.min_area.max(1) {
                 continue;
             }
             let s = rule.score(area, su, sv);
@@ -103,15 +153,13 @@ pub(crate) fn choose(
     (best.map(|(seed, _)| seed), count)
 }
 
-/// Marks the component of `seed` (`OTHER`) as `KEEP`, then grows it by up to
-/// `steps` 4-connected pixels into `CUT` pixels. Returns the kept pixel count
-/// and bounding box.
-pub(crate) fn keep_and_regrow(
+/// Marks the component of `seed` (`OTHER`) as `KEEP`. Returns its pixel
+/// count `n` (the pixels are `queue[..n]`) and bounding box.
+pub(crate) fn keep(
     mask: &mut [u8],
     w: usize,
     h: usize,
     seed: usize,
-    steps: u8,
     queue: &mut [u32],
 ) -> (usize, BoundingBox) {
     let image = BoundingBox {
@@ -120,8 +168,36 @@ pub(crate) fn keep_and_regrow(
         u_max: w as u32 - 1,
         v_max: h as u32 - 1,
     };
-    let mut end = flood::<false>(mask, w, image, seed, |c| c == OTHER, KEEP, queue, |_, _| {});
-    let mut start = 0;
+    let n = flood::<false>(mask, w, image, seed, |c| c == OTHER, KEEP, queue, |_, _| {});
+    (n, bounds(&queue[..n], w))
+}
+
+/// Lists the `KEEP` pixels inside `b` in `queue`; returns their count.
+pub(crate) fn list_kept(mask: &[u8], w: usize, b: BoundingBox, queue: &mut [u32]) -> usize {
+    let mut n = 0;
+    for y in b.v_min as usize..=b.v_max as usize {
+        let start = y * w + b.u_min as usize;
+        let row = &mask[start..=y * w + b.u_max as usize];
+        for (k, _) in row.iter().enumerate().filter(|&(_, &m)| m == KEEP) {
+            queue[n] = (start + k) as u32;
+            n += 1;
+        }
+    }
+    n
+}
+
+/// Grows the `KEEP` pixels listed in `queue[..n]` by up to `steps`
+/// 4-connected pixels into `CUT` pixels. Returns the kept pixel count and
+/// bounding box.
+pub(crate) fn regrow(
+    mask: &mut [u8],
+    w: usize,
+    h: usize,
+    n: usize,
+    steps: u8,
+    queue: &mut [u32],
+) -> (usize, BoundingBox) {
+    let (mut start, mut end) = (0, n);
     let rc = RowCol::new(w);
     for _ in 0..steps {
         let mut next = end;
@@ -153,14 +229,20 @@ pub(crate) fn keep_and_regrow(
         }
         (start, end) = (end, next);
     }
-    let (fx, fy) = rc.split(queue[0] as usize);
+    (end, bounds(&queue[..end], w))
+}
+
+/// Bounding box of a non-empty pixel list.
+fn bounds(list: &[u32], w: usize) -> BoundingBox {
+    let rc = RowCol::new(w);
+    let (fx, fy) = rc.split(list[0] as usize);
     let mut bb = BoundingBox {
         u_min: fx as u32,
         v_min: fy as u32,
         u_max: fx as u32,
         v_max: fy as u32,
     };
-    for &i in &queue[..end] {
+    for &i in list {
         let (x, y) = rc.split(i as usize);
         let (x, y) = (x as u32, y as u32);
         bb.u_min = bb.u_min.min(x);
@@ -168,7 +250,7 @@ pub(crate) fn keep_and_regrow(
         bb.v_min = bb.v_min.min(y);
         bb.v_max = bb.v_max.max(y);
     }
-    (end, bb)
+    bb
 }
 
 /// Fills the holes of the kept component (`KEEP`, bounding box `kept`): the

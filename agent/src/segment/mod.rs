@@ -3,7 +3,7 @@
 //! "The sweet peppers were segmented from the background and plant using a
 //! combination of empirically chosen depth and color thresholds [...] followed
 //! by Canny edge detection on the depth image to separate the leaves from the
-//! peppers." [`segment`] does this in five steps, without allocating:
+//! peppers." [`segment`] does this in seven steps, without allocating:
 //!
 //! 1. **Thresholds**: a pixel is a candidate when its depth lies in
 //!    `depth_min_m..=depth_max_m` (so no-data pixels and the far background
@@ -18,10 +18,20 @@
 //!    maximising `area / (1 + (d / sigma)^2)`, with `d` the distance from its
 //!    centroid to the aim point (the image centre by default: the camera is
 //!    aimed at the pepper) and `sigma = center_sigma_frac * min(width,
-//!    height)`; components under `min_component_px` are ignored. The chosen
-//!    component is then regrown by `regrow_px` pixels into the cut band (never
-//!    through an edge pixel), restoring the border the dilation took.
-//! 5. **Fill** the pepper's enclosed holes up to `max_hole_px` pixels, unless
+//!    height)`; components under `min_component_px` are ignored.
+//! 5. **Open** (when `open_radius_px > 0`): seen from above,
+//!    the peduncle and stem touch the pepper with no depth step, so the chosen
+//!    component may run up the stem into the leaves. Its *surface* (valid
+//!    depth, not cut by an edge, any colour) is eroded by a disc: the thin
+//!    stem and peduncle vanish, wide parts leave core blobs; the blob the
+//!    same centre-weighted rule prefers is dilated back within the component
+//!    and the rest dropped.
+//! 6. **Regrow** the pepper by `regrow_px` pixels into the cut band (never
+//!    through an edge pixel), restoring the border the dilation took, and
+//!    **close** it (when `close_radius_px > 0`): pixels that failed the
+//!    thresholds in narrow bites of its outline (depth lost along the
+//!    silhouette) are added.
+//! 7. **Fill** the pepper's enclosed holes up to `max_hole_px` pixels, unless
 //!    they hold pixels of another component (a leaf tip in front).
 //!
 //! The mask is `MASK_ON` (255) on pepper pixels and 0 elsewhere. Filled holes
@@ -33,6 +43,7 @@ mod colour;
 mod components;
 mod error;
 mod frame;
+mod opening;
 mod params;
 mod scratch;
 
@@ -44,7 +55,7 @@ mod tests;
 pub use colour::rgb_to_hsv8;
 pub use error::SegmentError;
 pub use frame::{BoundingBox, RgbdFrame};
-pub use params::{MAX_RADIUS_PX, SegmentParams};
+pub use params::{MAX_OPEN_RADIUS_PX, MAX_RADIUS_PX, SegmentParams};
 pub use scratch::Scratch;
 #[cfg(feature = "std")]
 pub use scratch::ScratchBuffers;
@@ -95,7 +106,7 @@ pub struct SegmentStats {
     pub edge_count: u32,
     /// Connected components among the cut candidates.
     pub component_count: u32,
-    /// Pixels added by hole filling.
+    /// Pixels added by closing the outline and filling holes.
     pub filled_count: u32,
 }
 
@@ -164,11 +175,49 @@ pub fn segment(
         mask.fill(0);
         return Ok(stats);
     };
-    let (_, kept) = components::keep_and_regrow(mask, w, h, seed, params.regrow_px, scratch.queue);
+    let (mut n_kept, mut kept) = components::keep(mask, w, h, seed, scratch.queue);
 
-    // 5. Fill holes.
+    // 5. Open: cut thin parts (stem, peduncle) off the pepper.
+    if params.open_radius_px > 0 {
+        let core_rule = components::Chooser {
+            min_area: 1,
+            ..rule
+        };
+        if let Some(b) = opening::open_component(
+            mask,
+            frame.depth,
+            range,
+            w,
+            h,
+            kept,
+            params.open_radius_px,
+            params.close_radius_px,
+            &core_rule,
+            scratch.grad,
+            scratch.edges,
+            scratch.queue,
+        ) {
+            kept = b;
+            n_kept = components::list_kept(mask, w, kept, scratch.queue);
+        }
+    }
+    // 6. Regrow into the cut band and close.
+    let (_, kept) = components::regrow(mask, w, h, n_kept, params.regrow_px, scratch.queue);
+    if params.close_radius_px > 0 {
+        stats.filled_count += opening::close_kept(
+            mask,
+            w,
+            h,
+            kept,
+            params.close_radius_px,
+            scratch.grad,
+            scratch.edges,
+        );
+    }
+
+    // 7. Fill holes.
     if params.max_hole_px > 0 {
-        stats.filled_count =
+        stats.filled_count +=
             components::fill_holes(mask, w, h, kept, params.max_hole_px, scratch.queue);
     }
 

@@ -8,6 +8,9 @@ use super::SegmentError;
 /// [`SegmentParams::regrow_px`]: the cost of both steps grows with the radius.
 pub const MAX_RADIUS_PX: u8 = 8;
 
+/// Largest accepted [`SegmentParams::open_radius_px`].
+pub const MAX_OPEN_RADIUS_PX: u8 = 100;
+
 /// Segmentation thresholds for one variety (the paper's "empirically chosen
 /// depth and color thresholds" plus the depth-Canny settings).
 ///
@@ -83,6 +86,23 @@ pub struct SegmentParams {
     pub aim_u: f32,
     /// Vertical aim point, as a fraction of the height.
     pub aim_v: f32,
+    /// Radius, pixels, of the disc the chosen component's surface is opened
+    /// with (step 5 in the [module docs](super)): parts narrower than about
+    /// twice this (the stem and peduncle that join the pepper to the plant
+    /// with no depth step when seen from above) are cut off, and of the wide
+    /// parts left only the one the centre weighting prefers is kept. Should
+    /// be well under the pepper's apparent radius and over half the stem's
+    /// apparent width (a 12 mm stem is 37 px wide at 20 cm on a D435 at
+    /// 640x480). `0` (the default) disables it. At most
+    /// [`MAX_OPEN_RADIUS_PX`].
+    pub open_radius_px: u8,
+    /// Closing radius, pixels: the opened surface is first closed with it
+    /// (cracks of lost depth up to about twice as wide do not cut the pepper
+    /// up), and the final pepper is closed with it (pixels that failed the
+    /// thresholds in bites of its outline up to about twice as wide, e.g.
+    /// depth lost along the silhouette, are added). `0` (the default)
+    /// disables both. At most [`MAX_RADIUS_PX`].
+    pub close_radius_px: u8,
     /// Holes enclosed by the pepper (depth holes, specular highlights, its own
     /// internal creases) up to this many pixels are filled. Holes that contain
     /// pixels of another component (a leaf tip in front of the pepper) are
@@ -108,6 +128,8 @@ impl SegmentParams {
         aim_u: 0.5,
         aim_v: 0.5,
         max_hole_px: 6000,
+        open_radius_px: 0,
+        close_radius_px: 0,
     };
 
     /// Checks every field; the error names the first bad field by its
@@ -137,6 +159,12 @@ impl SegmentParams {
         }
         if self.regrow_px > MAX_RADIUS_PX {
             return bad("regrow_px", "must be <= 8");
+        }
+        if self.close_radius_px > MAX_RADIUS_PX {
+            return bad("close_radius_px", "must be <= 8");
+        }
+        if self.open_radius_px > MAX_OPEN_RADIUS_PX {
+            return bad("open_radius_px", "must be <= 100");
         }
         if !(self.center_sigma_frac.is_finite() && self.center_sigma_frac > 0.0) {
             return bad("center_sigma_frac", "must be finite and > 0");

@@ -1,0 +1,384 @@
+//! Morphology on the chosen component: an opening that cuts the thin parts
+//! (stem, peduncle) joining the pepper to the plant without a depth step, and
+//! a closing that restores pixels lost to noise along its outline.
+//!
+//! Distances are chamfer 3-4 distance transforms (two raster passes, exact
+//! for that metric; 3 units per pixel along a row or column), saturated just
+//! above the largest threshold used, in the `grad` scratch; the `flags`
+//! scratch (the Canny edge buffer, free by then) holds the sets.
+//!
+//! **Opening** ([`open_component`]), radius `r`, closing radius `c`. It works
+//! on the *surface* mask `S`: pixels with a depth in range that the dilated
+//! depth edges did not cut, whatever their colour (so a highlight or a
+//! shadowed patch on the pepper does not make it look thin), on a half
+//! resolution grid over the component's box (a cell is in `S` when at least
+//! half its 2x2 pixels are; radii are halved, rounding up):
+//!
+//! 1. **Close** `S` by `c`: cracks and bites narrower than about `2 c` (lost
+//!    depth along the silhouette or in a lobe's crease) do not count as
+//!    borders in the next step.
+//! 2. **Erode** by `r`: the *core* is what lies farther than `r` from any
+//!    pixel outside the closed `S`. A strip narrower than about `2 r` (the
+//!    stem, the peduncle) has no core; each wide part (the pepper, a leaf the
+//!    stem joined to it) leaves one core blob.
+//! 3. **Choose** the core blob the [`Chooser`] prefers, scoring each by its
+//!    cells that hold pixels of the component.
+//! 4. **Dilate** that blob by `r + c` (plus one cell) and intersect with the
+//!    component: the pepper keeps its outline, while a thin part leaving it
+//!    is cut a few pixels beyond the pepper's silhouette.
+//!
+//! The image border is not an object border: a pepper cut by it is not
+//! eroded from that side.
+//!
+//! **Closing** ([`close_kept`]), radius `c`, at full resolution on the kept
+//! pixels: pixels that failed the thresholds in bites of the outline narrower
+//! than about `2 c` are added.
+
+use super::BoundingBox;
+use super::canny::DepthRange;
+use super::codes::{BG, CUT, EDGE, KEEP, OTHER};
+use super::components::{Chooser, choose_flags};
+
+/// Chamfer step along a row or column.
+const AXIAL: u16 = 3;
+/// Chamfer step along a diagonal.
+const DIAGONAL: u16 = 4;
+
+/// Flags in the `flags` buffer.
+mod flag {
+    /// Outside the (closed) set.
+    pub const OUT: u8 = 0;
+    /// In the (closed) set.
+    pub const IN: u8 = 1;
+    /// In the core, not yet labelled.
+    pub const CORE: u8 = 2;
+    /// In a core blob that was not chosen.
+    pub const OTHER_CORE: u8 = 3;
+    /// In the chosen core blob.
+    pub const CHOSEN: u8 = 4;
+}
+
+/// Which sides of a grid have sources beyond them.
+#[derive(Debug, Clone, Copy)]
+struct Sides {
+    left: bool,
+    right: bool,
+    top: bool,
+    bottom: bool,
+}
+
+impl Sides {
+    const NONE: Self = Self {
+        left: false,
+        right: false,
+        top: false,
+        bottom: false,
+    };
+}
+
+/// Opens the `KEEP` component (bounding box `kept`) as the module docs
+/// describe. Pixels the opening removes become `OTHER`. Returns the new
+/// bounding box of `KEEP`, or `None` (the mask unchanged) when no core blob
+/// holds a `KEEP` pixel.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn open_component(
+    mask: &mut [u8],
+    depth: &[u16],
+    range: DepthRange,
+    w: usize,
+    h: usize,
+    kept: BoundingBox,
+    radius: u8,
+    close: u8,
+    rule: &Chooser,
+    dist: &mut [u16],
+    flags: &mut [u8],
+    queue: &mut [u32],
+) -> Option<BoundingBox> {
+    let (r2, c2) = (u16::from(radius).div_ceil(2), u16::from(close).div_ceil(2));
+    // Far enough out that the box border, taken as outside, erodes no pixel
+    // of the component.
+    let margin = 2 * u32::from(r2 + 2 * c2) + 2;
+    let b = kept.grow(margin, w as u32, h as u32);
+    let (bw, bh) = (b.width() as usize, b.height() as usize);
+    let (gw, gh) = (bw.div_ceil(2), bh.div_ceil(2));
+    let grid = BoundingBox {
+        u_min: 0,
+        v_min: 0,
+        u_max: gw as u32 - 1,
+        v_max: gh as u32 - 1,
+    };
+    let (x0, y0) = (b.u_min as usize, b.v_min as usize);
+    // The surface mask on the grid.
+    let surface = |i: usize| {
+        let m = mask[i];
+        range.contains(depth[i]) && m != CUT && m != EDGE
+    };
+    for gy in 0..gh {
+        let ya = y0 + 2 * gy;
+        let two_rows = 2 * gy + 1 < bh;
+        for gx in 0..gw {
+            let xa = x0 + 2 * gx;
+            let two_cols = 2 * gx + 1 < bw;
+            let i = ya * w + xa;
+            let mut count = u8::from(surface(i));
+            let mut size = 1u8;
+            if two_cols {
+                count += u8::from(surface(i + 1));
+                size += 1;
+            }
+            if two_rows {
+                count += u8::from(surface(i + w));
+                size += 1;
+                if two_cols {
+                    count += u8::from(surface(i + w + 1));
+                    size += 1;
+                }
+            }
+            flags[gy * gw + gx] = if 2 * count >= size {
+                flag::IN
+            } else {
+                flag::OUT
+            };
+        }
+    }
+    let (r, c) = (AXIAL * r2, AXIAL * c2);
+    // 1. Close: dilate by c (distance to S)...
+    chamfer(flags, gw, grid, dist, c, flag::IN, Sides::NONE);
+    for (f, &d) in flags[..gw * gh].iter_mut().zip(&dist[..gw * gh]) {
+        *f = if d <= c { flag::IN } else { flag::OUT };
+    }
+    // ...then erode by c and by r (2.) at once: the core is farther than
+    // r + c from the dilated set's outside. Beyond the box is outside, except
+    // beyond the image border.
+    let beyond = Sides {
+        left: b.u_min > 0,
+        right: (b.u_max as usize) + 1 < w,
+        top: b.v_min > 0,
+        bottom: (b.v_max as usize) + 1 < h,
+    };
+    chamfer(flags, gw, grid, dist, r + c, flag::OUT, beyond);
+    for (f, &d) in flags[..gw * gh].iter_mut().zip(&dist[..gw * gh]) {
+        if d > r + c {
+            *f = flag::CORE;
+        }
+    }
+    // 3. Choose a core blob by its cells holding component pixels.
+    let holds_kept = |i: usize| {
+        let (gx, gy) = (i % gw, i / gw);
+        let p = (y0 + 2 * gy) * w + x0 + 2 * gx;
+        let right = 2 * gx + 1 < bw;
+        let down = 2 * gy + 1 < bh;
+        mask[p] == KEEP
+            || (right && mask[p + 1] == KEEP)
+            || (down && mask[p + w] == KEEP)
+            || (right && down && mask[p + w + 1] == KEEP)
+    };
+    let grid_rule = Chooser {
+        aim: (
+            (rule.aim.0 - x0 as f32) / 2.0,
+            (rule.aim.1 - y0 as f32) / 2.0,
+        ),
+        inv_sigma2: rule.inv_sigma2 * 4.0,
+        ..*rule
+    };
+    choose_flags(
+        flags,
+        gw,
+        grid,
+        flag::CORE,
+        flag::OTHER_CORE,
+        flag::CHOSEN,
+        &grid_rule,
+        queue,
+        holds_kept,
+    )?;
+    // 4. Dilate it by r + c and a cell, within the component.
+    let reach = r + c + AXIAL;
+    chamfer(flags, gw, grid, dist, reach, flag::CHOSEN, Sides::NONE);
+    let mut bb: Option<BoundingBox> = None;
+    for y in kept.v_min as usize..=kept.v_max as usize {
+        let grow_row = &dist[((y - y0) / 2) * gw..((y - y0) / 2 + 1) * gw];
+        for x in kept.u_min as usize..=kept.u_max as usize {
+            let i = y * w + x;
+            if mask[i] != KEEP {
+                continue;
+            }
+            if grow_row[(x - x0) / 2] > reach {
+                mask[i] = OTHER;
+                continue;
+            }
+            let (x, y) = (x as u32, y as u32);
+            bb = Some(match bb {
+                None => BoundingBox {
+                    u_min: x,
+                    v_min: y,
+                    u_max: x,
+                    v_max: y,
+                },
+                Some(b) => BoundingBox {
+                    u_min: b.u_min.min(x),
+                    u_max: b.u_max.max(x),
+                    v_max: y,
+                    ..b
+                },
+            });
+        }
+    }
+    bb
+}
+
+/// Chamfer 3-4 distance (saturated at `cap + 1`) from the cells of `codes`
+/// equal to `source`, over the box `b` of a grid `stride` cells wide, into
+/// `dist`. Beyond the box, a side in `sources` is all sources, the others
+/// are infinitely far.
+fn chamfer(
+    codes: &[u8],
+    stride: usize,
+    b: BoundingBox,
+    dist: &mut [u16],
+    cap: u16,
+    source: u8,
+    sources: Sides,
+) {
+    let far = cap.saturating_add(1);
+    let (x0, x1) = (b.u_min as usize, b.u_max as usize);
+    let (y0, y1) = (b.v_min as usize, b.v_max as usize);
+    let n = x1 - x0 + 1;
+    let out = |s: bool| if s { 0 } else { far };
+    let (left_out, right_out) = (out(sources.left), out(sources.right));
+    let (top_out, bottom_out) = (out(sources.top), out(sources.bottom));
+    // Forward pass: up-left, up, up-right (vectorisable), then left.
+    for y in y0..=y1 {
+        let row = y * stride + x0;
+        let (done, cur) = dist.split_at_mut(row);
+        let cur = &mut cur[..n];
+        if y > y0 {
+            min_from_row(
+                cur,
+                &done[row - stride..row - stride + n],
+                left_out,
+                right_out,
+                true,
+            );
+        } else {
+            cur.fill(top_out.saturating_add(AXIAL).min(far));
+        }
+        let mut left = left_out;
+        for (d, &m) in cur.iter_mut().zip(&codes[row..row + n]) {
+            let v = if m == source {
+                0
+            } else {
+                (*d).min(left + AXIAL).min(far)
+            };
+            *d = v;
+            left = v;
+        }
+    }
+    // Backward pass: down-left, down, down-right (vectorisable), then right.
+    for y in (y0..=y1).rev() {
+        let row = y * stride + x0;
+        let (cur, below) = dist.split_at_mut(row + n);
+        let cur = &mut cur[row..];
+        if y < y1 {
+            let below = &below[stride - n..stride];
+            min_from_row(cur, below, left_out, right_out, false);
+        } else {
+            let v = bottom_out.saturating_add(AXIAL);
+            cur.iter_mut().for_each(|d| *d = (*d).min(v));
+        }
+        let mut right = right_out;
+        for d in cur.iter_mut().rev() {
+            let v = (*d).min(right + AXIAL);
+            *d = v;
+            right = v;
+        }
+    }
+}
+
+/// `out[k] = min(row[k] + AXIAL, row[k-1] + DIAGONAL, row[k+1] + DIAGONAL)`,
+/// with `left` / `right` beyond the ends; `min`ed with the old `out[k]`
+/// unless `replace`.
+#[inline(always)]
+fn min_from_row(out: &mut [u16], row: &[u16], left: u16, right: u16, replace: bool) {
+    let n = out.len();
+    let edge = |k: usize, l: u16, r: u16| (row[k] + AXIAL).min(l + DIAGONAL).min(r + DIAGONAL);
+    let first = edge(0, left, if n > 1 { row[1] } else { right });
+    let last = (n > 1).then(|| edge(n - 1, row[n - 2], right));
+    if n > 2 {
+        let inner = out[1..n - 1].iter_mut().zip(row.windows(3));
+        if replace {
+            for (o, t) in inner {
+                *o = (t[1] + AXIAL).min(t[0] + DIAGONAL).min(t[2] + DIAGONAL);
+            }
+        } else {
+            for (o, t) in inner {
+                *o = (*o)
+                    .min(t[1] + AXIAL)
+                    .min(t[0] + DIAGONAL)
+                    .min(t[2] + DIAGONAL);
+            }
+        }
+    }
+    let put = |o: &mut u16, v: u16| *o = if replace { v } else { (*o).min(v) };
+    put(&mut out[0], first);
+    if let Some(v) = last {
+        put(&mut out[n - 1], v);
+    }
+}
+
+/// Closes the `KEEP` pixels (bounding box `kept`) with a disc of radius
+/// `radius`: pixels that failed the thresholds (`BG`: no depth, or a colour
+/// off the gate) in bites of the outline narrower than about `2 radius` become
+/// `KEEP`. Pixels of other components, and the cut band of depth edges, are
+/// never added. Returns the number of pixels added, all inside `kept` (an
+/// added pixel lies between kept ones).
+pub(crate) fn close_kept(
+    mask: &mut [u8],
+    w: usize,
+    h: usize,
+    kept: BoundingBox,
+    radius: u8,
+    dist: &mut [u16],
+    flags: &mut [u8],
+) -> u32 {
+    let c = AXIAL * u16::from(radius);
+    let b = kept.grow(u32::from(radius) + 1, w as u32, h as u32);
+    let (x0, y0) = (b.u_min as usize, b.v_min as usize);
+    let (bw, bh) = (b.width() as usize, b.height() as usize);
+    let grid = BoundingBox {
+        u_min: 0,
+        v_min: 0,
+        u_max: bw as u32 - 1,
+        v_max: bh as u32 - 1,
+    };
+    for (gy, out) in flags[..bw * bh].chunks_exact_mut(bw).enumerate() {
+        let row = &mask[(y0 + gy) * w + x0..(y0 + gy) * w + x0 + bw];
+        for (f, &m) in out.iter_mut().zip(row) {
+            *f = if m == KEEP { flag::IN } else { flag::OUT };
+        }
+    }
+    chamfer(flags, bw, grid, dist, c, flag::IN, Sides::NONE);
+    for (f, &d) in flags[..bw * bh].iter_mut().zip(&dist[..bw * bh]) {
+        *f = if d <= c { flag::IN } else { flag::OUT };
+    }
+    let beyond = Sides {
+        left: b.u_min > 0,
+        right: (b.u_max as usize) + 1 < w,
+        top: b.v_min > 0,
+        bottom: (b.v_max as usize) + 1 < h,
+    };
+    chamfer(flags, bw, grid, dist, c, flag::OUT, beyond);
+    let mut added = 0;
+    for y in kept.v_min as usize..=kept.v_max as usize {
+        let d = &dist[(y - y0) * bw..(y - y0 + 1) * bw];
+        for x in kept.u_min as usize..=kept.u_max as usize {
+            let i = y * w + x;
+            if mask[i] == BG && d[x - x0] > c {
+                mask[i] = KEEP;
+                added += 1;
+            }
+        }
+    }
+    added
+}
