@@ -31,18 +31,37 @@
 //! eroded from that side.
 //!
 //! **Closing** ([`close_kept`]), radius `c`, at full resolution on the kept
-//! pixels: pixels that failed the thresholds in bites of the outline narrower
-//! than about `2 c` are added.
+//! pixels, with a `(2 c + 1)`-pixel square (chessboard distance): pixels that
+//! failed the thresholds in bites of the outline up to `2 c` wide are added,
+//! mouth included (a disc's single-pixel tip would leave the mouth open).
 
 use super::BoundingBox;
 use super::canny::DepthRange;
 use super::codes::{BG, CUT, EDGE, KEEP, OTHER};
 use super::components::{Chooser, choose_flags};
 
-/// Chamfer step along a row or column.
+/// Chamfer step along a row or column, of the disc metric.
 const AXIAL: u16 = 3;
-/// Chamfer step along a diagonal.
-const DIAGONAL: u16 = 4;
+
+/// Steps of a chamfer distance.
+#[derive(Debug, Clone, Copy)]
+struct Metric {
+    /// Along a row or column.
+    axial: u16,
+    /// Along a diagonal.
+    diagonal: u16,
+}
+
+/// Chamfer 3-4: discs (octagons), 3 units per pixel.
+const DISC: Metric = Metric {
+    axial: AXIAL,
+    diagonal: 4,
+};
+/// Chessboard: squares, 1 unit per pixel.
+const SQUARE: Metric = Metric {
+    axial: 1,
+    diagonal: 1,
+};
 
 /// Flags in the `flags` buffer.
 mod flag {
@@ -144,7 +163,7 @@ pub(crate) fn open_component(
     }
     let (r, c) = (AXIAL * r2, AXIAL * c2);
     // 1. Close: dilate by c (distance to S)...
-    chamfer(flags, gw, grid, dist, c, flag::IN, Sides::NONE);
+    chamfer(flags, gw, grid, dist, c, flag::IN, Sides::NONE, DISC);
     for (f, &d) in flags[..gw * gh].iter_mut().zip(&dist[..gw * gh]) {
         *f = if d <= c { flag::IN } else { flag::OUT };
     }
@@ -157,7 +176,7 @@ pub(crate) fn open_component(
         top: b.v_min > 0,
         bottom: (b.v_max as usize) + 1 < h,
     };
-    chamfer(flags, gw, grid, dist, r + c, flag::OUT, beyond);
+    chamfer(flags, gw, grid, dist, r + c, flag::OUT, beyond, DISC);
     for (f, &d) in flags[..gw * gh].iter_mut().zip(&dist[..gw * gh]) {
         if d > r + c {
             *f = flag::CORE;
@@ -195,7 +214,16 @@ pub(crate) fn open_component(
     )?;
     // 4. Dilate it by r + c and a cell, within the component.
     let reach = r + c + AXIAL;
-    chamfer(flags, gw, grid, dist, reach, flag::CHOSEN, Sides::NONE);
+    chamfer(
+        flags,
+        gw,
+        grid,
+        dist,
+        reach,
+        flag::CHOSEN,
+        Sides::NONE,
+        DISC,
+    );
     let mut bb: Option<BoundingBox> = None;
     for y in kept.v_min as usize..=kept.v_max as usize {
         let grow_row = &dist[((y - y0) / 2) * gw..((y - y0) / 2 + 1) * gw];
@@ -232,6 +260,7 @@ pub(crate) fn open_component(
 /// equal to `source`, over the box `b` of a grid `stride` cells wide, into
 /// `dist`. Beyond the box, a side in `sources` is all sources, the others
 /// are infinitely far.
+#[allow(clippy::too_many_arguments)]
 fn chamfer(
     codes: &[u8],
     stride: usize,
@@ -240,7 +269,9 @@ fn chamfer(
     cap: u16,
     source: u8,
     sources: Sides,
+    metric: Metric,
 ) {
+    let Metric { axial, diagonal } = metric;
     let far = cap.saturating_add(1);
     let (x0, x1) = (b.u_min as usize, b.u_max as usize);
     let (y0, y1) = (b.v_min as usize, b.v_max as usize);
@@ -254,22 +285,17 @@ fn chamfer(
         let (done, cur) = dist.split_at_mut(row);
         let cur = &mut cur[..n];
         if y > y0 {
-            min_from_row(
-                cur,
-                &done[row - stride..row - stride + n],
-                left_out,
-                right_out,
-                true,
-            );
+            let up = &done[row - stride..row - stride + n];
+            min_from_row(cur, up, left_out, right_out, true, metric);
         } else {
-            cur.fill(top_out.saturating_add(AXIAL).min(far));
+            cur.fill(top_out.saturating_add(axial).min(far));
         }
         let mut left = left_out;
         for (d, &m) in cur.iter_mut().zip(&codes[row..row + n]) {
             let v = if m == source {
                 0
             } else {
-                (*d).min(left + AXIAL).min(far)
+                (*d).min(left + axial).min(far)
             };
             *d = v;
             left = v;
@@ -282,41 +308,49 @@ fn chamfer(
         let cur = &mut cur[row..];
         if y < y1 {
             let below = &below[stride - n..stride];
-            min_from_row(cur, below, left_out, right_out, false);
+            min_from_row(cur, below, left_out, right_out, false, metric);
         } else {
-            let v = bottom_out.saturating_add(AXIAL);
+            let v = bottom_out.saturating_add(axial);
             cur.iter_mut().for_each(|d| *d = (*d).min(v));
         }
         let mut right = right_out;
         for d in cur.iter_mut().rev() {
-            let v = (*d).min(right + AXIAL);
+            let v = (*d).min(right + axial);
             *d = v;
             right = v;
         }
     }
 }
 
-/// `out[k] = min(row[k] + AXIAL, row[k-1] + DIAGONAL, row[k+1] + DIAGONAL)`,
+/// `out[k] = min(row[k] + axial, row[k-1] + diagonal, row[k+1] + diagonal)`,
 /// with `left` / `right` beyond the ends; `min`ed with the old `out[k]`
 /// unless `replace`.
 #[inline(always)]
-fn min_from_row(out: &mut [u16], row: &[u16], left: u16, right: u16, replace: bool) {
+fn min_from_row(
+    out: &mut [u16],
+    row: &[u16],
+    left: u16,
+    right: u16,
+    replace: bool,
+    metric: Metric,
+) {
+    let Metric { axial, diagonal } = metric;
     let n = out.len();
-    let edge = |k: usize, l: u16, r: u16| (row[k] + AXIAL).min(l + DIAGONAL).min(r + DIAGONAL);
+    let edge = |k: usize, l: u16, r: u16| (row[k] + axial).min(l + diagonal).min(r + diagonal);
     let first = edge(0, left, if n > 1 { row[1] } else { right });
     let last = (n > 1).then(|| edge(n - 1, row[n - 2], right));
     if n > 2 {
         let inner = out[1..n - 1].iter_mut().zip(row.windows(3));
         if replace {
             for (o, t) in inner {
-                *o = (t[1] + AXIAL).min(t[0] + DIAGONAL).min(t[2] + DIAGONAL);
+                *o = (t[1] + axial).min(t[0] + diagonal).min(t[2] + diagonal);
             }
         } else {
             for (o, t) in inner {
                 *o = (*o)
-                    .min(t[1] + AXIAL)
-                    .min(t[0] + DIAGONAL)
-                    .min(t[2] + DIAGONAL);
+                    .min(t[1] + axial)
+                    .min(t[0] + diagonal)
+                    .min(t[2] + diagonal);
             }
         }
     }
@@ -327,10 +361,10 @@ fn min_from_row(out: &mut [u16], row: &[u16], left: u16, right: u16, replace: bo
     }
 }
 
-/// Closes the `KEEP` pixels (bounding box `kept`) with a disc of radius
-/// `radius`: pixels that failed the thresholds (`BG`: no depth, or a colour
-/// off the gate) in bites of the outline narrower than about `2 radius` become
-/// `KEEP`. Pixels of other components, and the cut band of depth edges, are
+/// Closes the `KEEP` pixels (bounding box `kept`) with a square of
+/// `2 radius + 1` pixels: pixels that failed the thresholds (`BG`: no depth,
+/// or a colour off the gate) in bites of the outline up to `2 radius` wide
+/// become `KEEP`. Pixels of other components, and the cut band of depth edges, are
 /// never added. Returns the number of pixels added, all inside `kept` (an
 /// added pixel lies between kept ones).
 pub(crate) fn close_kept(
@@ -342,7 +376,7 @@ pub(crate) fn close_kept(
     dist: &mut [u16],
     flags: &mut [u8],
 ) -> u32 {
-    let c = AXIAL * u16::from(radius);
+    let c = u16::from(radius);
     let b = kept.grow(u32::from(radius) + 1, w as u32, h as u32);
     let (x0, y0) = (b.u_min as usize, b.v_min as usize);
     let (bw, bh) = (b.width() as usize, b.height() as usize);
@@ -358,17 +392,19 @@ pub(crate) fn close_kept(
             *f = if m == KEEP { flag::IN } else { flag::OUT };
         }
     }
-    chamfer(flags, bw, grid, dist, c, flag::IN, Sides::NONE);
+    chamfer(flags, bw, grid, dist, c, flag::IN, Sides::NONE, SQUARE);
     for (f, &d) in flags[..bw * bh].iter_mut().zip(&dist[..bw * bh]) {
         *f = if d <= c { flag::IN } else { flag::OUT };
     }
-    let beyond = Sides {
-        left: b.u_min > 0,
-        right: (b.u_max as usize) + 1 < w,
-        top: b.v_min > 0,
-        bottom: (b.v_max as usize) + 1 < h,
+    // Beyond the box is outside, and so is beyond the image: a bite that
+    // reaches the image border is not filled.
+    let all = Sides {
+        left: true,
+        right: true,
+        top: true,
+        bottom: true,
     };
-    chamfer(flags, bw, grid, dist, c, flag::OUT, beyond);
+    chamfer(flags, bw, grid, dist, c, flag::OUT, all, SQUARE);
     let mut added = 0;
     for y in kept.v_min as usize..=kept.v_max as usize {
         let d = &dist[(y - y0) * bw..(y - y0 + 1) * bw];
@@ -381,4 +417,68 @@ pub(crate) fn close_kept(
         }
     }
     added
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Chamfer 3-4 distance between two cells, by its closed form.
+    fn chamfer_between(a: (i64, i64), b: (i64, i64)) -> i64 {
+        let (dx, dy) = ((a.0 - b.0).abs(), (a.1 - b.1).abs());
+        4 * dx.min(dy) + 3 * (dx.max(dy) - dx.min(dy))
+    }
+
+    #[test]
+    fn chamfer_equals_the_closed_form_minimum() {
+        // A pseudo-random grid (xorshift), sources about 1 in 25 cells.
+        let (gw, gh) = (37usize, 23usize);
+        let mut s = 0x2545_f491_u32;
+        let codes: Vec<u8> = (0..gw * gh)
+            .map(|_| {
+                s ^= s << 13;
+                s ^= s >> 17;
+                s ^= s << 5;
+                u8::from(s % 25 == 0)
+            })
+            .collect();
+        let grid = BoundingBox {
+            u_min: 0,
+            v_min: 0,
+            u_max: gw as u32 - 1,
+            v_max: gh as u32 - 1,
+        };
+        let all = Sides {
+            left: true,
+            right: true,
+            top: true,
+            bottom: true,
+        };
+        for (sides, cap) in [(Sides::NONE, 1000u16), (Sides::NONE, 20), (all, 1000)] {
+            let mut dist = vec![0u16; gw * gh];
+            chamfer(&codes, gw, grid, &mut dist, cap, 1, sides, DISC);
+            for y in 0..gh as i64 {
+                for x in 0..gw as i64 {
+                    let mut best = i64::from(cap) + 1;
+                    for (k, &c) in codes.iter().enumerate() {
+                        if c == 1 {
+                            let src = ((k % gw) as i64, (k / gw) as i64);
+                            best = best.min(chamfer_between((x, y), src));
+                        }
+                    }
+                    if sides.left {
+                        // The nearest source beyond a side is the cell just
+                        // past it in the same row or column.
+                        best = best
+                            .min(3 * (x + 1))
+                            .min(3 * (gw as i64 - x))
+                            .min(3 * (y + 1))
+                            .min(3 * (gh as i64 - y));
+                    }
+                    let got = i64::from(dist[y as usize * gw + x as usize]);
+                    assert_eq!(got, best, "cell {x},{y} cap {cap}");
+                }
+            }
+        }
+    }
 }

@@ -643,3 +643,155 @@ fn resolved_thresholds_are_in_raw_units() {
         (1200, 5000, 240, 600)
     );
 }
+
+/// The board profiles' morphology on the default thresholds.
+fn with_morphology(open: u8, close: u8) -> SegmentParams {
+    SegmentParams {
+        open_radius_px: open,
+        close_radius_px: close,
+        min_component_px: 50,
+        ..SegmentParams::DEFAULT
+    }
+}
+
+fn in_disc(u: u32, v: u32, cu: f32, cv: f32, r: f32) -> bool {
+    let (du, dv) = (u as f32 - cu, v as f32 - cv);
+    du * du + dv * dv <= r * r
+}
+
+/// Seen from above: a pepper disc (radius 40 px at 250 mm) with a peduncle
+/// 10 px wide rising from its top to a stem running across the image, all at
+/// the same depth, and a leaf (a 50 px square) hanging off the stem.
+fn pepper_on_a_stem(u: u32, v: u32) -> u16 {
+    let pepper = in_disc(u, v, 80.0, 70.0, 40.0);
+    let peduncle = (75..85).contains(&u) && (10..40).contains(&v);
+    let stem = (10..20).contains(&v);
+    let leaf = (130..180).contains(&u) && (20..70).contains(&v);
+    if pepper || peduncle || stem || leaf {
+        250
+    } else {
+        0
+    }
+}
+
+#[test]
+fn the_opening_cuts_the_peduncle_and_what_it_joins() {
+    let (w, h) = (200, 130);
+    let truth = |u, v| in_disc(u, v, 80.0, 70.0, 40.0);
+    // Without the opening, stem and leaf are one component with the pepper.
+    let (mask, _) = segment_flat(w, h, &with_morphology(0, 0), pepper_on_a_stem);
+    let at = |m: &[u8], u: u32, v: u32| m[(v * w + u) as usize] == MASK_ON;
+    assert!(
+        at(&mask, 150, 40) && at(&mask, 20, 15),
+        "leaf and stem joined"
+    );
+    let (mask, stats) = segment_flat(w, h, &with_morphology(14, 2), pepper_on_a_stem);
+    let (mut extra, mut missed) = (0, 0);
+    for v in 0..h {
+        for u in 0..w {
+            let (m, t) = (at(&mask, u, v), truth(u, v));
+            missed += u32::from(t && !m);
+            if m && !t {
+                extra += 1;
+                // Only a stub of the peduncle just above the pepper is left.
+                assert!((75..85).contains(&u) && v >= 24, "pixel {u},{v} kept");
+            }
+        }
+    }
+    assert_eq!(missed, 0);
+    assert!(extra <= 10 * 6, "{extra} peduncle pixels kept");
+    assert_eq!(
+        stats.pixel_count,
+        mask.iter().filter(|&&m| m == MASK_ON).count() as u32
+    );
+    let bb = stats.bbox.unwrap();
+    assert_eq!((bb.u_min, bb.u_max, bb.v_max), (40, 120, 110));
+}
+
+#[test]
+fn the_opening_works_on_the_surface_not_on_the_colour_mask() {
+    // A pepper disc cut by the left image border, with a white highlight band
+    // (valid depth, fails saturation) 6 px high from the border to u = 40:
+    // the cap above it joins the body only through a 19 px strip, too thin
+    // for the opening's disc, but its surface is whole, so the opening keeps
+    // the cap. It does not erode the pepper from the image border either.
+    let (w, h) = (120u32, 100u32);
+    let band = |u: u32, v: u32| (22..28).contains(&v) && u <= 40;
+    let (mut rgb, depth) = flat_frame(w, h, |u, v| {
+        if in_disc(u, v, 20.0, 50.0, 40.0) {
+            250
+        } else {
+            0
+        }
+    });
+    for v in 0..h {
+        for u in 0..w {
+            if band(u, v) {
+                let i = 3 * (v * w + u) as usize;
+                rgb[i..i + 3].copy_from_slice(&[250, 250, 250]);
+            }
+        }
+    }
+    let frame = RgbdFrame {
+        width: w,
+        height: h,
+        rgb: &rgb,
+        depth: &depth,
+        depth_scale: 0.001,
+    };
+    let mut buffers = ScratchBuffers::new(w, h).unwrap();
+    let mut mask = vec![0; (w * h) as usize];
+    let params = SegmentParams {
+        max_hole_px: 0,
+        ..with_morphology(14, 2)
+    };
+    segment(&frame, &params, &mut buffers.scratch(), &mut mask).unwrap();
+    for v in 0..h {
+        for u in 0..w {
+            let want = in_disc(u, v, 20.0, 50.0, 40.0) && !band(u, v);
+            assert_eq!(mask[(v * w + u) as usize] == MASK_ON, want, "pixel {u},{v}");
+        }
+    }
+}
+
+#[test]
+fn closing_restores_bites_of_lost_depth_along_the_outline() {
+    // A 40x40 pepper whose outline lost depth in 3 px wide notches, 2 px deep:
+    // a 5x5 square cannot enter them, so the closing fills them.
+    let (w, h) = (80, 60);
+    let notch = |u: u32, v: u32| {
+        let top = (10..12).contains(&v) && (12..46).contains(&u) && u % 8 < 3;
+        let right = (48..50).contains(&u) && (12..46).contains(&v) && v % 8 < 3;
+        top || right
+    };
+    let scene = |u, v| {
+        if in_rect(u, v, 10, 10, 40) && !notch(u, v) {
+            250
+        } else {
+            0
+        }
+    };
+    let count = |m: &[u8]| m.iter().filter(|&&m| m == MASK_ON).count();
+    let (open, _) = segment_flat(w, h, &with_morphology(0, 0), scene);
+    let notched = 1600
+        - (0..h)
+            .flat_map(|v| (0..w).map(move |u| (u, v)))
+            .filter(|&(u, v)| in_rect(u, v, 10, 10, 40) && notch(u, v))
+            .count();
+    assert_eq!(count(&open), notched);
+    let (closed, stats) = segment_flat(w, h, &with_morphology(0, 2), scene);
+    assert_eq!(count(&closed), 1600);
+    assert_eq!(stats.filled_count as usize, 1600 - notched);
+    // The opening with its closing keeps the whole square too, notches
+    // included, but for the tips of its corners (a disc cannot reach them).
+    let (opened, _) = segment_flat(w, h, &with_morphology(8, 2), scene);
+    let near_corner = |u: u32, v: u32| (u < 13 || u > 46) && (v < 13 || v > 46);
+    for v in 0..h {
+        for u in 0..w {
+            let want = in_rect(u, v, 10, 10, 40);
+            let got = opened[(v * w + u) as usize] == MASK_ON;
+            assert!(got == want || (want && near_corner(u, v)), "pixel {u},{v}");
+        }
+    }
+    assert!(count(&opened) >= 1600 - 4 * 3, "{}", count(&opened));
+}
