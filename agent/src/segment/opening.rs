@@ -271,7 +271,7 @@ fn chamfer(
     sources: Sides,
     metric: Metric,
 ) {
-    let Metric { axial, diagonal } = metric;
+    let axial = metric.axial;
     let far = cap.saturating_add(1);
     let (x0, x1) = (b.u_min as usize, b.u_max as usize);
     let (y0, y1) = (b.v_min as usize, b.v_max as usize);
@@ -439,7 +439,7 @@ mod tests {
                 s ^= s << 13;
                 s ^= s >> 17;
                 s ^= s << 5;
-                u8::from(s % 25 == 0)
+                u8::from(s.is_multiple_of(25))
             })
             .collect();
         let grid = BoundingBox {

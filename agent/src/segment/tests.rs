@@ -785,7 +785,7 @@ fn closing_restores_bites_of_lost_depth_along_the_outline() {
     // The opening with its closing keeps the whole square too, notches
     // included, but for the tips of its corners (a disc cannot reach them).
     let (opened, _) = segment_flat(w, h, &with_morphology(8, 2), scene);
-    let near_corner = |u: u32, v: u32| (u < 13 || u > 46) && (v < 13 || v > 46);
+    let near_corner = |u: u32, v: u32| !(13..=46).contains(&u) && !(13..=46).contains(&v);
     for v in 0..h {
         for u in 0..w {
             let want = in_rect(u, v, 10, 10, 40);
