@@ -1,7 +1,9 @@
 //! Segmentation of one synthetic 640x480 RGB-D frame (target: under 2 ms on
 //! one core). The frame is the unit tests' scene: a red pepper 25 cm away,
 //! a leaf 30 mm in front of it, another over its rim, a stem, a background at
-//! 800 mm, 1 mm depth noise, depth holes and a specular highlight.
+//! 800 mm, 1 mm depth noise, depth holes and a specular highlight. Once with
+//! the default thresholds, once with the board profiles' morphology (opening
+//! and closing).
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use pepper_agent::segment::{RgbdFrame, ScratchBuffers, SegmentParams, segment};
@@ -20,22 +22,32 @@ fn bench(c: &mut Criterion) {
         depth: &scene.depth,
         depth_scale: 0.001,
     };
-    let params = SegmentParams::DEFAULT;
+    let profile = SegmentParams {
+        min_value: 20,
+        open_radius_px: 14,
+        close_radius_px: 2,
+        ..SegmentParams::DEFAULT
+    };
     let mut buffers = ScratchBuffers::new(640, 480).expect("scratch");
     let mut mask = vec![0u8; 640 * 480];
-    let stats = segment(&frame, &params, &mut buffers.scratch(), &mut mask).expect("segment");
-    assert!(stats.pixel_count > 20_000, "{stats:?}");
-    c.bench_function("segment_640x480", |b| {
-        b.iter(|| {
-            segment(
-                black_box(&frame),
-                &params,
-                &mut buffers.scratch(),
-                black_box(&mut mask),
-            )
-            .expect("segment")
-        })
-    });
+    for (name, params) in [
+        ("segment_640x480", SegmentParams::DEFAULT),
+        ("segment_640x480_morphology", profile),
+    ] {
+        let stats = segment(&frame, &params, &mut buffers.scratch(), &mut mask).expect("segment");
+        assert!(stats.pixel_count > 20_000, "{name}: {stats:?}");
+        c.bench_function(name, |b| {
+            b.iter(|| {
+                segment(
+                    black_box(&frame),
+                    &params,
+                    &mut buffers.scratch(),
+                    black_box(&mut mask),
+                )
+                .expect("segment")
+            })
+        });
+    }
 }
 
 criterion_group!(benches, bench);
