@@ -186,17 +186,18 @@ pub(crate) fn list_kept(mask: &[u8], w: usize, b: BoundingBox, queue: &mut [u32]
     n
 }
 
-/// Grows the `KEEP` pixels listed in `queue[..n]` by up to `steps`
-/// 4-connected pixels into `CUT` pixels. Returns the kept pixel count and
+/// Grows the `KEEP` pixels listed in `queue[..n]` (bounding box `kept`) by
+/// up to `steps` 4-connected pixels into `CUT` pixels. Returns the new
 /// bounding box.
 pub(crate) fn regrow(
     mask: &mut [u8],
     w: usize,
     h: usize,
     n: usize,
+    kept: BoundingBox,
     steps: u8,
     queue: &mut [u32],
-) -> (usize, BoundingBox) {
+) -> BoundingBox {
     let (mut start, mut end) = (0, n);
     let rc = RowCol::new(w);
     for _ in 0..steps {
@@ -229,7 +230,16 @@ pub(crate) fn regrow(
         }
         (start, end) = (end, next);
     }
-    (end, bounds(&queue[..end], w))
+    if end == n {
+        return kept;
+    }
+    let grown = bounds(&queue[n..end], w);
+    BoundingBox {
+        u_min: kept.u_min.min(grown.u_min),
+        v_min: kept.v_min.min(grown.v_min),
+        u_max: kept.u_max.max(grown.u_max),
+        v_max: kept.v_max.max(grown.v_max),
+    }
 }
 
 /// Bounding box of a non-empty pixel list.

@@ -197,12 +197,14 @@ pub fn segment(
             scratch.edges,
             scratch.queue,
         ) {
-            kept = b;
+            (kept, n_kept) = b;
+        } else {
+            // The opening used the queue: list the component again.
             n_kept = components::list_kept(mask, w, kept, scratch.queue);
         }
     }
     // 6. Regrow into the cut band and close.
-    let (_, kept) = components::regrow(mask, w, h, n_kept, params.regrow_px, scratch.queue);
+    let kept = components::regrow(mask, w, h, n_kept, kept, params.regrow_px, scratch.queue);
     if params.close_radius_px > 0 {
         stats.filled_count += opening::close_kept(
             mask,

@@ -97,8 +97,9 @@ impl Sides {
 
 /// Opens the `KEEP` component (bounding box `kept`) as the module docs
 /// describe. Pixels the opening removes become `OTHER`. Returns the new
-/// bounding box of `KEEP`, or `None` (the mask unchanged) when no core blob
-/// holds a `KEEP` pixel.
+/// bounding box of `KEEP` and its pixel count `n`, the pixels listed in
+/// `queue[..n]`; or `None` when no core blob holds a `KEEP` pixel, the mask
+/// unchanged but `queue` overwritten.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn open_component(
     mask: &mut [u8],
@@ -113,7 +114,7 @@ pub(crate) fn open_component(
     dist: &mut [u16],
     flags: &mut [u8],
     queue: &mut [u32],
-) -> Option<BoundingBox> {
+) -> Option<(BoundingBox, usize)> {
     let (r2, c2) = (u16::from(radius).div_ceil(2), u16::from(close).div_ceil(2));
     // Far enough out that the box border, taken as outside, erodes no pixel
     // of the component.
@@ -225,8 +226,10 @@ pub(crate) fn open_component(
         DISC,
     );
     let mut bb: Option<BoundingBox> = None;
+    let mut n = 0;
     for y in kept.v_min as usize..=kept.v_max as usize {
         let grow_row = &dist[((y - y0) / 2) * gw..((y - y0) / 2 + 1) * gw];
+        let (mut lo, mut hi) = (usize::MAX, 0);
         for x in kept.u_min as usize..=kept.u_max as usize {
             let i = y * w + x;
             if mask[i] != KEEP {
@@ -236,24 +239,30 @@ pub(crate) fn open_component(
                 mask[i] = OTHER;
                 continue;
             }
-            let (x, y) = (x as u32, y as u32);
+            queue[n] = i as u32;
+            n += 1;
+            lo = lo.min(x);
+            hi = x;
+        }
+        if lo <= hi {
+            let (y, lo, hi) = (y as u32, lo as u32, hi as u32);
             bb = Some(match bb {
                 None => BoundingBox {
-                    u_min: x,
+                    u_min: lo,
                     v_min: y,
-                    u_max: x,
+                    u_max: hi,
                     v_max: y,
                 },
                 Some(b) => BoundingBox {
-                    u_min: b.u_min.min(x),
-                    u_max: b.u_max.max(x),
+                    u_min: b.u_min.min(lo),
+                    u_max: b.u_max.max(hi),
                     v_max: y,
                     ..b
                 },
             });
         }
     }
-    bb
+    bb.map(|b| (b, n))
 }
 
 /// Chamfer 3-4 distance (saturated at `cap + 1`) from the cells of `codes`

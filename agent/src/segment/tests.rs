@@ -795,3 +795,40 @@ fn closing_restores_bites_of_lost_depth_along_the_outline() {
     }
     assert!(count(&opened) >= 1600 - 4 * 3, "{}", count(&opened));
 }
+
+#[test]
+fn a_component_without_a_core_is_kept_whole() {
+    // A red frame 8 px wide, too thin for the opening, around a grey square
+    // at the same depth: the surface's only core blob lies in the grey and
+    // holds no pixel of the frame, so the opening leaves the frame as it was.
+    let (w, h) = (100u32, 80u32);
+    let outer = |u: u32, v: u32| in_rect(u, v, 20, 10, 60);
+    let grey = |u: u32, v: u32| in_rect(u, v, 28, 18, 44);
+    let (mut rgb, depth) = flat_frame(w, h, |u, v| if outer(u, v) { 250 } else { 0 });
+    for v in 0..h {
+        for u in 0..w {
+            if grey(u, v) {
+                let i = 3 * (v * w + u) as usize;
+                rgb[i..i + 3].copy_from_slice(&[120, 120, 120]);
+            }
+        }
+    }
+    let frame = RgbdFrame {
+        width: w,
+        height: h,
+        rgb: &rgb,
+        depth: &depth,
+        depth_scale: 0.001,
+    };
+    let mut buffers = ScratchBuffers::new(w, h).unwrap();
+    let (mut plain, mut opened) = (vec![0; (w * h) as usize], vec![0; (w * h) as usize]);
+    let p = |open| SegmentParams {
+        max_hole_px: 0,
+        ..with_morphology(open, 2)
+    };
+    let s0 = segment(&frame, &p(0), &mut buffers.scratch(), &mut plain).unwrap();
+    let s1 = segment(&frame, &p(14), &mut buffers.scratch(), &mut opened).unwrap();
+    assert_eq!(s0.pixel_count, 60 * 60 - 44 * 44);
+    assert_eq!(plain, opened);
+    assert_eq!(s0, s1);
+}
