@@ -131,7 +131,10 @@ fn every_command_works_on_a_feature_csv() {
     );
     // A folder that is not a dataset: a clear error naming the file, not a panic.
     let (ok, out) = run(&["evaluate", "--dataset", s(d)]);
-    assert!(!ok && out.contains("labels.csv") && !out.contains("panicked"), "{out}");
+    assert!(
+        !ok && out.contains("labels.csv") && !out.contains("panicked"),
+        "{out}"
+    );
     let (ok, out) = run(&[
         "train",
         "--features",
