@@ -365,6 +365,16 @@ impl RealsenseFrames {
     }
 }
 
+// SAFETY: realsense-rust's pipeline, align block and frame queue hold raw
+// pointers to librealsense objects, so they are not `Send` by default. The
+// librealsense C API is documented as thread-safe, and these objects may be
+// used from a thread other than the one that created them; `RealsenseFrames`
+// owns them exclusively and the `Camera` trait only reaches them through
+// `&mut self`, so they are never used from two threads at once. The session
+// moves the camera into its blocking worker thread once and keeps it there.
+#[cfg(feature = "realsense")]
+unsafe impl Send for RealsenseFrames {}
+
 #[cfg(feature = "realsense")]
 impl Camera for RealsenseFrames {
     fn name(&self) -> &str {
