@@ -31,37 +31,20 @@
 //! eroded from that side.
 //!
 //! **Closing** ([`close_kept`]), radius `c`, at full resolution on the kept
-//! pixels, with a `(2 c + 1)`-pixel square (chessboard distance): pixels that
+//! pixels, with a `(2 c + 1)`-pixel square (separable: rows, then columns): pixels that
 //! failed the thresholds in bites of the outline up to `2 c` wide are added,
 //! mouth included (a disc's single-pixel tip would leave the mouth open).
 
 use super::BoundingBox;
 use super::canny::DepthRange;
 use super::codes::{BG, CUT, EDGE, KEEP, OTHER};
-use super::components::{Chooser, choose_flags};
+use super::components::{Chooser, RowCol, choose_flags};
 
-/// Chamfer step along a row or column, of the disc metric.
+/// Chamfer 3-4 step along a row or column (3 units per pixel). (The
+/// closing's squares are separable and need no distance transform.)
 const AXIAL: u16 = 3;
-
-/// Steps of a chamfer distance.
-#[derive(Debug, Clone, Copy)]
-struct Metric {
-    /// Along a row or column.
-    axial: u16,
-    /// Along a diagonal.
-    diagonal: u16,
-}
-
-/// Chamfer 3-4: discs (octagons), 3 units per pixel.
-const DISC: Metric = Metric {
-    axial: AXIAL,
-    diagonal: 4,
-};
-/// Chessboard: squares, 1 unit per pixel.
-const SQUARE: Metric = Metric {
-    axial: 1,
-    diagonal: 1,
-};
+/// Chamfer 3-4 step along a diagonal.
+const DIAGONAL: u16 = 4;
 
 /// Flags in the `flags` buffer.
 mod flag {
@@ -129,33 +112,40 @@ pub(crate) fn open_component(
         v_max: gh as u32 - 1,
     };
     let (x0, y0) = (b.u_min as usize, b.v_min as usize);
-    // The surface mask on the grid.
-    let surface = |i: usize| {
-        let m = mask[i];
-        range.contains(depth[i]) && m != CUT && m != EDGE
+    // The surface mask on the grid: per pixel row first (into `dist`, free
+    // until the transforms), then 2x2 cells.
+    let surface_row = |y: usize, out: &mut [u16]| {
+        let (m, d) = (
+            &mask[y * w + x0..y * w + x0 + bw],
+            &depth[y * w + x0..y * w + x0 + bw],
+        );
+        for ((o, &m), &d) in out.iter_mut().zip(m).zip(d) {
+            *o = u16::from(range.contains(d) & (m != CUT) & (m != EDGE));
+        }
     };
     for gy in 0..gh {
-        let ya = y0 + 2 * gy;
-        let two_rows = 2 * gy + 1 < bh;
-        for gx in 0..gw {
-            let xa = x0 + 2 * gx;
-            let two_cols = 2 * gx + 1 < bw;
-            let i = ya * w + xa;
-            let mut count = u8::from(surface(i));
-            let mut size = 1u8;
-            if two_cols {
-                count += u8::from(surface(i + 1));
-                size += 1;
-            }
-            if two_rows {
-                count += u8::from(surface(i + w));
-                size += 1;
-                if two_cols {
-                    count += u8::from(surface(i + w + 1));
-                    size += 1;
-                }
-            }
-            flags[gy * gw + gx] = if 2 * count >= size {
+        let (sa, rest) = dist.split_at_mut(bw);
+        let sb = &mut rest[..bw];
+        surface_row(y0 + 2 * gy, sa);
+        // A missing second row counts as the first (the cell is judged on
+        // the pixels it has).
+        if 2 * gy + 1 < bh {
+            surface_row(y0 + 2 * gy + 1, sb);
+        } else {
+            sb.copy_from_slice(sa);
+        }
+        let out = &mut flags[gy * gw..(gy + 1) * gw];
+        let pairs = sa.chunks_exact(2).zip(sb.chunks_exact(2));
+        for (o, (a, b)) in out.iter_mut().zip(pairs) {
+            *o = if a[0] + a[1] + b[0] + b[1] >= 2 {
+                flag::IN
+            } else {
+                flag::OUT
+            };
+        }
+        if bw % 2 == 1 {
+            // The last column alone.
+            out[gw - 1] = if sa[bw - 1] + sb[bw - 1] >= 1 {
                 flag::IN
             } else {
                 flag::OUT
@@ -164,7 +154,7 @@ pub(crate) fn open_component(
     }
     let (r, c) = (AXIAL * r2, AXIAL * c2);
     // 1. Close: dilate by c (distance to S)...
-    chamfer(flags, gw, grid, dist, c, flag::IN, Sides::NONE, DISC);
+    chamfer(flags, gw, grid, dist, c, flag::IN, Sides::NONE);
     for (f, &d) in flags[..gw * gh].iter_mut().zip(&dist[..gw * gh]) {
         *f = if d <= c { flag::IN } else { flag::OUT };
     }
@@ -177,15 +167,16 @@ pub(crate) fn open_component(
         top: b.v_min > 0,
         bottom: (b.v_max as usize) + 1 < h,
     };
-    chamfer(flags, gw, grid, dist, r + c, flag::OUT, beyond, DISC);
+    chamfer(flags, gw, grid, dist, r + c, flag::OUT, beyond);
     for (f, &d) in flags[..gw * gh].iter_mut().zip(&dist[..gw * gh]) {
         if d > r + c {
             *f = flag::CORE;
         }
     }
     // 3. Choose a core blob by its cells holding component pixels.
+    let rc = RowCol::new(gw.max(2));
     let holds_kept = |i: usize| {
-        let (gx, gy) = (i % gw, i / gw);
+        let (gx, gy) = if gw >= 2 { rc.split(i) } else { (0, i) };
         let p = (y0 + 2 * gy) * w + x0 + 2 * gx;
         let right = 2 * gx + 1 < bw;
         let down = 2 * gy + 1 < bh;
@@ -215,16 +206,7 @@ pub(crate) fn open_component(
     )?;
     // 4. Dilate it by r + c and a cell, within the component.
     let reach = r + c + AXIAL;
-    chamfer(
-        flags,
-        gw,
-        grid,
-        dist,
-        reach,
-        flag::CHOSEN,
-        Sides::NONE,
-        DISC,
-    );
+    chamfer(flags, gw, grid, dist, reach, flag::CHOSEN, Sides::NONE);
     let mut bb: Option<BoundingBox> = None;
     let mut n = 0;
     for y in kept.v_min as usize..=kept.v_max as usize {
@@ -278,9 +260,7 @@ fn chamfer(
     cap: u16,
     source: u8,
     sources: Sides,
-    metric: Metric,
 ) {
-    let axial = metric.axial;
     let far = cap.saturating_add(1);
     let (x0, x1) = (b.u_min as usize, b.u_max as usize);
     let (y0, y1) = (b.v_min as usize, b.v_max as usize);
@@ -295,16 +275,16 @@ fn chamfer(
         let cur = &mut cur[..n];
         if y > y0 {
             let up = &done[row - stride..row - stride + n];
-            min_from_row(cur, up, left_out, right_out, true, metric);
+            min_from_row(cur, up, left_out, right_out, true);
         } else {
-            cur.fill(top_out.saturating_add(axial).min(far));
+            cur.fill(top_out.saturating_add(AXIAL).min(far));
         }
         let mut left = left_out;
         for (d, &m) in cur.iter_mut().zip(&codes[row..row + n]) {
             let v = if m == source {
                 0
             } else {
-                (*d).min(left + axial).min(far)
+                (*d).min(left + AXIAL).min(far)
             };
             *d = v;
             left = v;
@@ -317,14 +297,14 @@ fn chamfer(
         let cur = &mut cur[row..];
         if y < y1 {
             let below = &below[stride - n..stride];
-            min_from_row(cur, below, left_out, right_out, false, metric);
+            min_from_row(cur, below, left_out, right_out, false);
         } else {
-            let v = bottom_out.saturating_add(axial);
+            let v = bottom_out.saturating_add(AXIAL);
             cur.iter_mut().for_each(|d| *d = (*d).min(v));
         }
         let mut right = right_out;
         for d in cur.iter_mut().rev() {
-            let v = (*d).min(right + axial);
+            let v = (*d).min(right + AXIAL);
             *d = v;
             right = v;
         }
@@ -335,15 +315,8 @@ fn chamfer(
 /// with `left` / `right` beyond the ends; `min`ed with the old `out[k]`
 /// unless `replace`.
 #[inline(always)]
-fn min_from_row(
-    out: &mut [u16],
-    row: &[u16],
-    left: u16,
-    right: u16,
-    replace: bool,
-    metric: Metric,
-) {
-    let Metric { axial, diagonal } = metric;
+fn min_from_row(out: &mut [u16], row: &[u16], left: u16, right: u16, replace: bool) {
+    let (axial, diagonal) = (AXIAL, DIAGONAL);
     let n = out.len();
     let edge = |k: usize, l: u16, r: u16| (row[k] + axial).min(l + diagonal).min(r + diagonal);
     let first = edge(0, left, if n > 1 { row[1] } else { right });
@@ -382,50 +355,79 @@ pub(crate) fn close_kept(
     h: usize,
     kept: BoundingBox,
     radius: u8,
-    dist: &mut [u16],
+    rows: &mut [u16],
     flags: &mut [u8],
 ) -> u32 {
-    let c = u16::from(radius);
+    // The square is separable: dilate (then erode) along rows, then along
+    // columns, with slice operations the compiler vectorises.
+    let c = usize::from(radius);
     let b = kept.grow(u32::from(radius) + 1, w as u32, h as u32);
     let (x0, y0) = (b.u_min as usize, b.v_min as usize);
     let (bw, bh) = (b.width() as usize, b.height() as usize);
-    let grid = BoundingBox {
-        u_min: 0,
-        v_min: 0,
-        u_max: bw as u32 - 1,
-        v_max: bh as u32 - 1,
-    };
-    for (gy, out) in flags[..bw * bh].chunks_exact_mut(bw).enumerate() {
-        let row = &mask[(y0 + gy) * w + x0..(y0 + gy) * w + x0 + bw];
-        for (f, &m) in out.iter_mut().zip(row) {
-            *f = if m == KEEP { flag::IN } else { flag::OUT };
+    let (rows, flags) = (&mut rows[..bw * bh], &mut flags[..bw * bh]);
+    for (gy, out) in flags.chunks_exact_mut(bw).enumerate() {
+        let m = &mask[(y0 + gy) * w + x0..(y0 + gy) * w + x0 + bw];
+        for (o, &m) in out.iter_mut().zip(m) {
+            *o = u8::from(m == KEEP);
         }
     }
-    chamfer(flags, bw, grid, dist, c, flag::IN, Sides::NONE, SQUARE);
-    for (f, &d) in flags[..bw * bh].iter_mut().zip(&dist[..bw * bh]) {
-        *f = if d <= c { flag::IN } else { flag::OUT };
+    // Dilate along rows (rows = 1 within c of a kept pixel in the row), then
+    // along columns (flags = 1 in the dilated set).
+    for (out, src) in rows.chunks_exact_mut(bw).zip(flags.chunks_exact(bw)) {
+        window(src, out, c, u16::max, None);
     }
-    // Beyond the box is outside, and so is beyond the image: a bite that
-    // reaches the image border is not filled.
-    let all = Sides {
-        left: true,
-        right: true,
-        top: true,
-        bottom: true,
-    };
-    chamfer(flags, bw, grid, dist, c, flag::OUT, all, SQUARE);
+    for gy in 0..bh {
+        let out = &mut flags[gy * bw..(gy + 1) * bw];
+        out.fill(0);
+        for y in gy.saturating_sub(c)..=(gy + c).min(bh - 1) {
+            for (o, &r) in out.iter_mut().zip(&rows[y * bw..(y + 1) * bw]) {
+                *o |= r as u8;
+            }
+        }
+    }
+    // Erode along rows (beyond the box and the image is outside), then along
+    // columns for the pixels that may be added.
+    for (out, src) in rows.chunks_exact_mut(bw).zip(flags.chunks_exact(bw)) {
+        window(src, out, c, u16::min, Some(0));
+    }
     let mut added = 0;
     for y in kept.v_min as usize..=kept.v_max as usize {
-        let d = &dist[(y - y0) * bw..(y - y0 + 1) * bw];
+        let gy = y - y0;
+        if gy < c || gy + c >= bh {
+            continue;
+        }
         for x in kept.u_min as usize..=kept.u_max as usize {
             let i = y * w + x;
-            if mask[i] == BG && d[x - x0] > c {
+            if mask[i] == BG && (gy - c..=gy + c).all(|yy| rows[yy * bw + x - x0] == 1) {
                 mask[i] = KEEP;
                 added += 1;
             }
         }
     }
     added
+}
+
+/// `out[x] = op(src[x - c..=x + c])`, with `beyond` past the ends (`None`:
+/// the window is clipped to the row); one vectorisable pass per offset.
+fn window(src: &[u8], out: &mut [u16], c: usize, op: fn(u16, u16) -> u16, beyond: Option<u16>) {
+    let n = src.len();
+    for (o, &s) in out.iter_mut().zip(src) {
+        *o = u16::from(s);
+    }
+    for k in 1..=c.min(n) {
+        for (o, &s) in out[..n - k].iter_mut().zip(&src[k..]) {
+            *o = op(*o, u16::from(s));
+        }
+        for (o, &s) in out[k..].iter_mut().zip(&src[..n - k]) {
+            *o = op(*o, u16::from(s));
+        }
+    }
+    if let Some(p) = beyond {
+        let edge = c.min(n);
+        for x in (0..edge).chain(n - edge..n) {
+            out[x] = op(out[x], p);
+        }
+    }
 }
 
 #[cfg(test)]
@@ -436,6 +438,31 @@ mod tests {
     fn chamfer_between(a: (i64, i64), b: (i64, i64)) -> i64 {
         let (dx, dy) = ((a.0 - b.0).abs(), (a.1 - b.1).abs());
         4 * dx.min(dy) + 3 * (dx.max(dy) - dx.min(dy))
+    }
+
+    #[test]
+    fn window_equals_the_window_max_and_min() {
+        let base: [u8; 11] = [0, 1, 1, 0, 0, 0, 1, 0, 1, 1, 1];
+        for n in [1usize, 2, 3, 5, 11] {
+            for c in 0..5usize {
+                let src = &base[..n];
+                let range = |x: usize| x.saturating_sub(c)..=(x + c).min(n - 1);
+                let (mut max, mut min) = (vec![9u16; n], vec![9u16; n]);
+                window(src, &mut max, c, u16::max, None);
+                window(src, &mut min, c, u16::min, Some(0));
+                for x in 0..n {
+                    let want_max = range(x).map(|k| u16::from(src[k])).max().unwrap();
+                    let inside = x >= c && x + c < n;
+                    let want_min = if inside {
+                        range(x).map(|k| u16::from(src[k])).min().unwrap()
+                    } else {
+                        0
+                    };
+                    assert_eq!(max[x], want_max, "max n {n} c {c} x {x}");
+                    assert_eq!(min[x], want_min, "min n {n} c {c} x {x}");
+                }
+            }
+        }
     }
 
     #[test]
@@ -465,7 +492,7 @@ mod tests {
         };
         for (sides, cap) in [(Sides::NONE, 1000u16), (Sides::NONE, 20), (all, 1000)] {
             let mut dist = vec![0u16; gw * gh];
-            chamfer(&codes, gw, grid, &mut dist, cap, 1, sides, DISC);
+            chamfer(&codes, gw, grid, &mut dist, cap, 1, sides);
             for y in 0..gh as i64 {
                 for x in 0..gw as i64 {
                     let mut best = i64::from(cap) + 1;
