@@ -521,13 +521,7 @@ impl<L: Reconnect> Agent<L> {
                         if let State::Moving { job, .. } =
                             std::mem::replace(&mut self.state, State::Idle)
                         {
-                            self.log_job(
-                                &job,
-                                Outcome::Abandoned,
-                                None,
-                                false,
-                                Some("controller rebooted during the move".into()),
-                            );
+                            self.log_abandoned(&job, "controller rebooted during the move");
                         }
                         return Ok(());
                     }
@@ -564,13 +558,7 @@ impl<L: Reconnect> Agent<L> {
     fn abandon_all(&mut self) {
         for (c, nonce) in std::mem::take(&mut self.queue) {
             let job = self.new_job(c, nonce, Isometry3::identity());
-            self.log_job(
-                &job,
-                Outcome::Abandoned,
-                None,
-                false,
-                Some("controller rebooted".into()),
-            );
+            self.log_abandoned(&job, "controller rebooted");
         }
         match std::mem::replace(&mut self.state, State::Idle) {
             State::Idle => {}
@@ -580,13 +568,7 @@ impl<L: Reconnect> Agent<L> {
                 self.state = State::Perceiving { job, task };
             }
             State::Moving { job, .. } => {
-                self.log_job(
-                    &job,
-                    Outcome::Abandoned,
-                    None,
-                    false,
-                    Some("controller rebooted".into()),
-                );
+                self.log_abandoned(&job, "controller rebooted");
             }
         }
     }
@@ -660,13 +642,7 @@ impl<L: Reconnect> Agent<L> {
             return Ok(());
         };
         if job.abandoned {
-            self.log_job(
-                &job,
-                Outcome::Abandoned,
-                None,
-                false,
-                Some("controller rebooted".into()),
-            );
+            self.log_abandoned(&job, "controller rebooted");
             return Ok(());
         }
         match outcome.result {
@@ -808,6 +784,11 @@ impl<L: Reconnect> Agent<L> {
         );
         self.log_job(&job, Outcome::Verdict, Some(logged), degraded, reason);
         self.endpoint.reply(Message::Verdict(verdict)).await
+    }
+
+    /// Logs a pepper the controller no longer knows about (no verdict).
+    fn log_abandoned(&mut self, job: &Job, why: &str) {
+        self.log_job(job, Outcome::Abandoned, None, false, Some(why.into()));
     }
 
     fn log_job(
