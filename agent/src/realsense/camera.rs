@@ -381,7 +381,11 @@ impl Session {
 /// Reads the first aligned frame of a recording, e.g. a dataset's `view<i>.bag`
 /// (see `DATASET_VIEW_FORMAT.md`).
 pub fn read_recording(path: &std::path::Path) -> Result<RgbdFrame, RealsenseError> {
-    let mut cam = RealsenseCamera::open(RealsenseSettings::recording(path))?;
+    // A recording has no frame rate to keep up with: on a loaded machine the
+    // SDK's first playback frame has been seen to take over 2 s.
+    let mut settings = RealsenseSettings::recording(path);
+    settings.frame_timeout = std::time::Duration::from_secs(15);
+    let mut cam = RealsenseCamera::open(settings)?;
     cam.next_frame().cloned()
 }
 
