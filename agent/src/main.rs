@@ -6,6 +6,7 @@ use pepper_agent::features::{self, FEATURE_NAMES};
 use pepper_agent::outlier::OutlierParams;
 use pepper_agent::pipeline::{AGENT_VOXELS, CloudPipeline, VOXEL_SIZE_M};
 use pepper_agent::runtime::demo::{DemoOptions, demo};
+use pepper_agent::runtime::record::{RecordOptions, record};
 use pepper_agent::runtime::run::{RunOptions, run as run_agent};
 use pepper_agent::{Variety, ply, viewpoint};
 use std::path::{Path, PathBuf};
@@ -87,6 +88,38 @@ enum Command {
         /// viewpoint's move time plus 5 s).
         #[arg(long)]
         arrival_timeout_s: Option<f64>,
+    },
+    /// Record a labelled dataset from the board's camera and arm: for each
+    /// pepper the controller presents, take viewpoint 0, move through
+    /// viewpoints 1..=5, and save the six views in the dataset format.
+    /// Stops when every shot of the labels file is recorded.
+    Record {
+        /// Board profile (camera, link, viewpoints and move times).
+        #[arg(long)]
+        board: PathBuf,
+        /// Output dataset folder (created; an existing one is continued).
+        #[arg(long)]
+        out: PathBuf,
+        /// The shots to record with their ground truth, in the labels.csv
+        /// format (the controller's pepper ids pick the rows).
+        #[arg(long)]
+        labels: PathBuf,
+        /// Record log, JSON lines [default: OUT/record-log.jsonl].
+        #[arg(long)]
+        log: Option<PathBuf>,
+        /// Serial port, instead of the profile's `link.path`.
+        #[arg(long)]
+        port: Option<String>,
+        /// Spool directory of a `sim` camera, instead of the profile's `camera.spool`.
+        #[arg(long)]
+        spool: Option<PathBuf>,
+        /// Seconds to wait for Arrived after a move (default: twice the
+        /// viewpoint's move time plus 5 s).
+        #[arg(long)]
+        arrival_timeout_s: Option<f64>,
+        /// Keep serving (refusing further peppers) after every labelled shot is recorded.
+        #[arg(long)]
+        keep_serving: bool,
     },
     /// Classify the peppers of a dataset folder as `run` would (viewpoint 0,
     /// eq. 1, the chosen view if it pays), without arm or link; print one
@@ -269,12 +302,7 @@ fn run(cli: Cli) -> Result<()> {
             arrival_timeout_s,
         } => {
             init_tracing("info");
-            let arrival_timeout = arrival_timeout_s
-                .map(|s| {
-                    Duration::try_from_secs_f64(s)
-                        .with_context(|| format!("--arrival-timeout-s {s}: not a duration"))
-                })
-                .transpose()?;
+            let arrival_timeout = seconds_arg(arrival_timeout_s)?;
             let opts = RunOptions {
                 board,
                 model,
@@ -292,6 +320,41 @@ fn run(cli: Cli) -> Result<()> {
                 stats.abandoned,
                 stats.moves,
                 stats.reconnects
+            );
+        }
+        Command::Record {
+            board,
+            out,
+            labels,
+            log,
+            port,
+            spool,
+            arrival_timeout_s,
+            keep_serving,
+        } => {
+            init_tracing("info");
+            let opts = RecordOptions {
+                board,
+                out: out.clone(),
+                labels,
+                log,
+                port,
+                spool,
+                arrival_timeout: seconds_arg(arrival_timeout_s)?,
+                keep_serving,
+            };
+            let r = runtime()?.block_on(async { record(opts, shutdown_signal()).await })?;
+            let s = r.stats;
+            eprintln!(
+                "pepper-agent record: {} shots recorded ({} in {}, {} labelled shots missing), {} errors, {} abandoned, {} moves, {} reconnects",
+                s.recorded,
+                r.in_dataset,
+                out.display(),
+                r.remaining,
+                s.errors,
+                s.abandoned,
+                s.moves,
+                s.reconnects
             );
         }
         Command::Offline {
@@ -334,6 +397,15 @@ fn run(cli: Cli) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// `--arrival-timeout-s` as a duration.
+fn seconds_arg(s: Option<f64>) -> Result<Option<Duration>> {
+    s.map(|s| {
+        Duration::try_from_secs_f64(s)
+            .with_context(|| format!("--arrival-timeout-s {s}: not a duration"))
+    })
+    .transpose()
 }
 
 fn offline(board: &Path, model: &Path, dataset: &Path, peppers: Option<usize>) -> Result<()> {

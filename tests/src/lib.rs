@@ -393,58 +393,72 @@ impl AgentProcess {
     }
 }
 
-/// Runs the agent and the emulated arm as two processes until the arm has
-/// presented every pepper.
-pub fn run_bench(spec: &RunSpec) -> Result<RunResult> {
-    let f = fixture();
-    let bins = binaries();
-    let dir = tempfile::tempdir()?;
-    let tty = dir.path().join("arm.tty");
-    let spool = dir.path().join("spool");
-    let report = dir.path().join("report.jsonl");
-    let arm_err = dir.path().join("arm.stderr");
-    let start = Instant::now();
-    let mut arm = Command::new(&bins.sim);
-    arm.arg("arm")
-        .arg("--port")
-        .arg(&tty)
-        .arg("--create-pty")
-        .arg("--dataset")
-        .arg(spec.dataset.as_deref().unwrap_or(&f.dataset))
-        .arg("--spool")
-        .arg(&spool)
-        .arg("--board")
-        .arg(&f.board)
-        .arg("--time-scale")
-        .arg(spec.time_scale.to_string())
-        .arg("--peppers")
-        .arg(spec.peppers.to_string())
-        .arg("--skip")
-        .arg(spec.skip.to_string())
-        .arg("--fault-seed")
-        .arg(spec.fault_seed.to_string())
-        .arg("--delay-s")
-        .arg(spec.delay_s.to_string())
-        .arg("--classify-timeout-s")
-        .arg("20")
-        .arg("--report")
-        .arg(&report)
-        .env("RUST_LOG", "info")
-        .stdout(Stdio::null())
-        .stderr(std::fs::File::create(&arm_err)?);
-    for fault in &spec.faults {
-        arm.arg("--fault").arg(fault);
+/// The emulated arm (`pepper-sim arm`) on a pty it publishes in `dir`.
+pub struct ArmProcess {
+    /// The process.
+    pub child: Child,
+    /// The published pty (the agent's `--port`).
+    pub tty: PathBuf,
+    /// Its spool directory (the agent's `--spool`).
+    pub spool: PathBuf,
+    /// Its report, JSON lines.
+    pub report: PathBuf,
+    /// Its stderr file.
+    pub stderr: PathBuf,
+}
+
+impl ArmProcess {
+    /// Starts the arm on `dataset` with `board` and the spec's faults.
+    pub fn start(spec: &RunSpec, dir: &Path, dataset: &str, board: &Path) -> Result<Self> {
+        let tty = dir.join("arm.tty");
+        let spool = dir.join("spool");
+        let report = dir.join("report.jsonl");
+        let stderr = dir.join("arm.stderr");
+        let mut arm = Command::new(&binaries().sim);
+        arm.arg("arm")
+            .arg("--port")
+            .arg(&tty)
+            .arg("--create-pty")
+            .arg("--dataset")
+            .arg(spec.dataset.as_deref().unwrap_or(dataset))
+            .arg("--spool")
+            .arg(&spool)
+            .arg("--board")
+            .arg(board)
+            .arg("--time-scale")
+            .arg(spec.time_scale.to_string())
+            .arg("--peppers")
+            .arg(spec.peppers.to_string())
+            .arg("--skip")
+            .arg(spec.skip.to_string())
+            .arg("--fault-seed")
+            .arg(spec.fault_seed.to_string())
+            .arg("--delay-s")
+            .arg(spec.delay_s.to_string())
+            .arg("--classify-timeout-s")
+            .arg("20")
+            .arg("--report")
+            .arg(&report)
+            .env("RUST_LOG", "info")
+            .stdout(Stdio::null())
+            .stderr(std::fs::File::create(&stderr)?);
+        for fault in &spec.faults {
+            arm.arg("--fault").arg(fault);
+        }
+        let child = arm.spawn().context("starting pepper-sim arm")?;
+        Ok(ArmProcess {
+            child,
+            tty,
+            spool,
+            report,
+            stderr,
+        })
     }
-    let mut arm = arm.spawn().context("starting pepper-sim arm")?;
-    let agent = AgentProcess::start(dir.path(), &tty, spec.arrival_timeout_s)?;
-    let status = wait_for(&mut arm, spec.timeout);
-    let agent_stderr = agent.stop();
-    let arm_stderr = read_all(&arm_err);
-    let status = status.with_context(|| format!("arm:\n{arm_stderr}\nagent:\n{agent_stderr}"))?;
-    if !status.success() {
-        bail!("arm failed ({status}):\n{arm_stderr}\nagent:\n{agent_stderr}");
-    }
-    let lines = json_lines(&report)?;
+}
+
+/// The arm's report: its pepper lines and its summary line.
+pub fn arm_report(report: &Path) -> Result<(Vec<Value>, Value)> {
+    let lines = json_lines(report)?;
     let summary = lines
         .iter()
         .find(|l| l["type"] == "summary")
@@ -454,6 +468,27 @@ pub fn run_bench(spec: &RunSpec) -> Result<RunResult> {
         .into_iter()
         .filter(|l| l["type"] == "pepper")
         .collect();
+    Ok((peppers, summary))
+}
+
+/// Runs the agent and the emulated arm as two processes until the arm has
+/// presented every pepper.
+pub fn run_bench(spec: &RunSpec) -> Result<RunResult> {
+    let f = fixture();
+    let dir = tempfile::tempdir()?;
+    let start = Instant::now();
+    let arm = ArmProcess::start(spec, dir.path(), &f.dataset, &f.board)?;
+    let (tty, report, arm_err) = (arm.tty.clone(), arm.report.clone(), arm.stderr.clone());
+    let mut arm = arm.child;
+    let agent = AgentProcess::start(dir.path(), &tty, spec.arrival_timeout_s)?;
+    let status = wait_for(&mut arm, spec.timeout);
+    let agent_stderr = agent.stop();
+    let arm_stderr = read_all(&arm_err);
+    let status = status.with_context(|| format!("arm:\n{arm_stderr}\nagent:\n{agent_stderr}"))?;
+    if !status.success() {
+        bail!("arm failed ({status}):\n{arm_stderr}\nagent:\n{agent_stderr}");
+    }
+    let (peppers, summary) = arm_report(&report)?;
     let log_path = dir.path().join("decisions.jsonl");
     let log = if log_path.exists() {
         json_lines(&log_path)?
@@ -557,4 +592,93 @@ pub fn check_invariants(r: &RunResult, peppers: usize) -> Result<()> {
 /// Total faults of `kind` the arm injected (dice rolls that fired).
 pub fn injected(r: &RunResult, kind: &str) -> u64 {
     r.summary["faults"][kind].as_u64().unwrap_or(0)
+}
+
+/// What one `pepper-agent record` run against the emulated arm left behind.
+#[derive(Debug)]
+pub struct RecordRun {
+    /// The arm's pepper lines.
+    pub peppers: Vec<Value>,
+    /// The arm's summary line.
+    pub summary: Value,
+    /// The recorder's log lines (`OUT/record-log.jsonl`, all runs so far).
+    pub log: Vec<Value>,
+    /// The recorder exited by itself (every labelled shot recorded) with
+    /// this status; `None`: it was still serving after the arm finished.
+    pub recorder_exit: Option<std::process::ExitStatus>,
+    /// The recorder's stderr.
+    pub recorder_stderr: String,
+    /// The arm's stderr.
+    pub arm_stderr: String,
+}
+
+/// Runs `pepper-agent record --labels LABELS --out OUT [EXTRA...]` against
+/// the emulated arm presenting `spec`'s peppers of `dataset`, with the sim
+/// board.
+pub fn run_record(
+    spec: &RunSpec,
+    dataset: &Path,
+    labels: &Path,
+    out: &Path,
+    extra: &[&str],
+) -> Result<RecordRun> {
+    let dir = tempfile::tempdir()?;
+    let board = sim_board();
+    let arm = ArmProcess::start(spec, dir.path(), &dataset.display().to_string(), &board)?;
+    let recorder_err = dir.path().join("record.stderr");
+    let mut recorder = Command::new(&binaries().agent)
+        .arg("record")
+        .arg("--board")
+        .arg(&board)
+        .arg("--out")
+        .arg(out)
+        .arg("--labels")
+        .arg(labels)
+        .arg("--port")
+        .arg(&arm.tty)
+        .arg("--spool")
+        .arg(&arm.spool)
+        .arg("--arrival-timeout-s")
+        .arg(spec.arrival_timeout_s.to_string())
+        .args(extra)
+        .env("RUST_LOG", "info")
+        .stdout(Stdio::null())
+        .stderr(std::fs::File::create(&recorder_err)?)
+        .spawn()
+        .context("starting pepper-agent record")?;
+    let mut arm_child = arm.child;
+    let status = wait_for(&mut arm_child, spec.timeout);
+    let arm_stderr = read_all(&arm.stderr);
+    // A complete recording stops by itself a moment after its last reply
+    // (unless told to keep serving).
+    let grace = if extra.contains(&"--keep-serving") {
+        Duration::ZERO
+    } else {
+        Duration::from_secs(10)
+    };
+    let recorder_exit = wait_for(&mut recorder, grace).ok();
+    if recorder_exit.is_none() {
+        terminate(&mut recorder);
+    }
+    let recorder_stderr = read_all(&recorder_err);
+    let ctx = || format!("arm:\n{arm_stderr}\nrecorder:\n{recorder_stderr}");
+    let status = status.with_context(ctx)?;
+    if !status.success() {
+        bail!("arm failed ({status}):\n{}", ctx());
+    }
+    let (peppers, summary) = arm_report(&arm.report)?;
+    let log_path = out.join("record-log.jsonl");
+    let log = if log_path.exists() {
+        json_lines(&log_path)?
+    } else {
+        Vec::new()
+    };
+    Ok(RecordRun {
+        peppers,
+        summary,
+        log,
+        recorder_exit,
+        recorder_stderr,
+        arm_stderr,
+    })
 }

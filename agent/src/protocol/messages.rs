@@ -198,6 +198,9 @@ impl ErrorCode {
     pub const NO_PEPPER: ErrorCode = ErrorCode(5);
     /// Any other internal failure.
     pub const INTERNAL: ErrorCode = ErrorCode(6);
+    /// Record mode (`pepper-agent record`): the pepper's views were saved to
+    /// the dataset; no verdict is given. Not a failure.
+    pub const RECORDED: ErrorCode = ErrorCode(7);
 }
 
 /// Either direction: an error. With `seq: Some(s)` it is the (final) reply to

@@ -119,8 +119,9 @@ impl DecisionLog {
         self.written
     }
 
-    /// Appends one record as a line and flushes it to the file.
-    pub fn append(&mut self, record: &LogRecord) -> std::io::Result<()> {
+    /// Appends one record (a [`LogRecord`], or another log's line type) as
+    /// a line and flushes it to the file.
+    pub fn append<T: Serialize>(&mut self, record: &T) -> std::io::Result<()> {
         let mut line = serde_json::to_vec(record).map_err(std::io::Error::other)?;
         line.push(b'\n');
         // One write call per line: with O_APPEND the line lands whole.

@@ -17,12 +17,14 @@
 //! * [`log`]: the decision log;
 //! * [`session`]: the agent's side of the conversation, with reconnects;
 //! * [`run`]: `pepper-agent run`;
-//! * [`demo`]: the simulated board end to end (`pepper-agent demo`).
+//! * [`demo`]: the simulated board end to end (`pepper-agent demo`);
+//! * [`record`]: `pepper-agent record`, a labelled dataset from camera and arm.
 
 pub mod camera;
 pub mod classifier;
 pub mod demo;
 pub mod log;
+pub mod record;
 pub mod run;
 pub mod session;
 pub mod setup;

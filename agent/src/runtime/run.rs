@@ -1,6 +1,6 @@
 //! `pepper-agent run`: load, open, serve.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -32,19 +32,30 @@ pub struct RunOptions {
     pub arrival_timeout: Option<Duration>,
 }
 
+/// The serial port and baud rate to open: `port` if given, else the
+/// profile's `link.path`. A CAN profile is refused (naming `board_path`)
+/// unless a port is given.
+pub fn serial_port(
+    link: &LinkProfile,
+    board_path: &Path,
+    port: Option<&str>,
+) -> Result<(String, u32)> {
+    Ok(match (link, port) {
+        (LinkProfile::Serial { baud, .. }, Some(p)) => (p.to_string(), *baud),
+        (LinkProfile::Serial { path, baud }, None) => (path.clone(), *baud),
+        (LinkProfile::Can { .. }, Some(p)) => (p.to_string(), 115_200),
+        (LinkProfile::Can { interface }, None) => bail!(
+            "{}: key `link.kind`: CAN ({interface}) is not served by the agent's runtime yet; use a serial link or --port PATH",
+            board_path.display()
+        ),
+    })
+}
+
 /// Loads the model and board, opens camera, log and link, and serves until
 /// `shutdown` turns true.
 pub async fn run(opts: RunOptions, mut shutdown: watch::Receiver<bool>) -> Result<SessionStats> {
     let setup = Setup::load(&opts.board, &opts.model)?;
-    let (path, baud) = match (&setup.board.link, &opts.port) {
-        (LinkProfile::Serial { baud, .. }, Some(p)) => (p.clone(), *baud),
-        (LinkProfile::Serial { path, baud }, None) => (path.clone(), *baud),
-        (LinkProfile::Can { .. }, Some(p)) => (p.clone(), 115_200),
-        (LinkProfile::Can { interface }, None) => bail!(
-            "{}: key `link.kind`: CAN ({interface}) is not served by `run` yet; use a serial link or --port PATH",
-            opts.board.display()
-        ),
-    };
+    let (path, baud) = serial_port(&setup.board.link, &opts.board, opts.port.as_deref())?;
     let camera = camera::open(&setup.board, opts.spool.as_deref())?;
     let model = Arc::new(setup.model.clone());
     let c = &setup.board.camera;

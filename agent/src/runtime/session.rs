@@ -79,6 +79,34 @@ pub async fn open_serial(
     }
 }
 
+/// Reopens the endpoint's link with backoff after a link error, and tells
+/// the endpoint (pending requests fail with `LinkReset`: never replayed).
+/// Returns `false` if `shutdown` turned true first.
+pub async fn reopen_endpoint<L: Reconnect>(
+    endpoint: &mut Endpoint<L>,
+    backoff: Backoff,
+    shutdown: &mut watch::Receiver<bool>,
+) -> bool {
+    let mut delay = backoff.initial;
+    loop {
+        if *shutdown.borrow() {
+            return false;
+        }
+        match endpoint.link_mut().reconnect() {
+            Ok(()) => break,
+            Err(e) => tracing::debug!("reopen failed: {e}"),
+        }
+        tokio::select! {
+            _ = sleep(delay) => {}
+            _ = shutdown.changed() => {}
+        }
+        delay = (delay * 2).min(backoff.max);
+    }
+    tracing::warn!(link = endpoint.link().name(), "link reopened");
+    endpoint.reconnected();
+    true
+}
+
 /// Reopen delays after a disconnect: doubling from `initial` up to `max`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Backoff {
@@ -426,25 +454,10 @@ impl<L: Reconnect> Agent<L> {
 
     /// Reopens the link with backoff; `false` if shut down meanwhile.
     async fn reconnect(&mut self, shutdown: &mut watch::Receiver<bool>) -> bool {
-        let mut delay = self.cfg.backoff.initial;
-        loop {
-            if *shutdown.borrow() {
-                return false;
-            }
-            match self.endpoint.link_mut().reconnect() {
-                Ok(()) => break,
-                Err(e) => tracing::debug!("reopen failed: {e}"),
-            }
-            tokio::select! {
-                _ = sleep(delay) => {}
-                _ = shutdown.changed() => {}
-            }
-            delay = (delay * 2).min(self.cfg.backoff.max);
+        if !reopen_endpoint(&mut self.endpoint, self.cfg.backoff, shutdown).await {
+            return false;
         }
         self.stats.reconnects += 1;
-        tracing::warn!(link = self.endpoint.link().name(), "link reopened");
-        // Pending requests (a move in flight) fail with LinkReset: not replayed.
-        self.endpoint.reconnected();
         true
     }
 

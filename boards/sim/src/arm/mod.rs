@@ -448,6 +448,10 @@ impl Arm {
                                 sleep(Duration::from_millis(100)).await;
                                 continue 'attempt;
                             }
+                            FailReason::Refused(e) if e.code == ErrorCode::RECORDED => {
+                                record.outcome = PepperOutcome::Recorded;
+                                break 'attempt;
+                            }
                             FailReason::Refused(e) => {
                                 record.outcome = PepperOutcome::Error;
                                 record.error = Some(format!("code {}: {}", e.code.0, e.text));

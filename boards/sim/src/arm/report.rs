@@ -21,6 +21,8 @@ pub enum PepperOutcome {
     Verdict,
     /// The agent answered with an error.
     Error,
+    /// The agent recorded the pepper's views (`pepper-agent record`).
+    Recorded,
     /// No answer after every attempt.
     Lost,
 }
