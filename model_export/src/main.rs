@@ -11,7 +11,7 @@ use model_export::train::{self, TrainParams};
 use model_export::{extract, repeatability, synth};
 use pepper_agent::Variety;
 use pepper_agent::board::BoardProfile;
-use pepper_agent::dataset::DatasetSource;
+use pepper_agent::dataset::{DatasetSource, ShotLabel, Subset};
 use pepper_agent::decision::{C_PEPPER_RED_EUR, C_PEPPER_YELLOW_EUR, C_ROBOT_EUR_PER_S, Costs};
 use pepper_agent::model::DEFAULT_CONVENTIONS;
 use pepper_agent::model::file::ModelFile;
@@ -186,12 +186,53 @@ fn board(path: Option<&Path>) -> Result<BoardProfile> {
     })
 }
 
-fn load(source: &Source, board_path: Option<&Path>) -> Result<Vec<PepperFeatures>> {
+/// Which shots of a dataset a command needs (the others are not extracted).
+struct Needed {
+    varieties: Vec<Variety>,
+    repetitions: bool,
+}
+
+impl Needed {
+    /// The main sets of `varieties`, with their repeatability shots if `repetitions`.
+    fn of(varieties: Vec<Variety>, repetitions: bool) -> Self {
+        Needed {
+            varieties,
+            repetitions,
+        }
+    }
+
+    /// Every shot.
+    fn all() -> Self {
+        Needed::of(Variety::ALL.to_vec(), true)
+    }
+
+    fn keeps(&self, l: &ShotLabel) -> bool {
+        self.varieties.contains(&l.variety) && (self.repetitions || l.repetition.is_none())
+    }
+
+    fn describe(&self) -> String {
+        let names: Vec<&str> = self.varieties.iter().map(|v| v.name()).collect();
+        let sets = if self.repetitions {
+            "main and repeatability sets"
+        } else {
+            "main set"
+        };
+        format!("{}, {sets}", names.join(" and "))
+    }
+}
+
+fn load(source: &Source, board_path: Option<&Path>, needed: Needed) -> Result<Vec<PepperFeatures>> {
     match (&source.features, &source.dataset) {
         (Some(csv), _) => records::read_csv_file(csv),
         (None, Some(spec)) => {
             let board = board(board_path)?;
-            let source = open_dataset(spec)?;
+            let all = open_dataset(spec)?;
+            let source: Box<dyn DatasetSource> = if all.labels().iter().all(|l| needed.keeps(l)) {
+                all
+            } else {
+                let what = needed.describe();
+                Box::new(Subset::new(all, &what, |l| needed.keeps(l)))
+            };
             let pb = bar(source.labels().len() as u64, "features");
             let t0 = Instant::now();
             let recs = extract::records(
@@ -331,7 +372,7 @@ fn run(cmd: Cmd) -> Result<()> {
             let [v] = variety.list()[..] else {
                 bail!("--variety both: train one variety at a time");
             };
-            let recs = load(&source, opts.board.as_deref())?;
+            let recs = load(&source, opts.board.as_deref(), Needed::of(vec![v], false))?;
             let main = of_variety(&recs, v, false);
             let refs: Vec<&PepperFeatures> = main.iter().collect();
             let params = opts.params(v)?;
@@ -411,7 +452,7 @@ fn run(cmd: Cmd) -> Result<()> {
             }
         }
         Cmd::Features { source, csv, board } => {
-            let recs = load(&source, board.as_deref())?;
+            let recs = load(&source, board.as_deref(), Needed::all())?;
             records::write_csv_file(&csv, &recs)?;
             println!(
                 "wrote {}: {} peppers, {} rows",
@@ -441,7 +482,11 @@ fn run(cmd: Cmd) -> Result<()> {
             json,
             opts,
         } => {
-            let recs = load(&source, opts.board.as_deref())?;
+            let recs = load(
+                &source,
+                opts.board.as_deref(),
+                Needed::of(variety.list(), false),
+            )?;
             let t0 = Instant::now();
             let mut out = Vec::new();
             for v in variety.list() {
@@ -472,7 +517,11 @@ fn run(cmd: Cmd) -> Result<()> {
             json,
             opts,
         } => {
-            let recs = load(&source, opts.board.as_deref())?;
+            let recs = load(
+                &source,
+                opts.board.as_deref(),
+                Needed::of(variety.list(), false),
+            )?;
             std::fs::create_dir_all(&out_dir)
                 .with_context(|| format!("creating {}", out_dir.display()))?;
             let mut out = Vec::new();
@@ -543,7 +592,11 @@ fn run(cmd: Cmd) -> Result<()> {
             json,
             opts,
         } => {
-            let recs = load(&source, opts.board.as_deref())?;
+            let recs = load(
+                &source,
+                opts.board.as_deref(),
+                Needed::of(variety.list(), true),
+            )?;
             let mut out = Vec::new();
             for v in variety.list() {
                 let main = of_variety(&recs, v, false);
