@@ -36,6 +36,33 @@ struct FilterArgs {
     sor_std: f64,
 }
 
+/// Where `run` and `record` meet the arm and the camera.
+#[derive(clap::Args)]
+struct StationArgs {
+    /// Serial port, instead of the profile's `link.path`.
+    #[arg(long)]
+    port: Option<String>,
+    /// Spool directory of a `sim` camera, instead of the profile's `camera.spool`.
+    #[arg(long)]
+    spool: Option<PathBuf>,
+    /// Seconds to wait for Arrived after a move (default: twice the
+    /// viewpoint's move time plus 5 s).
+    #[arg(long)]
+    arrival_timeout_s: Option<f64>,
+}
+
+impl StationArgs {
+    /// `--arrival-timeout-s` as a duration.
+    fn arrival_timeout(&self) -> Result<Option<Duration>> {
+        self.arrival_timeout_s
+            .map(|s| {
+                Duration::try_from_secs_f64(s)
+                    .with_context(|| format!("--arrival-timeout-s {s}: not a duration"))
+            })
+            .transpose()
+    }
+}
+
 #[derive(Subcommand)]
 enum Command {
     /// Voxel-grid a PLY cloud and remove outliers; write the filtered cloud.
@@ -78,16 +105,8 @@ enum Command {
         /// Decision log, JSON lines (appended, never truncated).
         #[arg(long, default_value = "pepper-decisions.jsonl")]
         log: PathBuf,
-        /// Serial port, instead of the profile's `link.path`.
-        #[arg(long)]
-        port: Option<String>,
-        /// Spool directory of a `sim` camera, instead of the profile's `camera.spool`.
-        #[arg(long)]
-        spool: Option<PathBuf>,
-        /// Seconds to wait for Arrived after a move (default: twice the
-        /// viewpoint's move time plus 5 s).
-        #[arg(long)]
-        arrival_timeout_s: Option<f64>,
+        #[command(flatten)]
+        station: StationArgs,
     },
     /// Record a labelled dataset from the board's camera and arm: for each
     /// pepper the controller presents, take viewpoint 0, move through
@@ -107,16 +126,8 @@ enum Command {
         /// Record log, JSON lines [default: OUT/record-log.jsonl].
         #[arg(long)]
         log: Option<PathBuf>,
-        /// Serial port, instead of the profile's `link.path`.
-        #[arg(long)]
-        port: Option<String>,
-        /// Spool directory of a `sim` camera, instead of the profile's `camera.spool`.
-        #[arg(long)]
-        spool: Option<PathBuf>,
-        /// Seconds to wait for Arrived after a move (default: twice the
-        /// viewpoint's move time plus 5 s).
-        #[arg(long)]
-        arrival_timeout_s: Option<f64>,
+        #[command(flatten)]
+        station: StationArgs,
         /// Keep serving (refusing further peppers) after every labelled shot is recorded.
         #[arg(long)]
         keep_serving: bool,
@@ -297,19 +308,16 @@ fn run(cli: Cli) -> Result<()> {
             board,
             model,
             log,
-            port,
-            spool,
-            arrival_timeout_s,
+            station,
         } => {
             init_tracing("info");
-            let arrival_timeout = seconds_arg(arrival_timeout_s)?;
             let opts = RunOptions {
                 board,
                 model,
                 log,
-                port,
-                spool,
-                arrival_timeout,
+                arrival_timeout: station.arrival_timeout()?,
+                port: station.port,
+                spool: station.spool,
             };
             let stats = runtime()?.block_on(async { run_agent(opts, shutdown_signal()).await })?;
             eprintln!(
@@ -327,9 +335,7 @@ fn run(cli: Cli) -> Result<()> {
             out,
             labels,
             log,
-            port,
-            spool,
-            arrival_timeout_s,
+            station,
             keep_serving,
         } => {
             init_tracing("info");
@@ -338,9 +344,9 @@ fn run(cli: Cli) -> Result<()> {
                 out: out.clone(),
                 labels,
                 log,
-                port,
-                spool,
-                arrival_timeout: seconds_arg(arrival_timeout_s)?,
+                arrival_timeout: station.arrival_timeout()?,
+                port: station.port,
+                spool: station.spool,
                 keep_serving,
             };
             let r = runtime()?.block_on(async { record(opts, shutdown_signal()).await })?;
@@ -397,15 +403,6 @@ fn run(cli: Cli) -> Result<()> {
         }
     }
     Ok(())
-}
-
-/// `--arrival-timeout-s` as a duration.
-fn seconds_arg(s: Option<f64>) -> Result<Option<Duration>> {
-    s.map(|s| {
-        Duration::try_from_secs_f64(s)
-            .with_context(|| format!("--arrival-timeout-s {s}: not a duration"))
-    })
-    .transpose()
 }
 
 fn offline(board: &Path, model: &Path, dataset: &Path, peppers: Option<usize>) -> Result<()> {

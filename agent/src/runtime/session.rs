@@ -151,6 +151,33 @@ impl SessionConfig {
             queue_limit: 8,
         }
     }
+
+    /// How long to wait for Arrived after a MoveTo to `viewpoint`: the
+    /// configured timeout, else twice the board's move time plus 5 s.
+    pub fn arrival_timeout(&self, board: &BoardProfile, viewpoint: u8) -> Duration {
+        self.arrival_timeout.unwrap_or_else(|| {
+            let t = board.viewpoint(viewpoint).map_or(0.0, |v| v.move_time_s);
+            Duration::from_secs_f64(2.0 * t + 5.0)
+        })
+    }
+}
+
+/// Awaits the task if there is one, else never completes (a `select!` arm).
+pub(crate) async fn join_if_any<T>(
+    task: Option<&mut JoinHandle<T>>,
+) -> Result<T, tokio::task::JoinError> {
+    match task {
+        Some(t) => t.await,
+        None => std::future::pending().await,
+    }
+}
+
+/// Sleeps until the deadline if there is one, else never completes.
+pub(crate) async fn sleep_until_if_any(deadline: Option<Instant>) {
+    match deadline {
+        Some(d) => sleep_until(d).await,
+        None => std::future::pending().await,
+    }
 }
 
 /// What a session did.
@@ -288,14 +315,16 @@ pub struct Agent<L> {
     stats: SessionStats,
 }
 
-fn unix_ms() -> u64 {
+/// Wall-clock milliseconds since the Unix epoch (0 if the clock is before it).
+pub(crate) fn unix_ms() -> u64 {
     SystemTime::now()
         .duration_since(UNIX_EPOCH)
         .map(|d| d.as_millis() as u64)
         .unwrap_or(0)
 }
 
-fn ms_since(t: Instant) -> f64 {
+/// Milliseconds since `t`.
+pub(crate) fn ms_since(t: Instant) -> f64 {
     t.elapsed().as_secs_f64() * 1e3
 }
 
@@ -356,13 +385,7 @@ impl<L: Reconnect> Agent<L> {
     }
 
     fn arrival_timeout(&self, viewpoint: u8) -> Duration {
-        self.cfg.arrival_timeout.unwrap_or_else(|| {
-            let t = self
-                .board
-                .viewpoint(viewpoint)
-                .map_or(0.0, |v| v.move_time_s);
-            Duration::from_secs_f64(2.0 * t + 5.0)
-        })
+        self.cfg.arrival_timeout(&self.board, viewpoint)
     }
 
     /// Serves Classify requests until `shutdown` turns true. Link
@@ -390,22 +413,10 @@ impl<L: Reconnect> Agent<L> {
                     State::Idle => (None, None),
                 };
                 let has_task = task.is_some();
-                let step = async move {
-                    match task {
-                        Some(t) => t.await,
-                        None => std::future::pending().await,
-                    }
-                };
-                let timeout = async move {
-                    match deadline {
-                        Some(d) => sleep_until(d).await,
-                        None => std::future::pending().await,
-                    }
-                };
                 tokio::select! {
                     r = endpoint.next_event() => Wake::Event(r),
-                    r = step, if has_task => Wake::Step(r),
-                    _ = timeout => Wake::MoveTimeout,
+                    r = join_if_any(task), if has_task => Wake::Step(r),
+                    _ = sleep_until_if_any(deadline) => Wake::MoveTimeout,
                     r = shutdown.changed(), if !stopping => Wake::Shutdown(r.is_err()),
                 }
             };

@@ -95,7 +95,7 @@ pub async fn record(
         });
     };
     let mut cfg = RecordConfig::with_nonce(fresh_nonce());
-    cfg.arrival_timeout = opts.arrival_timeout;
+    cfg.session.arrival_timeout = opts.arrival_timeout;
     cfg.stop_when_complete = !opts.keep_serving;
     let recorder = Recorder::new(link, camera, book, log, board, cfg);
     let (stats, book) = recorder.serve(shutdown).await?;

@@ -13,23 +13,26 @@
 
 use std::collections::VecDeque;
 use std::path::PathBuf;
-use std::time::{Duration, SystemTime, UNIX_EPOCH};
+use std::time::Duration;
 
 use nalgebra::Isometry3;
 use serde::Serialize;
 use tokio::sync::watch;
 use tokio::task::JoinHandle;
-use tokio::time::{Instant, sleep_until};
+use tokio::time::Instant;
 
 use super::super::camera::{Camera, CaptureError, CaptureRequest};
 use super::super::log::DecisionLog;
-use super::super::session::{Backoff, Reconnect, move_target, reopen_endpoint};
+use super::super::session::{
+    Reconnect, SessionConfig, join_if_any, move_target, ms_since, reopen_endpoint,
+    sleep_until_if_any, unix_ms,
+};
 use super::super::spool::{FrameKey, FrameRequest};
 use super::book::ShotBook;
 use crate::board::BoardProfile;
 use crate::dataset::{DatasetError, ShotLabel, VIEWPOINTS, View, write_view};
 use crate::link::LinkError;
-use crate::link::reliable::{Endpoint, EndpointConfig, Event, FailReason, Request};
+use crate::link::reliable::{Endpoint, Event, FailReason, Request};
 use crate::protocol::{Classify, ErrorCode, ErrorReport, Message, Pose};
 
 /// How long a complete recording keeps answering before it stops.
@@ -38,27 +41,17 @@ const LINGER: Duration = Duration::from_secs(2);
 /// Settings of a recording session.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RecordConfig {
-    /// Endpoint settings (nonce, resends, heartbeats).
-    pub endpoint: EndpointConfig,
-    /// How long to wait for Arrived after a MoveTo; `None`: twice the
-    /// viewpoint's move time plus 5 s.
-    pub arrival_timeout: Option<Duration>,
-    /// Reopen delays.
-    pub backoff: Backoff,
-    /// Classify requests queued while busy before further ones are refused.
-    pub queue_limit: usize,
+    /// Link, timeouts and queue, as for `run`.
+    pub session: SessionConfig,
     /// Stop once every labelled shot is recorded.
     pub stop_when_complete: bool,
 }
 
 impl RecordConfig {
-    /// Defaults with `nonce`: stop when complete, a queue of 8.
+    /// [`SessionConfig::with_nonce`]'s defaults; stop when complete.
     pub fn with_nonce(nonce: u64) -> Self {
         RecordConfig {
-            endpoint: EndpointConfig::with_nonce(nonce),
-            arrival_timeout: None,
-            backoff: Backoff::default(),
-            queue_limit: 8,
+            session: SessionConfig::with_nonce(nonce),
             stop_when_complete: true,
         }
     }
@@ -189,17 +182,6 @@ fn take_view(
     write_view(dir, &view).map_err(|e: DatasetError| format!("writing the view: {e}"))
 }
 
-fn unix_ms() -> u64 {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map(|d| d.as_millis() as u64)
-        .unwrap_or(0)
-}
-
-fn ms_since(t: Instant) -> f64 {
-    t.elapsed().as_secs_f64() * 1e3
-}
-
 /// The recorder on a link.
 pub struct Recorder<L> {
     endpoint: Endpoint<L>,
@@ -225,7 +207,7 @@ impl<L: Reconnect> Recorder<L> {
         cfg: RecordConfig,
     ) -> Self {
         Recorder {
-            endpoint: Endpoint::new(link, cfg.endpoint),
+            endpoint: Endpoint::new(link, cfg.session.endpoint),
             camera: Some(camera),
             book,
             log,
@@ -240,16 +222,6 @@ impl<L: Reconnect> Recorder<L> {
     /// The dataset being recorded.
     pub fn book(&self) -> &ShotBook {
         &self.book
-    }
-
-    fn arrival_timeout(&self, viewpoint: u8) -> Duration {
-        self.cfg.arrival_timeout.unwrap_or_else(|| {
-            let t = self
-                .board
-                .viewpoint(viewpoint)
-                .map_or(0.0, |v| v.move_time_s);
-            Duration::from_secs_f64(2.0 * t + 5.0)
-        })
     }
 
     /// Serves the controller until `shutdown` turns true or (with
@@ -289,22 +261,10 @@ impl<L: Reconnect> Recorder<L> {
                     State::Idle => (None, linger_until),
                 };
                 let has_task = task.is_some();
-                let captured = async move {
-                    match task {
-                        Some(t) => t.await,
-                        None => std::future::pending().await,
-                    }
-                };
-                let timeout = async move {
-                    match deadline {
-                        Some(d) => sleep_until(d).await,
-                        None => std::future::pending().await,
-                    }
-                };
                 tokio::select! {
                     r = self.endpoint.next_event() => Wake::Event(r),
-                    r = captured, if has_task => Wake::Captured(r),
-                    _ = timeout => Wake::MoveTimeout,
+                    r = join_if_any(task), if has_task => Wake::Captured(r),
+                    _ = sleep_until_if_any(deadline) => Wake::MoveTimeout,
                     r = shutdown.changed(), if !stopping => Wake::Shutdown(r.is_err()),
                 }
             };
@@ -338,7 +298,9 @@ impl<L: Reconnect> Recorder<L> {
                     tracing::info!("link closed after the recording was complete: {e}");
                     break;
                 }
-                if !reopen_endpoint(&mut self.endpoint, self.cfg.backoff, &mut shutdown).await {
+                if !reopen_endpoint(&mut self.endpoint, self.cfg.session.backoff, &mut shutdown)
+                    .await
+                {
                     break;
                 }
                 self.stats.reconnects += 1;
@@ -354,7 +316,7 @@ impl<L: Reconnect> Recorder<L> {
     async fn on_event(&mut self, ev: Event) -> Result<(), LinkError> {
         match ev {
             Event::Request(Message::Classify(c)) => {
-                if self.queue.len() >= self.cfg.queue_limit {
+                if self.queue.len() >= self.cfg.session.queue_limit {
                     let e = ErrorReport::new(Some(c.seq), ErrorCode::BUSY, "recorder queue full");
                     return self.endpoint.reply(Message::Error(e)).await;
                 }
@@ -568,8 +530,8 @@ impl<L: Reconnect> Recorder<L> {
             let why = format!("board profile has no viewpoint {next}");
             return self.fail(shot, ErrorCode::INTERNAL, why).await;
         };
-        let timeout = self.arrival_timeout(next);
-        let resend_after = timeout / self.cfg.endpoint.retry.max_sends.max(1);
+        let timeout = self.cfg.session.arrival_timeout(&self.board, next);
+        let resend_after = timeout / self.cfg.session.endpoint.retry.max_sends.max(1);
         let sent = self
             .endpoint
             .request(
