@@ -47,29 +47,35 @@ pub struct Binaries {
 }
 
 /// Builds the programs once (release: perception, rendering and PNG
-/// coding are slow in debug) and returns their paths.
+/// coding are slow in debug) and returns their paths. With this crate's
+/// `realsense` feature they are built with the agent's and the trainer's
+/// `realsense` feature (they read `view<i>.bag` views).
 pub fn binaries() -> &'static Binaries {
     static BINS: OnceLock<Binaries> = OnceLock::new();
     BINS.get_or_init(|| {
         let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-        let status = Command::new(cargo)
-            .current_dir(repo_root())
-            .args([
-                "build",
-                "-q",
-                "--release",
-                "-p",
-                "pepper-agent",
-                "-p",
-                "pepper-sim",
-                "-p",
-                "model-export",
-                "-p",
-                "pepper-bench-tests",
-                "--bins",
-            ])
-            .status()
-            .expect("running cargo build");
+        let mut build = Command::new(cargo);
+        build.current_dir(repo_root()).args([
+            "build",
+            "-q",
+            "--release",
+            "-p",
+            "pepper-agent",
+            "-p",
+            "pepper-sim",
+            "-p",
+            "model-export",
+            "-p",
+            "pepper-bench-tests",
+            "--bins",
+        ]);
+        if cfg!(feature = "realsense") {
+            build.args([
+                "--features",
+                "pepper-agent/realsense,model-export/realsense",
+            ]);
+        }
+        let status = build.status().expect("running cargo build");
         assert!(
             status.success(),
             "cargo build --release of the programs failed"
@@ -158,7 +164,8 @@ pub fn write_dataset(dir: &Path, peppers: u32, seed: u64) -> Result<Vec<ShotLabe
     Ok(labels)
 }
 
-fn run_ok(cmd: &mut Command) -> Result<String> {
+/// Runs `cmd` and returns its stdout; fails with its stderr if it fails.
+pub fn run_ok(cmd: &mut Command) -> Result<String> {
     let out = cmd.output().with_context(|| format!("running {cmd:?}"))?;
     if !out.status.success() {
         bail!(
@@ -194,15 +201,26 @@ pub fn train_model(dataset: &Path, board: &Path, trees: usize, out: &Path) -> Re
 /// `n` peppers of the fixture: one JSON object per pepper.
 pub fn offline_verdicts(n: usize) -> Result<Vec<Value>> {
     let f = fixture();
+    offline_verdicts_of(&f.board, &f.model, Path::new(&f.dataset), n)
+}
+
+/// `pepper-agent offline` on `dataset` with `board` and `model`, first `n`
+/// peppers: one JSON object per pepper.
+pub fn offline_verdicts_of(
+    board: &Path,
+    model: &Path,
+    dataset: &Path,
+    n: usize,
+) -> Result<Vec<Value>> {
     let text = run_ok(
         Command::new(&binaries().agent)
             .arg("offline")
             .arg("--board")
-            .arg(&f.board)
+            .arg(board)
             .arg("--model")
-            .arg(&f.model)
+            .arg(model)
             .arg("--dataset")
-            .arg(&f.dataset)
+            .arg(dataset)
             .arg("--peppers")
             .arg(n.to_string()),
     )?;
@@ -280,6 +298,10 @@ pub struct RunSpec {
     pub timeout: Duration,
     /// What the arm shows (default: the fixture's dataset folder).
     pub dataset: Option<String>,
+    /// The board profile of both sides (default: the fixture's).
+    pub board: Option<PathBuf>,
+    /// The agent's model (default: the fixture's).
+    pub model: Option<PathBuf>,
 }
 
 impl Default for RunSpec {
@@ -294,6 +316,8 @@ impl Default for RunSpec {
             delay_s: 1.5,
             timeout: Duration::from_secs(60),
             dataset: None,
+            board: None,
+            model: None,
         }
     }
 }
@@ -360,16 +384,27 @@ pub struct AgentProcess {
 }
 
 impl AgentProcess {
-    /// Starts `pepper-agent run` on `port` with the fixture's model.
+    /// Starts `pepper-agent run` on `port` with the fixture's board and model.
     pub fn start(dir: &Path, port: &Path, arrival_timeout_s: f64) -> Result<Self> {
         let f = fixture();
+        Self::start_with(dir, port, arrival_timeout_s, &f.board, &f.model)
+    }
+
+    /// Starts `pepper-agent run` on `port` with `board` and `model`.
+    pub fn start_with(
+        dir: &Path,
+        port: &Path,
+        arrival_timeout_s: f64,
+        board: &Path,
+        model: &Path,
+    ) -> Result<Self> {
         let stderr = dir.join("agent.stderr");
         let child = Command::new(&binaries().agent)
             .arg("run")
             .arg("--board")
-            .arg(&f.board)
+            .arg(board)
             .arg("--model")
-            .arg(&f.model)
+            .arg(model)
             .arg("--log")
             .arg(dir.join("decisions.jsonl"))
             .arg("--port")
@@ -396,7 +431,19 @@ impl AgentProcess {
 /// Runs the agent and the emulated arm as two processes until the arm has
 /// presented every pepper.
 pub fn run_bench(spec: &RunSpec) -> Result<RunResult> {
-    let f = fixture();
+    // The fixture only for what the spec does not give.
+    let dataset = match &spec.dataset {
+        Some(d) => d.clone(),
+        None => fixture().dataset.clone(),
+    };
+    let board = spec
+        .board
+        .clone()
+        .unwrap_or_else(|| fixture().board.clone());
+    let model = spec
+        .model
+        .clone()
+        .unwrap_or_else(|| fixture().model.clone());
     let bins = binaries();
     let dir = tempfile::tempdir()?;
     let tty = dir.path().join("arm.tty");
@@ -410,11 +457,11 @@ pub fn run_bench(spec: &RunSpec) -> Result<RunResult> {
         .arg(&tty)
         .arg("--create-pty")
         .arg("--dataset")
-        .arg(spec.dataset.as_deref().unwrap_or(&f.dataset))
+        .arg(&dataset)
         .arg("--spool")
         .arg(&spool)
         .arg("--board")
-        .arg(&f.board)
+        .arg(&board)
         .arg("--time-scale")
         .arg(spec.time_scale.to_string())
         .arg("--peppers")
@@ -436,7 +483,7 @@ pub fn run_bench(spec: &RunSpec) -> Result<RunResult> {
         arm.arg("--fault").arg(fault);
     }
     let mut arm = arm.spawn().context("starting pepper-sim arm")?;
-    let agent = AgentProcess::start(dir.path(), &tty, spec.arrival_timeout_s)?;
+    let agent = AgentProcess::start_with(dir.path(), &tty, spec.arrival_timeout_s, &board, &model)?;
     let status = wait_for(&mut arm, spec.timeout);
     let agent_stderr = agent.stop();
     let arm_stderr = read_all(&arm_err);

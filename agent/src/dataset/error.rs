@@ -129,7 +129,7 @@ pub enum DatasetError {
         source: CameraError,
     },
     /// The view is a RealSense recording, which this build cannot read.
-    #[error("{path}: RealSense recordings need the `realsense` feature")]
+    #[error("{path}: reading a RealSense recording needs a build with `--features realsense`")]
     NeedsRealsense {
         /// The `.bag` file.
         path: PathBuf,

@@ -90,14 +90,64 @@ fn check_size(
     Ok(())
 }
 
-/// What a view's image files give: its camera, colour and depth.
-type Images = (DepthCamera, Vec<u8>, Vec<u16>);
+/// Which files hold a view's colour and depth.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ViewImages {
+    /// `view<i>_color.png` and `view<i>_depth.png`.
+    Png,
+    /// `view<i>.bag`, a RealSense recording.
+    Bag,
+}
 
-/// The first complete frame of `view<i>.bag`: colour, colour-aligned depth,
-/// intrinsics and depth scale from the recording, the pose from the JSON. The
-/// recording must have the JSON's image size.
+impl ViewFiles {
+    /// Which images hold viewpoint `viewpoint`: the PNG pair when
+    /// `view<i>_color.png` exists (then `view<i>_depth.png` must too), else
+    /// `view<i>.bag`. The error names the missing file (or both candidates).
+    pub fn images(&self, viewpoint: u8) -> Result<ViewImages, DatasetError> {
+        let missing = |path: &Path| DatasetError::MissingView {
+            viewpoint,
+            path: path.to_path_buf(),
+        };
+        if self.color.is_file() {
+            if !self.depth.is_file() {
+                return Err(missing(&self.depth));
+            }
+            Ok(ViewImages::Png)
+        } else if self.bag.is_file() {
+            Ok(ViewImages::Bag)
+        } else if self.depth.is_file() {
+            Err(missing(&self.color))
+        } else {
+            Err(DatasetError::MissingImages {
+                viewpoint,
+                color: self.color.clone(),
+                bag: self.bag.clone(),
+            })
+        }
+    }
+}
+
+/// A view's colour and depth with the camera that saw them.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RecordedImages {
+    /// Intrinsics and depth scale of the recording, pose of the view's JSON.
+    pub camera: DepthCamera,
+    /// Colour, 8-bit RGB, row-major.
+    pub rgb: Vec<u8>,
+    /// Depth aligned to colour, in depth units (0 = no data).
+    pub depth: Vec<u16>,
+}
+
+/// Reads `view<i>.bag` of a view whose JSON is `meta`: the first complete
+/// frame pair (depth aligned to colour by the SDK), intrinsics and depth
+/// scale from the recording, the pose from the JSON. The recording must have
+/// the JSON's image size. Without the `realsense` feature this is
+/// [`DatasetError::NeedsRealsense`].
 #[cfg(feature = "realsense")]
-fn read_bag(files: &ViewFiles, meta: &ViewMeta) -> Result<Images, DatasetError> {
+pub fn read_recorded_view(
+    files: &ViewFiles,
+    meta: &ViewMeta,
+) -> Result<RecordedImages, DatasetError> {
     let frame =
         crate::realsense::read_recording(&files.bag).map_err(|source| DatasetError::Realsense {
             path: files.bag.clone(),
@@ -106,12 +156,20 @@ fn read_bag(files: &ViewFiles, meta: &ViewMeta) -> Result<Images, DatasetError> 
     let want = (meta.intrinsics.width, meta.intrinsics.height);
     check_size(&files.bag, (frame.width, frame.height), want, &files.json)?;
     let camera = frame.depth_camera(meta.camera().pose);
-    Ok((camera, frame.rgb, frame.depth))
+    Ok(RecordedImages {
+        camera,
+        rgb: frame.rgb,
+        depth: frame.depth,
+    })
 }
 
-/// Without the `realsense` feature a recording cannot be read.
+/// Reads `view<i>.bag` of a view whose JSON is `meta`; this build has no
+/// `realsense` feature, so it is always [`DatasetError::NeedsRealsense`].
 #[cfg(not(feature = "realsense"))]
-fn read_bag(files: &ViewFiles, _meta: &ViewMeta) -> Result<Images, DatasetError> {
+pub fn read_recorded_view(
+    files: &ViewFiles,
+    _meta: &ViewMeta,
+) -> Result<RecordedImages, DatasetError> {
     Err(DatasetError::NeedsRealsense {
         path: files.bag.clone(),
     })
@@ -132,12 +190,11 @@ impl DatasetSource for FolderDataset {
         }
         let dir = self.root.join(shot.shot_dir());
         let files = view_files(&dir, viewpoint);
-        let missing = |path: &Path| DatasetError::MissingView {
-            viewpoint,
-            path: path.to_path_buf(),
-        };
         if !files.json.is_file() {
-            return Err(missing(&files.json));
+            return Err(DatasetError::MissingView {
+                viewpoint,
+                path: files.json,
+            });
         }
         let meta = ViewMeta::read(&files.json)?;
         if meta.viewpoint != viewpoint {
@@ -151,25 +208,18 @@ impl DatasetSource for FolderDataset {
             });
         }
         let want = (meta.intrinsics.width, meta.intrinsics.height);
-        let (camera, rgb, depth) = if files.color.is_file() {
-            if !files.depth.is_file() {
-                return Err(missing(&files.depth));
+        let (camera, rgb, depth) = match files.images(viewpoint)? {
+            ViewImages::Png => {
+                let color = png_io::read_rgb8(&files.color)?;
+                check_size(&files.color, (color.width, color.height), want, &files.json)?;
+                let depth = png_io::read_gray16(&files.depth)?;
+                check_size(&files.depth, (depth.width, depth.height), want, &files.json)?;
+                (meta.camera(), color.data, depth.data)
             }
-            let color = png_io::read_rgb8(&files.color)?;
-            check_size(&files.color, (color.width, color.height), want, &files.json)?;
-            let depth = png_io::read_gray16(&files.depth)?;
-            check_size(&files.depth, (depth.width, depth.height), want, &files.json)?;
-            (meta.camera(), color.data, depth.data)
-        } else if files.bag.is_file() {
-            read_bag(&files, &meta)?
-        } else if files.depth.is_file() {
-            return Err(missing(&files.color));
-        } else {
-            return Err(DatasetError::MissingImages {
-                viewpoint,
-                color: files.color,
-                bag: files.bag,
-            });
+            ViewImages::Bag => {
+                let r = read_recorded_view(&files, &meta)?;
+                (r.camera, r.rgb, r.depth)
+            }
         };
         let truth_mask = if files.mask.is_file() {
             let mask = png_io::read_gray8(&files.mask)?;

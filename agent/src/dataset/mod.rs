@@ -4,8 +4,10 @@
 //! The on-disk layout is described in `docs/dataset-format.md`: a
 //! `labels.csv`, and per shot a folder with `view<i>_color.png`,
 //! `view<i>_depth.png`, an optional `view<i>_mask.png` and `view<i>.json` for
-//! the six viewpoints. The trainer and the agent read every dataset through
-//! [`DatasetSource`], so simulated data and real recordings look the same.
+//! the six viewpoints; a RealSense recording `view<i>.bag` may stand in for
+//! the two PNGs ([`ViewFiles::images`], [`read_recorded_view`]). The trainer
+//! and the agent read every dataset through [`DatasetSource`], so simulated
+//! data and real recordings look the same.
 
 mod error;
 mod folder;
@@ -15,7 +17,10 @@ mod subset;
 mod view_json;
 
 pub use error::DatasetError;
-pub use folder::{FolderDataset, view_files, write_view};
+pub use folder::{
+    FolderDataset, RecordedImages, ViewFiles, ViewImages, read_recorded_view, view_files,
+    write_view,
+};
 pub use labels::{
     LABELS_HEADER, ShotLabel, Split, format_labels, parse_labels, read_labels, write_labels,
 };

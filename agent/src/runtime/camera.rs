@@ -2,8 +2,9 @@
 //!
 //! * [`SpoolCamera`] (`[camera] kind = "sim"`): frames the emulated arm puts
 //!   into the spool directory (see [`super::spool`]);
-//! * [`FolderCamera`] (`kind = "folder"`): a recording folder in the dataset
-//!   format, looked up by pepper id and viewpoint;
+//! * [`FolderCamera`] (`kind = "folder"`): a folder in the dataset format,
+//!   looked up by pepper id and viewpoint, whose views are PNGs or RealSense
+//!   recordings (`view<i>.bag`, feature `realsense`);
 //! * the D435 (`kind = "realsense"`, feature `realsense`): the live camera,
 //!   through [`crate::realsense::RealsenseCamera`].
 //!
@@ -21,7 +22,9 @@ use png::{BitDepth, ColorType, Decoder, Transformations};
 use super::spool::FrameKey;
 use crate::board::{BoardProfile, CameraKind};
 use crate::camera::DepthCamera;
-use crate::dataset::{ShotLabel, ViewMeta, read_labels, view_files};
+use crate::dataset::{
+    DatasetError, ShotLabel, ViewImages, ViewMeta, read_labels, read_recorded_view, view_files,
+};
 
 /// What the agent asks a camera for.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -88,6 +91,10 @@ pub enum CaptureError {
         /// The pepper.
         pepper_id: u32,
     },
+    /// A view's images cannot be read (a missing file, a recording the SDK
+    /// cannot play, a build without the `realsense` feature); names the file.
+    #[error("{0}")]
+    View(#[from] DatasetError),
     /// The camera device failed.
     #[error("{0}")]
     Device(String),
@@ -127,8 +134,13 @@ impl FrameBuffers {
     }
 
     /// Reads viewpoint `viewpoint` of a folder in the dataset view format
-    /// (`view<i>.json`, `view<i>_color.png`, `view<i>_depth.png`) into the
-    /// buffers; returns the camera of its JSON.
+    /// into the buffers: `view<i>.json` with `view<i>_color.png` and
+    /// `view<i>_depth.png`, or with a RealSense recording `view<i>.bag` in
+    /// their place (the PNGs win when both exist; see
+    /// [`crate::dataset::ViewFiles::images`]). Returns the camera of the
+    /// view: for PNGs that of its JSON; for a recording the recording's
+    /// intrinsics and depth scale with the JSON's pose, as
+    /// [`crate::dataset::FolderDataset`] reads it.
     pub fn read_view(&mut self, dir: &Path, viewpoint: u8) -> Result<DepthCamera, CaptureError> {
         let files = view_files(dir, viewpoint);
         let meta = ViewMeta::read(&files.json).map_err(|e| CaptureError::File {
@@ -154,24 +166,47 @@ impl FrameBuffers {
                 want_height: self.height,
             });
         }
-        decode_into(
-            &files.color,
-            ColorType::Rgb,
-            BitDepth::Eight,
-            (w, h),
-            &mut self.rgb,
-        )?;
-        decode_into(
-            &files.depth,
-            ColorType::Grayscale,
-            BitDepth::Sixteen,
-            (w, h),
-            &mut self.raw16,
-        )?;
-        for (d, b) in self.depth.iter_mut().zip(self.raw16.chunks_exact(2)) {
-            *d = u16::from_be_bytes([b[0], b[1]]);
+        match files.images(viewpoint)? {
+            ViewImages::Png => {
+                decode_into(
+                    &files.color,
+                    ColorType::Rgb,
+                    BitDepth::Eight,
+                    (w, h),
+                    &mut self.rgb,
+                )?;
+                decode_into(
+                    &files.depth,
+                    ColorType::Grayscale,
+                    BitDepth::Sixteen,
+                    (w, h),
+                    &mut self.raw16,
+                )?;
+                for (d, b) in self.depth.iter_mut().zip(self.raw16.chunks_exact(2)) {
+                    *d = u16::from_be_bytes([b[0], b[1]]);
+                }
+                Ok(meta.camera())
+            }
+            ViewImages::Bag => {
+                // The recording has the JSON's size, which is the board's.
+                let r = read_recorded_view(&files, &meta)?;
+                if r.rgb.len() != self.rgb.len() || r.depth.len() != self.depth.len() {
+                    return Err(CaptureError::File {
+                        path: files.bag,
+                        message: format!(
+                            "frame has {} colour bytes and {} depth pixels, expected {} and {}",
+                            r.rgb.len(),
+                            r.depth.len(),
+                            self.rgb.len(),
+                            self.depth.len()
+                        ),
+                    });
+                }
+                self.rgb.copy_from_slice(&r.rgb);
+                self.depth.copy_from_slice(&r.depth);
+                Ok(r.camera)
+            }
         }
-        Ok(meta.camera())
     }
 
     /// The frame in the buffers, seen by `camera`.
@@ -284,7 +319,9 @@ impl Camera for SpoolCamera {
 }
 
 /// The `folder` camera: a recording in the dataset format, looked up by
-/// pepper id (its main shot) and viewpoint.
+/// pepper id (its main shot) and viewpoint. Each view is PNGs or a RealSense
+/// recording (`view<i>.bag`, feature `realsense`), as in
+/// [`crate::dataset::FolderDataset`]; the pose is the view JSON's.
 #[derive(Debug)]
 pub struct FolderCamera {
     name: String,
@@ -452,3 +489,6 @@ pub fn open(board: &BoardProfile, spool: Option<&Path>) -> Result<Box<dyn Camera
         ))),
     }
 }
+
+#[cfg(test)]
+mod tests;
