@@ -2,8 +2,12 @@
 # Runs the RealSense backend tests from a fresh machine: provides librealsense2
 # (scripts/realsense-sdk.sh), the recording venv (scripts/make-recording.sh), then
 #   cargo test -p pepper-agent --features realsense realsense
-# Each step is bounded in time (REALSENSE_TEST_TIMEOUT seconds for the cargo step,
-# default 2400). Extra arguments go to cargo test after `--`.
+#   cargo test -p pepper-bench-tests --features realsense --test realsense_run
+# (the second builds the programs in release with the feature and checks that
+# recorded dataset folders give the PNG folders' verdicts in `pepper-agent
+# offline`, `pepper-train evaluate` and `pepper-agent run` with the emulated arm).
+# Each step is bounded in time (REALSENSE_TEST_TIMEOUT seconds for each cargo
+# step, default 2400). Extra arguments go to cargo test after `--`.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
@@ -18,4 +22,7 @@ timeout 600 scripts/make-recording.sh --help >/dev/null
 stamp "recording venv ready"
 timeout "${REALSENSE_TEST_TIMEOUT:-2400}" \
     cargo test -p pepper-agent --features realsense realsense -- "$@"
+stamp "agent tests passed"
+timeout "${REALSENSE_TEST_TIMEOUT:-2400}" \
+    cargo test -p pepper-bench-tests --features realsense --test realsense_run -- "$@"
 stamp "tests passed"

@@ -164,6 +164,41 @@ pub fn write_dataset(dir: &Path, peppers: u32, seed: u64) -> Result<Vec<ShotLabe
     Ok(labels)
 }
 
+/// Writes a dataset folder of `per_class` immature and `per_class` mature
+/// red training peppers of the simulated board (`pepper_sim::SimDataset`
+/// with seed `seed`, default parameters, the built-in `boards/sim.toml`
+/// rig: 640x480), interleaved; returns their labels.
+pub fn write_sim_dataset(dir: &Path, seed: u64, per_class: usize) -> Result<Vec<ShotLabel>> {
+    use pepper_agent::dataset::DatasetSource;
+    let ds = pepper_sim::SimDataset::new(
+        seed,
+        Some(Variety::Red),
+        pepper_sim::SimParams::default(),
+        pepper_sim::Rig::builtin(),
+    );
+    let pick = |mature: bool| {
+        ds.labels()
+            .iter()
+            .filter(move |l| {
+                l.variety == Variety::Red
+                    && l.split == Split::Train
+                    && l.repetition.is_none()
+                    && l.mature == mature
+            })
+            .take(per_class)
+            .copied()
+    };
+    let shots: Vec<ShotLabel> = pick(false)
+        .zip(pick(true))
+        .flat_map(|(a, b)| [a, b])
+        .collect();
+    if shots.len() != 2 * per_class {
+        bail!("sim:{seed} has fewer than {per_class} red training peppers of each maturity");
+    }
+    pepper_sim::write_shots(&ds, &shots, dir, false)?;
+    Ok(shots)
+}
+
 /// Runs `cmd` and returns its stdout; fails with its stderr if it fails.
 pub fn run_ok(cmd: &mut Command) -> Result<String> {
     let out = cmd.output().with_context(|| format!("running {cmd:?}"))?;

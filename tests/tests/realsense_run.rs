@@ -3,12 +3,13 @@
 //! `pepper-agent offline`, `pepper-train evaluate`, and `pepper-agent run`
 //! with a `kind = "folder"` camera against the emulated arm.
 //!
-//! Six red peppers of the simulated board (`pepper_sim::SimDataset`, seed
-//! [`SEED`], three immature and three mature, 640x480) are written as a PNG
-//! dataset, each view recorded into `view<i>.bag` with
+//! A PNG dataset of six red peppers of the simulated board
+//! (`pepper_sim::SimDataset`, seed [`SEED`], three immature and three mature,
+//! 640x480) is written by the release `bench-dataset sim` (rendering and PNG
+//! coding are slow in debug); each view is recorded into `view<i>.bag` with
 //! `scripts/make-recording.sh` (pyrealsense2 software device, two frame
-//! pairs) into a twin folder beside the same JSONs, and a 50-tree model is
-//! trained on the PNG folder. The programs are built in release with the
+//! pairs) in a twin folder beside the same JSONs; a 50-tree model is trained
+//! on the PNG folder. The programs are built in release with the
 //! `realsense` feature. Needs the SDK: run through `scripts/test-realsense.sh`.
 #![cfg(feature = "realsense")]
 
@@ -16,13 +17,11 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::Instant;
 
-use pepper_agent::Variety;
-use pepper_agent::dataset::{DatasetSource, ShotLabel, Split, write_labels};
+use pepper_agent::dataset::{ShotLabel, read_labels, write_labels};
 use pepper_bench_tests::{
     RunResult, RunSpec, binaries, check_invariants, offline_verdicts_of, repo_root, run_bench,
     run_ok, sim_board, train_model,
 };
-use pepper_sim::{Rig, SimDataset, SimParams, write_shots};
 use serde_json::Value;
 
 /// Seed of the simulated dataset.
@@ -31,27 +30,6 @@ const SEED: u64 = 11;
 const PER_CLASS: usize = 3;
 /// Trees of the model.
 const TREES: usize = 50;
-
-/// The six shots: the first three immature and the first three mature red
-/// training peppers of the simulated dataset, interleaved.
-fn shots(ds: &SimDataset) -> Vec<ShotLabel> {
-    let pick = |mature: bool| {
-        ds.labels()
-            .iter()
-            .filter(move |l| {
-                l.variety == Variety::Red
-                    && l.split == Split::Train
-                    && l.repetition.is_none()
-                    && l.mature == mature
-            })
-            .take(PER_CLASS)
-            .copied()
-    };
-    pick(false)
-        .zip(pick(true))
-        .flat_map(|(a, b)| [a, b])
-        .collect()
-}
 
 /// Starts scripts/make-recording.sh on all six views of shot folder `shot`.
 fn start_recording(shot: &Path, out: &Path) -> Child {
@@ -73,16 +51,19 @@ fn start_recording(shot: &Path, out: &Path) -> Child {
 /// only) under `root`.
 fn make_datasets(root: &Path) -> (PathBuf, PathBuf, Vec<ShotLabel>) {
     let (png, bag) = (root.join("png"), root.join("bag"));
-    let ds = SimDataset::new(
-        SEED,
-        Some(Variety::Red),
-        SimParams::default(),
-        Rig::builtin(),
-    );
-    let shots = shots(&ds);
-    assert_eq!(shots.len(), 2 * PER_CLASS);
     let t = Instant::now();
-    write_shots(&ds, &shots, &png, false).unwrap();
+    run_ok(
+        Command::new(&binaries().dataset)
+            .arg("sim")
+            .arg(&png)
+            .arg(SEED.to_string())
+            .arg(PER_CLASS.to_string()),
+    )
+    .unwrap();
+    let shots = read_labels(&png.join("labels.csv")).unwrap();
+    assert_eq!(shots.len(), 2 * PER_CLASS);
+    let mature = shots.iter().filter(|s| s.mature).count();
+    assert_eq!(mature, PER_CLASS, "{shots:?}");
     eprintln!("PNG dataset of {} peppers: {:?}", shots.len(), t.elapsed());
     let t = Instant::now();
     std::fs::create_dir_all(&bag).unwrap();
@@ -167,10 +148,15 @@ fn evaluate(dataset: &Path, board: &Path, json: &Path) -> (String, Value) {
     )
     .unwrap();
     eprintln!("evaluate {}: {:?}", dataset.display(), t.elapsed());
+    // Without wall times ("... in 0.01 s", "total evaluation time") and the
+    // report's path ("wrote ...").
     let tables: String = out
         .lines()
-        .filter(|l| !l.starts_with("total evaluation time"))
-        .map(|l| format!("{l}\n"))
+        .filter(|l| !l.starts_with("total evaluation time") && !l.starts_with("wrote "))
+        .map(|l| match l.rsplit_once(" in ") {
+            Some((head, tail)) if tail.ends_with(" s") => format!("{head}\n"),
+            _ => format!("{l}\n"),
+        })
         .collect();
     let mut report: Value = serde_json::from_str(&std::fs::read_to_string(json).unwrap()).unwrap();
     without_wall_times(&mut report);
@@ -199,7 +185,7 @@ fn run(board: &Path, model: &Path, png: &Path, peppers: usize) -> RunResult {
 #[test]
 fn realsense_recordings_give_the_verdicts_of_the_png_folder() {
     let t0 = Instant::now();
-    let bins = binaries();
+    binaries();
     eprintln!("release build: {:?}", t0.elapsed());
     let tmp = tempfile::tempdir().unwrap();
     let (png, bag, shots) = make_datasets(tmp.path());
@@ -227,6 +213,10 @@ fn realsense_recordings_give_the_verdicts_of_the_png_folder() {
         .filter(|w| w["viewpoints"].as_array().unwrap().len() > 1)
         .count();
     eprintln!("{extra} of {n} peppers took an extra view");
+    assert!(
+        extra > 0,
+        "no extra view: recordings of views 1-5 are untested"
+    );
 
     // pepper-train evaluate: identical tables and report.
     let (tables_png, report_png) = evaluate(&png, &bench, &tmp.path().join("png.json"));
