@@ -226,7 +226,7 @@ fn bag_views_need_the_realsense_feature() {
     let why = if cfg!(feature = "realsense") {
         "not a readable RealSense recording"
     } else {
-        "`realsense` feature"
+        "needs a build with `--features realsense`"
     };
     assert!(e.contains("view1.bag") && e.contains(why), "{e}");
     // Neither PNGs nor a recording: both names are in the message.
