@@ -47,29 +47,35 @@ pub struct Binaries {
 }
 
 /// Builds the programs once (release: perception, rendering and PNG
-/// coding are slow in debug) and returns their paths.
+/// coding are slow in debug) and returns their paths. With this crate's
+/// `realsense` feature they are built with the agent's and the trainer's
+/// `realsense` feature (they read `view<i>.bag` views).
 pub fn binaries() -> &'static Binaries {
     static BINS: OnceLock<Binaries> = OnceLock::new();
     BINS.get_or_init(|| {
         let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-        let status = Command::new(cargo)
-            .current_dir(repo_root())
-            .args([
-                "build",
-                "-q",
-                "--release",
-                "-p",
-                "pepper-agent",
-                "-p",
-                "pepper-sim",
-                "-p",
-                "model-export",
-                "-p",
-                "pepper-bench-tests",
-                "--bins",
-            ])
-            .status()
-            .expect("running cargo build");
+        let mut build = Command::new(cargo);
+        build.current_dir(repo_root()).args([
+            "build",
+            "-q",
+            "--release",
+            "-p",
+            "pepper-agent",
+            "-p",
+            "pepper-sim",
+            "-p",
+            "model-export",
+            "-p",
+            "pepper-bench-tests",
+            "--bins",
+        ]);
+        if cfg!(feature = "realsense") {
+            build.args([
+                "--features",
+                "pepper-agent/realsense,model-export/realsense",
+            ]);
+        }
+        let status = build.status().expect("running cargo build");
         assert!(
             status.success(),
             "cargo build --release of the programs failed"
@@ -158,7 +164,43 @@ pub fn write_dataset(dir: &Path, peppers: u32, seed: u64) -> Result<Vec<ShotLabe
     Ok(labels)
 }
 
-fn run_ok(cmd: &mut Command) -> Result<String> {
+/// Writes a dataset folder of `per_class` immature and `per_class` mature
+/// red training peppers of the simulated board (`pepper_sim::SimDataset`
+/// with seed `seed`, default parameters, the built-in `boards/sim.toml`
+/// rig: 640x480), interleaved; returns their labels.
+pub fn write_sim_dataset(dir: &Path, seed: u64, per_class: usize) -> Result<Vec<ShotLabel>> {
+    use pepper_agent::dataset::DatasetSource;
+    let ds = pepper_sim::SimDataset::new(
+        seed,
+        Some(Variety::Red),
+        pepper_sim::SimParams::default(),
+        pepper_sim::Rig::builtin(),
+    );
+    let pick = |mature: bool| {
+        ds.labels()
+            .iter()
+            .filter(move |l| {
+                l.variety == Variety::Red
+                    && l.split == Split::Train
+                    && l.repetition.is_none()
+                    && l.mature == mature
+            })
+            .take(per_class)
+            .copied()
+    };
+    let shots: Vec<ShotLabel> = pick(false)
+        .zip(pick(true))
+        .flat_map(|(a, b)| [a, b])
+        .collect();
+    if shots.len() != 2 * per_class {
+        bail!("sim:{seed} has fewer than {per_class} red training peppers of each maturity");
+    }
+    pepper_sim::write_shots(&ds, &shots, dir, false)?;
+    Ok(shots)
+}
+
+/// Runs `cmd` and returns its stdout; fails with its stderr if it fails.
+pub fn run_ok(cmd: &mut Command) -> Result<String> {
     let out = cmd.output().with_context(|| format!("running {cmd:?}"))?;
     if !out.status.success() {
         bail!(
@@ -194,15 +236,26 @@ pub fn train_model(dataset: &Path, board: &Path, trees: usize, out: &Path) -> Re
 /// `n` peppers of the fixture: one JSON object per pepper.
 pub fn offline_verdicts(n: usize) -> Result<Vec<Value>> {
     let f = fixture();
+    offline_verdicts_of(&f.board, &f.model, Path::new(&f.dataset), n)
+}
+
+/// `pepper-agent offline` on `dataset` with `board` and `model`, first `n`
+/// peppers: one JSON object per pepper.
+pub fn offline_verdicts_of(
+    board: &Path,
+    model: &Path,
+    dataset: &Path,
+    n: usize,
+) -> Result<Vec<Value>> {
     let text = run_ok(
         Command::new(&binaries().agent)
             .arg("offline")
             .arg("--board")
-            .arg(&f.board)
+            .arg(board)
             .arg("--model")
-            .arg(&f.model)
+            .arg(model)
             .arg("--dataset")
-            .arg(&f.dataset)
+            .arg(dataset)
             .arg("--peppers")
             .arg(n.to_string()),
     )?;
@@ -280,6 +333,10 @@ pub struct RunSpec {
     pub timeout: Duration,
     /// What the arm shows (default: the fixture's dataset folder).
     pub dataset: Option<String>,
+    /// The board profile of both sides (default: the fixture's).
+    pub board: Option<PathBuf>,
+    /// The agent's model (default: the fixture's).
+    pub model: Option<PathBuf>,
 }
 
 impl Default for RunSpec {
@@ -294,6 +351,8 @@ impl Default for RunSpec {
             delay_s: 1.5,
             timeout: Duration::from_secs(60),
             dataset: None,
+            board: None,
+            model: None,
         }
     }
 }
@@ -360,16 +419,27 @@ pub struct AgentProcess {
 }
 
 impl AgentProcess {
-    /// Starts `pepper-agent run` on `port` with the fixture's model.
+    /// Starts `pepper-agent run` on `port` with the fixture's board and model.
     pub fn start(dir: &Path, port: &Path, arrival_timeout_s: f64) -> Result<Self> {
         let f = fixture();
+        Self::start_with(dir, port, arrival_timeout_s, &f.board, &f.model)
+    }
+
+    /// Starts `pepper-agent run` on `port` with `board` and `model`.
+    pub fn start_with(
+        dir: &Path,
+        port: &Path,
+        arrival_timeout_s: f64,
+        board: &Path,
+        model: &Path,
+    ) -> Result<Self> {
         let stderr = dir.join("agent.stderr");
         let child = Command::new(&binaries().agent)
             .arg("run")
             .arg("--board")
-            .arg(&f.board)
+            .arg(board)
             .arg("--model")
-            .arg(&f.model)
+            .arg(model)
             .arg("--log")
             .arg(dir.join("decisions.jsonl"))
             .arg("--port")
@@ -474,13 +544,25 @@ pub fn arm_report(report: &Path) -> Result<(Vec<Value>, Value)> {
 /// Runs the agent and the emulated arm as two processes until the arm has
 /// presented every pepper.
 pub fn run_bench(spec: &RunSpec) -> Result<RunResult> {
-    let f = fixture();
+    // The fixture only for what the spec does not give.
+    let dataset = match &spec.dataset {
+        Some(d) => d.clone(),
+        None => fixture().dataset.clone(),
+    };
+    let board = spec
+        .board
+        .clone()
+        .unwrap_or_else(|| fixture().board.clone());
+    let model = spec
+        .model
+        .clone()
+        .unwrap_or_else(|| fixture().model.clone());
     let dir = tempfile::tempdir()?;
     let start = Instant::now();
-    let arm = ArmProcess::start(spec, dir.path(), &f.dataset, &f.board)?;
+    let arm = ArmProcess::start(spec, dir.path(), &dataset, &board)?;
     let (tty, report, arm_err) = (arm.tty.clone(), arm.report.clone(), arm.stderr.clone());
     let mut arm = arm.child;
-    let agent = AgentProcess::start(dir.path(), &tty, spec.arrival_timeout_s)?;
+    let agent = AgentProcess::start_with(dir.path(), &tty, spec.arrival_timeout_s, &board, &model)?;
     let status = wait_for(&mut arm, spec.timeout);
     let agent_stderr = agent.stop();
     let arm_stderr = read_all(&arm_err);
