@@ -695,8 +695,8 @@ pub struct RecordRun {
 }
 
 /// Runs `pepper-agent record --labels LABELS --out OUT [EXTRA...]` against
-/// the emulated arm presenting `spec`'s peppers of `dataset`, with the sim
-/// board.
+/// the emulated arm presenting `spec`'s peppers of `dataset`, with the
+/// spec's board (default: the sim board).
 pub fn run_record(
     spec: &RunSpec,
     dataset: &Path,
@@ -705,7 +705,7 @@ pub fn run_record(
     extra: &[&str],
 ) -> Result<RecordRun> {
     let dir = tempfile::tempdir()?;
-    let board = sim_board();
+    let board = spec.board.clone().unwrap_or_else(sim_board);
     let arm = ArmProcess::start(spec, dir.path(), &dataset.display().to_string(), &board)?;
     let recorder_err = dir.path().join("record.stderr");
     let mut recorder = Command::new(&binaries().agent)

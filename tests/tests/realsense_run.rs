@@ -1,7 +1,8 @@
 //! Dataset folders of RealSense recordings give the verdicts of the PNG
 //! folders they were recorded from, through every program that reads them:
 //! `pepper-agent offline`, `pepper-train evaluate`, and `pepper-agent run`
-//! with a `kind = "folder"` camera against the emulated arm.
+//! with a `kind = "folder"` camera against the emulated arm; and
+//! `pepper-agent record` with that camera records the PNG folder's views.
 //!
 //! A PNG dataset of six red peppers of the simulated board
 //! (`pepper_sim::SimDataset`, seed [`SEED`], three immature and three mature,
@@ -17,10 +18,12 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::Instant;
 
-use pepper_agent::dataset::{ShotLabel, read_labels, write_labels};
+use pepper_agent::dataset::{
+    DatasetSource, FolderDataset, ShotLabel, View, read_labels, write_labels,
+};
 use pepper_bench_tests::{
     RunResult, RunSpec, binaries, check_invariants, offline_verdicts_of, repo_root, run_bench,
-    run_ok, sim_board, train_model,
+    run_ok, run_record, sim_board, train_model,
 };
 use serde_json::Value;
 
@@ -253,5 +256,57 @@ fn realsense_recordings_give_the_verdicts_of_the_png_folder() {
         );
     }
     assert_eq!(on_bag.log.len(), n);
+
+    // pepper-agent record with the camera playing the recordings: the
+    // recorded dataset holds the PNG folder's views (without its truth
+    // masks), so it gives the same verdicts again.
+    let t = Instant::now();
+    let recorded = tmp.path().join("recorded");
+    let r = run_record(
+        &RunSpec {
+            peppers: n,
+            board: Some(board_bag.clone()),
+            timeout: std::time::Duration::from_secs(180),
+            ..RunSpec::default()
+        },
+        &png,
+        &png.join("labels.csv"),
+        &recorded,
+        &[],
+    )
+    .unwrap();
+    eprintln!("record from the recordings: {:?}", t.elapsed());
+    let ctx = format!("{}\n{}", r.arm_stderr, r.recorder_stderr);
+    assert!(r.recorder_exit.is_some_and(|s| s.success()), "{ctx}");
+    assert!(
+        r.peppers.iter().all(|p| p["outcome"] == "recorded"),
+        "{ctx}"
+    );
+    let (src, out) = (
+        FolderDataset::open(&png).unwrap(),
+        FolderDataset::open(&recorded).unwrap(),
+    );
+    assert_eq!(out.labels(), src.labels());
+    for shot in src.labels() {
+        for (a, b) in src
+            .load_shot(shot)
+            .unwrap()
+            .into_iter()
+            .zip(out.load_shot(shot).unwrap())
+        {
+            let what = format!("pepper {} view {}", shot.pepper_id, a.viewpoint);
+            assert!(b.truth_mask.is_none(), "{what}");
+            assert_eq!(
+                View {
+                    truth_mask: None,
+                    ..a
+                },
+                b,
+                "{what}"
+            );
+        }
+    }
+    let again = offline_verdicts_of(&bench, &model, &recorded, n).unwrap();
+    assert_eq!(again, want, "offline verdicts of the recorded dataset");
     eprintln!("total: {:?}", t0.elapsed());
 }
