@@ -7,6 +7,7 @@
 
 use crate::camera::{Distortion, Intrinsics};
 use crate::decision::Costs;
+use crate::protocol::CanIds;
 use crate::segment::SegmentParams;
 use crate::variety::Variety;
 use serde::{Deserialize, Serialize};
@@ -183,6 +184,19 @@ impl CostProfile {
     }
 }
 
+impl LinkProfile {
+    /// The CAN ids of a CAN profile (`None` for serial).
+    pub fn can_ids(&self) -> Option<CanIds> {
+        match self {
+            LinkProfile::Serial { .. } => None,
+            LinkProfile::Can { base_id, .. } => match base_id {
+                Some(b) => CanIds::from_base(*b),
+                None => Some(CanIds::default()),
+            },
+        }
+    }
+}
+
 /// The link to the arm controller.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]
@@ -198,6 +212,10 @@ pub enum LinkProfile {
     Can {
         /// Interface name, e.g. `can0`.
         interface: String,
+        /// Base identifier `B`: the controller sends on `B & !1`, the agent
+        /// on that plus 1 (`docs/protocol.md`); default 0x120.
+        #[serde(default)]
+        base_id: Option<u16>,
     },
 }
 
@@ -383,9 +401,17 @@ impl BoardProfile {
                     return bad("link.baud".into(), "baud rate must be positive".into());
                 }
             }
-            LinkProfile::Can { interface } => {
+            LinkProfile::Can { interface, base_id } => {
                 if interface.is_empty() {
                     return bad("link.interface".into(), "empty CAN interface name".into());
+                }
+                if let Some(b) = base_id
+                    && CanIds::from_base(*b).is_none()
+                {
+                    return bad(
+                        "link.base_id".into(),
+                        format!("{b:#x}: CAN ids have 11 bits (at most 0x7ff)"),
+                    );
                 }
             }
         }
@@ -475,6 +501,39 @@ mod tests {
                 .to_string();
             assert!(err.contains(&format!("`{key}`")), "{err}");
         }
+    }
+
+    #[test]
+    fn a_can_link_with_its_base_id() {
+        let serial = "kind = \"serial\"\npath = \"/dev/ttyUSB0\"\nbaud = 115200";
+        assert!(sim_text().contains(serial));
+        let can = |extra: &str| {
+            let link = format!("kind = \"can\"\ninterface = \"can0\"{extra}");
+            BoardProfile::from_toml(&sim_text().replace(serial, &link), Path::new("x.toml"))
+        };
+        let b = can("").unwrap();
+        assert_eq!(b.link.can_ids(), Some(CanIds::default()));
+        let b = can("\nbase_id = 0x200").unwrap();
+        assert_eq!(
+            b.link.can_ids(),
+            Some(CanIds {
+                controller: 0x200,
+                agent: 0x201
+            })
+        );
+        assert_eq!(
+            can("\nbase_id = 0x7ff")
+                .unwrap()
+                .link
+                .can_ids()
+                .unwrap()
+                .agent,
+            0x7ff
+        );
+        let err = can("\nbase_id = 0x800").unwrap_err().to_string();
+        assert!(err.contains("`link.base_id`"), "{err}");
+        let err = can("\nbaud = 9600").unwrap_err().to_string();
+        assert!(err.contains("baud"), "{err}");
     }
 
     #[test]

@@ -177,7 +177,7 @@ impl CanTransport for ChannelCan {
 }
 
 #[cfg(feature = "can")]
-pub use socket::SocketCanTransport;
+pub use socket::{SocketCanLink, SocketCanTransport};
 
 #[cfg(feature = "can")]
 mod socket {
@@ -186,7 +186,60 @@ mod socket {
     use socketcan::tokio::CanSocket;
     use socketcan::{CanFilter, EmbeddedFrame, Frame, SocketOptions, StandardId};
 
-    use super::{CanData, CanTransport};
+    use super::{CanData, CanLink, CanTransport, Role};
+    use crate::link::{Link, LinkError, LinkStats, Reconnect};
+    use crate::protocol::{CanIds, Message};
+
+    /// The agent's link on a SocketCAN interface, reopened on a reconnect
+    /// (an interface that went down and came back, a replugged adapter).
+    pub struct SocketCanLink {
+        link: CanLink<SocketCanTransport>,
+        interface: String,
+        ids: CanIds,
+    }
+
+    impl SocketCanLink {
+        /// Opens `interface` as the agent end with `ids`. Needs a tokio
+        /// runtime (the socket registers with its reactor).
+        pub fn open(interface: &str, ids: CanIds) -> Result<Self, LinkError> {
+            let transport = Self::transport(interface, ids)?;
+            Ok(SocketCanLink {
+                link: CanLink::new(transport, ids, Role::Agent, interface),
+                interface: interface.to_string(),
+                ids,
+            })
+        }
+
+        fn transport(interface: &str, ids: CanIds) -> Result<SocketCanTransport, LinkError> {
+            SocketCanTransport::open(interface, ids.controller).map_err(|e| LinkError::Io {
+                link: format!("CAN interface {interface}"),
+                source: e,
+            })
+        }
+    }
+
+    impl Link for SocketCanLink {
+        async fn send(&mut self, msg: &Message) -> Result<(), LinkError> {
+            self.link.send(msg).await
+        }
+        async fn recv(&mut self) -> Result<Message, LinkError> {
+            self.link.recv().await
+        }
+        fn stats(&self) -> LinkStats {
+            self.link.stats()
+        }
+        fn name(&self) -> &str {
+            self.link.name()
+        }
+    }
+
+    impl Reconnect for SocketCanLink {
+        fn reconnect(&mut self) -> Result<(), LinkError> {
+            let transport = Self::transport(&self.interface, self.ids)?;
+            self.link.replace_transport(transport);
+            Ok(())
+        }
+    }
 
     /// Linux SocketCAN (`socketcan` crate, tokio flavour), classic frames.
     pub struct SocketCanTransport {

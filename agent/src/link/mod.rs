@@ -125,6 +125,19 @@ pub trait Link: Send {
     fn name(&self) -> &str;
 }
 
+/// A link that can be reopened after a disconnect (the session's reconnect
+/// with backoff calls this).
+pub trait Reconnect: Link {
+    /// Closes and reopens the link.
+    fn reconnect(&mut self) -> Result<(), LinkError>;
+}
+
+impl Reconnect for SerialLink {
+    fn reconnect(&mut self) -> Result<(), LinkError> {
+        self.reopen()
+    }
+}
+
 /// A boxed future, for [`DynLink`].
 pub type BoxFuture<'a, T> = Pin<Box<dyn Future<Output = T> + Send + 'a>>;
 

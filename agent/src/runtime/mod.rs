@@ -16,6 +16,8 @@
 //!   and [`classifier::classify_offline`], the same decision without a link;
 //! * [`log`]: the decision log;
 //! * [`session`]: the agent's side of the conversation, with reconnects;
+//! * [`station`]: the link to the controller a board profile names (serial,
+//!   or CAN with the `can` feature);
 //! * [`run`]: `pepper-agent run`;
 //! * [`demo`]: the simulated board end to end (`pepper-agent demo`);
 //! * [`record`]: `pepper-agent record`, a labelled dataset from camera and arm.
@@ -29,3 +31,4 @@ pub mod run;
 pub mod session;
 pub mod setup;
 pub mod spool;
+pub mod station;

@@ -1,18 +1,18 @@
 //! `pepper-agent run`: load, open, serve.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::Duration;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result};
 use tokio::sync::watch;
 
 use super::camera;
 use super::classifier::{ClassifierConfig, PepperClassifier};
 use super::log::DecisionLog;
-use super::session::{Agent, Backoff, SessionConfig, SessionStats, Worker, open_serial};
+use super::session::{Agent, Backoff, SessionConfig, SessionStats, Worker};
 use super::setup::Setup;
-use crate::board::LinkProfile;
+use super::station::{StationTarget, open_station};
 use crate::link::reliable::fresh_nonce;
 
 /// What `pepper-agent run` is told.
@@ -32,30 +32,11 @@ pub struct RunOptions {
     pub arrival_timeout: Option<Duration>,
 }
 
-/// The serial port and baud rate to open: `port` if given, else the
-/// profile's `link.path`. A CAN profile is refused (naming `board_path`)
-/// unless a port is given.
-pub fn serial_port(
-    link: &LinkProfile,
-    board_path: &Path,
-    port: Option<&str>,
-) -> Result<(String, u32)> {
-    Ok(match (link, port) {
-        (LinkProfile::Serial { baud, .. }, Some(p)) => (p.to_string(), *baud),
-        (LinkProfile::Serial { path, baud }, None) => (path.clone(), *baud),
-        (LinkProfile::Can { .. }, Some(p)) => (p.to_string(), 115_200),
-        (LinkProfile::Can { interface }, None) => bail!(
-            "{}: key `link.kind`: CAN ({interface}) is not served by the agent's runtime yet; use a serial link or --port PATH",
-            board_path.display()
-        ),
-    })
-}
-
 /// Loads the model and board, opens camera, log and link, and serves until
 /// `shutdown` turns true.
 pub async fn run(opts: RunOptions, mut shutdown: watch::Receiver<bool>) -> Result<SessionStats> {
     let setup = Setup::load(&opts.board, &opts.model)?;
-    let (path, baud) = serial_port(&setup.board.link, &opts.board, opts.port.as_deref())?;
+    let target = StationTarget::of(&setup.board.link, opts.port.as_deref());
     let camera = camera::open(&setup.board, opts.spool.as_deref())?;
     let model = Arc::new(setup.model.clone());
     let c = &setup.board.camera;
@@ -73,9 +54,11 @@ pub async fn run(opts: RunOptions, mut shutdown: watch::Receiver<bool>) -> Resul
         board = %opts.board.display(),
         camera = camera.name(),
         log = %opts.log.display(),
-        "agent ready; opening {path}"
+        "agent ready; opening {}",
+        target.describe()
     );
-    let Some(link) = open_serial(&path, baud, Backoff::default(), &mut shutdown).await else {
+    let Some(link) = open_station(&target, &opts.board, Backoff::default(), &mut shutdown).await?
+    else {
         return Ok(SessionStats::default());
     };
     let mut cfg = SessionConfig::with_nonce(fresh_nonce());

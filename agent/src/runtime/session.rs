@@ -31,21 +31,11 @@ use super::log::{DecisionLog, LogRecord, LoggedVerdict, Outcome, PepperTimings};
 use super::spool::{FrameKey, FrameRequest};
 use crate::board::BoardProfile;
 use crate::link::reliable::{Endpoint, EndpointConfig, Event, FailReason, Request};
-use crate::link::{Link, LinkError, SerialLink};
+use crate::link::{LinkError, SerialLink};
 use crate::protocol::{Classify, ErrorCode, ErrorReport, Message, Pose, Verdict, Viewpoints};
 use crate::viewpoint::camera_pose;
 
-/// A link that can be reopened after a disconnect.
-pub trait Reconnect: Link {
-    /// Closes and reopens the link.
-    fn reconnect(&mut self) -> Result<(), LinkError>;
-}
-
-impl Reconnect for SerialLink {
-    fn reconnect(&mut self) -> Result<(), LinkError> {
-        self.reopen()
-    }
-}
+pub use crate::link::Reconnect;
 
 /// Opens a serial port, retrying with backoff until it exists (the arm
 /// controller, or the emulated arm's pty, may come up after the agent).
@@ -56,13 +46,24 @@ pub async fn open_serial(
     backoff: Backoff,
     shutdown: &mut watch::Receiver<bool>,
 ) -> Option<SerialLink> {
+    open_with_backoff(backoff, shutdown, || SerialLink::open(path, baud)).await
+}
+
+/// Calls `open` until it succeeds, waiting between tries with `backoff`
+/// (warning on the first failure and then ever more rarely). Returns `None`
+/// if `shutdown` turns true first.
+pub async fn open_with_backoff<T>(
+    backoff: Backoff,
+    shutdown: &mut watch::Receiver<bool>,
+    mut open: impl FnMut() -> Result<T, LinkError>,
+) -> Option<T> {
     let mut delay = backoff.initial;
     let mut tries = 0u32;
     loop {
         if *shutdown.borrow() {
             return None;
         }
-        match SerialLink::open(path, baud) {
+        match open() {
             Ok(link) => return Some(link),
             Err(e) => {
                 tries += 1;

@@ -18,8 +18,8 @@ use tokio::sync::watch;
 
 use super::camera;
 use super::log::DecisionLog;
-use super::run::serial_port;
-use super::session::{Backoff, open_serial};
+use super::session::Backoff;
+use super::station::{StationTarget, open_station};
 use crate::board::BoardProfile;
 use crate::link::reliable::fresh_nonce;
 pub use book::{ShotBook, Unwanted};
@@ -64,7 +64,7 @@ pub async fn record(
     mut shutdown: watch::Receiver<bool>,
 ) -> Result<RecordReport> {
     let board = BoardProfile::load(&opts.board)?;
-    let (path, baud) = serial_port(&board.link, &opts.board, opts.port.as_deref())?;
+    let target = StationTarget::of(&board.link, opts.port.as_deref());
     let book = ShotBook::open(&opts.out, &opts.labels)?;
     if book.remaining() == 0 {
         return Ok(RecordReport {
@@ -85,9 +85,11 @@ pub async fn record(
         camera = camera.name(),
         out = %opts.out.display(),
         remaining = book.remaining(),
-        "recorder ready; opening {path}"
+        "recorder ready; opening {}",
+        target.describe()
     );
-    let Some(link) = open_serial(&path, baud, Backoff::default(), &mut shutdown).await else {
+    let Some(link) = open_station(&target, &opts.board, Backoff::default(), &mut shutdown).await?
+    else {
         return Ok(RecordReport {
             stats: RecordStats::default(),
             in_dataset: book.recorded().len(),
