@@ -31,7 +31,7 @@ use super::log::{DecisionLog, LogRecord, LoggedVerdict, Outcome, PepperTimings};
 use super::spool::{FrameKey, FrameRequest};
 use crate::board::BoardProfile;
 use crate::link::reliable::{Endpoint, EndpointConfig, Event, FailReason, Request};
-use crate::link::{LinkError, SerialLink};
+use crate::link::{Link, LinkError, SerialLink};
 use crate::protocol::{Classify, ErrorCode, ErrorReport, Message, Pose, Verdict, Viewpoints};
 use crate::viewpoint::camera_pose;
 
@@ -161,6 +161,43 @@ impl SessionConfig {
             Duration::from_secs_f64(2.0 * t + 5.0)
         })
     }
+}
+
+/// Why a move was not requested.
+#[derive(Debug)]
+pub(crate) enum MoveError {
+    /// The board profile lacks the viewpoint (the message says so).
+    NoViewpoint(String),
+    /// The MoveTo could not be sent: reconnect.
+    NotSent(LinkError),
+}
+
+/// Sends `MoveTo` for `viewpoint`, its target from the camera pose `initial`
+/// at viewpoint 0 ([`move_target`]), and returns its number and the arrival
+/// timeout. Within that timeout the request is sent again a few times (same
+/// number: never executed twice), so that a lost Arrived is recovered from
+/// the controller's reply cache.
+pub(crate) async fn send_move<L: Link>(
+    endpoint: &mut Endpoint<L>,
+    board: &BoardProfile,
+    cfg: &SessionConfig,
+    initial: &Isometry3<f32>,
+    viewpoint: u8,
+) -> Result<(u32, Duration), MoveError> {
+    let target = move_target(board, initial, viewpoint).ok_or_else(|| {
+        MoveError::NoViewpoint(format!("board profile has no viewpoint {viewpoint}"))
+    })?;
+    let timeout = cfg.arrival_timeout(board, viewpoint);
+    let resend_after = timeout / cfg.endpoint.retry.max_sends.max(1);
+    let request = Request::MoveTo {
+        viewpoint,
+        target: Pose::from(&target),
+    };
+    let seq = endpoint
+        .request(request, resend_after)
+        .await
+        .map_err(MoveError::NotSent)?;
+    Ok((seq, timeout))
 }
 
 /// Awaits the task if there is one, else never completes (a `select!` arm).
@@ -383,10 +420,6 @@ impl<L: Reconnect> Agent<L> {
     /// The endpoint (for its counters and nonces).
     pub fn endpoint(&self) -> &Endpoint<L> {
         &self.endpoint
-    }
-
-    fn arrival_timeout(&self, viewpoint: u8) -> Duration {
-        self.cfg.arrival_timeout(&self.board, viewpoint)
     }
 
     /// Serves Classify requests until `shutdown` turns true. Link
@@ -691,29 +724,18 @@ impl<L: Reconnect> Agent<L> {
                     return self.send_verdict(job, &first.look, false, None).await;
                 }
                 let j = first.viewpoint;
-                let Some(target) = move_target(&self.board, &job.initial_pose, j) else {
-                    let why = format!("board profile has no viewpoint {j}");
-                    return self.send_verdict(job, &first.look, true, Some(why)).await;
-                };
-                let timeout = self.arrival_timeout(j);
-                // Ask again (same number: never executed twice) a few times
-                // within the arrival timeout, so that a lost Arrived is
-                // recovered from the controller's reply cache.
-                let resend_after = timeout / self.cfg.endpoint.retry.max_sends.max(1);
-                let seq = self
-                    .endpoint
-                    .request(
-                        Request::MoveTo {
-                            viewpoint: j,
-                            target: Pose::from(&target),
-                        },
-                        resend_after,
-                    )
-                    .await;
-                self.stats.moves += 1;
-                let now = Instant::now();
-                match seq {
-                    Ok(seq) => {
+                match send_move(
+                    &mut self.endpoint,
+                    &self.board,
+                    &self.cfg,
+                    &job.initial_pose,
+                    j,
+                )
+                .await
+                {
+                    Ok((seq, timeout)) => {
+                        self.stats.moves += 1;
+                        let now = Instant::now();
                         self.state = State::Moving {
                             job,
                             seq,
@@ -722,7 +744,11 @@ impl<L: Reconnect> Agent<L> {
                             deadline: now + timeout,
                         };
                     }
-                    Err(e) => {
+                    Err(MoveError::NoViewpoint(why)) => {
+                        return self.send_verdict(job, &first.look, true, Some(why)).await;
+                    }
+                    Err(MoveError::NotSent(e)) => {
+                        self.stats.moves += 1;
                         // Not sent: answer from view 0 (degraded), then reconnect.
                         self.send_verdict(
                             job,

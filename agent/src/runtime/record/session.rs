@@ -3,7 +3,7 @@
 //! The controller presents a pepper as in a classification run (`Classify`
 //! with the camera at viewpoint 0). The recorder takes that frame, then sends
 //! `MoveTo` for viewpoints 1..=5 in turn (targets from
-//! [`super::super::session::move_target`], the same geometry as `run`), takes
+//! [`crate::runtime::session::move_target`], the same geometry as `run`), takes
 //! the frame after each `Arrived` with the pose the controller reports, and
 //! writes every view into the shot's staging folder. With all six views the
 //! shot is committed to the dataset ([`ShotBook::commit`]) and the `Classify`
@@ -24,7 +24,7 @@ use tokio::time::Instant;
 use super::super::camera::{Camera, CaptureError, CaptureRequest};
 use super::super::log::DecisionLog;
 use super::super::session::{
-    Reconnect, SessionConfig, join_if_any, move_target, ms_since, reopen_endpoint,
+    MoveError, Reconnect, SessionConfig, join_if_any, ms_since, reopen_endpoint, send_move,
     sleep_until_if_any, unix_ms,
 };
 use super::super::spool::{FrameKey, FrameRequest};
@@ -32,8 +32,8 @@ use super::book::ShotBook;
 use crate::board::BoardProfile;
 use crate::dataset::{DatasetError, ShotLabel, VIEWPOINTS, View, write_view};
 use crate::link::LinkError;
-use crate::link::reliable::{Endpoint, Event, FailReason, Request};
-use crate::protocol::{Classify, ErrorCode, ErrorReport, Message, Pose};
+use crate::link::reliable::{Endpoint, Event, FailReason};
+use crate::protocol::{Classify, ErrorCode, ErrorReport, Message};
 
 /// How long a complete recording keeps answering before it stops.
 const LINGER: Duration = Duration::from_secs(2);
@@ -526,25 +526,17 @@ impl<L: Reconnect> Recorder<L> {
         if next >= VIEWPOINTS {
             return self.commit(shot).await;
         }
-        let Some(target) = move_target(&self.board, &shot.initial, next) else {
-            let why = format!("board profile has no viewpoint {next}");
-            return self.fail(shot, ErrorCode::INTERNAL, why).await;
-        };
-        let timeout = self.cfg.session.arrival_timeout(&self.board, next);
-        let resend_after = timeout / self.cfg.session.endpoint.retry.max_sends.max(1);
-        let sent = self
-            .endpoint
-            .request(
-                Request::MoveTo {
-                    viewpoint: next,
-                    target: Pose::from(&target),
-                },
-                resend_after,
-            )
-            .await;
-        self.stats.moves += 1;
+        let sent = send_move(
+            &mut self.endpoint,
+            &self.board,
+            &self.cfg.session,
+            &shot.initial,
+            next,
+        )
+        .await;
         match sent {
-            Ok(seq) => {
+            Ok((seq, timeout)) => {
+                self.stats.moves += 1;
                 let now = Instant::now();
                 self.state = State::Moving {
                     shot,
@@ -555,7 +547,9 @@ impl<L: Reconnect> Recorder<L> {
                 };
                 Ok(())
             }
-            Err(e) => {
+            Err(MoveError::NoViewpoint(why)) => self.fail(shot, ErrorCode::INTERNAL, why).await,
+            Err(MoveError::NotSent(e)) => {
+                self.stats.moves += 1;
                 self.book.discard(&shot.staged);
                 self.finish(
                     &shot,
