@@ -295,6 +295,50 @@ mod realsense {
         );
     }
 
+    /// The runtime's D435 camera reopens a camera that stopped delivering:
+    /// a recording of three frame pairs (two delivered) is captured from six
+    /// times, each capture past its end reopening it, and every frame is the
+    /// recorded one with the reported pose.
+    #[test]
+    fn the_runtime_camera_reopens_a_camera_that_stopped() {
+        use nalgebra::{Isometry3, Translation3, UnitQuaternion};
+        use pepper_agent::runtime::camera::{Camera, CaptureRequest, RealsenseFrames};
+        use pepper_agent::runtime::spool::{FrameKey, FrameRequest};
+        let v = synthetic(64, 48);
+        let (_dir, bag) = one_recording(&v, &["--frames", "3"]);
+        let cam = RealsenseCamera::open(RealsenseSettings::recording(&bag)).unwrap();
+        let mut frames = RealsenseFrames::new(cam, Duration::ZERO, 64, 48);
+        let pose = Isometry3::from_parts(
+            Translation3::new(0.5, -0.1, 0.4),
+            UnitQuaternion::from_euler_angles(0.1, -0.2, 0.3),
+        );
+        for i in 0..6u32 {
+            let request = CaptureRequest {
+                key: FrameKey {
+                    request: FrameRequest::MoveTo,
+                    nonce: 1,
+                    seq: i,
+                    pepper_id: 7,
+                    viewpoint: 1,
+                },
+                reported_pose: pose,
+            };
+            let f = frames
+                .capture(&request)
+                .unwrap_or_else(|e| panic!("capture {i}: {e}"));
+            assert!(f.rgb == v.rgb, "capture {i}: colour");
+            assert!(f.depth == v.depth, "capture {i}: depth");
+            assert_eq!(f.camera.pose, pose);
+            assert_eq!(
+                (f.camera.intrinsics.fx, f.camera.intrinsics.ppy),
+                (v.fx, v.ppy)
+            );
+        }
+        // Two frames per pass: reopened after the 2nd and the 4th capture (more
+        // often if the SDK skips a frame under load, see `assert_frames`).
+        assert!((2..=5).contains(&frames.reopens()), "{}", frames.reopens());
+    }
+
     #[test]
     fn missing_file_is_named() {
         let path = PathBuf::from("/nonexistent/pepper/view3.bag");

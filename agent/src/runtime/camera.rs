@@ -380,6 +380,7 @@ pub struct RealsenseFrames {
     name: String,
     width: u32,
     height: u32,
+    reopens: u64,
 }
 
 #[cfg(feature = "realsense")]
@@ -398,7 +399,13 @@ impl RealsenseFrames {
             name,
             width,
             height,
+            reopens: 0,
         }
+    }
+
+    /// How often the camera was reopened after a failed frame.
+    pub fn reopens(&self) -> u64 {
+        self.reopens
     }
 }
 
@@ -418,12 +425,35 @@ impl Camera for RealsenseFrames {
         &self.name
     }
 
+    /// After a failed frame (the camera stopped delivering, was unplugged,
+    /// or a recording ended) the camera is reopened once and the frame
+    /// taken again; if the camera is still away the error says both, and
+    /// the next capture tries to reopen it again.
     fn capture(&mut self, request: &CaptureRequest) -> Result<Frame<'_>, CaptureError> {
+        use crate::realsense::RealsenseError as E;
         let (want_width, want_height) = (self.width, self.height);
-        let f = self
-            .camera
-            .settle(self.settle)
-            .map_err(|e| CaptureError::Device(e.to_string()))?;
+        if let Err(e) = self.camera.settle(self.settle).map(|_| ()) {
+            let recoverable = matches!(
+                e,
+                E::FrameTimeout { .. }
+                    | E::SettleTimeout { .. }
+                    | E::EndOfRecording { .. }
+                    | E::NoDevice { .. }
+                    | E::Sdk { .. }
+            );
+            if !recoverable {
+                return Err(CaptureError::Device(e.to_string()));
+            }
+            tracing::warn!("{}: {e}; reopening the camera", self.name);
+            self.reopens += 1;
+            self.camera
+                .reopen()
+                .map_err(|r| CaptureError::Device(format!("{e}; reopening failed: {r}")))?;
+            self.camera
+                .settle(self.settle)
+                .map_err(|e2| CaptureError::Device(format!("{e}; after reopening: {e2}")))?;
+        }
+        let f = self.camera.last_frame();
         if (f.width, f.height) != (want_width, want_height) {
             return Err(CaptureError::Size {
                 path: self.name.clone(),
