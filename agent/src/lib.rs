@@ -45,3 +45,5 @@ pub mod board;
 pub mod ply;
 
 pub use variety::Variety;
+#[cfg(feature = "std")]
+pub use variety::VarietyChoice;

@@ -161,7 +161,7 @@ enum Command {
         seed: u64,
         /// Variety.
         #[arg(long, value_enum, default_value = "red")]
-        variety: VarietyArg,
+        variety: Variety,
         /// Decision log, appended [default: pepper-demo-decisions.jsonl].
         #[arg(long)]
         log: Option<PathBuf>,
@@ -187,12 +187,6 @@ enum Command {
         #[arg(long)]
         work: Option<PathBuf>,
     },
-}
-
-#[derive(Clone, Copy, clap::ValueEnum)]
-enum VarietyArg {
-    Red,
-    Yellow,
 }
 
 /// A flag that turns true on SIGINT or SIGTERM.
@@ -386,10 +380,7 @@ fn run(cli: Cli) -> Result<()> {
             let opts = DemoOptions {
                 peppers,
                 seed,
-                variety: match variety {
-                    VarietyArg::Red => Variety::Red,
-                    VarietyArg::Yellow => Variety::Yellow,
-                },
+                variety,
                 log,
                 model,
                 board,

@@ -4,6 +4,7 @@ use serde::{Deserialize, Serialize};
 
 /// A sweet-pepper variety: the colour a mature pepper turns.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[cfg_attr(feature = "std", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
 pub enum Variety {
     /// Turns from green to red.
@@ -30,6 +31,38 @@ impl Variety {
             "red" => Some(Variety::Red),
             "yellow" => Some(Variety::Yellow),
             _ => None,
+        }
+    }
+}
+
+/// A `--variety` choice of the command-line programs: one variety or both.
+#[cfg(feature = "std")]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum VarietyChoice {
+    /// Red only.
+    Red,
+    /// Yellow only.
+    Yellow,
+    /// Both varieties.
+    Both,
+}
+
+#[cfg(feature = "std")]
+impl VarietyChoice {
+    /// The chosen varieties, in [`Variety::ALL`]'s order.
+    pub fn varieties(self) -> std::vec::Vec<Variety> {
+        match self.only() {
+            Some(v) => std::vec![v],
+            None => Variety::ALL.to_vec(),
+        }
+    }
+
+    /// The one variety chosen, `None` for both.
+    pub fn only(self) -> Option<Variety> {
+        match self {
+            VarietyChoice::Red => Some(Variety::Red),
+            VarietyChoice::Yellow => Some(Variety::Yellow),
+            VarietyChoice::Both => None,
         }
     }
 }

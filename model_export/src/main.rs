@@ -1,7 +1,7 @@
 //! The `pepper-train` program: trains, exports, inspects and evaluates models.
 
 use anyhow::{Context, Result, bail};
-use clap::{Args, Parser, Subcommand, ValueEnum};
+use clap::{Args, Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use model_export::evaluate::{self, PepperPrediction};
 use model_export::records::{self, PepperFeatures};
@@ -9,13 +9,13 @@ use model_export::report::{self, Settings};
 use model_export::sensitivity::{self, Sweep};
 use model_export::train::{self, TrainParams};
 use model_export::{extract, repeatability, synth};
-use pepper_agent::Variety;
 use pepper_agent::board::BoardProfile;
 use pepper_agent::dataset::{DatasetSource, ShotLabel, Subset};
 use pepper_agent::decision::{C_PEPPER_RED_EUR, C_PEPPER_YELLOW_EUR, C_ROBOT_EUR_PER_S, Costs};
 use pepper_agent::model::DEFAULT_CONVENTIONS;
 use pepper_agent::model::file::ModelFile;
 use pepper_agent::viewpoint::CANDIDATES;
+use pepper_agent::{Variety, VarietyChoice};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -75,23 +75,6 @@ struct TrainOpts {
     c_robot: f64,
 }
 
-#[derive(Clone, Copy, ValueEnum, PartialEq, Eq)]
-enum VarietyArg {
-    Red,
-    Yellow,
-    Both,
-}
-
-impl VarietyArg {
-    fn list(self) -> Vec<Variety> {
-        match self {
-            VarietyArg::Red => vec![Variety::Red],
-            VarietyArg::Yellow => vec![Variety::Yellow],
-            VarietyArg::Both => Variety::ALL.to_vec(),
-        }
-    }
-}
-
 #[derive(Subcommand)]
 enum Cmd {
     /// Train on all main-dataset peppers of a variety and write a .pcm model.
@@ -99,7 +82,7 @@ enum Cmd {
         #[command(flatten)]
         source: Source,
         #[arg(long, value_enum)]
-        variety: VarietyArg,
+        variety: VarietyChoice,
         /// Output model file.
         #[arg(long)]
         out: PathBuf,
@@ -114,7 +97,7 @@ enum Cmd {
         #[command(flatten)]
         source: Source,
         #[arg(long, value_enum, default_value = "both")]
-        variety: VarietyArg,
+        variety: VarietyChoice,
         /// Write the JSON report here.
         #[arg(long)]
         json: Option<PathBuf>,
@@ -143,7 +126,7 @@ enum Cmd {
         #[command(flatten)]
         source: Source,
         #[arg(long, value_enum, default_value = "both")]
-        variety: VarietyArg,
+        variety: VarietyChoice,
         /// Directory for the figures and CSVs.
         #[arg(long, default_value = ".")]
         out_dir: PathBuf,
@@ -158,7 +141,7 @@ enum Cmd {
         #[command(flatten)]
         source: Source,
         #[arg(long, value_enum, default_value = "both")]
-        variety: VarietyArg,
+        variety: VarietyChoice,
         /// Write the JSON report here.
         #[arg(long)]
         json: Option<PathBuf>,
@@ -369,7 +352,7 @@ fn run(cmd: Cmd) -> Result<()> {
             conventions,
             opts,
         } => {
-            let [v] = variety.list()[..] else {
+            let [v] = variety.varieties()[..] else {
                 bail!("--variety both: train one variety at a time");
             };
             let recs = load(&source, opts.board.as_deref(), Needed::of(vec![v], false))?;
@@ -485,11 +468,11 @@ fn run(cmd: Cmd) -> Result<()> {
             let recs = load(
                 &source,
                 opts.board.as_deref(),
-                Needed::of(variety.list(), false),
+                Needed::of(variety.varieties(), false),
             )?;
             let t0 = Instant::now();
             let mut out = Vec::new();
-            for v in variety.list() {
+            for v in variety.varieties() {
                 let (preds, secs) = loo(&recs, v, &opts)?;
                 let e = report::variety_evaluation(v, &preds, opts.settings(v)?, secs);
                 println!("\n{}\n{}", report::table3(&e), report::table4(&e));
@@ -520,12 +503,12 @@ fn run(cmd: Cmd) -> Result<()> {
             let recs = load(
                 &source,
                 opts.board.as_deref(),
-                Needed::of(variety.list(), false),
+                Needed::of(variety.varieties(), false),
             )?;
             std::fs::create_dir_all(&out_dir)
                 .with_context(|| format!("creating {}", out_dir.display()))?;
             let mut out = Vec::new();
-            for v in variety.list() {
+            for v in variety.varieties() {
                 let (preds, _) = loo(&recs, v, &opts)?;
                 let settings = opts.settings(v)?;
                 let mt = settings.move_times_s;
@@ -595,10 +578,10 @@ fn run(cmd: Cmd) -> Result<()> {
             let recs = load(
                 &source,
                 opts.board.as_deref(),
-                Needed::of(variety.list(), true),
+                Needed::of(variety.varieties(), true),
             )?;
             let mut out = Vec::new();
-            for v in variety.list() {
+            for v in variety.varieties() {
                 let main = of_variety(&recs, v, false);
                 let reps = of_variety(&recs, v, true);
                 if reps.is_empty() {

@@ -4,8 +4,8 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
-use clap::{Parser, Subcommand, ValueEnum};
-use pepper_agent::Variety;
+use clap::{Parser, Subcommand};
+use pepper_agent::VarietyChoice;
 use pepper_agent::dataset::Subset;
 use pepper_agent::dataset::{DatasetSource, write_rgb8};
 use pepper_sim::preview::{contact_sheet, depth_false_colour, mask_overlay};
@@ -20,13 +20,6 @@ use pepper_sim::{Rig, SimDataset, SimParams, quality, write_dataset};
 struct Cli {
     #[command(subcommand)]
     command: Command,
-}
-
-#[derive(Clone, Copy, ValueEnum)]
-enum VarietyArg {
-    Red,
-    Yellow,
-    Both,
 }
 
 #[derive(clap::Args)]
@@ -44,7 +37,7 @@ struct Common {
     params: Option<PathBuf>,
     /// Which varieties.
     #[arg(long, value_enum, default_value = "both")]
-    variety: VarietyArg,
+    variety: VarietyChoice,
 }
 
 #[derive(Subcommand)]
@@ -101,11 +94,7 @@ fn open(c: &Common) -> Result<SimDataset> {
         }
         None => SimParams::default(),
     };
-    let variety = match c.variety {
-        VarietyArg::Red => Some(Variety::Red),
-        VarietyArg::Yellow => Some(Variety::Yellow),
-        VarietyArg::Both => None,
-    };
+    let variety = c.variety.only();
     Ok(SimDataset::new(c.seed, variety, params, rig))
 }
 

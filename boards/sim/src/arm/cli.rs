@@ -4,19 +4,12 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use anyhow::{Context, Result};
-use clap::{Args, ValueEnum};
-use pepper_agent::Variety;
+use clap::Args;
+use pepper_agent::VarietyChoice;
 use pepper_agent::board::LinkProfile;
 
 use super::faults::FaultSpec;
 use super::{Arm, ArmConfig};
-
-#[derive(Clone, Copy, Debug, ValueEnum)]
-enum VarietyArg {
-    Red,
-    Yellow,
-    Both,
-}
 
 /// Arguments of `pepper-sim arm`.
 #[derive(Args, Debug, Clone)]
@@ -57,7 +50,7 @@ pub struct ArmArgs {
     disconnect_s: f64,
     /// Which varieties.
     #[arg(long, value_enum, default_value = "both")]
-    variety: VarietyArg,
+    variety: VarietyChoice,
     /// At most this many peppers.
     #[arg(long)]
     peppers: Option<usize>,
@@ -106,11 +99,7 @@ pub fn run(a: ArmArgs) -> Result<()> {
         fault_seed: a.fault_seed,
         delay: seconds("delay-s", a.delay_s)?,
         disconnect_gap: seconds("disconnect-s", a.disconnect_s)?,
-        variety: match a.variety {
-            VarietyArg::Red => Some(Variety::Red),
-            VarietyArg::Yellow => Some(Variety::Yellow),
-            VarietyArg::Both => None,
-        },
+        variety: a.variety.only(),
         peppers: a.peppers,
         skip: a.skip,
         classify_timeout: seconds("classify-timeout-s", a.classify_timeout_s)?,
