@@ -8,7 +8,7 @@ use pepper_agent::pipeline::{AGENT_VOXELS, CloudPipeline, VOXEL_SIZE_M};
 use pepper_agent::runtime::demo::{DemoOptions, demo};
 use pepper_agent::runtime::record::{RecordOptions, record};
 use pepper_agent::runtime::run::{RunOptions, run as run_agent};
-use pepper_agent::{Variety, ply, viewpoint};
+use pepper_agent::{ply, viewpoint};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
@@ -152,41 +152,7 @@ enum Command {
     /// The simulated board end to end: train a model if none is given, start
     /// the emulated arm (`pepper-sim arm`) on a pty, classify N peppers, print
     /// every verdict and the summary.
-    Demo {
-        /// Peppers to classify.
-        #[arg(long, default_value_t = 30)]
-        peppers: usize,
-        /// Seed: the model trains on sim:SEED, the arm shows sim:SEED+1.
-        #[arg(long, default_value_t = 1)]
-        seed: u64,
-        /// Variety.
-        #[arg(long, value_enum, default_value = "red")]
-        variety: Variety,
-        /// Decision log, appended [default: pepper-demo-decisions.jsonl].
-        #[arg(long)]
-        log: Option<PathBuf>,
-        /// Use this model instead of training one.
-        #[arg(long)]
-        model: Option<PathBuf>,
-        /// Board profile (default: the built-in boards/sim.toml).
-        #[arg(long)]
-        board: Option<PathBuf>,
-        /// Arm move times are multiplied by this.
-        #[arg(long, default_value_t = 0.02)]
-        time_scale: f64,
-        /// Trees of the trained model.
-        #[arg(long, default_value_t = 300)]
-        trees: usize,
-        /// Peppers shown by the arm (default sim:SEED+1).
-        #[arg(long)]
-        dataset: Option<String>,
-        /// Faults for the emulated arm, KIND[=RATE] (see `pepper-sim arm --help`).
-        #[arg(long = "fault")]
-        faults: Vec<String>,
-        /// Keep the work files (pty, spool, report) here.
-        #[arg(long)]
-        work: Option<PathBuf>,
-    },
+    Demo(DemoOptions),
 }
 
 /// A flag that turns true on SIGINT or SIGTERM.
@@ -363,33 +329,8 @@ fn run(cli: Cli) -> Result<()> {
             dataset,
             peppers,
         } => offline(&board, &model, &dataset, peppers)?,
-        Command::Demo {
-            peppers,
-            seed,
-            variety,
-            log,
-            model,
-            board,
-            time_scale,
-            trees,
-            dataset,
-            faults,
-            work,
-        } => {
+        Command::Demo(opts) => {
             init_tracing("warn");
-            let opts = DemoOptions {
-                peppers,
-                seed,
-                variety,
-                log,
-                model,
-                board,
-                time_scale,
-                trees,
-                dataset,
-                faults,
-                work,
-            };
             runtime()?.block_on(async { demo(opts, shutdown_signal()).await })?;
         }
     }

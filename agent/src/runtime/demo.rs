@@ -25,30 +25,42 @@ use crate::board::BoardProfile;
 /// The simulated board's profile, built in so the demo runs from anywhere.
 pub const SIM_BOARD: &str = include_str!("../../../boards/sim.toml");
 
-/// What `pepper-agent demo` is told.
-#[derive(Debug, Clone)]
+/// What `pepper-agent demo` is told (also its command-line arguments).
+#[derive(Debug, Clone, clap::Args)]
 pub struct DemoOptions {
     /// Peppers to classify.
+    #[arg(long, default_value_t = 30)]
     pub peppers: usize,
-    /// Dataset seed: the model trains on `sim:SEED`, the arm shows `sim:SEED+1`.
+    /// Seed: the model trains on sim:SEED, the arm shows sim:SEED+1.
+    #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// Variety.
+    #[arg(long, value_enum, default_value = "red")]
     pub variety: Variety,
-    /// Decision log (default: `pepper-demo-decisions.jsonl`, appended).
+    /// Decision log, appended [default: pepper-demo-decisions.jsonl].
+    #[arg(long)]
     pub log: Option<PathBuf>,
-    /// A model to use instead of training one.
+    /// Use this model instead of training one.
+    #[arg(long)]
     pub model: Option<PathBuf>,
-    /// Board profile (default: the built-in `boards/sim.toml`).
+    /// Board profile (default: the built-in boards/sim.toml).
+    #[arg(long)]
     pub board: Option<PathBuf>,
-    /// Move times are multiplied by this on the emulated arm.
+    /// Arm move times are multiplied by this.
+    #[arg(long, default_value_t = 0.02)]
     pub time_scale: f64,
-    /// Trees of a trained model.
+    /// Trees of the trained model.
+    #[arg(long, default_value_t = 300)]
     pub trees: usize,
-    /// Peppers shown by the arm (default `sim:SEED+1`).
+    /// Peppers shown by the arm (default sim:SEED+1).
+    #[arg(long)]
     pub dataset: Option<String>,
-    /// Faults for the arm (`KIND[=RATE]`).
+    /// Faults for the emulated arm, KIND[=RATE] (see `pepper-sim arm --help`).
+    #[arg(long = "fault")]
     pub faults: Vec<String>,
-    /// Work directory (default: a fresh one under the temp dir, removed after).
+    /// Keep the work files (pty, spool, report) here [default: a fresh
+    /// folder under the temp dir, removed after].
+    #[arg(long)]
     pub work: Option<PathBuf>,
 }
 
