@@ -200,6 +200,13 @@ pub(crate) async fn send_move<L: Link>(
     Ok((seq, timeout))
 }
 
+/// Whether a session's link error is worth a reopen: a port that vanished
+/// reports EIO/EOF (a disconnect) or another I/O error; encoding errors are
+/// bugs.
+pub(crate) fn recoverable(e: &LinkError) -> bool {
+    !matches!(e, LinkError::Encode { .. })
+}
+
 /// Awaits the task if there is one, else never completes (a `select!` arm).
 pub(crate) async fn join_if_any<T>(
     task: Option<&mut JoinHandle<T>>,
@@ -476,7 +483,7 @@ impl<L: Reconnect> Agent<L> {
                 }
             };
             if let Err(e) = result {
-                if !self.recoverable(&e) {
+                if !recoverable(&e) {
                     return Err(e);
                 }
                 if !self.reconnect(&mut shutdown).await {
@@ -489,12 +496,6 @@ impl<L: Reconnect> Agent<L> {
         }
         tracing::info!(stats = ?self.stats, "agent session ended");
         Ok(self.stats)
-    }
-
-    fn recoverable(&self, e: &LinkError) -> bool {
-        // A serial port that vanished reports EIO/EOF (disconnect) or another
-        // I/O error; both are worth a reopen. Encoding errors are bugs.
-        !matches!(e, LinkError::Encode { .. })
     }
 
     /// Reopens the link with backoff; `false` if shut down meanwhile.

@@ -24,8 +24,8 @@ use tokio::time::Instant;
 use super::super::camera::{Camera, CaptureError, CaptureRequest};
 use super::super::log::DecisionLog;
 use super::super::session::{
-    MoveError, Reconnect, SessionConfig, join_if_any, ms_since, reopen_endpoint, send_move,
-    sleep_until_if_any, unix_ms,
+    MoveError, Reconnect, SessionConfig, join_if_any, ms_since, recoverable, reopen_endpoint,
+    send_move, sleep_until_if_any, unix_ms,
 };
 use super::super::spool::{FrameKey, FrameRequest};
 use super::book::ShotBook;
@@ -290,7 +290,7 @@ impl<L: Reconnect> Recorder<L> {
                 }
             };
             if let Err(e) = result {
-                if matches!(e, LinkError::Encode { .. }) {
+                if !recoverable(&e) {
                     return Err(e);
                 }
                 if linger_until.is_some() {
@@ -457,7 +457,6 @@ impl<L: Reconnect> Recorder<L> {
                 Err((code, why)) => {
                     tracing::warn!(pepper = c.pepper_id, "not recorded: {why}");
                     self.log_unclaimed(&c, nonce, RecordOutcome::Error, &why);
-                    self.stats.errors += 1;
                     let r = ErrorReport::new(Some(c.seq), code, &why);
                     self.endpoint.reply(Message::Error(r)).await?;
                 }
@@ -550,13 +549,11 @@ impl<L: Reconnect> Recorder<L> {
             Err(MoveError::NoViewpoint(why)) => self.fail(shot, ErrorCode::INTERNAL, why).await,
             Err(MoveError::NotSent(e)) => {
                 self.stats.moves += 1;
-                self.book.discard(&shot.staged);
                 self.finish(
                     &shot,
                     RecordOutcome::Error,
                     Some(format!("move not sent: {e}")),
                 );
-                self.stats.errors += 1;
                 Err(e)
             }
         }
@@ -581,8 +578,6 @@ impl<L: Reconnect> Recorder<L> {
         why: String,
     ) -> Result<(), LinkError> {
         tracing::warn!(pepper = shot.classify.pepper_id, "not recorded: {why}");
-        self.book.discard(&shot.staged);
-        self.stats.errors += 1;
         self.finish(&shot, RecordOutcome::Error, Some(why.clone()));
         let r = ErrorReport::new(Some(shot.classify.seq), code, &why);
         self.endpoint.reply(Message::Error(r)).await
@@ -591,7 +586,7 @@ impl<L: Reconnect> Recorder<L> {
     async fn commit(&mut self, shot: Box<Shot>) -> Result<(), LinkError> {
         match self.book.commit(&shot.label, &shot.staged) {
             Ok(dir) => {
-                self.stats.recorded += 1;
+                self.count(RecordOutcome::Recorded);
                 let rel = dir
                     .strip_prefix(self.book.out())
                     .map(|p| p.to_path_buf())
@@ -634,21 +629,26 @@ impl<L: Reconnect> Recorder<L> {
         }
     }
 
-    /// Logs a shot that ended without being recorded.
+    /// Throws away a shot that ended without being recorded (an error or
+    /// abandoned), counts it and logs it.
     fn finish(&mut self, shot: &Shot, outcome: RecordOutcome, reason: Option<String>) {
-        if outcome == RecordOutcome::Abandoned {
-            self.book.discard(&shot.staged);
-            self.stats.abandoned += 1;
-        }
+        self.book.discard(&shot.staged);
+        self.count(outcome);
         let line = self.line(shot, outcome, reason);
         self.append(&line);
     }
 
-    /// Logs a pepper no shot was claimed for.
-    fn log_unclaimed(&mut self, c: &Classify, nonce: u64, outcome: RecordOutcome, why: &str) {
-        if outcome == RecordOutcome::Abandoned {
-            self.stats.abandoned += 1;
+    fn count(&mut self, outcome: RecordOutcome) {
+        match outcome {
+            RecordOutcome::Recorded => self.stats.recorded += 1,
+            RecordOutcome::Error => self.stats.errors += 1,
+            RecordOutcome::Abandoned => self.stats.abandoned += 1,
         }
+    }
+
+    /// Counts and logs a pepper no shot was claimed for.
+    fn log_unclaimed(&mut self, c: &Classify, nonce: u64, outcome: RecordOutcome, why: &str) {
+        self.count(outcome);
         let line = RecordLine {
             time_unix_ms: unix_ms(),
             controller_nonce: format!("{nonce:016x}"),
