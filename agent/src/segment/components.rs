@@ -233,13 +233,7 @@ pub(crate) fn regrow(
     if end == n {
         return kept;
     }
-    let grown = bounds(&queue[n..end], w);
-    BoundingBox {
-        u_min: kept.u_min.min(grown.u_min),
-        v_min: kept.v_min.min(grown.v_min),
-        u_max: kept.u_max.max(grown.u_max),
-        v_max: kept.v_max.max(grown.v_max),
-    }
+    kept.union(bounds(&queue[n..end], w))
 }
 
 /// Bounding box of a non-empty pixel list.

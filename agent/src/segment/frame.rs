@@ -65,6 +65,33 @@ impl BoundingBox {
         self.v_max - self.v_min + 1
     }
 
+    /// The run of columns `lo..=hi` in row `v`.
+    pub(crate) fn row(v: u32, lo: u32, hi: u32) -> Self {
+        Self {
+            u_min: lo,
+            v_min: v,
+            u_max: hi,
+            v_max: v,
+        }
+    }
+
+    /// The smallest box holding both.
+    pub(crate) fn union(self, other: Self) -> Self {
+        Self {
+            u_min: self.u_min.min(other.u_min),
+            v_min: self.v_min.min(other.v_min),
+            u_max: self.u_max.max(other.u_max),
+            v_max: self.v_max.max(other.v_max),
+        }
+    }
+
+    /// `b` grown to hold the run of columns `lo..=hi` in row `v` (the first
+    /// run when `b` is `None`).
+    pub(crate) fn with_row(b: Option<Self>, v: u32, lo: u32, hi: u32) -> Self {
+        let run = Self::row(v, lo, hi);
+        b.map_or(run, |b| b.union(run))
+    }
+
     /// Grows the box by `r` pixels on every side, clipped to the image.
     pub(crate) fn grow(self, r: u32, width: u32, height: u32) -> Self {
         Self {

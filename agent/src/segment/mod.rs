@@ -262,21 +262,7 @@ fn threshold(
             }
         }
         if lo <= hi {
-            let (v, lo, hi) = (v as u32, lo as u32, hi as u32);
-            bb = Some(match bb {
-                None => BoundingBox {
-                    u_min: lo,
-                    v_min: v,
-                    u_max: hi,
-                    v_max: v,
-                },
-                Some(b) => BoundingBox {
-                    u_min: b.u_min.min(lo),
-                    u_max: b.u_max.max(hi),
-                    v_max: v,
-                    ..b
-                },
-            });
+            bb = Some(BoundingBox::with_row(bb, v as u32, lo as u32, hi as u32));
         }
     }
     stats.candidate_count = count;

@@ -227,21 +227,7 @@ pub(crate) fn open_component(
             hi = x;
         }
         if lo <= hi {
-            let (y, lo, hi) = (y as u32, lo as u32, hi as u32);
-            bb = Some(match bb {
-                None => BoundingBox {
-                    u_min: lo,
-                    v_min: y,
-                    u_max: hi,
-                    v_max: y,
-                },
-                Some(b) => BoundingBox {
-                    u_min: b.u_min.min(lo),
-                    u_max: b.u_max.max(hi),
-                    v_max: y,
-                    ..b
-                },
-            });
+            bb = Some(BoundingBox::with_row(bb, y as u32, lo as u32, hi as u32));
         }
     }
     bb.map(|b| (b, n))
