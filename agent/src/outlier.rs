@@ -16,7 +16,7 @@
 //! points) the two give different values for the same `k`, so the kept sets
 //! differ slightly; we follow Open3D, which the experiments used.
 
-use crate::spatial::{Aabb, KdTree, MAX_K, SpatialError};
+use crate::spatial::{Aabb, KdTree, MAX_K, SpatialError, dist2};
 
 /// The first search radius for a query is the previous query's k-th
 /// neighbour distance plus this fraction of the step between them (1.0 would
@@ -39,8 +39,7 @@ fn grow(r: f64, bound: f64, span: f64) -> f64 {
 
 /// Distance between two points, in `f64`.
 fn step(q: &[f64; 3], p: &[f32; 3]) -> f64 {
-    let d = [0, 1, 2].map(|a| q[a] - p[a] as f64);
-    libm::sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+    libm::sqrt(dist2(q, p))
 }
 
 /// Parameters of the filter.
@@ -180,10 +179,8 @@ pub fn mark_inliers<const N: usize>(
     };
     let want = params.k.min(n);
     // Beyond the cloud's diagonal every point is in range.
-    let span = Aabb::around(points.iter().copied()).map_or(0.0, |b| {
-        let d = [0, 1, 2].map(|a| b.hi[a] as f64 - b.lo[a] as f64);
-        libm::sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
-    });
+    let span =
+        Aabb::around(points.iter().copied()).map_or(0.0, |b| step(&b.hi.map(f64::from), &b.lo));
     // Queries go in tree order, so each is close to the one before. If the
     // previous query's k-th neighbour was at distance `r`, this one's is at
     // most `r + d` (triangle inequality, `d` the step between them): a ball
