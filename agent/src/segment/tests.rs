@@ -166,17 +166,40 @@ fn segment_flat(
     depth_at: impl Fn(u32, u32) -> u16,
 ) -> (Vec<u8>, SegmentStats) {
     let (rgb, depth) = flat_frame(w, h, depth_at);
+    segment_rgbd(w, h, &rgb, &depth, params)
+}
+
+/// Segments a `w x h` frame (depth in mm) with fresh buffers.
+fn segment_rgbd(
+    w: u32,
+    h: u32,
+    rgb: &[u8],
+    depth: &[u16],
+    params: &SegmentParams,
+) -> (Vec<u8>, SegmentStats) {
     let frame = RgbdFrame {
         width: w,
         height: h,
-        rgb: &rgb,
-        depth: &depth,
+        rgb,
+        depth,
         depth_scale: 0.001,
     };
     let mut buffers = ScratchBuffers::new(w, h).unwrap();
     let mut mask = vec![0; (w * h) as usize];
     let stats = segment(&frame, params, &mut buffers.scratch(), &mut mask).unwrap();
     (mask, stats)
+}
+
+/// Paints the pixels of a `w x h` RGB frame where `region(u, v)` in `colour`.
+fn paint(rgb: &mut [u8], w: u32, h: u32, region: impl Fn(u32, u32) -> bool, colour: [u8; 3]) {
+    for v in 0..h {
+        for u in 0..w {
+            if region(u, v) {
+                let i = 3 * (v * w + u) as usize;
+                rgb[i..i + 3].copy_from_slice(&colour);
+            }
+        }
+    }
 }
 
 fn in_rect(u: u32, v: u32, u0: u32, v0: u32, size: u32) -> bool {
@@ -724,28 +747,12 @@ fn the_opening_works_on_the_surface_not_on_the_colour_mask() {
             0
         }
     });
-    for v in 0..h {
-        for u in 0..w {
-            if band(u, v) {
-                let i = 3 * (v * w + u) as usize;
-                rgb[i..i + 3].copy_from_slice(&[250, 250, 250]);
-            }
-        }
-    }
-    let frame = RgbdFrame {
-        width: w,
-        height: h,
-        rgb: &rgb,
-        depth: &depth,
-        depth_scale: 0.001,
-    };
-    let mut buffers = ScratchBuffers::new(w, h).unwrap();
-    let mut mask = vec![0; (w * h) as usize];
+    paint(&mut rgb, w, h, band, [250, 250, 250]);
     let params = SegmentParams {
         max_hole_px: 0,
         ..with_morphology(14, 2)
     };
-    segment(&frame, &params, &mut buffers.scratch(), &mut mask).unwrap();
+    let (mask, _) = segment_rgbd(w, h, &rgb, &depth, &params);
     for v in 0..h {
         for u in 0..w {
             let want = in_disc(u, v, 20.0, 50.0, 40.0) && !band(u, v);
@@ -805,29 +812,13 @@ fn a_component_without_a_core_is_kept_whole() {
     let outer = |u: u32, v: u32| in_rect(u, v, 20, 10, 60);
     let grey = |u: u32, v: u32| in_rect(u, v, 28, 18, 44);
     let (mut rgb, depth) = flat_frame(w, h, |u, v| if outer(u, v) { 250 } else { 0 });
-    for v in 0..h {
-        for u in 0..w {
-            if grey(u, v) {
-                let i = 3 * (v * w + u) as usize;
-                rgb[i..i + 3].copy_from_slice(&[120, 120, 120]);
-            }
-        }
-    }
-    let frame = RgbdFrame {
-        width: w,
-        height: h,
-        rgb: &rgb,
-        depth: &depth,
-        depth_scale: 0.001,
-    };
-    let mut buffers = ScratchBuffers::new(w, h).unwrap();
-    let (mut plain, mut opened) = (vec![0; (w * h) as usize], vec![0; (w * h) as usize]);
+    paint(&mut rgb, w, h, grey, [120, 120, 120]);
     let p = |open| SegmentParams {
         max_hole_px: 0,
         ..with_morphology(open, 2)
     };
-    let s0 = segment(&frame, &p(0), &mut buffers.scratch(), &mut plain).unwrap();
-    let s1 = segment(&frame, &p(14), &mut buffers.scratch(), &mut opened).unwrap();
+    let (plain, s0) = segment_rgbd(w, h, &rgb, &depth, &p(0));
+    let (opened, s1) = segment_rgbd(w, h, &rgb, &depth, &p(14));
     assert_eq!(s0.pixel_count, 60 * 60 - 44 * 44);
     assert_eq!(plain, opened);
     assert_eq!(s0, s1);
