@@ -231,15 +231,29 @@ impl<'a> KdTree<'a> {
         self.order
     }
 
-    /// The median of an inner node `[lo, hi)`: its position, split axis and
-    /// point.
-    fn median(&self, lo: usize, hi: usize) -> (usize, usize, [f32; 3]) {
+    /// The inner node `[lo, hi)`, whose box is `off` away from `q` per axis,
+    /// seen from `q`: its median and the two children (see [`Split`]).
+    fn split(&self, q: &[f64; 3], lo: usize, hi: usize, off: [f64; 3]) -> Split {
         let mid = (lo + hi) / 2;
-        (
+        let axis = self.axes[mid] as usize;
+        let p = self.points[self.order[mid] as usize];
+        let diff = q[axis] - p[axis] as f64;
+        let (near, far) = if diff <= 0.0 {
+            ((lo, mid), (mid + 1, hi))
+        } else {
+            ((mid + 1, hi), (lo, mid))
+        };
+        let mut far_off = off;
+        far_off[axis] = diff.abs();
+        let [a, b, c] = far_off;
+        Split {
             mid,
-            self.axes[mid] as usize,
-            self.points[self.order[mid] as usize],
-        )
+            p,
+            near,
+            far,
+            far_off,
+            far_d2: a * a + b * b + c * c,
+        }
     }
 
     /// The `k` nearest points to `query` (fewer if the tree holds fewer), sorted
@@ -309,20 +323,11 @@ impl<'a> KdTree<'a> {
             }
             return;
         }
-        let (mid, axis, p) = self.median(lo, hi);
-        keep_within(dist2(q, &p), r2, out, n);
-        let diff = q[axis] - p[axis] as f64;
-        let (near, far) = if diff <= 0.0 {
-            ((lo, mid), (mid + 1, hi))
-        } else {
-            ((mid + 1, hi), (lo, mid))
-        };
-        self.range(q, r2, near.0, near.1, off, out, n);
-        let mut far_off = off;
-        far_off[axis] = diff.abs();
-        let [a, b, c] = far_off;
-        if a * a + b * b + c * c <= r2 {
-            self.range(q, r2, far.0, far.1, far_off, out, n);
+        let s = self.split(q, lo, hi, off);
+        keep_within(dist2(q, &s.p), r2, out, n);
+        self.range(q, r2, s.near.0, s.near.1, off, out, n);
+        if s.far_d2 <= r2 {
+            self.range(q, r2, s.far.0, s.far.1, s.far_off, out, n);
         }
     }
 
@@ -393,22 +398,31 @@ impl<'a> KdTree<'a> {
             }
             return;
         }
-        let (mid, axis, p) = self.median(lo, hi);
-        best.offer(q, self.order[mid], &p);
-        let diff = q[axis] - p[axis] as f64;
-        let (near, far) = if diff <= 0.0 {
-            ((lo, mid), (mid + 1, hi))
-        } else {
-            ((mid + 1, hi), (lo, mid))
-        };
-        self.search(q, near.0, near.1, off, best);
-        let mut far_off = off;
-        far_off[axis] = diff.abs();
-        let [a, b, c] = far_off;
-        if best.len < best.k || a * a + b * b + c * c <= best.items[0].0.dist2 {
-            self.search(q, far.0, far.1, far_off, best);
+        let s = self.split(q, lo, hi, off);
+        best.offer(q, self.order[s.mid], &s.p);
+        self.search(q, s.near.0, s.near.1, off, best);
+        if best.len < best.k || s.far_d2 <= best.items[0].0.dist2 {
+            self.search(q, s.far.0, s.far.1, s.far_off, best);
         }
     }
+}
+
+/// An inner node of the tree seen from a query (see [`KdTree::split`]).
+struct Split {
+    /// The median's tree position.
+    mid: usize,
+    /// The median point.
+    p: [f32; 3],
+    /// The child on the query's side of the split, as `(lo, hi)`.
+    near: (usize, usize),
+    /// The other child.
+    far: (usize, usize),
+    /// Per-axis offsets from the query to the far child's box (the node's
+    /// offsets with the split axis's gap to the median).
+    far_off: [f64; 3],
+    /// Squared length of `far_off`: a lower bound on the squared distance
+    /// to any point of the far child.
+    far_d2: f64,
 }
 
 /// Pending subtrees of a range search.
