@@ -179,7 +179,6 @@ impl ModelFile {
         {
             return Err(ModelFileError::Conventions(c.clone()));
         }
-        Forest::new(&parts.nodes, &parts.tree_starts)?;
         Model::new(
             parts.variety,
             &parts.conventions,
