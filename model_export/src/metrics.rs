@@ -18,7 +18,8 @@ pub struct Confusion {
     pub fp: u32,
 }
 
-fn ratio(a: u32, b: u32) -> f64 {
+/// `a / b`, NaN when `b` is 0 (a measure of no peppers).
+pub fn ratio(a: u32, b: u32) -> f64 {
     if b == 0 {
         f64::NAN
     } else {

@@ -6,6 +6,7 @@
 //! train + validation set.
 
 use crate::evaluate::{Method, PepperPrediction, outcomes};
+use crate::metrics::ratio;
 use pepper_agent::decision::Costs;
 use pepper_agent::viewpoint::CANDIDATES;
 use serde::Serialize;
@@ -68,21 +69,14 @@ pub fn table(
                 let majority = 2 * mature > reps.len();
                 maj += u32::from(majority == *truth);
             }
-            let ratio = |a: u32| {
-                if n == 0 {
-                    f64::NAN
-                } else {
-                    f64::from(a) / f64::from(n)
-                }
-            };
             rows.push(RepeatabilityRow {
                 method: m,
                 class,
                 n_peppers: n,
                 consistent: cons,
                 majority_correct: maj,
-                ccf: ratio(cons),
-                mca: ratio(maj),
+                ccf: ratio(cons, n),
+                mca: ratio(maj, n),
             });
         }
     }

@@ -1,6 +1,7 @@
 //! JSON reports (schema in `docs/evaluation.md`) and the paper-style text tables.
 
 use crate::evaluate::{self, Method, MethodResult, PepperPrediction, outcomes};
+use crate::metrics::ratio;
 use crate::repeatability::{METHODS, RepeatabilityRow};
 use crate::sensitivity::SweepPoint;
 use pepper_agent::Variety;
@@ -158,11 +159,7 @@ pub fn table3(e: &VarietyEvaluation) -> String {
     for m in &e.methods {
         if m.method == Method::Dynamic {
             for (class, c) in &m.per_class {
-                let ca = if c.n == 0 {
-                    f64::NAN
-                } else {
-                    f64::from(c.correct) / f64::from(c.n)
-                };
+                let ca = ratio(c.correct, c.n);
                 let _ = writeln!(s, "{:<29} {:<5} {:>6}", m.method.title(), class, f3(ca));
             }
         }
