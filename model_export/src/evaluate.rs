@@ -17,7 +17,7 @@
 //!   correct; if none is correct, the cheapest viewpoint is still added (its
 //!   time is paid) and the pepper counts as misclassified.
 
-use crate::metrics::{Confusion, sensing_cost};
+use crate::metrics::{Confusion, sensing_time};
 use crate::records::PepperFeatures;
 use crate::train::{self, TrainParams, Trained};
 use anyhow::{Result, bail};
@@ -300,13 +300,9 @@ pub fn summarise(
         }
     }
     let n = preds.len().max(1) as f64;
-    let time: f64 = uses
-        .iter()
-        .zip(move_times)
-        .map(|(&u, &t)| f64::from(u) * t)
-        .sum();
+    let time = sensing_time(&uses, move_times);
     let misclassification_cost = confusion.misclassification_cost(costs.c_pepper);
-    let sensing = sensing_cost(&uses, move_times, costs.c_robot);
+    let sensing = time * costs.c_robot;
     let total = misclassification_cost + sensing;
     MethodResult {
         method,

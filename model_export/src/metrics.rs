@@ -66,11 +66,13 @@ impl Confusion {
 /// Sensing cost `sum_i n_i t_i c_robot` (eq. 7, second term): `n[i]` uses of
 /// viewpoint `i + 1` with move time `t[i]`.
 pub fn sensing_cost(n: &[u32; 5], t: &[f64; 5], c_robot: f64) -> f64 {
-    n.iter()
-        .zip(t)
-        .map(|(&n, &t)| f64::from(n) * t)
-        .sum::<f64>()
-        * c_robot
+    sensing_time(n, t) * c_robot
+}
+
+/// Total move time `sum_i n_i t_i`, s: `n[i]` uses of viewpoint `i + 1` with
+/// move time `t[i]`.
+pub fn sensing_time(n: &[u32; 5], t: &[f64; 5]) -> f64 {
+    n.iter().zip(t).map(|(&n, &t)| f64::from(n) * t).sum()
 }
 
 #[cfg(test)]
