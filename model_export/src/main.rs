@@ -604,12 +604,11 @@ fn run(cmd: Cmd) -> Result<()> {
                     settings.seed,
                 );
                 println!("{}", report::table5(v, &rows));
-                let e = report::variety_evaluation(v, &preds, settings, 0.0);
                 out.push(report::VarietyRepeatability {
                     variety: v,
                     settings,
                     rows,
-                    predictions: e.predictions,
+                    predictions: report::prediction_records(&preds, settings),
                 });
             }
             if let Some(path) = json {

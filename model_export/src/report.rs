@@ -101,10 +101,34 @@ pub fn variety_evaluation(
         seed,
         ..
     } = settings;
+    let n = preds.len().max(1) as f64;
+    VarietyEvaluation {
+        variety,
+        n_test_peppers: preds.len(),
+        settings,
+        methods: evaluate::all_methods(preds, costs, &mt, seed),
+        dynamic_matches_upper_bound: evaluate::dynamic_matches_upper_bound(preds, costs, &mt),
+        mean_regression: Regression {
+            intercept: preds.iter().map(|p| p.regression.intercept).sum::<f64>() / n,
+            slope: preds.iter().map(|p| p.regression.slope).sum::<f64>() / n,
+        },
+        predictions: prediction_records(preds, settings),
+        seconds,
+    }
+}
+
+/// The per-pepper records of `preds`, with the viewpoints the dynamic method
+/// and the upper bound add at `settings`.
+pub fn prediction_records(preds: &[PepperPrediction], settings: Settings) -> Vec<PredictionRecord> {
+    let Settings {
+        costs,
+        move_times_s: mt,
+        seed,
+        ..
+    } = settings;
     let dyn_o = outcomes(Method::Dynamic, preds, costs, &mt, seed);
     let ub_o = outcomes(Method::UpperBound, preds, costs, &mt, seed);
-    let n = preds.len().max(1) as f64;
-    let predictions = preds
+    preds
         .iter()
         .zip(dyn_o.iter().zip(&ub_o))
         .map(|(p, (d, u))| PredictionRecord {
@@ -119,20 +143,7 @@ pub fn variety_evaluation(
             dynamic_added: d.added,
             upper_bound_added: u.added,
         })
-        .collect();
-    VarietyEvaluation {
-        variety,
-        n_test_peppers: preds.len(),
-        settings,
-        methods: evaluate::all_methods(preds, costs, &mt, seed),
-        dynamic_matches_upper_bound: evaluate::dynamic_matches_upper_bound(preds, costs, &mt),
-        mean_regression: Regression {
-            intercept: preds.iter().map(|p| p.regression.intercept).sum::<f64>() / n,
-            slope: preds.iter().map(|p| p.regression.slope).sum::<f64>() / n,
-        },
-        predictions,
-        seconds,
-    }
+        .collect()
 }
 
 fn f3(x: f64) -> String {
