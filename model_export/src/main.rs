@@ -7,7 +7,7 @@ use model_export::evaluate::{self, PepperPrediction};
 use model_export::records::{self, PepperFeatures};
 use model_export::report::{self, Settings};
 use model_export::sensitivity::{self, Sweep};
-use model_export::train::{self, TrainParams};
+use model_export::train::{self, TrainParams, Trained};
 use model_export::{extract, repeatability, synth};
 use pepper_agent::board::BoardProfile;
 use pepper_agent::dataset::{DatasetSource, ShotLabel, Subset};
@@ -319,6 +319,16 @@ fn write_json<T: serde::Serialize>(path: &Path, value: &T) -> Result<()> {
     Ok(())
 }
 
+/// Trains on all main-dataset peppers of `v` in `recs`, with a progress bar per tree.
+fn train_main_set(recs: &[PepperFeatures], v: Variety, params: TrainParams) -> Result<Trained> {
+    let main = of_variety(recs, v, false);
+    let refs: Vec<&PepperFeatures> = main.iter().collect();
+    let pb = bar(params.n_trees as u64, &format!("{v} trees"));
+    let trained = train::train(&refs, params, Some(&pb))?;
+    pb.finish_and_clear();
+    Ok(trained)
+}
+
 fn loo(
     recs: &[PepperFeatures],
     v: Variety,
@@ -356,13 +366,9 @@ fn run(cmd: Cmd) -> Result<()> {
                 bail!("--variety both: train one variety at a time");
             };
             let recs = load(&source, opts.board.as_deref(), Needed::of(vec![v], false))?;
-            let main = of_variety(&recs, v, false);
-            let refs: Vec<&PepperFeatures> = main.iter().collect();
             let params = opts.params(v)?;
-            let pb = bar(params.n_trees as u64, &format!("{v} trees"));
             let t0 = Instant::now();
-            let trained = train::train(&refs, params, Some(&pb))?;
-            pb.finish_and_clear();
+            let trained = train_main_set(&recs, v, params)?;
             let secs = t0.elapsed().as_secs_f64();
             let file = trained.model_file(v, &conventions, opts.move_times()?)?;
             file.write(&out)?;
@@ -582,16 +588,11 @@ fn run(cmd: Cmd) -> Result<()> {
             )?;
             let mut out = Vec::new();
             for v in variety.varieties() {
-                let main = of_variety(&recs, v, false);
                 let reps = of_variety(&recs, v, true);
                 if reps.is_empty() {
                     bail!("no {v} repeatability records (rows with a repetition) in the input");
                 }
-                let refs: Vec<&PepperFeatures> = main.iter().collect();
-                let params = opts.params(v)?;
-                let pb = bar(params.n_trees as u64, &format!("{v} trees"));
-                let trained = train::train(&refs, params, Some(&pb))?;
-                pb.finish_and_clear();
+                let trained = train_main_set(&recs, v, opts.params(v)?)?;
                 let preds: Vec<PepperPrediction> = reps
                     .iter()
                     .map(|r| evaluate::predict(&trained, r))
