@@ -19,9 +19,6 @@ use pepper_agent::{Variety, VarietyChoice};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-/// Paper Table 4: all five additional viewpoints take 44.08 s; until a board
-/// profile gives measured times, split that equally.
-
 #[derive(Parser)]
 #[command(
     name = "pepper-train",
