@@ -1,6 +1,7 @@
 //! JSON reports (schema in `docs/evaluation.md`) and the paper-style text tables.
 
 use crate::evaluate::{self, Method, MethodResult, PepperPrediction, outcomes};
+use crate::metrics::ratio;
 use crate::repeatability::{METHODS, RepeatabilityRow};
 use crate::sensitivity::SweepPoint;
 use pepper_agent::Variety;
@@ -100,10 +101,34 @@ pub fn variety_evaluation(
         seed,
         ..
     } = settings;
+    let n = preds.len().max(1) as f64;
+    VarietyEvaluation {
+        variety,
+        n_test_peppers: preds.len(),
+        settings,
+        methods: evaluate::all_methods(preds, costs, &mt, seed),
+        dynamic_matches_upper_bound: evaluate::dynamic_matches_upper_bound(preds, costs, &mt),
+        mean_regression: Regression {
+            intercept: preds.iter().map(|p| p.regression.intercept).sum::<f64>() / n,
+            slope: preds.iter().map(|p| p.regression.slope).sum::<f64>() / n,
+        },
+        predictions: prediction_records(preds, settings),
+        seconds,
+    }
+}
+
+/// The per-pepper records of `preds`, with the viewpoints the dynamic method
+/// and the upper bound add at `settings`.
+pub fn prediction_records(preds: &[PepperPrediction], settings: Settings) -> Vec<PredictionRecord> {
+    let Settings {
+        costs,
+        move_times_s: mt,
+        seed,
+        ..
+    } = settings;
     let dyn_o = outcomes(Method::Dynamic, preds, costs, &mt, seed);
     let ub_o = outcomes(Method::UpperBound, preds, costs, &mt, seed);
-    let n = preds.len().max(1) as f64;
-    let predictions = preds
+    preds
         .iter()
         .zip(dyn_o.iter().zip(&ub_o))
         .map(|(p, (d, u))| PredictionRecord {
@@ -118,20 +143,7 @@ pub fn variety_evaluation(
             dynamic_added: d.added,
             upper_bound_added: u.added,
         })
-        .collect();
-    VarietyEvaluation {
-        variety,
-        n_test_peppers: preds.len(),
-        settings,
-        methods: evaluate::all_methods(preds, costs, &mt, seed),
-        dynamic_matches_upper_bound: evaluate::dynamic_matches_upper_bound(preds, costs, &mt),
-        mean_regression: Regression {
-            intercept: preds.iter().map(|p| p.regression.intercept).sum::<f64>() / n,
-            slope: preds.iter().map(|p| p.regression.slope).sum::<f64>() / n,
-        },
-        predictions,
-        seconds,
-    }
+        .collect()
 }
 
 fn f3(x: f64) -> String {
@@ -158,11 +170,7 @@ pub fn table3(e: &VarietyEvaluation) -> String {
     for m in &e.methods {
         if m.method == Method::Dynamic {
             for (class, c) in &m.per_class {
-                let ca = if c.n == 0 {
-                    f64::NAN
-                } else {
-                    f64::from(c.correct) / f64::from(c.n)
-                };
+                let ca = ratio(c.correct, c.n);
                 let _ = writeln!(s, "{:<29} {:<5} {:>6}", m.method.title(), class, f3(ca));
             }
         }
