@@ -165,14 +165,11 @@ pub fn render_view(
     let mesh = &scene.mesh;
 
     // Geometry.
-    let cam_pts: Vec<Vector3<f64>> = mesh
+    let screen: Vec<Option<[f32; 3]>> = mesh
         .pos
         .iter()
-        .map(|p| (world_to_cam * Point3::from(*p)).coords)
-        .collect();
-    let screen: Vec<Option<[f32; 3]>> = cam_pts
-        .iter()
         .map(|p| {
+            let p = world_to_cam * Point3::from(*p);
             if p.z < 0.02 {
                 return None;
             }
