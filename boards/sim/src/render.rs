@@ -140,11 +140,6 @@ pub struct Rendered {
     pub true_pose: Isometry3<f64>,
 }
 
-struct Surface {
-    z: f32,
-    cos_incidence: f32,
-}
-
 /// Renders viewpoint `viewpoint` of a scene. `shot` numbers the acquisition
 /// (0 for the main set, 1 + k for repetition k) so each gets its own noise.
 pub fn render_view(
@@ -189,7 +184,9 @@ pub fn render_view(
     let light = &scene.light;
     let pepper = &scene.pepper;
     let mut radiance = vec![[0f32; 3]; w * h];
-    let mut surf = Vec::with_capacity(w * h);
+    // Per pixel: the depth of the surface seen and the cosine of its incidence.
+    let mut z = vec![0f32; w * h];
+    let mut cos_incidence = vec![0f32; w * h];
     let mut mask = vec![0u8; w * h];
     let gain = light.white_balance * light.exposure;
     let rot = true_pose.rotation.to_rotation_matrix();
@@ -198,7 +195,7 @@ pub fn render_view(
         for u in 0..w {
             let i = v * w + u;
             let t = zb.tri[i];
-            let (col, s) = if t == NO_TRIANGLE {
+            let (col, zi, ci) = if t == NO_TRIANGLE {
                 // Camera-frame ray with z = 1, so the hit parameter is the depth.
                 let dir_cam = match k.model {
                     Distortion::None => {
@@ -215,10 +212,8 @@ pub fn render_view(
                 let irr = light.ambient * (0.6 + 0.2 * (1.0 + n.z)) + light.key * ndl * 0.6;
                 (
                     albedo * irr,
-                    Surface {
-                        z: depth as f32,
-                        cos_incidence: (n.dot(&d).abs() / d.norm()) as f32,
-                    },
+                    depth as f32,
+                    (n.dot(&d).abs() / d.norm()) as f32,
                 )
             } else {
                 let t = t as usize;
@@ -266,17 +261,12 @@ pub fn render_view(
                 } else if ndl < 0.0 && transmit > 0.0 {
                     c += albedo * (transmit * light.key * -ndl);
                 }
-                (
-                    c,
-                    Surface {
-                        z: 1.0 / zb.key[i],
-                        cos_incidence: mesh.face[t].dot(&view).abs() as f32,
-                    },
-                )
+                (c, 1.0 / zb.key[i], mesh.face[t].dot(&view).abs() as f32)
             };
             let c = col.component_mul(&gain);
             radiance[i] = [c.x as f32, c.y as f32, c.z as f32];
-            surf.push(s);
+            z[i] = zi;
+            cos_incidence[i] = ci;
         }
     }
 
@@ -291,9 +281,9 @@ pub fn render_view(
     }
     let rgb = colour_sensor(&radiance, &mut noise, params);
     let depth = depth_sensor(
-        &surf,
+        &z,
+        &cos_incidence,
         w,
-        h,
         k.fx as f64,
         rig.depth_scale,
         &mut noise,
@@ -357,19 +347,20 @@ fn colour_sensor(radiance: &[[f32; 3]], noise: &mut PixelNoise, params: &SimPara
 }
 
 /// Depth: stereo occlusion, grazing-angle holes, flying pixels, noise that
-/// grows with z^2, the minimum range, quantisation to depth units.
+/// grows with z^2, the minimum range, quantisation to depth units. `z` and
+/// `cos_incidence` are per pixel, `w` pixels a row.
 fn depth_sensor(
-    surf: &[Surface],
+    z: &[f32],
+    cos_incidence: &[f32],
     w: usize,
-    h: usize,
     fx: f64,
     depth_scale: f32,
     noise: &mut PixelNoise,
     params: &SimParams,
 ) -> Vec<u16> {
     let ph = &params.physical;
-    let z: Vec<f32> = surf.iter().map(|s| s.z).collect();
-    let occluded = stereo_occlusion(&z, w, h, fx * ph.stereo_baseline_m, ph.min_depth_m);
+    let h = z.len() / w;
+    let occluded = stereo_occlusion(z, w, h, fx * ph.stereo_baseline_m, ph.min_depth_m);
     let [c0, c1] = ph.grazing_hole_cos.map(|c| c as f32);
     let sigma25 = ph.depth_sigma_at_25cm_m as f32;
     let edge = ph.flying_pixel_edge_m as f32;
@@ -381,7 +372,7 @@ fn depth_sensor(
             if occluded[i] || zi < ph.min_depth_m as f32 {
                 continue;
             }
-            let c = surf[i].cos_incidence;
+            let c = cos_incidence[i];
             let p_hole = if c <= c0 {
                 1.0
             } else if c >= c1 {
