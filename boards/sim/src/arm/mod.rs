@@ -102,14 +102,8 @@ pub fn open_source(spec: &str, board: &BoardProfile) -> Result<Box<dyn DatasetSo
 
 fn make_link(stream: SerialStream, plan: &SharedPlan, name: &str) -> ArmLink {
     let incoming = plan.clone();
-    FaultyLink::new(StreamLink::new(FaultyIo::new(stream, plan.clone()), name)).lose_incoming(
-        move |_| {
-            incoming
-                .lock()
-                .map(|mut p| p.roll(FaultKind::Drop))
-                .unwrap_or(false)
-        },
-    )
+    FaultyLink::new(StreamLink::new(FaultyIo::new(stream, plan.clone()), name))
+        .lose_incoming(move |_| roll(&incoming, FaultKind::Drop))
 }
 
 fn roll(plan: &SharedPlan, kind: FaultKind) -> bool {
