@@ -380,14 +380,36 @@ impl Session {
 
 /// Reads the first aligned frame of a recording, e.g. a dataset's `view<i>.bag`
 /// (see `DATASET_VIEW_FORMAT.md`).
+///
+/// A recording has no frame rate to keep up with, so the wait is long: on a
+/// loaded machine the SDK's first playback frame has been seen to take over
+/// 2 s. Rarely (seen twice across this project's CI runs, librealsense
+/// 2.56.5) a playback delivers nothing at all, however long one waits (15 s);
+/// reopening starts a fresh playback, so a 5 s timeout is retried on the
+/// reopened recording, three playbacks in all.
 pub fn read_recording(path: &std::path::Path) -> Result<RgbdFrame, RealsenseError> {
-    // A recording has no frame rate to keep up with: on a loaded machine the
-    // SDK's first playback frame has been seen to take over 2 s.
     let mut settings = RealsenseSettings::recording(path);
-    settings.frame_timeout = std::time::Duration::from_secs(15);
+    settings.frame_timeout = std::time::Duration::from_secs(5);
     let mut cam = RealsenseCamera::open(settings)?;
-    cam.next_frame().cloned()
+    let mut attempt = 1;
+    loop {
+        match cam.next_frame().cloned() {
+            Err(RealsenseError::FrameTimeout { waited, .. }) if attempt < READ_ATTEMPTS => {
+                tracing::warn!(
+                    "{}: no frame within {waited:?}; reopening (attempt {} of {READ_ATTEMPTS})",
+                    path.display(),
+                    attempt + 1
+                );
+                attempt += 1;
+                cam.reopen()?;
+            }
+            result => return result,
+        }
+    }
 }
+
+/// Playbacks [`read_recording`] tries before giving up on a recording.
+const READ_ATTEMPTS: u32 = 3;
 
 impl RealsenseCamera {
     /// Opens the camera or recording and starts streaming.
