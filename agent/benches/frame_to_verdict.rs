@@ -13,6 +13,7 @@ use pepper_agent::buffers::ScratchBuffers;
 use pepper_agent::model_file::{ModelFile, ModelParts, TrainingInfo};
 use pepper_agent::runtime::capture::CapturedFrame;
 use pepper_agent::runtime::classifier::{ClassifierConfig, PepperClassifier};
+use pepper_agent::runtime::setup::DecisionRule;
 use pepper_core::Variety;
 use pepper_core::camera::{DepthCamera, Intrinsics};
 use pepper_core::decision::Costs;
@@ -121,6 +122,8 @@ fn bench(c: &mut Criterion) {
             c_robot: 4.76e-4,
         },
         move_times: [6.5, 11.29, 8.5, 11.29, 6.5],
+        // The model built here has no policy: the paper's eq. 1 decides.
+        rule: DecisionRule::Paper,
     };
     let mut classifier =
         PepperClassifier::new(Arc::new(model()), config, 640, 480).expect("classifier");

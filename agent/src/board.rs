@@ -45,10 +45,35 @@ pub struct BoardProfile {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct DecisionProfile {
+    /// Which rule decides on additional views (default: the learned policy
+    /// when the model file carries one, else the paper's eq. 1).
+    #[serde(default)]
+    pub policy: Option<PolicyChoice>,
     /// Most additional views the learned policy takes for one pepper, 0..=5
     /// (default 2).
     #[serde(default = "default_max_extra_views")]
     pub max_extra_views: u8,
+}
+
+/// `[decision] policy`: the rule that decides on additional views.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PolicyChoice {
+    /// The paper's eq. 1 with the hue-entropy viewpoint: at most one extra view.
+    Paper,
+    /// The learned, calibrated value-of-information policy of the model file
+    /// (refused at start when the model carries none).
+    Learned,
+}
+
+impl PolicyChoice {
+    /// The name in the board profile and the decision log.
+    pub fn name(self) -> &'static str {
+        match self {
+            PolicyChoice::Paper => "paper",
+            PolicyChoice::Learned => "learned",
+        }
+    }
 }
 
 fn default_max_extra_views() -> u8 {
@@ -58,6 +83,7 @@ fn default_max_extra_views() -> u8 {
 impl Default for DecisionProfile {
     fn default() -> Self {
         DecisionProfile {
+            policy: None,
             max_extra_views: default_max_extra_views(),
         }
     }
@@ -521,11 +547,27 @@ mod tests {
             "c_robot = 4.76e-4",
             "c_robot = 4.76e-4\nc_false_mature = 0.5",
         );
-        let text = text.replace("[link]", "[decision]\nmax_extra_views = 1\n\n[link]");
+        assert_eq!(
+            BoardProfile::from_toml(&text, Path::new("x.toml"))
+                .unwrap()
+                .decision
+                .policy,
+            None
+        );
+        let text = text.replace(
+            "[link]",
+            "[decision]\npolicy = \"paper\"\nmax_extra_views = 1\n\n[link]",
+        );
         let b = BoardProfile::from_toml(&text, Path::new("x.toml")).unwrap();
         let d = b.costs.decision_costs(Variety::Yellow);
         assert_eq!((d.c_false_mature, d.c_false_immature), (0.5, 0.202));
         assert_eq!(b.decision.max_extra_views, 1);
+        assert_eq!(b.decision.policy, Some(PolicyChoice::Paper));
+        let bad = text.replace("\"paper\"", "\"greedy\"");
+        let e = BoardProfile::from_toml(&bad, Path::new("x.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("x.toml") && e.contains("greedy"), "{e}");
     }
 
     #[test]

@@ -57,4 +57,9 @@ impl PerceptionBuffers {
     pub fn perception(&mut self) -> Perception<'_, AGENT_VOXELS> {
         Perception::new(&mut self.pipeline, self.scratch.scratch(), &mut self.mask)
     }
+
+    /// The filtered cloud of the last [`Perception::describe`].
+    pub fn filtered(&self) -> &[pepper_core::voxel_grid::ColoredPoint] {
+        self.pipeline.filtered()
+    }
 }

@@ -341,14 +341,16 @@ fn run(cli: Cli) -> Result<()> {
 fn offline(board: &Path, model: &Path, dataset: &Path, peppers: Option<usize>) -> Result<()> {
     use pepper_agent::dataset::{DatasetSource, FolderDataset};
     use pepper_agent::runtime::classifier::{ClassifierConfig, PepperClassifier, classify_offline};
+    use pepper_agent::runtime::log::LoggedStep;
     use pepper_agent::runtime::setup::Setup;
     let setup = Setup::load(board, model)?;
     let source = FolderDataset::open(dataset)?;
     let variety = setup.model.parts().variety;
     let c = &setup.board.camera;
+    let config = ClassifierConfig::from_setup(&setup);
     let mut classifier = PepperClassifier::new(
         std::sync::Arc::new(setup.model.clone()),
-        ClassifierConfig::from_setup(&setup),
+        config,
         c.width,
         c.height,
     )?;
@@ -368,6 +370,12 @@ fn offline(board: &Path, model: &Path, dataset: &Path, peppers: Option<usize>) -
             "rule": v.first.rule,
             "chosen_box": v.first.viewpoint,
             "entropies": v.first.entropies,
+            "policy": config.rule.name(),
+            "steps": v
+                .learned_steps()
+                .iter()
+                .map(LoggedStep::from)
+                .collect::<Vec<_>>(),
         });
         println!("{line}");
     }

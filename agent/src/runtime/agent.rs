@@ -8,12 +8,14 @@ use tokio::sync::watch;
 use tokio::time::Instant;
 
 use super::capture::{Camera, CaptureError, CaptureRequest};
-use super::classifier::{ClassifyError, FirstLook, Look, PepperClassifier};
+use super::classifier::{ClassifyError, Decided, FirstLook, LaterLook, PepperClassifier};
 use super::conversation::{
     Abandon, Conversation, Handler, MoveFailure, Next, SessionConfig, SessionError, ms_since,
     unix_ms,
 };
-use super::log::{DecisionLog, LogRecord, LoggedVerdict, Outcome, PepperTimings};
+use super::log::{
+    DecisionLog, LaterView, LogRecord, LoggedStep, LoggedVerdict, Outcome, PepperTimings,
+};
 use crate::board::BoardProfile;
 use crate::link::Reconnect;
 use crate::link::endpoint::Endpoint;
@@ -79,7 +81,7 @@ pub enum StepResult {
     /// Viewpoint 0: the classification and the decision on an extra view.
     First(Result<FirstLook, StepError>),
     /// An extra view merged into the cloud.
-    Extra(Result<Look, StepError>),
+    Extra(Result<LaterLook, StepError>),
 }
 
 /// What the blocking task returns for one view.
@@ -94,8 +96,12 @@ pub struct Job {
     controller_nonce: u64,
     started: Instant,
     first: Option<FirstLook>,
+    /// The decision after the last view classified.
+    last: Option<Decided>,
     views: Vec<u8>,
     certainties: Vec<f64>,
+    /// The learned policy's step after each view, when it decides.
+    steps: Vec<LoggedStep>,
     timings: PepperTimings,
 }
 
@@ -103,6 +109,12 @@ pub struct Job {
 pub struct Classifying {
     log: DecisionLog,
     variety: String,
+    /// `paper` or `learned`.
+    policy: &'static str,
+    /// Move times of viewpoints 1..=5, s.
+    move_times: [f64; 5],
+    /// Cost of robot time, EUR/s.
+    c_robot: f64,
     stats: SessionStats,
 }
 
@@ -113,32 +125,41 @@ impl Classifying {
             controller_nonce,
             started: Instant::now(),
             first: None,
+            last: None,
             views: Vec::new(),
             certainties: Vec::new(),
+            steps: Vec::new(),
             timings: PepperTimings::default(),
         }
     }
 
-    fn verdict(&mut self, job: &Job, look: &Look, degraded: bool, reason: Option<String>) -> Next {
+    /// The reply with the last decision (`degraded` when a decided view was
+    /// not taken).
+    fn verdict(&mut self, job: &Job, degraded: bool, reason: Option<String>) -> Next {
+        let Some(decided) = job.last else {
+            // A verdict always follows a classified view.
+            let why = reason.unwrap_or_else(|| "no view was classified".into());
+            return self.error(job, ErrorCode::INTERNAL, why);
+        };
         let mut viewpoints = Viewpoints::new();
         for &v in &job.views {
             // One view per viewpoint at most: cannot overflow six.
             let _ = viewpoints.push(v);
         }
-        let rule = job.first.map(|f| f.rule);
+        let (gain, cost) = self.rule_sides(job, decided.learned.is_some());
         let verdict = Verdict {
             seq: job.classify.seq,
             pepper_id: job.classify.pepper_id,
-            mature: look.classification.mature,
-            certainty: look.classification.certainty as f32,
+            mature: decided.mature,
+            certainty: decided.certainty as f32,
             viewpoints,
-            expected_gain_eur: rule.map_or(0.0, |r| r.expected_gain) as f32,
-            cost_eur: rule.map_or(0.0, |r| r.move_cost) as f32,
+            expected_gain_eur: gain as f32,
+            cost_eur: cost as f32,
             degraded,
         };
         let logged = LoggedVerdict {
             mature: verdict.mature,
-            certainty: look.classification.certainty,
+            certainty: decided.certainty,
             viewpoints: job.views.clone(),
         };
         self.stats.verdicts += 1;
@@ -155,6 +176,44 @@ impl Classifying {
         );
         self.log_job(job, Outcome::Verdict, Some(logged), degraded, reason);
         Next::Reply(Message::Verdict(verdict))
+    }
+
+    /// After a view: move on to the next view the rule asks for, or answer.
+    fn decided(&mut self, job: &mut Job, decided: Decided) -> Next {
+        job.last = Some(decided);
+        if let Some(l) = decided.learned {
+            job.steps.push(LoggedStep::from(&l));
+        }
+        match decided.next {
+            Some(j) => Next::Move(j),
+            None => self.verdict(job, false, None),
+        }
+    }
+
+    /// The verdict's `expected_gain_eur` and `cost_eur`: eq. 1's two sides
+    /// (paper), or the first step's largest expected saving and the robot
+    /// time of the views taken, `sum t_j c_robot` (learned).
+    fn rule_sides(&self, job: &Job, learned: bool) -> (f64, f64) {
+        let Some(first) = &job.first else {
+            return (0.0, 0.0);
+        };
+        if !learned {
+            return (first.rule.expected_gain, first.rule.move_cost);
+        }
+        let best = first
+            .decided
+            .learned
+            .iter()
+            .flat_map(|l| l.step.candidates.iter().flatten())
+            .map(|c| c.saving)
+            .fold(f64::NEG_INFINITY, f64::max);
+        let taken = job.views.iter().skip(1).map(|&j| self.move_cost(j)).sum();
+        (if best.is_finite() { best } else { 0.0 }, taken)
+    }
+
+    /// `t_j * c_robot` of viewpoint `j` on this board.
+    fn move_cost(&self, j: u8) -> f64 {
+        self.move_times[usize::from(j) - 1] * self.c_robot
     }
 
     /// The reply to a pepper that gave no classification.
@@ -184,12 +243,14 @@ impl Classifying {
             classify_seq: job.classify.seq,
             pepper_id: job.classify.pepper_id,
             variety: self.variety.clone(),
+            policy: self.policy,
             outcome,
             views: job.views.clone(),
             certainties: job.certainties.clone(),
             rule: job.first.map(|f| f.rule),
             chosen_box: job.first.map(|f| f.viewpoint),
             entropies: job.first.map(|f| f.entropies),
+            steps: job.steps.clone(),
             verdict,
             degraded,
             reason,
@@ -204,8 +265,8 @@ impl Classifying {
 impl Handler for Classifying {
     type Worker = Worker;
     type Job = Job;
-    /// `true` for viewpoint 0 (a new pepper).
-    type StepInput = bool;
+    /// The viewpoint to take (0: a new pepper).
+    type StepInput = u8;
     type Step = StepOutcome;
 
     fn role(&self) -> &'static str {
@@ -229,11 +290,12 @@ impl Handler for Classifying {
         }
     }
 
-    fn step_input(&self, job: &Job, _viewpoint: u8) -> bool {
-        job.first.is_none()
+    fn step_input(&self, job: &Job, viewpoint: u8) -> u8 {
+        if job.first.is_none() { 0 } else { viewpoint }
     }
 
-    fn step(worker: &mut Worker, first: bool, request: &CaptureRequest) -> StepOutcome {
+    fn step(worker: &mut Worker, viewpoint: u8, request: &CaptureRequest) -> StepOutcome {
+        let first = viewpoint == 0;
         let t = StdInstant::now();
         let frame = worker.camera.capture(request);
         let capture_ms = t.elapsed().as_secs_f64() * 1e3;
@@ -249,7 +311,7 @@ impl Handler for Classifying {
             Ok(frame) => StepResult::Extra(
                 worker
                     .classifier
-                    .add_view(&frame)
+                    .add_view(&frame, viewpoint)
                     .map_err(StepError::Classify),
             ),
         };
@@ -263,9 +325,6 @@ impl Handler for Classifying {
         step: StepOutcome,
         move_ms: Option<f64>,
     ) -> Next {
-        if move_ms.is_some() {
-            job.timings.move_ms = move_ms;
-        }
         match step.result {
             StepResult::First(Err(e)) => {
                 job.timings.capture0_ms = step.capture_ms;
@@ -280,30 +339,30 @@ impl Handler for Classifying {
                 job.views.push(0);
                 job.certainties.push(first.look.classification.certainty);
                 job.first = Some(first);
-                if first.rule.add_view {
-                    Next::Move(first.viewpoint)
-                } else {
-                    self.verdict(job, &first.look, false, None)
-                }
+                self.decided(job, first.decided)
             }
             StepResult::Extra(result) => {
-                job.timings.capture1_ms = Some(step.capture_ms);
-                match (result, job.first) {
-                    (Ok(look), _) => {
-                        job.timings.view1 = Some(look.timings);
+                let mut later = LaterView {
+                    viewpoint,
+                    move_ms,
+                    capture_ms: Some(step.capture_ms),
+                    view: None,
+                    decide_ms: None,
+                };
+                match result {
+                    Ok(look) => {
+                        later.view = Some(look.look.timings);
+                        later.decide_ms = Some(look.decide_ms);
+                        job.timings.record_later(later);
                         job.views.push(viewpoint);
-                        job.certainties.push(look.classification.certainty);
-                        self.verdict(job, &look, false, None)
+                        job.certainties.push(look.look.classification.certainty);
+                        self.decided(job, look.decided)
                     }
-                    (Err(e), Some(first)) => {
+                    Err(e) => {
+                        job.timings.record_later(later);
                         let why = format!("extra view {viewpoint}: {e}");
                         tracing::warn!(pepper = job.classify.pepper_id, "{why}");
-                        self.verdict(job, &first.look, true, Some(why))
-                    }
-                    (Err(e), None) => {
-                        // An extra view always follows a classified first one.
-                        let why = format!("extra view {viewpoint} without a first: {e}");
-                        self.error(job, ErrorCode::INTERNAL, why)
+                        self.verdict(job, true, Some(why))
                     }
                 }
             }
@@ -313,22 +372,23 @@ impl Handler for Classifying {
     fn move_failed(
         &mut self,
         mut job: Job,
-        _viewpoint: u8,
+        viewpoint: u8,
         failure: MoveFailure,
         move_ms: Option<f64>,
     ) -> Option<Message> {
-        if move_ms.is_some() {
-            job.timings.move_ms = move_ms;
-        }
+        job.timings.record_later(LaterView {
+            viewpoint,
+            move_ms,
+            capture_ms: None,
+            view: None,
+            decide_ms: None,
+        });
         if let MoveFailure::Failed(why) = &failure {
             tracing::warn!(pepper = job.classify.pepper_id, "{why}: degraded verdict");
         }
         let why = failure.why().to_string();
-        let next = match job.first {
-            Some(first) => self.verdict(&job, &first.look, true, Some(why)),
-            // A move always follows a classified first view.
-            None => self.error(&job, ErrorCode::INTERNAL, why),
-        };
+        // A move always follows a classified view: `verdict` answers with it.
+        let next = self.verdict(&job, true, Some(why));
         match next {
             Next::Reply(m) => Some(m),
             Next::Move(_) => None,
@@ -341,13 +401,14 @@ impl Handler for Classifying {
             Abandon::RebootedDuringMove => "controller rebooted during the move",
             Abandon::Stopped => "agent stopped",
             Abandon::WorkerFailed => "perception task failed",
+            Abandon::LinkReset => "link reset: the controller treats the request as failed",
         };
         self.log_job(&job, Outcome::Abandoned, None, false, Some(why.into()));
     }
 
-    fn abandon_queued(&mut self, c: &Classify, controller_nonce: u64) {
+    fn abandon_queued(&mut self, c: &Classify, controller_nonce: u64, why: Abandon) {
         let job = Self::new_job(c.clone(), controller_nonce);
-        self.abandon(job, Abandon::Rebooted);
+        self.abandon(job, why);
     }
 }
 
@@ -367,9 +428,13 @@ impl<L: Reconnect> Agent<L> {
         board: BoardProfile,
         cfg: SessionConfig,
     ) -> Self {
+        let config = *worker.classifier.config();
         let handler = Classifying {
             log,
             variety: worker.classifier.model().parts().variety.to_string(),
+            policy: config.rule.name(),
+            move_times: config.move_times,
+            c_robot: config.costs.c_robot,
             stats: SessionStats::default(),
         };
         Agent {

@@ -9,7 +9,7 @@ use std::time::Instant;
 use serde::Serialize;
 
 use super::capture::CapturedFrame;
-use super::setup::Setup;
+use super::setup::{DecisionRule, Setup};
 use crate::buffers::PerceptionBuffers;
 use crate::dataset::{DatasetError, DatasetSource, ShotLabel};
 use crate::model_file::ModelFile;
@@ -19,6 +19,10 @@ use pepper_core::features::Features;
 use pepper_core::model::{Classification, dynamic_decision};
 use pepper_core::perception::{PerceptionError, ViewStats};
 use pepper_core::pipeline::{CloudSummary, PipelineError};
+use pepper_core::policy::model::Standing;
+use pepper_core::policy::{
+    DecisionCosts, Policy, Step, ViewSet, ViewZero, colour, has_view, with_view,
+};
 use pepper_core::segment::SegmentParams;
 use pepper_core::viewpoint::CANDIDATES;
 
@@ -31,6 +35,12 @@ pub enum ClassifyError {
     /// Perception failed otherwise (bad frame, buffer sizes).
     #[error(transparent)]
     Perception(PerceptionError),
+    /// The learned rule was configured but the model has no policy section.
+    #[error("the decision rule is the learned policy but the model file has no policy section")]
+    NoPolicy,
+    /// An additional view that is not a candidate (1..=5) or was merged already.
+    #[error("viewpoint {0} is not a candidate 1..=5 not yet merged for this pepper")]
+    Viewpoint(u8),
 }
 
 impl From<PerceptionError> for ClassifyError {
@@ -100,10 +110,52 @@ pub struct FirstLook {
     pub entropies: [f64; CANDIDATES],
     /// The next-best viewpoint (eq. 3).
     pub viewpoint: u8,
-    /// Eq. 1 for it.
+    /// Eq. 1 for it (computed whichever rule decides, for the log).
     pub rule: RuleInputs,
+    /// What the deciding rule concluded.
+    pub decided: Decided,
     /// Milliseconds for the entropies and the decision.
     pub decide_ms: f64,
+}
+
+/// An additional view merged into the cloud, and the decision after it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LaterLook {
+    /// The classification of the merged cloud.
+    pub look: Look,
+    /// What the deciding rule concluded.
+    pub decided: Decided,
+    /// Milliseconds for the decision.
+    pub decide_ms: f64,
+}
+
+/// The verdict the views so far support and what to do next.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Decided {
+    /// The verdict: the forest's majority (paper) or the Bayes decision on the
+    /// calibrated `P(mature)` (learned).
+    pub mature: bool,
+    /// How sure: the share of trees for the winner (paper), or the calibrated
+    /// probability that the verdict is right (learned).
+    pub certainty: f64,
+    /// The viewpoint to add next, if any.
+    pub next: Option<u8>,
+    /// The learned policy's step, when it decides.
+    pub learned: Option<LearnedStep>,
+}
+
+/// One step of the learned policy (issue 10): the calibrated state and the
+/// expected saving of every candidate view.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct LearnedStep {
+    /// The merged views as a bit mask of viewpoints 1..=5.
+    pub views: ViewSet,
+    /// Calibrated `P(mature)` of the merged views.
+    pub p_mature: f64,
+    /// Coloured share of the merged cloud.
+    pub coloured_share: f64,
+    /// The verdict and the candidates' savings.
+    pub step: Step,
 }
 
 /// How the classifier prices and segments (from the board profile).
@@ -115,6 +167,8 @@ pub struct ClassifierConfig {
     pub costs: Costs,
     /// Move times `t_av` of viewpoints 1..=5, s.
     pub move_times: [f64; CANDIDATES],
+    /// The rule that decides on additional views.
+    pub rule: DecisionRule,
 }
 
 impl ClassifierConfig {
@@ -124,6 +178,7 @@ impl ClassifierConfig {
             segment: setup.segment_params(),
             costs: setup.costs(),
             move_times: setup.move_times(),
+            rule: setup.decision_rule(),
         }
     }
 }
@@ -137,6 +192,9 @@ pub struct PepperClassifier {
     model: Arc<ModelFile>,
     config: ClassifierConfig,
     buffers: PerceptionBuffers,
+    /// The learned policy's memory of the pepper in progress: what it kept of
+    /// view 0 and the views merged since.
+    learned: Option<(ViewZero, ViewSet)>,
 }
 
 impl PepperClassifier {
@@ -153,6 +211,7 @@ impl PepperClassifier {
             model,
             config,
             buffers: PerceptionBuffers::new(width, height)?,
+            learned: None,
         })
     }
 
@@ -198,9 +257,11 @@ impl PepperClassifier {
     }
 
     /// A new pepper: forgets earlier views, classifies the initial view and
-    /// decides on an extra view (next-best viewpoint, eq. 1).
+    /// decides on an extra view (eq. 1 and the next-best viewpoint, eq. 3,
+    /// always; the learned policy's step too when it decides).
     pub fn first_view(&mut self, frame: &CapturedFrame<'_>) -> Result<FirstLook, ClassifyError> {
         self.buffers.perception().clear();
+        self.learned = None;
         let look = self.look(frame)?;
         let t = Instant::now();
         let entropies = self.buffers.perception().box_entropies(&frame.camera);
@@ -224,18 +285,119 @@ impl PepperClassifier {
             move_cost: d.move_cost,
             add_view: d.add_view,
         };
+        let decided = match self.config.rule {
+            DecisionRule::Paper => Decided {
+                mature: look.classification.mature,
+                certainty: p_class,
+                next: d.add_view.then_some(viewpoint),
+                learned: None,
+            },
+            DecisionRule::Learned {
+                costs,
+                max_extra_views,
+            } => {
+                let variety = self.model.parts().variety;
+                let colour =
+                    colour::view_colour(self.buffers.filtered(), &frame.camera.pose, variety);
+                let policy = self.model.policy().ok_or(ClassifyError::NoPolicy)?;
+                let v0 = policy.view_zero(
+                    model.codes(&look.features),
+                    entropies,
+                    colour,
+                    look.classification.votes,
+                );
+                self.learned = Some((v0, 0));
+                let now = Standing {
+                    views: 0,
+                    p_mature: v0.p_mature,
+                    coloured_share: colour.coloured_share,
+                };
+                learned_decision(&policy, &v0, &now, &costs, &self.config, max_extra_views)
+            }
+        };
         Ok(FirstLook {
             look,
             entropies,
             viewpoint,
             rule,
+            decided,
             decide_ms: ms(t),
         })
     }
 
-    /// Adds another view of the same pepper and classifies the merged cloud.
-    pub fn add_view(&mut self, frame: &CapturedFrame<'_>) -> Result<Look, ClassifyError> {
-        self.look(frame)
+    /// Adds viewpoint `viewpoint` of the same pepper, classifies the merged
+    /// cloud and decides again (the paper's rule takes no further view).
+    pub fn add_view(
+        &mut self,
+        frame: &CapturedFrame<'_>,
+        viewpoint: u8,
+    ) -> Result<LaterLook, ClassifyError> {
+        let learned = match (self.config.rule, self.learned) {
+            (DecisionRule::Learned { .. }, Some((v0, views))) => {
+                if !(1..=CANDIDATES as u8).contains(&viewpoint) || has_view(views, viewpoint) {
+                    return Err(ClassifyError::Viewpoint(viewpoint));
+                }
+                Some((v0, with_view(views, viewpoint)))
+            }
+            _ => None,
+        };
+        let look = self.look(frame)?;
+        let t = Instant::now();
+        let decided = match (self.config.rule, learned) {
+            (
+                DecisionRule::Learned {
+                    costs,
+                    max_extra_views,
+                },
+                Some((v0, views)),
+            ) => {
+                let variety = self.model.parts().variety;
+                let coloured = colour::coloured_share(self.buffers.filtered(), variety);
+                let policy = self.model.policy().ok_or(ClassifyError::NoPolicy)?;
+                let p_mature = policy.p_mature(views, look.classification.votes, coloured);
+                self.learned = Some((v0, views));
+                let now = Standing {
+                    views,
+                    p_mature,
+                    coloured_share: coloured,
+                };
+                learned_decision(&policy, &v0, &now, &costs, &self.config, max_extra_views)
+            }
+            _ => Decided {
+                mature: look.classification.mature,
+                certainty: look.classification.certainty,
+                next: None,
+                learned: None,
+            },
+        };
+        Ok(LaterLook {
+            look,
+            decided,
+            decide_ms: ms(t),
+        })
+    }
+}
+
+/// The learned policy's step on the merged views of `now`.
+fn learned_decision(
+    policy: &Policy<'_>,
+    v0: &ViewZero,
+    now: &Standing,
+    costs: &DecisionCosts,
+    config: &ClassifierConfig,
+    max_extra_views: u8,
+) -> Decided {
+    let step = policy.step(v0, now, costs, &config.move_times, max_extra_views);
+    Decided {
+        mature: step.verdict.mature,
+        certainty: step.verdict.p_right,
+        next: step.next,
+        learned: Some(LearnedStep {
+            views: now.views,
+            p_mature: now.p_mature,
+            coloured_share: now.coloured_share,
+            step,
+        }),
     }
 }
 
@@ -246,12 +408,24 @@ pub struct OfflineVerdict {
     pub pepper_id: u32,
     /// Mature.
     pub mature: bool,
-    /// Certainty of the final classification.
+    /// Certainty of the final decision ([`Decided::certainty`]).
     pub certainty: f64,
-    /// Viewpoints used, `[0]` or `[0, j]`.
+    /// Viewpoints used, in the order taken: `[0]`, `[0, j]`, `[0, j, k]`, ...
     pub viewpoints: Vec<u8>,
     /// The decision on viewpoint 0.
     pub first: FirstLook,
+    /// The decision after each additional view, in order.
+    pub later: Vec<Decided>,
+}
+
+impl OfflineVerdict {
+    /// The learned policy's steps, one per view, when it decided.
+    pub fn learned_steps(&self) -> Vec<LearnedStep> {
+        std::iter::once(&self.first.decided)
+            .chain(&self.later)
+            .filter_map(|d| d.learned)
+            .collect()
+    }
 }
 
 /// Why [`classify_offline`] failed.
@@ -273,10 +447,10 @@ pub enum OfflineError {
 }
 
 /// The agent's decision on one shot of a dataset, without link or camera:
-/// viewpoint 0, eq. 1, and the chosen viewpoint if it pays. Views pass
-/// through their JSON metadata (`View::meta().camera()`) exactly as a
-/// spooled frame does, so the result is the one the agent reaches on the
-/// simulated board.
+/// viewpoint 0, then every view the deciding rule asks for, as `run` takes
+/// them. Views pass through their JSON metadata (`View::meta().camera()`)
+/// exactly as a spooled frame does, so the result is the one the agent
+/// reaches on the simulated board.
 pub fn classify_offline(
     classifier: &mut PepperClassifier,
     source: &dyn DatasetSource,
@@ -299,23 +473,26 @@ pub fn classify_offline(
     let first = classifier.first_view(&f0).map_err(wrap(0))?;
     let mut out = OfflineVerdict {
         pepper_id,
-        mature: first.look.classification.mature,
-        certainty: first.look.classification.certainty,
+        mature: first.decided.mature,
+        certainty: first.decided.certainty,
         viewpoints: vec![0],
         first,
+        later: Vec::new(),
     };
-    if first.rule.add_view {
-        let j = first.viewpoint;
+    let mut next = first.decided.next;
+    while let Some(j) = next {
         let v = source.load_view(shot, j)?;
         let f = CapturedFrame {
             camera: v.meta().camera(),
             rgb: &v.rgb,
             depth: &v.depth,
         };
-        let look = classifier.add_view(&f).map_err(wrap(j))?;
-        out.mature = look.classification.mature;
-        out.certainty = look.classification.certainty;
+        let later = classifier.add_view(&f, j).map_err(wrap(j))?;
+        out.mature = later.decided.mature;
+        out.certainty = later.decided.certainty;
         out.viewpoints.push(j);
+        out.later.push(later.decided);
+        next = later.decided.next;
     }
     Ok(out)
 }

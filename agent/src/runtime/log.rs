@@ -8,7 +8,8 @@ use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 
-use super::classifier::{RuleInputs, ViewTimings};
+use super::classifier::{LearnedStep, RuleInputs, ViewTimings};
+use pepper_core::policy::{CandidateSaving, Verdict as PolicyVerdict, has_view};
 
 /// How a pepper request ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -42,14 +43,78 @@ pub struct PepperTimings {
     pub view0: ViewTimings,
     /// Entropies and eq. 1.
     pub decide_ms: f64,
-    /// From sending MoveTo to Arrived (or giving up).
+    /// From sending the first MoveTo to Arrived (or giving up).
     pub move_ms: Option<f64>,
-    /// Reading the extra frame.
+    /// Reading the first extra frame.
     pub capture1_ms: Option<f64>,
-    /// The merged cloud's perception and vote.
+    /// The merged cloud's perception and vote after the first extra view.
     pub view1: Option<ViewTimings>,
+    /// Every additional view in order, the first included.
+    pub later_views: Vec<LaterView>,
     /// From the Classify to the reply.
     pub total_ms: f64,
+}
+
+impl PepperTimings {
+    /// Records an additional view (the first also fills `move_ms`,
+    /// `capture1_ms` and `view1`).
+    pub fn record_later(&mut self, later: LaterView) {
+        if self.later_views.is_empty() {
+            self.move_ms = later.move_ms;
+            self.capture1_ms = later.capture_ms;
+            self.view1 = later.view;
+        }
+        self.later_views.push(later);
+    }
+}
+
+/// Stage times of one additional view, milliseconds.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct LaterView {
+    /// The viewpoint, 1..=5.
+    pub viewpoint: u8,
+    /// From sending MoveTo to Arrived (or giving up).
+    pub move_ms: Option<f64>,
+    /// Reading the frame (none when the move failed).
+    pub capture_ms: Option<f64>,
+    /// The merged cloud's perception and vote (none when it failed).
+    pub view: Option<ViewTimings>,
+    /// The decision after it.
+    pub decide_ms: Option<f64>,
+}
+
+/// One step of the learned policy, as logged.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct LoggedStep {
+    /// The viewpoints merged, ascending (0 first).
+    pub views: Vec<u8>,
+    /// Calibrated `P(mature)` of the merged views.
+    pub p_mature: f64,
+    /// Coloured share of the merged cloud.
+    pub coloured_share: f64,
+    /// The Bayes verdict on them (`mature`, `p_mature`, `p_right`, `risk`,
+    /// `error_cost`).
+    pub verdict: PolicyVerdict,
+    /// Every candidate view still open: `id`, `p_after`, `move_cost`, and the
+    /// expected `saving` that decides.
+    pub candidates: Vec<CandidateSaving>,
+    /// The viewpoint taken next (largest positive saving), or none.
+    pub next: Option<u8>,
+}
+
+impl From<&LearnedStep> for LoggedStep {
+    fn from(l: &LearnedStep) -> Self {
+        LoggedStep {
+            views: std::iter::once(0)
+                .chain((1..=5).filter(|&i| has_view(l.views, i)))
+                .collect(),
+            p_mature: l.p_mature,
+            coloured_share: l.coloured_share,
+            verdict: l.step.verdict,
+            candidates: l.step.candidates.iter().flatten().copied().collect(),
+            next: l.step.next,
+        }
+    }
 }
 
 /// One line of the decision log.
@@ -65,6 +130,8 @@ pub struct LogRecord {
     pub pepper_id: u32,
     /// The model's variety.
     pub variety: String,
+    /// The rule that decided on additional views: `paper` or `learned`.
+    pub policy: &'static str,
     /// How it ended.
     pub outcome: Outcome,
     /// Viewpoints whose frames were used, in order.
@@ -77,6 +144,8 @@ pub struct LogRecord {
     pub chosen_box: Option<u8>,
     /// Hue entropies of boxes 1..=5 of viewpoint 0.
     pub entropies: Option<[f64; 5]>,
+    /// The learned policy's step after each view (empty for the paper's rule).
+    pub steps: Vec<LoggedStep>,
     /// The verdict, when one was sent.
     pub verdict: Option<LoggedVerdict>,
     /// A move was decided but did not complete.
@@ -143,12 +212,14 @@ mod tests {
             classify_seq: seq,
             pepper_id: 9,
             variety: "red".into(),
+            policy: "paper",
             outcome: Outcome::Verdict,
             views: vec![0],
             certainties: vec![0.75],
             rule: None,
             chosen_box: Some(2),
             entropies: Some([0.0; 5]),
+            steps: Vec::new(),
             verdict: Some(LoggedVerdict {
                 mature: true,
                 certainty: 0.75,

@@ -4,10 +4,11 @@
 
 use std::path::{Path, PathBuf};
 
-use crate::board::{BoardError, BoardProfile};
+use crate::board::{BoardError, BoardProfile, PolicyChoice};
 use crate::model_file::{ModelFile, ModelFileError};
 use pepper_core::decision::Costs;
 use pepper_core::features::CONVENTIONS;
+use pepper_core::policy::DecisionCosts;
 use pepper_core::segment::SegmentParams;
 use pepper_core::viewpoint::CANDIDATES;
 
@@ -33,6 +34,47 @@ pub enum SetupError {
         /// This build's [`CONVENTIONS`].
         expected: &'static str,
     },
+    /// The board asks for the learned policy but the model file has none.
+    #[error(
+        "board profile {board}: key `decision.policy`: \"learned\" needs a model file with a policy section (version 2), but {model} (version {version}) has none; train it again with pepper-train train, or set policy = \"paper\""
+    )]
+    NoPolicy {
+        /// The board profile.
+        board: PathBuf,
+        /// The model file.
+        model: PathBuf,
+        /// Its format version.
+        version: u16,
+    },
+}
+
+/// The rule that decides on additional views, as the board and model imply.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum DecisionRule {
+    /// The paper's eq. 1 with the hue-entropy viewpoint (one extra view at most).
+    Paper,
+    /// The model's learned policy.
+    Learned {
+        /// Costs of the two errors and of robot time.
+        costs: DecisionCosts,
+        /// Most additional views per pepper (`[decision] max_extra_views`).
+        max_extra_views: u8,
+    },
+}
+
+impl DecisionRule {
+    /// `paper` or `learned`, as the decision log names it.
+    pub fn name(&self) -> &'static str {
+        self.choice().name()
+    }
+
+    /// The board choice this rule is.
+    pub fn choice(&self) -> PolicyChoice {
+        match self {
+            DecisionRule::Paper => PolicyChoice::Paper,
+            DecisionRule::Learned { .. } => PolicyChoice::Learned,
+        }
+    }
 }
 
 /// Reads a `.pcm` model and refuses one whose conventions string differs from
@@ -76,6 +118,7 @@ impl Setup {
             model: model_file,
             model_path: model.to_path_buf(),
         };
+        setup.check_rule()?;
         let trained = setup.model.model().move_times();
         let here = setup.move_times();
         if trained.iter().zip(&here).any(|(a, b)| (a - b).abs() > 1e-9) {
@@ -96,6 +139,37 @@ impl Setup {
     /// Costs for the model's variety.
     pub fn costs(&self) -> Costs {
         self.board.costs.for_variety(self.model.parts().variety)
+    }
+
+    /// The decision rule: `[decision] policy`, by default the learned policy
+    /// when the model carries one.
+    pub fn decision_rule(&self) -> DecisionRule {
+        let has_policy = self.model.policy().is_some();
+        let choice = self.board.decision.policy.unwrap_or(if has_policy {
+            PolicyChoice::Learned
+        } else {
+            PolicyChoice::Paper
+        });
+        match choice {
+            PolicyChoice::Learned if has_policy => DecisionRule::Learned {
+                costs: self.board.costs.decision_costs(self.model.parts().variety),
+                max_extra_views: self.board.decision.max_extra_views,
+            },
+            _ => DecisionRule::Paper,
+        }
+    }
+
+    fn check_rule(&self) -> Result<(), SetupError> {
+        if self.board.decision.policy == Some(PolicyChoice::Learned)
+            && self.model.policy().is_none()
+        {
+            return Err(SetupError::NoPolicy {
+                board: self.board_path.clone(),
+                model: self.model_path.clone(),
+                version: self.model.version(),
+            });
+        }
+        Ok(())
     }
 
     /// Segmentation thresholds for the model's variety.

@@ -99,6 +99,11 @@ class Fixture:
         assert "c_robot = 4.76e-4" in text and 'kind = "sim"' in text
         text = text.replace("c_robot = 4.76e-4", "c_robot = 1.0e-6")
         text = text.replace('kind = "sim"', f'kind = "folder"\nfolder = {json.dumps(str(self.dataset))}')
+        # These tests check the library against the paper's rule (eq. 1, one
+        # move at most); the Rust bench tests run the learned policy's
+        # second moves.
+        assert "\n[decision]" not in text
+        text = text.replace("[link]", '[decision]\npolicy = "paper"\n\n[link]', 1)
         self.board = root / "board.toml"
         self.board.write_text(text)
         self.model = root / "model.pcm"

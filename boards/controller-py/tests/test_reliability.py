@@ -83,25 +83,36 @@ class Pieces(unittest.TestCase):
     def test_reply_cache(self):
         d = DedupTable(2)
         a = Arrived(1, P)
-        self.assertEqual(d.check(1), "new")
-        self.assertEqual(d.check(1), "in_progress")
-        d.complete(1, a)
-        self.assertEqual(d.check(1), a)
-        self.assertEqual(d.check(2), "new")
-        self.assertEqual(d.check(3), "new")  # forgets 1
-        self.assertEqual(d.check(1), "new")
+        self.assertEqual(d.check("MoveTo", 1), "new")
+        self.assertEqual(d.check("MoveTo", 1), "in_progress")
+        d.complete("MoveTo", 1, a)
+        self.assertEqual(d.check("MoveTo", 1), a)
+        # Another kind with the same number is a new request.
+        self.assertEqual(d.check("Classify", 1), "new")
+        self.assertEqual(d.check("MoveTo", 2), "new")
+        self.assertEqual(d.check("MoveTo", 3), "new")  # forgets 1 and Classify 1
+        # 1 is 2 behind the newest MoveTo, 3: outside a window of 2.
+        self.assertEqual(d.check("MoveTo", 1), "too_old")
         d.clear()
-        self.assertEqual(d.check(3), "new")
+        self.assertEqual(d.check("MoveTo", 3), "new")
 
     def test_the_cache_remembers_32_by_default(self):
         d = DedupTable()
         for s in range(1, 33):
-            self.assertEqual(d.check(s), "new")
-            d.complete(s, Arrived(s, P))
-        self.assertEqual(d.check(1), Arrived(1, P))
-        self.assertEqual(d.check(33), "new")  # forgets 1 (a look-up does not refresh it)
-        self.assertEqual(d.check(2), Arrived(2, P))
-        self.assertEqual(d.check(1), "new")
+            self.assertEqual(d.check("MoveTo", s), "new")
+            d.complete("MoveTo", s, Arrived(s, P))
+        self.assertEqual(d.check("MoveTo", 1), Arrived(1, P))
+        self.assertEqual(d.check("MoveTo", 33), "new")  # forgets 1 (a look-up does not refresh it)
+        self.assertEqual(d.check("MoveTo", 2), Arrived(2, P))
+        self.assertEqual(d.check("MoveTo", 1), "too_old")
+        # Out of order inside the window is new; the wrap skips 0.
+        d = DedupTable(4)
+        self.assertEqual(d.check("MoveTo", 6), "new")
+        self.assertEqual(d.check("MoveTo", 5), "new")
+        d = DedupTable(4)
+        for s in (0xFFFFFFFF, 1, 2):
+            self.assertEqual(d.check("MoveTo", s), "new")
+        self.assertEqual(d.check("MoveTo", 0xFFFFFFFF - 5), "too_old")
 
     def test_heartbeat_schedule_and_count(self):
         h = HeartbeatSender(5, 0.5, 0.0)

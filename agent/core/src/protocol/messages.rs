@@ -201,6 +201,10 @@ impl ErrorCode {
     /// Record mode (`pepper-agent record`): the pepper's views were saved to
     /// the dataset; no verdict is given. Not a failure.
     pub const RECORDED: ErrorCode = ErrorCode(7);
+    /// The agent dropped the `Classify` after a link reset
+    /// (`docs/protocol.md` section 3.1): present the pepper again under a new
+    /// number.
+    pub const ABANDONED: ErrorCode = ErrorCode(8);
 }
 
 /// Either direction: an error. With `seq: Some(s)` it is the (final) reply to

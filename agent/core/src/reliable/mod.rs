@@ -41,7 +41,7 @@ pub use dedup::{DedupTable, MAX_DEDUP, Seen};
 pub use heartbeat::{HeartbeatConfig, HeartbeatSender, PeerChange, PeerMonitor};
 pub use node::{Event, Node, NodeConfig, NodeStats};
 pub use outbox::{FailReason, MAX_PENDING, Outbox, OutboxAction, OutboxFull, RetryPolicy};
-pub use seq::{Request, SeqAllocator};
+pub use seq::{Request, RequestKind, SeqAllocator, behind};
 
 use core::ops::Add;
 use core::time::Duration;

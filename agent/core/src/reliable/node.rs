@@ -8,7 +8,8 @@ use heapless::Deque;
 
 use super::{
     DedupTable, FailReason, HeartbeatConfig, HeartbeatSender, MAX_PENDING, Outbox, OutboxAction,
-    OutboxFull, PeerChange, PeerMonitor, Request, RetryPolicy, Seen, SeqAllocator, Timestamp,
+    OutboxFull, PeerChange, PeerMonitor, Request, RequestKind, RetryPolicy, Seen, SeqAllocator,
+    Timestamp,
 };
 use crate::protocol::{Ack, ErrorReport, Message};
 
@@ -100,6 +101,9 @@ pub struct NodeStats {
     /// Messages or events dropped because their queue was full (a caller
     /// that does not drain the node after each call; 0 in the runtime).
     pub overflows: u64,
+    /// Requests never executed for their number: 0 (never used; not
+    /// acknowledged), or too old for the duplicate window (acknowledged).
+    pub refused_numbers: u64,
 }
 
 /// One side of the conversation over fixed memory.
@@ -164,7 +168,7 @@ impl<I: Timestamp> Node<I> {
     /// Forgets request `seq` without an event (it could not be sent: it must
     /// not be resent later).
     pub fn withdraw(&mut self, seq: u32) {
-        self.outbox.on_reply(seq);
+        self.outbox.withdraw(seq);
     }
 
     /// Queues the reply to a peer's request ([`Message::Arrived`],
@@ -172,7 +176,10 @@ impl<I: Timestamp> Node<I> {
     /// remembers it for copies of that request. Other messages are just queued.
     pub fn reply(&mut self, reply: Message) {
         if let Some(seq) = reply.reply_seq() {
-            self.dedup.complete(seq, reply.clone());
+            let kind = RequestKind::answered_kind(&reply)
+                .or_else(|| self.dedup.in_progress_kind(seq))
+                .unwrap_or(RequestKind::Classify);
+            self.dedup.complete(kind, seq, reply.clone());
         }
         self.send(reply);
     }
@@ -216,7 +223,12 @@ impl<I: Timestamp> Node<I> {
 
     /// A message arrived at `now`.
     pub fn on_message(&mut self, m: Message, now: I) {
-        if let Some(seq) = m.request_seq() {
+        if let (Some(seq), Some(kind)) = (m.request_seq(), RequestKind::of(&m)) {
+            if seq == 0 {
+                // Never a number: not acknowledged, never executed.
+                self.stats.refused_numbers += 1;
+                return;
+            }
             if !self.synced {
                 // Not acknowledged: if it is for this boot, the peer resends
                 // it once it has heard (and echoed) our nonce.
@@ -224,8 +236,9 @@ impl<I: Timestamp> Node<I> {
                 return;
             }
             self.send(Message::Ack(Ack { seq }));
-            match self.dedup.check(seq) {
+            match self.dedup.check(kind, seq) {
                 Seen::New => self.event(Event::Request(m)),
+                Seen::TooOld => self.stats.refused_numbers += 1,
                 Seen::InProgress => self.stats.duplicates += 1,
                 Seen::Done(reply) => {
                     self.stats.duplicates += 1;
@@ -249,7 +262,7 @@ impl<I: Timestamp> Node<I> {
             Message::Error(e) if e.seq.is_none() => self.event(Event::PeerError(e)),
             reply => {
                 let seq = reply.reply_seq().unwrap_or(0);
-                match self.outbox.on_reply(seq) {
+                match self.outbox.on_reply(seq, &reply) {
                     Some(request) => self.event(match reply {
                         Message::Error(e) => Event::Failed {
                             request,
@@ -422,6 +435,84 @@ mod tests {
         n.poll(t0);
         drain(&mut n);
         n
+    }
+
+    fn classify_n(seq: u32) -> Message {
+        Request::Classify {
+            pepper_id: 3,
+            camera: Pose::IDENTITY,
+        }
+        .into_message(seq)
+    }
+
+    #[test]
+    fn number_zero_kinds_and_the_window_decide_what_runs() {
+        let t0 = Instant::now();
+        let mut n = synced(t0);
+        // Seq 0 is never a number: no Ack, no event.
+        n.on_message(classify_n(0), t0);
+        assert_eq!((drain(&mut n), n.pop_event()), (Vec::new(), None));
+        assert_eq!(n.stats().refused_numbers, 1);
+        // A wrong-direction MoveTo 5, refused; then a Classify 5 is new.
+        let wrong = mv().into_message(5);
+        n.on_message(wrong.clone(), t0);
+        assert_eq!(n.pop_event(), Some(Event::Request(wrong.clone())));
+        let refused = Message::Error(ErrorReport::new(
+            Some(5),
+            crate::protocol::ErrorCode::BAD_REQUEST,
+            "agent takes Classify only",
+        ));
+        n.reply(refused.clone());
+        drain(&mut n);
+        n.on_message(classify_n(5), t0);
+        assert_eq!(n.pop_event(), Some(Event::Request(classify_n(5))));
+        assert_eq!(drain(&mut n), [Message::Ack(Ack { seq: 5 })]);
+        // The MoveTo's copy still gets its own cached refusal.
+        n.on_message(wrong, t0);
+        assert_eq!(drain(&mut n), [Message::Ack(Ack { seq: 5 }), refused]);
+        // 40 more classifies: a copy of 5 now is too old: acknowledged,
+        // never run again.
+        for seq in 6..=45 {
+            n.on_message(classify_n(seq), t0);
+            assert_eq!(n.pop_event(), Some(Event::Request(classify_n(seq))));
+        }
+        drain(&mut n);
+        n.on_message(classify_n(5), t0);
+        assert_eq!(drain(&mut n), [Message::Ack(Ack { seq: 5 })]);
+        assert_eq!(n.pop_event(), None);
+        assert_eq!(n.stats().refused_numbers, 2);
+    }
+
+    #[test]
+    fn a_reply_of_the_wrong_kind_does_not_end_a_request() {
+        let t0 = Instant::now();
+        let mut n = synced(t0);
+        let seq = n.request(mv(), Duration::from_secs(5), t0).unwrap();
+        drain(&mut n);
+        let verdict = Message::Verdict(crate::protocol::Verdict {
+            seq,
+            pepper_id: 1,
+            mature: true,
+            certainty: 1.0,
+            viewpoints: crate::protocol::Viewpoints::new(),
+            expected_gain_eur: 0.0,
+            cost_eur: 0.0,
+            degraded: false,
+        });
+        n.on_message(verdict, t0);
+        assert_eq!((n.pop_event(), n.stats().stale, n.pending()), (None, 1, 1));
+        let arrived = Message::Arrived(Arrived {
+            seq,
+            reached: Pose::IDENTITY,
+        });
+        n.on_message(arrived.clone(), t0);
+        assert_eq!(
+            n.pop_event(),
+            Some(Event::Reply {
+                request: mv().into_message(seq),
+                reply: arrived
+            })
+        );
     }
 
     #[test]

@@ -5,6 +5,7 @@ use core::time::Duration;
 use heapless::Vec;
 
 use super::Timestamp;
+use super::seq::RequestKind;
 use crate::protocol::{ErrorReport, Message};
 
 /// Requests of ours that can be pending at once (the agent has at most one
@@ -136,11 +137,21 @@ impl<I: Timestamp> Outbox<I> {
         }
     }
 
-    /// A reply to `seq` arrived: the request is done; returns it, or `None` for
-    /// a stale or duplicate reply.
-    pub fn on_reply(&mut self, seq: u32) -> Option<Message> {
-        let i = self.pending.iter().position(|p| p.seq == seq)?;
+    /// A reply to `seq` arrived: when it is a reply the pending request's kind
+    /// can get ([`RequestKind::answered_by`]) the request is done and returned;
+    /// `None` for a stale, duplicate or mismatched reply (the request stays).
+    pub fn on_reply(&mut self, seq: u32, reply: &Message) -> Option<Message> {
+        let i = self.pending.iter().position(|p| {
+            p.seq == seq && RequestKind::of(&p.request).is_some_and(|k| k.answered_by(reply))
+        })?;
         Some(self.pending.swap_remove(i).request)
+    }
+
+    /// Forgets request `seq` (it could not be sent); `true` if it was pending.
+    pub fn withdraw(&mut self, seq: u32) -> bool {
+        let before = self.pending.len();
+        self.pending.retain(|p| p.seq != seq);
+        self.pending.len() != before
     }
 
     /// Resends and failures due at `now`, one per pending request at most.
@@ -280,8 +291,24 @@ mod tests {
             }]
         );
         o.track(mv(6), reply, t0).unwrap();
-        assert_eq!(o.on_reply(6), Some(mv(6)));
-        assert_eq!(o.on_reply(6), None);
+        let arrived = Message::Arrived(crate::protocol::Arrived {
+            seq: 6,
+            reached: crate::protocol::Pose::IDENTITY,
+        });
+        let verdict_like = Message::Verdict(crate::protocol::Verdict {
+            seq: 6,
+            pepper_id: 1,
+            mature: true,
+            certainty: 1.0,
+            viewpoints: crate::protocol::Viewpoints::new(),
+            expected_gain_eur: 0.0,
+            cost_eur: 0.0,
+            degraded: false,
+        });
+        // A Verdict does not answer a MoveTo: the move stays pending.
+        assert_eq!(o.on_reply(6, &verdict_like), None);
+        assert_eq!(o.on_reply(6, &arrived), Some(mv(6)));
+        assert_eq!(o.on_reply(6, &arrived), None);
     }
 
     #[test]

@@ -128,6 +128,10 @@ pub enum Abandon {
     Stopped,
     /// The worker's blocking task failed (the session ends).
     WorkerFailed,
+    /// The link was reopened: the controller treats the request as failed
+    /// (`docs/protocol.md` section 3.1) and presents the pepper again; it is
+    /// answered with Error 8 (abandoned).
+    LinkReset,
 }
 
 /// What differs between serving `run` and `record`: what a view is for, and
@@ -187,8 +191,8 @@ pub trait Handler: Send {
     fn abandon(&mut self, job: Self::Job, why: Abandon);
 
     /// A queued `Classify` that never started is dropped (the controller
-    /// rebooted).
-    fn abandon_queued(&mut self, classify: &Classify, controller_nonce: u64);
+    /// rebooted, or the link was reset).
+    fn abandon_queued(&mut self, classify: &Classify, controller_nonce: u64, why: Abandon);
 
     /// `true` once the handler wants no more work: the session lingers
     /// briefly, then stops.
@@ -238,8 +242,9 @@ enum State<H: Handler> {
         active: Box<Active<H::Job>>,
         viewpoint: u8,
         move_ms: Option<f64>,
-        /// The controller rebooted meanwhile: drop the result.
-        abandoned: bool,
+        /// The controller rebooted or the link was reset meanwhile: drop
+        /// the result (answering Error 8 after a reset).
+        abandoned: Option<Abandon>,
         task: JoinHandle<(H::Worker, H::Step)>,
     },
     Moving {
@@ -319,6 +324,15 @@ pub fn move_target(
 }
 
 /// The text of a failed move.
+/// The reply to a `Classify` abandoned after a link reset.
+fn abandoned_reply(seq: u32) -> Message {
+    Message::Error(ErrorReport::new(
+        Some(seq),
+        ErrorCode::ABANDONED,
+        "abandoned after a link reset",
+    ))
+}
+
 fn fail_reason(reason: &FailReason) -> String {
     match reason {
         FailReason::Refused(e) => format!("move refused: code {} {}", e.code.0, e.text),
@@ -443,6 +457,11 @@ impl<L: Reconnect, H: Handler> Conversation<L, H> {
                     break;
                 }
                 self.stats.reconnects += 1;
+                let result;
+                (state, result) = self.abandon_after_reset(state).await;
+                if let Err(e) = result {
+                    tracing::warn!("answering abandoned requests after the reset: {e}");
+                }
             }
             if stopping && state.is_idle() {
                 break;
@@ -544,7 +563,7 @@ impl<L: Reconnect, H: Handler> Conversation<L, H> {
             active,
             viewpoint: key.viewpoint,
             move_ms,
-            abandoned: false,
+            abandoned: None,
             task,
         }
     }
@@ -662,10 +681,45 @@ impl<L: Reconnect, H: Handler> Conversation<L, H> {
         Ok((state, Ok(())))
     }
 
+    /// The link was reopened: the pepper in progress and the queued ones are
+    /// abandoned and answered with Error 8, the reply a copy of their
+    /// `Classify` gets too (`docs/protocol.md` section 3.1). A frame being
+    /// processed is answered when its task returns.
+    async fn abandon_after_reset(&mut self, state: State<H>) -> (State<H>, Result<(), LinkError>) {
+        let mut result = Ok(());
+        for (c, nonce) in std::mem::take(&mut self.queue) {
+            self.handler.abandon_queued(&c, nonce, Abandon::LinkReset);
+            result = result.and(self.endpoint.reply(abandoned_reply(c.seq)).await);
+        }
+        let state = match state {
+            State::Idle { worker } => State::Idle { worker },
+            State::Stepping {
+                active,
+                viewpoint,
+                move_ms,
+                task,
+                abandoned,
+            } => State::Stepping {
+                active,
+                viewpoint,
+                move_ms,
+                abandoned: abandoned.or(Some(Abandon::LinkReset)),
+                task,
+            },
+            State::Moving { active, worker, .. } => {
+                let seq = active.classify.seq;
+                self.handler.abandon(active.job, Abandon::LinkReset);
+                result = result.and(self.endpoint.reply(abandoned_reply(seq)).await);
+                State::Idle { worker }
+            }
+        };
+        (state, result)
+    }
+
     /// The controller rebooted: every pepper it presented is abandoned.
     fn abandon_all(&mut self, state: State<H>) -> State<H> {
         for (c, nonce) in std::mem::take(&mut self.queue) {
-            self.handler.abandon_queued(&c, nonce);
+            self.handler.abandon_queued(&c, nonce, Abandon::Rebooted);
         }
         match state {
             State::Idle { worker } => State::Idle { worker },
@@ -680,7 +734,7 @@ impl<L: Reconnect, H: Handler> Conversation<L, H> {
                 active,
                 viewpoint,
                 move_ms,
-                abandoned: true,
+                abandoned: Some(Abandon::Rebooted),
                 task,
             },
             State::Moving { active, worker, .. } => {
@@ -702,8 +756,13 @@ impl<L: Reconnect, H: Handler> Conversation<L, H> {
             // Only a stepping state has a task to finish.
             return Ok((State::Idle { worker }, Ok(())));
         };
-        if abandoned {
-            self.handler.abandon(active.job, Abandon::Rebooted);
+        if let Some(why) = abandoned {
+            let seq = active.classify.seq;
+            self.handler.abandon(active.job, why);
+            if why == Abandon::LinkReset {
+                let e = abandoned_reply(seq);
+                return Ok((State::Idle { worker }, self.endpoint.reply(e).await));
+            }
             return Ok((State::Idle { worker }, Ok(())));
         }
         match self

@@ -12,8 +12,11 @@ use super::*;
 use crate::link::{Link, LinkStats, StreamLink};
 use pepper_core::protocol::{Arrived, MoveTo};
 
-/// One side of the in-memory pipe; a reopen changes nothing.
-struct Pipe(StreamLink<DuplexStream>);
+/// One side of the in-memory pipe; a reopen takes the spare stream if one
+/// was put there (a new "cable"), else changes nothing.
+struct Pipe(StreamLink<DuplexStream>, Spare);
+
+type Spare = Arc<Mutex<Option<DuplexStream>>>;
 
 impl Link for Pipe {
     async fn send(&mut self, msg: &Message) -> Result<(), LinkError> {
@@ -32,8 +35,15 @@ impl Link for Pipe {
 
 impl Reconnect for Pipe {
     fn reconnect(&mut self) -> Result<(), LinkError> {
+        if let Some(stream) = self.1.lock().unwrap().take() {
+            self.0 = StreamLink::new(stream, "agent");
+        }
         Ok(())
     }
+}
+
+fn pipe(stream: DuplexStream, name: &str) -> Pipe {
+    Pipe(StreamLink::new(stream, name), Spare::default())
 }
 
 type Journal = Arc<Mutex<Vec<String>>>;
@@ -131,8 +141,8 @@ impl Handler for Script {
         self.note(format!("abandon {} {why:?}", job.0.pepper_id));
     }
 
-    fn abandon_queued(&mut self, c: &Classify, _nonce: u64) {
-        self.note(format!("abandon queued {}", c.pepper_id));
+    fn abandon_queued(&mut self, c: &Classify, _nonce: u64, why: Abandon) {
+        self.note(format!("abandon queued {} {why:?}", c.pepper_id));
     }
 }
 
@@ -149,6 +159,8 @@ struct Bench {
     journal: Journal,
     shutdown: watch::Sender<bool>,
     session: JoinHandle<Result<(ConversationStats, Script), SessionError>>,
+    /// The agent's next stream after a reopen.
+    spare: Spare,
 }
 
 fn bench(tour: &[u8], worker: FakeWorker, queue_limit: usize) -> Bench {
@@ -163,11 +175,14 @@ fn bench(tour: &[u8], worker: FakeWorker, queue_limit: usize) -> Bench {
         queue_limit,
         ..SessionConfig::with_nonce(0xA9E)
     };
-    let talk = Conversation::new(Pipe(StreamLink::new(a, "agent")), script, board(), cfg);
+    let agent_link = pipe(a, "agent");
+    let spare = agent_link.1.clone();
+    let talk = Conversation::new(agent_link, script, board(), cfg);
     let (shutdown, rx) = watch::channel(false);
     let session = tokio::spawn(talk.serve(worker, rx));
     Bench {
-        controller: Endpoint::new(Pipe(StreamLink::new(b, "controller")), node_cfg(0xC0)),
+        controller: Endpoint::new(pipe(b, "controller"), node_cfg(0xC0)),
+        spare,
         journal,
         shutdown,
         session,
@@ -461,7 +476,7 @@ async fn a_controller_reboot_abandons_the_pepper_in_progress_and_the_queue() {
         [
             "start 0",
             "start 1",
-            "abandon queued 2",
+            "abandon queued 2 Rebooted",
             "abandon 1 Rebooted",
             "start 3",
             "view 0 moved=false"
@@ -541,4 +556,56 @@ async fn shutdown_waits_for_the_pepper_in_progress() {
         journal_of(&b.journal),
         ["start 6", "view 0 moved=false", "view 5 moved=true"]
     );
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_link_reset_abandons_the_pepper_with_error_8_and_the_next_copy_gets_it_too() {
+    let mut b = bench(&[2, 4], plain(), 8);
+    let s = b
+        .controller
+        .request(classify(1), Duration::from_secs(30))
+        .await
+        .unwrap();
+    // The agent asks for its first move; the controller does not answer:
+    // the cable is pulled (the agent's next reopen gets a new one).
+    let m = match next(&mut b.controller).await {
+        Event::Request(Message::MoveTo(m)) => m,
+        other => panic!("expected a MoveTo, got {other:?}"),
+    };
+    assert_eq!(m.viewpoint, 2);
+    let (a2, b2) = tokio::io::duplex(4096);
+    *b.spare.lock().unwrap() = Some(a2);
+    drop(b.controller);
+    // On the new cable the agent answers the Classify with Error 8, and a
+    // copy of it (same number) gets that reply again from the cache.
+    let mut c = pipe(b2, "controller");
+    async fn error_reply(c: &mut Pipe) -> ErrorReport {
+        loop {
+            let m = timeout(Duration::from_secs(60), c.recv())
+                .await
+                .expect("a message within a minute")
+                .expect("link up");
+            if let Message::Error(e) = m {
+                return e;
+            }
+        }
+    }
+    let got = error_reply(&mut c).await;
+    assert_eq!((got.seq, got.code), (Some(s), ErrorCode::ABANDONED));
+    let camera = match classify(1) {
+        Request::Classify { camera, .. } => camera,
+        Request::MoveTo { .. } => unreachable!("classify() makes a Classify"),
+    };
+    let copy = Message::Classify(Classify {
+        seq: s,
+        pepper_id: 1,
+        camera,
+    });
+    c.send(&copy).await.unwrap();
+    assert_eq!(error_reply(&mut c).await, got);
+    let c = Endpoint::new(c, node_cfg(0xC0));
+    b.controller = c;
+    let (stats, j) = stop(b).await;
+    assert_eq!(stats.reconnects, 1);
+    assert_eq!(j, ["start 1", "view 0 moved=false", "abandon 1 LinkReset"]);
 }

@@ -350,14 +350,19 @@ impl Handler for Recording {
     fn abandon(&mut self, shot: Shot, why: Abandon) {
         let why = match why {
             Abandon::Rebooted | Abandon::RebootedDuringMove => "controller rebooted",
+            Abandon::LinkReset => "link reset",
             Abandon::Stopped => "stopped",
             Abandon::WorkerFailed => "capture task failed",
         };
         self.finish(&shot, RecordOutcome::Abandoned, Some(why.into()));
     }
 
-    fn abandon_queued(&mut self, c: &Classify, nonce: u64) {
-        self.log_unclaimed(c, nonce, RecordOutcome::Abandoned, "controller rebooted");
+    fn abandon_queued(&mut self, c: &Classify, nonce: u64, why: Abandon) {
+        let why = match why {
+            Abandon::LinkReset => "link reset",
+            _ => "controller rebooted",
+        };
+        self.log_unclaimed(c, nonce, RecordOutcome::Abandoned, why);
     }
 
     fn complete(&self) -> bool {

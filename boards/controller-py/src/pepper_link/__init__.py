@@ -42,6 +42,7 @@ from .errors import (
     NoVerdict,
     PepperLinkError,
     PepperRecorded,
+    PepperAbandoned,
     ProtocolError,
     TransportError,
 )
@@ -105,4 +106,5 @@ __all__ = [
     "NoPepperFound",
     "AgentInternalError",
     "PepperRecorded",
+    "PepperAbandoned",
 ]

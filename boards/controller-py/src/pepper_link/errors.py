@@ -32,6 +32,7 @@ __all__ = [
     "NoPepperFound",
     "AgentInternalError",
     "PepperRecorded",
+    "PepperAbandoned",
     "refusal_for",
 ]
 
@@ -168,6 +169,11 @@ class PepperRecorded(ClassifyRefused):
     :meth:`~pepper_link.Controller.record`)."""
 
 
+class PepperAbandoned(ClassifyRefused):
+    """Code 8: the agent dropped the Classify after a link reset (section
+    3.1 of the spec); present the pepper again."""
+
+
 _BY_CODE = {
     ErrorCode.BAD_REQUEST: BadRequest,
     ErrorCode.BUSY: AgentBusy,
@@ -175,6 +181,7 @@ _BY_CODE = {
     ErrorCode.NO_PEPPER: NoPepperFound,
     ErrorCode.INTERNAL: AgentInternalError,
     ErrorCode.RECORDED: PepperRecorded,
+    ErrorCode.ABANDONED: PepperAbandoned,
 }
 
 

@@ -73,6 +73,9 @@ class ErrorCode:
     """Any other internal failure."""
     RECORDED = 7
     """``pepper-agent record``: the pepper's six views were saved (not a failure)."""
+    ABANDONED = 8
+    """The agent dropped the Classify after a link reset: present the pepper
+    again (a new number)."""
 
     NAMES = {
         1: "unreachable",
@@ -82,6 +85,7 @@ class ErrorCode:
         5: "no pepper found",
         6: "internal",
         7: "recorded",
+        8: "abandoned",
     }
 
     @classmethod

@@ -14,7 +14,7 @@ from __future__ import annotations
 import os
 from collections import deque
 from dataclasses import dataclass
-from typing import Deque, List, Optional, Tuple, Union
+from typing import Deque, Dict, List, Optional, Tuple, Union
 
 from .messages import (
     Ack,
@@ -227,38 +227,69 @@ class Outbox:
 _IN_PROGRESS = object()
 
 
+def behind(newest: int, seq: int) -> Optional[int]:
+    """How far ``seq`` lies behind ``newest`` in serial arithmetic modulo 2**32
+    (numbering wraps from 2**32 - 1 to 1, skipping 0): ``d >= 1`` when older,
+    ``None`` when the same or newer."""
+    d = (newest - seq) & 0xFFFFFFFF
+    if seq > newest:
+        d = (d - 1) & 0xFFFFFFFF
+    return d if 0 < d < 1 << 31 else None
+
+
 class DedupTable:
-    """The reply cache: the last ``capacity`` request numbers received from
-    the peer and their replies (section 3, at-most-once execution)."""
+    """The reply cache: the last ``capacity`` requests received from the peer
+    and their replies, keyed by request kind (``"Classify"``, ``"MoveTo"``)
+    and number (section 3.1). A number ``capacity`` or more below the newest
+    of its kind that is no longer remembered is *too old*: acknowledged,
+    never executed again."""
 
     def __init__(self, capacity: int = 32):
         self.capacity = max(1, capacity)
         self.entries: Deque[List[object]] = deque()
+        self.newest: Dict[str, int] = {}
 
-    def check(self, seq: int) -> Union[str, Message]:
+    def check(self, kind: str, seq: int) -> Union[str, Message]:
         """``"new"`` (execute it; now recorded as in progress), ``"in_progress"``
-        (acknowledge only), or the cached reply (acknowledge and send it again)."""
+        (acknowledge only), ``"too_old"`` (acknowledge only), or the cached
+        reply (acknowledge and send it again)."""
         for e in self.entries:
-            if e[0] == seq:
-                return "in_progress" if e[1] is _IN_PROGRESS else e[1]  # type: ignore[return-value]
-        if len(self.entries) == self.capacity:
-            self.entries.popleft()
-        self.entries.append([seq, _IN_PROGRESS])
+            if e[0] == kind and e[1] == seq:
+                return "in_progress" if e[2] is _IN_PROGRESS else e[2]  # type: ignore[return-value]
+        newest = self.newest.get(kind)
+        d = behind(newest, seq) if newest is not None else None
+        if d is not None and d >= self.capacity:
+            return "too_old"
+        if d is None:
+            self.newest[kind] = seq
+        self._remember(kind, seq, _IN_PROGRESS)
         return "new"
 
-    def complete(self, seq: int, reply: Message) -> None:
-        """Records the reply to ``seq`` (recording ``seq`` if it was forgotten)."""
+    def complete(self, kind: str, seq: int, reply: Message) -> None:
+        """Records the reply to request (``kind``, ``seq``) (recording it if it
+        was forgotten)."""
         for e in self.entries:
-            if e[0] == seq:
-                e[1] = reply
+            if e[0] == kind and e[1] == seq:
+                e[2] = reply
                 return
-        if len(self.entries) == self.capacity:
-            self.entries.popleft()
-        self.entries.append([seq, reply])
+        self._remember(kind, seq, reply)
+
+    def in_progress_kind(self, seq: int) -> Optional[str]:
+        """The kind of the newest unanswered request numbered ``seq``."""
+        for e in reversed(self.entries):
+            if e[1] == seq and e[2] is _IN_PROGRESS:
+                return e[0]  # type: ignore[return-value]
+        return None
 
     def clear(self) -> None:
         """Forgets everything (the peer rebooted: its numbers restart at 1)."""
         self.entries.clear()
+        self.newest.clear()
+
+    def _remember(self, kind: str, seq: int, reply: object) -> None:
+        if len(self.entries) == self.capacity:
+            self.entries.popleft()
+        self.entries.append([kind, seq, reply])
 
     def __len__(self) -> int:
         return len(self.entries)
@@ -417,6 +448,9 @@ class EndpointStats:
     """Replies of the wrong kind for the pending request (ignored)."""
     unsynced: int = 0
     """Requests ignored, unacknowledged, because the peer had not echoed our nonce."""
+    refused_numbers: int = 0
+    """Requests never executed for their number: 0 (not acknowledged), or too
+    old for the reply cache's window (acknowledged)."""
     peer_reboots: int = 0
     """Peer nonce changes seen."""
 
@@ -481,7 +515,13 @@ class Endpoint:
         seq = reply_seq(reply)
         if seq is None:
             raise ValueError(f"not a reply to a request: {reply!r}")
-        self.dedup.complete(seq, reply)
+        if isinstance(reply, Arrived):
+            kind = "MoveTo"
+        elif isinstance(reply, Verdict):
+            kind = "Classify"
+        else:
+            kind = self.dedup.in_progress_kind(seq) or "MoveTo"
+        self.dedup.complete(kind, seq, reply)
         return [reply]
 
     def reconnected(self, now: float) -> Tuple[List[Message], List[Event]]:
@@ -522,15 +562,21 @@ class Endpoint:
         events: List[Event] = []
         seq = request_seq(msg)
         if seq is not None:
+            if seq == 0:
+                # Never a number (section 3.1): not acknowledged, not executed.
+                self.stats.refused_numbers += 1
+                return out, events
             if not self.synced:
                 # Possibly meant for an earlier boot of ours: not acknowledged;
                 # the peer resends it once it has echoed our nonce.
                 self.stats.unsynced += 1
                 return out, events
             out.append(Ack(seq))
-            seen = self.dedup.check(seq)
+            seen = self.dedup.check(type(msg).__name__, seq)
             if seen == "new":
                 events.append(RequestReceived(msg))
+            elif seen == "too_old":
+                self.stats.refused_numbers += 1
             elif seen == "in_progress":
                 self.stats.duplicates += 1
             else:

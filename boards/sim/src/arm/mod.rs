@@ -391,9 +391,10 @@ impl Arm {
                             }
                             let Some(vp) = self.cfg.board.viewpoint(m.viewpoint).copied() else {
                                 rec.outcome = "refused: unknown viewpoint".into();
+                                // Spec section 3.1: a viewpoint above 5 is a bad request.
                                 let e = ErrorReport::new(
                                     Some(m.seq),
-                                    ErrorCode::UNREACHABLE,
+                                    ErrorCode::BAD_REQUEST,
                                     "unknown viewpoint",
                                 );
                                 self.endpoint.reply(Message::Error(e)).await?;
@@ -439,6 +440,12 @@ impl Arm {
                         } if c.seq == seq => match reason {
                             FailReason::Refused(e) if e.code == ErrorCode::BUSY => {
                                 sleep(Duration::from_millis(100)).await;
+                                continue 'attempt;
+                            }
+                            FailReason::Refused(e) if e.code == ErrorCode::ABANDONED => {
+                                // The agent dropped it after a link reset:
+                                // present the pepper again (a new number).
+                                record.retries.push("Abandoned".into());
                                 continue 'attempt;
                             }
                             FailReason::Refused(e) if e.code == ErrorCode::RECORDED => {
