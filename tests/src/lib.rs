@@ -349,7 +349,11 @@ impl Default for RunSpec {
             time_scale: 0.01,
             arrival_timeout_s: 1.0,
             delay_s: 1.5,
-            timeout: Duration::from_secs(60),
+            // A hang guard, not a speed target: a lost verdict costs the
+            // arm's resend period (classify timeout 30 s / 4 sends), and a
+            // 20% drop run of 6 peppers loses a few; a shared 2-core machine
+            // adds its own stalls.
+            timeout: Duration::from_secs(180),
             dataset: None,
             board: None,
             model: None,

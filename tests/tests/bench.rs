@@ -65,6 +65,63 @@ fn degraded(r: &pepper_bench_tests::RunResult) -> usize {
         .count()
 }
 
+/// The fixture's model carries a learned policy and its board prices robot
+/// time low, so most peppers take two extra views (two `MoveTo` for one
+/// `Classify`): under lost and duplicated frames every move still runs once,
+/// and the verdicts that are not degraded equal the in-process run's.
+#[test]
+fn second_extra_views_survive_faults_and_match_the_in_process_run() {
+    let n = 8;
+    let r = run_bench(&RunSpec {
+        peppers: n,
+        faults: vec!["drop=0.1".into(), "duplicate=0.3".into()],
+        fault_seed: 11,
+        ..RunSpec::default()
+    })
+    .unwrap();
+    eprintln!(
+        "learned run with faults: {:?}, summary {}",
+        r.elapsed, r.summary
+    );
+    check_invariants(&r, n).unwrap();
+    assert!(
+        injected(&r, "drop") + injected(&r, "duplicate") > 0,
+        "{}",
+        r.summary
+    );
+    let want = offline_verdicts(n).unwrap();
+    let mut two_extra = 0;
+    for (p, w) in r.peppers.iter().zip(&want) {
+        let v = &p["verdict"];
+        let id = &w["pepper_id"];
+        assert_eq!(&p["pepper_id"], id);
+        assert_eq!(w["policy"], "learned", "{w}");
+        let views = w["viewpoints"].as_array().unwrap().len();
+        // One learned step per view classified, the last one stopping.
+        let steps = w["steps"].as_array().unwrap();
+        assert_eq!(steps.len(), views, "pepper {id}: {w}");
+        assert!(steps.last().unwrap()["next"].is_null(), "pepper {id}: {w}");
+        two_extra += usize::from(views >= 3);
+        if v["degraded"] == false {
+            assert_eq!(v["viewpoints"], w["viewpoints"], "pepper {id}");
+            assert_eq!(v["mature"], w["mature"], "pepper {id}");
+            let certainty = w["certainty"].as_f64().unwrap() as f32;
+            assert_eq!(v["certainty"].as_f64().map(|c| c as f32), Some(certainty));
+        }
+    }
+    assert!(two_extra > 0, "no pepper took two extra views: {want:?}");
+    for l in r.log.iter().filter(|l| l["outcome"] == "verdict") {
+        assert_eq!(l["policy"], "learned");
+        let views = l["views"].as_array().unwrap().len();
+        assert_eq!(l["steps"].as_array().unwrap().len(), views, "{l}");
+        assert_eq!(
+            l["timings"]["later_views"].as_array().unwrap().len(),
+            views - 1 + usize::from(l["degraded"] == true),
+            "{l}"
+        );
+    }
+}
+
 #[test]
 fn dropped_frames_are_resent() {
     let r = fault_run("drop=0.2", "drop", 1);
