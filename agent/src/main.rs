@@ -154,6 +154,32 @@ enum Command {
     /// the emulated arm (`pepper-sim arm`) on a pty, classify N peppers, print
     /// every verdict and the summary.
     Demo(DemoOptions),
+    /// Time each stage of the agent (segmentation, back-projection and voxel
+    /// grid, outlier removal, features, PCA + forest, entropies, decision, and
+    /// a merged six-view cloud) on the viewpoint-0 frames of a dataset, one
+    /// thread, decoding excluded; print median and p95 per stage.
+    Bench {
+        /// Board profile (segmentation thresholds, costs, move times).
+        #[arg(long)]
+        board: PathBuf,
+        /// Model file.
+        #[arg(long)]
+        model: PathBuf,
+        /// Dataset folder, or sim:SEED (rendered by the sibling `pepper-sim`
+        /// into a temporary folder, removed after).
+        #[arg(long)]
+        dataset: String,
+        /// Frames to time: the first N main-dataset shots of the model's
+        /// variety, 1..=1000.
+        #[arg(long, default_value_t = 60)]
+        views: usize,
+        /// Timed passes over the frames after one warm-up pass, 1..=100.
+        #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u16).range(1..=100))]
+        rounds: u16,
+        /// Also write the report as JSON to this file.
+        #[arg(long)]
+        json: Option<PathBuf>,
+    },
 }
 
 /// A flag that turns true on SIGINT or SIGTERM.
@@ -330,6 +356,28 @@ fn run(cli: Cli) -> Result<()> {
             dataset,
             peppers,
         } => offline(&board, &model, &dataset, peppers)?,
+        Command::Bench {
+            board,
+            model,
+            dataset,
+            views,
+            rounds,
+            json,
+        } => {
+            use pepper_agent::runtime::bench::{BenchOptions, bench, write_json};
+            let opts = BenchOptions {
+                board,
+                model,
+                dataset: pepper_agent::dataset::DatasetSpec::parse(&dataset)?,
+                views,
+                rounds: usize::from(rounds),
+            };
+            let report = bench(&opts)?;
+            print!("{}", report.markdown());
+            if let Some(path) = json {
+                write_json(&report, &path)?;
+            }
+        }
         Command::Demo(opts) => {
             init_tracing("warn");
             runtime()?.block_on(async { demo(opts, shutdown_signal()).await })?;

@@ -1,0 +1,428 @@
+//! `pepper-agent bench`: per-stage timing of the agent's perception and
+//! decision on real dataset views (issue 13).
+//!
+//! The views are decoded before any clock runs (PNG decoding is not the
+//! agent's work on the robot: the camera hands it raw buffers). Everything
+//! runs on the calling thread, over buffers allocated once. One warm-up pass
+//! over all frames, then [`BenchOptions::rounds`] timed passes; each stage's
+//! median and 95th percentile are over every (round, frame) sample.
+//!
+//! Stages, in the agent's order for viewpoint 0 ([`STAGES`]):
+//! segmentation; back-projection into the voxel grid; outlier removal; the
+//! 12 features; PCA + forest vote; the five box entropies; eq. 1; and their
+//! sum, frame to verdict. `merged_six_views` is the cost of a pepper's merged
+//! cloud of all six views from their masks (back-projection of six views,
+//! outlier removal, features and vote), measured on the first
+//! [`MERGED_SHOTS`] shots.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use serde::Serialize;
+
+use crate::buffers::ScratchBuffers;
+use crate::dataset::{DatasetSource, DatasetSpec, FolderDataset, VIEWPOINTS, View};
+use crate::runtime::setup::Setup;
+use pepper_core::camera::DepthCamera;
+use pepper_core::model::dynamic_decision;
+use pepper_core::pipeline::{AGENT_VOXELS, CloudPipeline};
+use pepper_core::segment::{RgbdFrame, segment};
+
+/// Stage names, in the order they run and are reported.
+pub const STAGES: [&str; 9] = [
+    "segmentation",
+    "backprojection_voxel",
+    "outlier_removal",
+    "features",
+    "pca_forest",
+    "entropies",
+    "decision",
+    "frame_to_verdict",
+    "merged_six_views",
+];
+/// Shots whose six views are loaded for the `merged_six_views` stage.
+pub const MERGED_SHOTS: usize = 10;
+/// Largest `--views` accepted (decoded frames are held in memory: 1.5 MB
+/// each at 640x480).
+pub const MAX_VIEWS: usize = 1000;
+
+/// What to benchmark.
+#[derive(Debug, Clone)]
+pub struct BenchOptions {
+    /// Board profile.
+    pub board: PathBuf,
+    /// Model file.
+    pub model: PathBuf,
+    /// Dataset folder or `sim:SEED`.
+    pub dataset: DatasetSpec,
+    /// Viewpoint-0 frames to time (the first main-dataset shots of the
+    /// model's variety), `1..=MAX_VIEWS`.
+    pub views: usize,
+    /// Timed passes over the frames after the warm-up, `>= 1`.
+    pub rounds: usize,
+}
+
+/// Median and 95th percentile of one stage.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct StageTiming {
+    /// Stage name (one of [`STAGES`]).
+    pub stage: &'static str,
+    /// Samples.
+    pub samples: usize,
+    /// Median, milliseconds.
+    pub median_ms: f64,
+    /// 95th percentile (nearest rank), milliseconds.
+    pub p95_ms: f64,
+}
+
+/// The bench's result.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct BenchReport {
+    /// The dataset (folder or `sim:SEED`).
+    pub dataset: String,
+    /// The model file.
+    pub model: String,
+    /// Trees in the forest.
+    pub trees: usize,
+    /// Viewpoint-0 frames timed.
+    pub frames: usize,
+    /// Timed passes.
+    pub rounds: usize,
+    /// Mean pepper pixels per frame (what segmentation found).
+    pub mean_pepper_pixels: f64,
+    /// Per stage, in [`STAGES`] order.
+    pub stages: Vec<StageTiming>,
+}
+
+impl BenchReport {
+    /// The timing of a stage by name.
+    pub fn stage(&self, name: &str) -> Option<&StageTiming> {
+        self.stages.iter().find(|s| s.stage == name)
+    }
+
+    /// A Markdown table (the README's speed table).
+    pub fn markdown(&self) -> String {
+        let mut s = format!(
+            "{} viewpoint-0 frames of {} ({} rounds, {} trees, {:.0} pepper pixels a frame), one thread\n\n| stage | median | p95 |\n|---|---|---|\n",
+            self.frames, self.dataset, self.rounds, self.trees, self.mean_pepper_pixels
+        );
+        for t in &self.stages {
+            s.push_str(&format!(
+                "| {} | {} | {} |\n",
+                t.stage,
+                fmt_ms(t.median_ms),
+                fmt_ms(t.p95_ms)
+            ));
+        }
+        s
+    }
+}
+
+fn fmt_ms(ms: f64) -> String {
+    if ms < 0.1 {
+        format!("{:.1} us", ms * 1e3)
+    } else {
+        format!("{ms:.3} ms")
+    }
+}
+
+/// Median and nearest-rank 95th percentile of samples (sorted in place).
+fn summarise(stage: &'static str, samples: &mut [f64]) -> StageTiming {
+    samples.sort_by(f64::total_cmp);
+    let n = samples.len();
+    let at = |q: f64| {
+        if n == 0 {
+            0.0
+        } else {
+            samples[((q * n as f64).ceil() as usize).clamp(1, n) - 1]
+        }
+    };
+    let median = if n == 0 {
+        0.0
+    } else if n % 2 == 1 {
+        samples[n / 2]
+    } else {
+        0.5 * (samples[n / 2 - 1] + samples[n / 2])
+    };
+    StageTiming {
+        stage,
+        samples: n,
+        median_ms: median,
+        p95_ms: at(0.95),
+    }
+}
+
+/// A folder this run wrote, removed when dropped.
+struct TempDir(PathBuf);
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+/// A dataset opened for the bench; a simulated one is rendered into a
+/// temporary folder by the sibling `pepper-sim` program and removed after.
+struct Opened {
+    source: FolderDataset,
+    _temp: Option<TempDir>,
+}
+
+fn open(spec: &DatasetSpec, variety: pepper_core::Variety) -> Result<Opened> {
+    match spec {
+        DatasetSpec::Folder(p) => Ok(Opened {
+            source: FolderDataset::open(p)
+                .with_context(|| format!("opening dataset {}", p.display()))?,
+            _temp: None,
+        }),
+        DatasetSpec::Sim { seed } => {
+            let sim = crate::runtime::demo::sibling("pepper-sim")?;
+            let dir =
+                std::env::temp_dir().join(format!("pepper-bench-{}-{seed}", std::process::id()));
+            if dir.exists() {
+                bail!(
+                    "{} exists already: remove it or pass a dataset folder",
+                    dir.display()
+                );
+            }
+            let temp = TempDir(dir.clone());
+            let status = std::process::Command::new(&sim)
+                .arg("dataset")
+                .arg("--out")
+                .arg(&dir)
+                .arg("--seed")
+                .arg(seed.to_string())
+                .arg("--variety")
+                .arg(variety.name())
+                .stdout(std::process::Stdio::null())
+                .status()
+                .with_context(|| format!("starting {}", sim.display()))?;
+            if !status.success() {
+                bail!("{} dataset --seed {seed} failed: {status}", sim.display());
+            }
+            Ok(Opened {
+                source: FolderDataset::open(&dir)
+                    .with_context(|| format!("opening the rendered dataset {}", dir.display()))?,
+                _temp: Some(temp),
+            })
+        }
+    }
+}
+
+/// Working memory of one bench run, allocated once.
+struct Work {
+    pipeline: Box<CloudPipeline<AGENT_VOXELS>>,
+    scratch: ScratchBuffers,
+    mask: Vec<u8>,
+}
+
+/// Runs the bench.
+pub fn bench(opts: &BenchOptions) -> Result<BenchReport> {
+    if !(1..=MAX_VIEWS).contains(&opts.views) {
+        bail!("--views {}: expected 1..={MAX_VIEWS}", opts.views);
+    }
+    if opts.rounds == 0 {
+        bail!("--rounds 0: expected at least 1");
+    }
+    let setup = Setup::load(&opts.board, &opts.model)?;
+    let variety = setup.model.parts().variety;
+    let params = setup.segment_params();
+    let costs = setup.costs();
+    let move_times = setup.move_times();
+    let opened = open(&opts.dataset, variety)?;
+    let source = &opened.source;
+    let shots: Vec<_> = source
+        .labels()
+        .iter()
+        .filter(|l| l.repetition.is_none() && l.variety == variety)
+        .take(opts.views)
+        .cloned()
+        .collect();
+    if shots.is_empty() {
+        bail!(
+            "dataset {} has no main-dataset shots of the model's variety ({})",
+            source.describe(),
+            variety.name()
+        );
+    }
+    // Decoding happens here, before any clock runs.
+    let frames: Vec<View> = shots
+        .iter()
+        .map(|s| source.load_view(s, 0))
+        .collect::<Result<_, _>>()?;
+    let merged: Vec<Vec<View>> = shots
+        .iter()
+        .take(MERGED_SHOTS)
+        .map(|s| source.load_shot(s))
+        .collect::<Result<_, _>>()?;
+    let (w, h) = (frames[0].width, frames[0].height);
+    if frames
+        .iter()
+        .chain(merged.iter().flatten())
+        .any(|v| v.width != w || v.height != h)
+    {
+        bail!("dataset {}: views of different sizes", source.describe());
+    }
+    let mut work = Work {
+        pipeline: Box::new(CloudPipeline::paper()),
+        scratch: ScratchBuffers::new(w, h)?,
+        mask: vec![0; (w as usize) * (h as usize)],
+    };
+    let model = setup.model.model();
+    let cameras: Vec<DepthCamera> = frames.iter().map(|v| v.meta().camera()).collect();
+    let mut samples: Vec<Vec<f64>> = vec![Vec::new(); STAGES.len()];
+    let mut pixels = 0u64;
+    for round in 0..=opts.rounds {
+        let timed = round > 0;
+        for (view, camera) in frames.iter().zip(&cameras) {
+            let mut t = [0f64; 7];
+            let rgbd = RgbdFrame {
+                width: w,
+                height: h,
+                rgb: &view.rgb,
+                depth: &view.depth,
+                depth_scale: camera.depth_scale,
+            };
+            let s = Instant::now();
+            let stats = segment(&rgbd, &params, &mut work.scratch.scratch(), &mut work.mask)
+                .with_context(|| format!("segmenting pepper {}", view.viewpoint))?;
+            t[0] = ms(s);
+            work.pipeline.clear();
+            let s = Instant::now();
+            work.pipeline
+                .add_view(camera, &view.rgb, &view.depth, &work.mask)?;
+            t[1] = ms(s);
+            let s = Instant::now();
+            work.pipeline.filter()?;
+            t[2] = ms(s);
+            let s = Instant::now();
+            let Ok(features) = work.pipeline.features() else {
+                // No pepper left after filtering: nothing to classify.
+                continue;
+            };
+            t[3] = ms(s);
+            let s = Instant::now();
+            let c = model.classify(&features);
+            t[4] = ms(s);
+            let s = Instant::now();
+            let entropies = work.pipeline.box_entropies(&camera.pose);
+            t[5] = ms(s);
+            let s = Instant::now();
+            let d = dynamic_decision(
+                c.certainty,
+                model.regression(),
+                &entropies,
+                &move_times,
+                costs,
+            );
+            t[6] = ms(s);
+            std::hint::black_box(d);
+            if timed {
+                pixels += u64::from(stats.pixel_count);
+                for (k, &x) in t.iter().enumerate() {
+                    samples[k].push(x);
+                }
+                samples[7].push(t.iter().sum());
+            }
+        }
+        for shot in &merged {
+            // Masks first (not timed: the agent has them from each view).
+            let mut masks = Vec::with_capacity(shot.len());
+            for v in shot {
+                let camera = v.meta().camera();
+                let rgbd = RgbdFrame {
+                    width: w,
+                    height: h,
+                    rgb: &v.rgb,
+                    depth: &v.depth,
+                    depth_scale: camera.depth_scale,
+                };
+                segment(&rgbd, &params, &mut work.scratch.scratch(), &mut work.mask)?;
+                masks.push((camera, work.mask.clone()));
+            }
+            let s = Instant::now();
+            work.pipeline.clear();
+            for (v, (camera, mask)) in shot.iter().zip(&masks) {
+                work.pipeline.add_view(camera, &v.rgb, &v.depth, mask)?;
+            }
+            work.pipeline.filter()?;
+            if let Ok(f) = work.pipeline.features() {
+                std::hint::black_box(model.classify(&f));
+            }
+            if timed {
+                samples[8].push(ms(s));
+            }
+        }
+    }
+    debug_assert_eq!(usize::from(VIEWPOINTS), merged.first().map_or(6, Vec::len));
+    let n0 = samples[0].len().max(1);
+    let stages = STAGES
+        .iter()
+        .zip(samples.iter_mut())
+        .map(|(name, s)| summarise(name, s))
+        .collect();
+    Ok(BenchReport {
+        dataset: match &opts.dataset {
+            DatasetSpec::Folder(p) => p.display().to_string(),
+            DatasetSpec::Sim { seed } => format!("sim:{seed}"),
+        },
+        model: opts.model.display().to_string(),
+        trees: model.forest().n_trees(),
+        frames: frames.len(),
+        rounds: opts.rounds,
+        mean_pepper_pixels: pixels as f64 / n0 as f64,
+        stages,
+    })
+}
+
+fn ms(since: Instant) -> f64 {
+    since.elapsed().as_secs_f64() * 1e3
+}
+
+/// Writes the report as JSON through a temporary file and a rename.
+pub fn write_json(report: &BenchReport, path: &Path) -> Result<()> {
+    let text = serde_json::to_string_pretty(report)?;
+    let mut tmp = path.as_os_str().to_owned();
+    tmp.push(".tmp");
+    let tmp = PathBuf::from(tmp);
+    std::fs::write(&tmp, text + "\n").with_context(|| format!("writing {}", tmp.display()))?;
+    std::fs::rename(&tmp, path).with_context(|| format!("writing {}", path.display()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn median_and_p95_are_nearest_rank() {
+        let mut s: Vec<f64> = (1..=100).rev().map(f64::from).collect();
+        let t = summarise("x", &mut s);
+        assert_eq!(t.samples, 100);
+        assert_eq!(t.median_ms, 50.5);
+        assert_eq!(t.p95_ms, 95.0);
+        let mut s = vec![3.0, 1.0, 2.0];
+        let t = summarise("x", &mut s);
+        assert_eq!(t.median_ms, 2.0);
+        assert_eq!(t.p95_ms, 3.0);
+        assert_eq!(summarise("x", &mut []).median_ms, 0.0);
+    }
+
+    #[test]
+    fn bad_counts_are_refused() {
+        let o = BenchOptions {
+            board: "b.toml".into(),
+            model: "m.pcm".into(),
+            dataset: DatasetSpec::Folder("d".into()),
+            views: 0,
+            rounds: 1,
+        };
+        assert!(bench(&o).unwrap_err().to_string().contains("--views 0"));
+        let o = BenchOptions {
+            views: 5,
+            rounds: 0,
+            ..o
+        };
+        assert!(bench(&o).unwrap_err().to_string().contains("--rounds 0"));
+    }
+}
