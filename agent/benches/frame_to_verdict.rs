@@ -10,6 +10,7 @@
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use pepper_agent::buffers::ScratchBuffers;
+use pepper_agent::forest_table::ForestTable;
 use pepper_agent::model_file::{ModelFile, ModelParts, TrainingInfo};
 use pepper_agent::runtime::capture::CapturedFrame;
 use pepper_agent::runtime::classifier::{ClassifierConfig, PepperClassifier};
@@ -68,8 +69,7 @@ fn model() -> ModelFile {
         variety: Variety::Red,
         conventions: DEFAULT_CONVENTIONS.to_string(),
         pca: Pca::new([0; N_FEATURES], weights, [30; N_COMPONENTS]).expect("pca"),
-        nodes,
-        tree_starts: starts,
+        forest: ForestTable::from_nodes(&nodes, &starts).expect("forest"),
         regression: Regression {
             intercept: 0.47,
             slope: 0.46,

@@ -20,6 +20,7 @@
 pub mod board;
 pub mod buffers;
 pub mod dataset;
+pub mod forest_table;
 #[cfg(feature = "runtime")]
 pub mod link;
 pub mod model_file;

@@ -7,46 +7,29 @@
 //! | 6..n-4 | the body, postcard-encoded (varints, zigzag for signed) |
 //! | n-4..n | CRC-32/ISO-HDLC (crc catalogue `CRC_32_ISO_HDLC`, the zlib CRC) of bytes 0..n-4, little endian |
 //!
+//! Version 3 (written today) holds the forest in the 4-byte node layout and
+//! is read by the core's in-place reader [`pepper_core::model::file::ModelView`]
+//! (one place for the checks); versions 1 and 2 (a postcard node table, and
+//! the policy section after it in version 2) are still read and converted.
+//!
 //! A model file is untrusted input: [`ModelFile::from_bytes`] checks
 //! everything and returns an error naming the field; it never panics.
 
+use crate::forest_table::ForestTable;
 use crate::policy_section::{PolicySection, PolicySectionError};
 use pepper_core::Variety;
+use pepper_core::model::file::{BodyV3, CRC, FileError, ModelView, check_conventions, envelope};
+pub use pepper_core::model::file::{
+    FORMAT_VERSION, FORMAT_VERSION_1, FORMAT_VERSION_2, MAGIC, MAX_CONVENTIONS_LEN, TrainingInfo,
+};
 use pepper_core::model::{
-    FEATURE_FRAC_BITS, Forest, ForestError, MAX_TREE_NODES, Model, ModelError, N_COMPONENTS,
-    N_FEATURES, Node, Pca, PcaError, Regression, ViewpointTime,
+    FEATURE_FRAC_BITS, ForestError, MAX_TREE_NODES, Model, ModelError, N_COMPONENTS, N_FEATURES,
+    Node, Pca, PcaError, Regression, ViewpointTime,
 };
 use pepper_core::policy::Policy;
 use pepper_core::viewpoint::CANDIDATES;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
-
-/// The four magic bytes.
-pub const MAGIC: [u8; 4] = *b"PEPM";
-/// The newest format version, written for a model with a learned policy
-/// (version 2 = version 1's body followed by the policy section). A model
-/// without one is written as version 1, byte for byte as before.
-pub const FORMAT_VERSION: u16 = 2;
-/// The paper-only format, still read (and written for models without a policy).
-pub const FORMAT_VERSION_1: u16 = 1;
-/// Longest conventions string accepted, bytes.
-pub const MAX_CONVENTIONS_LEN: usize = 256;
-const CRC: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
-
-/// How the model was trained (informative; shown by `pepper-train inspect`).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct TrainingInfo {
-    /// Random seed.
-    pub seed: u64,
-    /// Features sampled per split.
-    pub m_try: u8,
-    /// Peppers in the training set.
-    pub n_peppers: u32,
-    /// Training rows (peppers x viewpoint combinations).
-    pub n_rows: u32,
-    /// Share of the feature variance explained by each component.
-    pub explained_variance: [f64; N_COMPONENTS],
-}
 
 /// The parts of a model, owned.
 #[derive(Debug, Clone, PartialEq)]
@@ -57,24 +40,32 @@ pub struct ModelParts {
     pub conventions: String,
     /// Quantised PCA.
     pub pca: Pca,
-    /// All trees' nodes, tree after tree.
-    pub nodes: Vec<Node>,
-    /// Index of each tree's first node (root) in `nodes`.
-    pub tree_starts: Vec<u32>,
+    /// The forest in the 4-byte layout ([`ForestTable::from_nodes`] converts
+    /// a trainer's node table).
+    pub forest: ForestTable,
     /// `p_adv` regression.
     pub regression: Regression,
     /// Viewpoint table the model was trained for (ids 1..=5).
     pub viewpoints: [ViewpointTime; CANDIDATES],
     /// Training metadata.
     pub training: TrainingInfo,
-    /// The learned policy (format version 2); `None`: the paper's rule.
+    /// The learned policy; `None`: the paper's rule.
     pub policy: Option<PolicySection>,
 }
 
 /// A validated, owned model; [`ModelFile::model`] borrows it for inference.
-#[derive(Debug, Clone, PartialEq)]
+/// Two are equal when their parts are (whatever version they were read from).
+#[derive(Debug, Clone)]
 pub struct ModelFile {
     parts: ModelParts,
+    /// The format version the file was read with (3 for a new model).
+    read_version: u16,
+}
+
+impl PartialEq for ModelFile {
+    fn eq(&self, other: &Self) -> bool {
+        self.parts == other.parts
+    }
 }
 
 /// What is wrong with a model file.
@@ -91,85 +82,45 @@ pub enum ModelFileError {
     /// Reading or writing failed.
     #[error("i/o: {0}")]
     Io(#[from] std::io::Error),
-    /// Too short to hold magic, version and CRC.
-    #[error("{len} bytes is too short for a model file (at least 10)")]
-    TooShort {
-        /// Length found.
-        len: usize,
-    },
-    /// Bytes 0..4 are not `PEPM`.
-    #[error("bytes 0..4 are {found:02x?}, not the magic \"PEPM\"")]
-    Magic {
-        /// Bytes found.
-        found: [u8; 4],
-    },
-    /// Unsupported format version (bytes 4..6).
-    #[error(
-        "format version {found} (bytes 4..6) is not supported (this reader knows {FORMAT_VERSION_1} and {FORMAT_VERSION})"
-    )]
-    Version {
-        /// Version found.
-        found: u16,
-    },
-    /// The CRC does not match.
-    #[error(
-        "CRC-32 mismatch: stored {stored:#010x} in the last 4 bytes, computed {computed:#010x}"
-    )]
-    Crc {
-        /// CRC stored.
-        stored: u32,
-        /// CRC of the content.
-        computed: u32,
-    },
-    /// The body does not decode.
-    #[error("body does not decode: {0}")]
-    Decode(postcard::Error),
-    /// Bytes left after the body.
-    #[error("{0} unexpected bytes after the body")]
-    Trailing(usize),
-    /// Unsupported feature quantisation.
-    #[error("feature_frac_bits is {0}, this reader uses {FEATURE_FRAC_BITS}")]
-    FeatureBits(u8),
-    /// The conventions string is empty, too long or not printable ASCII.
-    #[error("conventions string {0:?} must be 1..={MAX_CONVENTIONS_LEN} printable ASCII bytes")]
-    Conventions(String),
-    /// Bad PCA.
-    #[error("pca: {0}")]
-    Pca(#[from] PcaError),
-    /// An explained-variance share is not in [0, 1].
-    #[error("explained_variance[{component}] = {value}, expected a share in [0, 1]")]
-    ExplainedVariance {
-        /// Component.
-        component: usize,
-        /// Value found.
-        value: f64,
-    },
-    /// A tree size is 0 or too large, or the sizes do not add up.
+    /// What the core's reader found (envelope, CRC, body, ranges, forest).
+    #[error(transparent)]
+    Format(#[from] FileError),
+    /// A version 1 or 2 tree size is 0 or too large, or the sizes do not add up.
     #[error("tree_sizes: {0}")]
     TreeSizes(String),
-    /// Bad forest.
-    #[error("forest: {0}")]
-    Forest(#[from] ForestError),
-    /// Not 5 viewpoints.
+    /// Not 5 viewpoints (versions 1 and 2).
     #[error("viewpoint table has {0} entries, expected {CANDIDATES}")]
     ViewpointCount(usize),
-    /// Bad viewpoint table or regression.
-    #[error("{0}")]
-    Model(#[from] ModelError),
-    /// Bad training metadata.
-    #[error("training: {0}")]
-    Training(String),
     /// The policy section does not decode.
-    #[error("policy section (after the version 1 body) does not decode: {0}")]
+    #[error("policy section does not decode: {0}")]
     PolicyDecode(postcard::Error),
     /// A corrupt or inconsistent policy section.
     #[error("{0}")]
     Policy(#[from] PolicySectionError),
 }
 
-/// The postcard body, field by field (order = encoding order).
+impl From<ForestError> for ModelFileError {
+    fn from(e: ForestError) -> Self {
+        ModelFileError::Format(FileError::Forest(e))
+    }
+}
+
+impl From<PcaError> for ModelFileError {
+    fn from(e: PcaError) -> Self {
+        ModelFileError::Format(FileError::Pca(e))
+    }
+}
+
+impl From<ModelError> for ModelFileError {
+    fn from(e: ModelError) -> Self {
+        ModelFileError::Format(FileError::Model(e))
+    }
+}
+
+/// The postcard body of versions 1 and 2, field by field (order = encoding
+/// order); version 2 appends the policy section.
 #[derive(Serialize, Deserialize)]
-struct Body {
+struct LegacyBody {
     variety: Variety,
     conventions: String,
     feature_frac_bits: u8,
@@ -183,53 +134,46 @@ struct Body {
     training: TrainingInfo,
 }
 
+fn with_crc(mut out: Vec<u8>) -> Vec<u8> {
+    let crc = CRC.checksum(&out);
+    out.extend_from_slice(&crc.to_le_bytes());
+    out
+}
+
 impl ModelFile {
     /// Validates parts into a model file.
     pub fn new(parts: ModelParts) -> Result<Self, ModelFileError> {
-        let c = &parts.conventions;
-        if c.is_empty()
-            || c.len() > MAX_CONVENTIONS_LEN
-            || !c.bytes().all(|b| (0x20..0x7f).contains(&b))
-        {
-            return Err(ModelFileError::Conventions(c.clone()));
-        }
+        check_conventions(&parts.conventions)?;
         Model::new(
             parts.variety,
             &parts.conventions,
             parts.pca,
-            Forest::new(&parts.nodes, &parts.tree_starts)?,
+            parts.forest.forest(),
             parts.regression,
             parts.viewpoints,
         )?;
-        let t = &parts.training;
-        for (component, &value) in t.explained_variance.iter().enumerate() {
-            if !(0.0..=1.0).contains(&value) {
-                return Err(ModelFileError::ExplainedVariance { component, value });
-            }
-        }
-        if !(1..=N_COMPONENTS as u8).contains(&t.m_try) {
-            return Err(ModelFileError::Training(format!(
-                "m_try is {}, expected 1..={N_COMPONENTS}",
-                t.m_try
-            )));
-        }
+        parts.training.validate()?;
         if let Some(p) = &parts.policy {
             p.validate()?;
         }
-        Ok(ModelFile { parts })
+        Ok(ModelFile {
+            parts,
+            read_version: FORMAT_VERSION,
+        })
     }
 
-    /// The format version [`to_bytes`](Self::to_bytes) writes: 2 with a
-    /// policy, 1 without.
+    /// The format version [`to_bytes`](Self::to_bytes) writes (3).
     pub fn version(&self) -> u16 {
-        if self.parts.policy.is_some() {
-            FORMAT_VERSION
-        } else {
-            FORMAT_VERSION_1
-        }
+        FORMAT_VERSION
     }
 
-    /// The learned policy, `None` for a version 1 model (the paper's rule).
+    /// The format version the file was read with: 1 or 2 for a converted
+    /// older file, 3 otherwise.
+    pub fn read_version(&self) -> u16 {
+        self.read_version
+    }
+
+    /// The learned policy, `None` for a model without one (the paper's rule).
     pub fn policy(&self) -> Option<Policy<'_>> {
         self.parts.policy.as_ref().map(PolicySection::policy)
     }
@@ -251,41 +195,68 @@ impl ModelFile {
             p.variety,
             &p.conventions,
             p.pca,
-            Forest::from_validated(&p.nodes, &p.tree_starts),
+            p.forest.forest(),
             p.regression,
             p.viewpoints,
         )
     }
 
-    /// Encodes the file.
+    /// Encodes the file (format version 3).
     pub fn to_bytes(&self) -> Vec<u8> {
         let p = &self.parts;
-        let sizes = (0..p.tree_starts.len())
-            .map(|t| {
-                let hi = p
-                    .tree_starts
-                    .get(t + 1)
-                    .map_or(p.nodes.len() as u32, |&s| s);
-                hi - p.tree_starts[t]
-            })
+        let policy = p.policy.as_ref().and_then(|s| postcard::to_stdvec(s).ok());
+        let body = BodyV3 {
+            variety: p.variety,
+            conventions: &p.conventions,
+            feature_frac_bits: FEATURE_FRAC_BITS as u8,
+            pca_mean: *p.pca.mean(),
+            pca_weights: *p.pca.weights(),
+            pca_shift: *p.pca.shift(),
+            tree_starts: p.forest.start_bytes(),
+            nodes: p.forest.node_bytes(),
+            regression: p.regression,
+            viewpoints: p.viewpoints,
+            training: p.training,
+            policy: policy.as_deref(),
+        };
+        let mut out = Vec::with_capacity(1024 + p.forest.node_bytes().len());
+        out.extend_from_slice(&MAGIC);
+        out.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
+        // Serialising plain data into a Vec cannot fail.
+        if let Ok(b) = postcard::to_stdvec(&body) {
+            out.extend_from_slice(&b);
+        }
+        with_crc(out)
+    }
+
+    /// Encodes the file in the older format an agent before version 3 reads:
+    /// version 1 without a policy, version 2 with one (the node table layout).
+    pub fn to_legacy_bytes(&self) -> Vec<u8> {
+        let p = &self.parts;
+        let (nodes, starts) = p.forest.to_nodes();
+        let tree_sizes = (0..starts.len())
+            .map(|t| starts.get(t + 1).map_or(nodes.len() as u32, |&s| s) - starts[t])
             .collect();
-        let body = Body {
+        let body = LegacyBody {
             variety: p.variety,
             conventions: p.conventions.clone(),
             feature_frac_bits: FEATURE_FRAC_BITS as u8,
             pca_mean: *p.pca.mean(),
             pca_weights: *p.pca.weights(),
             pca_shift: *p.pca.shift(),
-            tree_sizes: sizes,
-            nodes: p.nodes.clone(),
+            tree_sizes,
+            nodes,
             regression: p.regression,
             viewpoints: p.viewpoints.to_vec(),
             training: p.training,
         };
-        let mut out = Vec::with_capacity(16 + 7 * p.nodes.len());
-        out.extend_from_slice(&MAGIC);
-        out.extend_from_slice(&self.version().to_le_bytes());
-        // Serialising plain data into a Vec cannot fail.
+        let version = if p.policy.is_some() {
+            FORMAT_VERSION_2
+        } else {
+            FORMAT_VERSION_1
+        };
+        let mut out = MAGIC.to_vec();
+        out.extend_from_slice(&version.to_le_bytes());
         if let Ok(b) = postcard::to_stdvec(&body) {
             out.extend_from_slice(&b);
         }
@@ -294,46 +265,60 @@ impl ModelFile {
         {
             out.extend_from_slice(&b);
         }
-        let crc = CRC.checksum(&out);
-        out.extend_from_slice(&crc.to_le_bytes());
-        out
+        with_crc(out)
     }
 
-    /// Decodes and validates a file's bytes.
+    /// Decodes and validates a file's bytes (versions 1, 2 and 3).
     pub fn from_bytes(bytes: &[u8]) -> Result<Self, ModelFileError> {
-        let len = bytes.len();
-        if len < 10 {
-            return Err(ModelFileError::TooShort { len });
-        }
-        let found: [u8; 4] = [bytes[0], bytes[1], bytes[2], bytes[3]];
-        if found != MAGIC {
-            return Err(ModelFileError::Magic { found });
-        }
-        let version = u16::from_le_bytes([bytes[4], bytes[5]]);
-        if version != FORMAT_VERSION && version != FORMAT_VERSION_1 {
-            return Err(ModelFileError::Version { found: version });
-        }
-        let (content, tail) = bytes.split_at(len - 4);
-        let stored = u32::from_le_bytes([tail[0], tail[1], tail[2], tail[3]]);
-        let computed = CRC.checksum(content);
-        if stored != computed {
-            return Err(ModelFileError::Crc { stored, computed });
-        }
-        let (body, mut rest): (Body, _) =
-            postcard::take_from_bytes(&content[6..]).map_err(ModelFileError::Decode)?;
-        let mut policy = None;
+        let (version, body) = envelope(bytes)?;
         if version == FORMAT_VERSION {
+            return Self::from_view(&ModelView::parse(bytes)?);
+        }
+        Self::from_legacy(version, body)
+    }
+
+    /// Copies a checked in-place view into an owned model, decoding and
+    /// checking its policy section.
+    fn from_view(v: &ModelView<'_>) -> Result<Self, ModelFileError> {
+        let b = v.body();
+        let policy = match v.policy_bytes() {
+            None => None,
+            Some(p) => Some(postcard::from_bytes(p).map_err(ModelFileError::PolicyDecode)?),
+        };
+        let forest = ForestTable::from_packed(b.nodes.to_vec(), b.tree_starts.to_vec())?;
+        let mut m = ModelFile::new(ModelParts {
+            variety: b.variety,
+            conventions: b.conventions.to_string(),
+            pca: v.pca(),
+            forest,
+            regression: b.regression,
+            viewpoints: b.viewpoints,
+            training: b.training,
+            policy,
+        })?;
+        m.read_version = FORMAT_VERSION;
+        Ok(m)
+    }
+
+    /// Versions 1 and 2: the postcard node table, converted to the 4-byte
+    /// layout (the votes stay the same, see [`ForestTable::from_nodes`]).
+    fn from_legacy(version: u16, body: &[u8]) -> Result<Self, ModelFileError> {
+        let (body, mut rest): (LegacyBody, _) =
+            postcard::take_from_bytes(body).map_err(FileError::Decode)?;
+        let mut policy = None;
+        if version == FORMAT_VERSION_2 {
             let (p, r): (PolicySection, _) =
                 postcard::take_from_bytes(rest).map_err(ModelFileError::PolicyDecode)?;
             policy = Some(p);
             rest = r;
         }
         if !rest.is_empty() {
-            return Err(ModelFileError::Trailing(rest.len()));
+            return Err(FileError::Trailing(rest.len()).into());
         }
         if u32::from(body.feature_frac_bits) != FEATURE_FRAC_BITS {
-            return Err(ModelFileError::FeatureBits(body.feature_frac_bits));
+            return Err(FileError::FeatureBits(body.feature_frac_bits).into());
         }
+        check_conventions(&body.conventions)?;
         let pca = Pca::new(body.pca_mean, body.pca_weights, body.pca_shift)?;
         let mut starts = Vec::with_capacity(body.tree_sizes.len());
         let mut total: usize = 0;
@@ -363,17 +348,19 @@ impl ModelFile {
             .as_slice()
             .try_into()
             .map_err(|_| ModelFileError::ViewpointCount(body.viewpoints.len()))?;
-        ModelFile::new(ModelParts {
+        let forest = ForestTable::from_nodes(&body.nodes, &starts)?;
+        let mut m = ModelFile::new(ModelParts {
             variety: body.variety,
             conventions: body.conventions,
             pca,
-            nodes: body.nodes,
-            tree_starts: starts,
+            forest,
             regression: body.regression,
             viewpoints,
             training: body.training,
             policy,
-        })
+        })?;
+        m.read_version = version;
+        Ok(m)
     }
 
     /// Reads and validates a file; errors name the path.
@@ -386,8 +373,8 @@ impl ModelFile {
         Self::from_bytes(&bytes).map_err(in_file)
     }
 
-    /// Writes the file through a temporary file in the same folder and a
-    /// rename, so a reader never sees half a model.
+    /// Writes the file (version 3) through a temporary file in the same
+    /// folder and a rename, so a reader never sees half a model.
     pub fn write(&self, path: &Path) -> Result<(), ModelFileError> {
         let in_file = |e: std::io::Error| ModelFileError::File {
             path: path.to_path_buf(),
@@ -405,6 +392,8 @@ impl ModelFile {
 mod tests {
     use super::*;
     use pepper_core::model::{Child, DEFAULT_CONVENTIONS, quantise_feature};
+
+    const SMALL_STARTS: [u32; 3] = [0, 3, 4];
 
     pub(crate) fn small_parts() -> ModelParts {
         let mut mean = [0; N_FEATURES];
@@ -452,8 +441,7 @@ mod tests {
             variety: Variety::Yellow,
             conventions: DEFAULT_CONVENTIONS.into(),
             pca,
-            nodes,
-            tree_starts: vec![0, 3, 4],
+            forest: ForestTable::from_nodes(&nodes, &SMALL_STARTS).unwrap(),
             regression: Regression {
                 intercept: 0.31,
                 slope: 0.68,
@@ -514,52 +502,68 @@ mod tests {
         b[n - 4..].copy_from_slice(&c.to_le_bytes());
     }
 
+    fn with_policy() -> ModelParts {
+        let mut parts = small_parts();
+        parts.policy = Some(small_policy());
+        parts
+    }
+
     #[test]
     fn round_trip_is_identical() {
         let f = ModelFile::new(small_parts()).unwrap();
         let bytes = f.to_bytes();
         assert_eq!(&bytes[..4], b"PEPM");
-        assert_eq!(&bytes[4..6], &[1, 0]);
+        assert_eq!(&bytes[4..6], &[3, 0]);
         let g = ModelFile::from_bytes(&bytes).unwrap();
         assert_eq!(f, g);
+        assert_eq!(g.read_version(), 3);
         assert_eq!(g.to_bytes(), bytes);
         let m = g.model();
         assert_eq!(m.forest().n_trees(), 3);
+        assert_eq!(m.forest().n_nodes(), 5);
         assert_eq!(m.variety(), Variety::Yellow);
         let x = [31.0; N_FEATURES];
         assert_eq!(m.classify(&x), f.model().classify(&x));
+        // 4 bytes a node in the file: the node run is 20 bytes, in place.
+        let v = ModelView::parse(&bytes).unwrap();
+        assert_eq!(v.forest().node_bytes().len(), 20);
+        assert_eq!(v.forest().node_bytes(), f.parts().forest.node_bytes());
+        let w = ModelFile::new(with_policy()).unwrap();
+        let back = ModelFile::from_bytes(&w.to_bytes()).unwrap();
+        assert_eq!(back, w);
+        assert!(back.policy().is_some());
     }
 
     #[test]
-    fn version_1_files_are_unchanged_and_version_2_carries_the_policy() {
-        // Without a policy: version 1, and the bytes do not depend on this
-        // code knowing version 2 (golden prefix: magic, 01 00, variety 1).
+    fn version_1_and_2_files_are_read_and_converted() {
+        // The legacy writer is the version 1 writer of before: magic, 01 00,
+        // variety 1, the node table exactly as the trainer packed it.
         let v1 = ModelFile::new(small_parts()).unwrap();
-        let b1 = v1.to_bytes();
+        let b1 = v1.to_legacy_bytes();
         assert_eq!(&b1[..7], &[b'P', b'E', b'P', b'M', 1, 0, 1]);
-        assert!(ModelFile::from_bytes(&b1).unwrap().policy().is_none());
-        let mut parts = small_parts();
-        parts.policy = Some(small_policy());
-        let v2 = ModelFile::new(parts).unwrap();
-        let b2 = v2.to_bytes();
+        let (body, rest): (LegacyBody, _) = postcard::take_from_bytes(&b1[6..]).unwrap();
+        assert_eq!(rest.len(), 4);
+        assert_eq!(body.tree_sizes, vec![3, 1, 1]);
+        let (nodes, starts) = small_parts().forest.to_nodes();
+        assert_eq!(body.nodes, nodes);
+        assert_eq!(starts, SMALL_STARTS);
+        let r1 = ModelFile::from_bytes(&b1).unwrap();
+        assert_eq!(r1.read_version(), 1);
+        assert_eq!(r1, v1);
+        assert!(r1.policy().is_none());
+        assert_eq!(r1.to_bytes(), v1.to_bytes());
+        let v2 = ModelFile::new(with_policy()).unwrap();
+        let b2 = v2.to_legacy_bytes();
         assert_eq!(&b2[4..6], &[2, 0]);
         // Version 2 = version 1's body, then the policy section.
         assert_eq!(&b2[6..b1.len() - 4], &b1[6..b1.len() - 4]);
         let back = ModelFile::from_bytes(&b2).unwrap();
+        assert_eq!(back.read_version(), 2);
         assert_eq!(back, v2);
         let p = back.policy().unwrap();
         assert_eq!(
             p.calibrations[0],
             pepper_core::policy::Calibration::Platt { a: 0.8, b: 0.1 }
-        );
-        assert_eq!(
-            back.parts()
-                .policy
-                .as_ref()
-                .unwrap()
-                .semantics
-                .max_extra_views,
-            2
         );
         // A version 1 header on a version 2 body: trailing bytes.
         let mut b = b2.clone();
@@ -575,29 +579,48 @@ mod tests {
         b[4] = 2;
         fix_crc(&mut b);
         assert!(err(&b).contains("policy section"), "{}", err(&b));
+        // The in-place reader names the std reader for older files.
+        let e = ModelView::parse(&b1).unwrap_err().to_string();
+        assert!(
+            e.contains("format version 1") && e.contains("std reader"),
+            "{e}"
+        );
+    }
+
+    /// The version 3 bytes of `small_parts` with a policy, the body edited.
+    fn v3_edited<'x>(good: &'x [u8], edit: impl FnOnce(&mut BodyV3<'x>)) -> Vec<u8> {
+        let view = ModelView::parse(good).unwrap();
+        let mut body = *view.body();
+        edit(&mut body);
+        let mut out = good[..6].to_vec();
+        out.extend(postcard::to_stdvec(&body).unwrap());
+        out.extend([0; 4]);
+        fix_crc(&mut out);
+        out
     }
 
     #[test]
     fn corrupt_policy_sections_are_refused_naming_the_field() {
         let refuse = |edit: &dyn Fn(&mut PolicySection)| {
-            let mut parts = small_parts();
             let mut p = small_policy();
             edit(&mut p);
+            let mut parts = small_parts();
             parts.policy = Some(p.clone());
-            // Through the constructor and through the bytes (bypassing it).
+            // Through the constructor, the version 3 bytes and the version 2
+            // bytes (both bypassing it).
             let e1 = ModelFile::new(parts).unwrap_err().to_string();
-            let good = {
-                let mut q = small_parts();
-                q.policy = Some(small_policy());
-                ModelFile::new(q).unwrap().to_bytes()
-            };
-            let base = ModelFile::new(small_parts()).unwrap().to_bytes();
-            let mut b = good[..base.len() - 4].to_vec();
-            b.extend(postcard::to_stdvec(&p).unwrap());
+            let pb = postcard::to_stdvec(&p).unwrap();
+            let good = ModelFile::new(with_policy()).unwrap().to_bytes();
+            let e3 = err(&v3_edited(&good, |b| b.policy = Some(&pb)));
+            let base = ModelFile::new(small_parts()).unwrap().to_legacy_bytes();
+            let mut b = base[..base.len() - 4].to_vec();
+            b[4] = 2;
+            b.extend(&pb);
             b.extend([0; 4]);
             fix_crc(&mut b);
             let e2 = err(&b);
             assert_eq!(e1, e2);
+            assert_eq!(e1, e3);
             e1
         };
         use crate::policy_section::CalibrationMap;
@@ -633,6 +656,10 @@ mod tests {
             e.contains("first model") && e.contains("intercept[7]"),
             "{e}"
         );
+        // A policy that is not a policy section.
+        let good = ModelFile::new(with_policy()).unwrap().to_bytes();
+        let e = err(&v3_edited(&good, |b| b.policy = Some(&[1, 2, 3])));
+        assert!(e.contains("policy section does not decode"), "{e}");
     }
 
     #[test]
@@ -642,41 +669,44 @@ mod tests {
 
     #[test]
     fn every_byte_mutation_is_refused_or_valid_never_a_panic() {
-        let mut parts = small_parts();
-        parts.policy = Some(small_policy());
-        let bytes = ModelFile::new(parts).unwrap().to_bytes();
-        for i in 0..bytes.len() {
-            for x in [0x01u8, 0x80, 0xff] {
-                let mut b = bytes.clone();
-                b[i] ^= x;
-                // Without fixing the CRC: always refused.
-                assert!(ModelFile::from_bytes(&b).is_err(), "byte {i} ^ {x:#x}");
-                // With the CRC fixed the body parser must still cope.
-                if i < b.len() - 4 {
-                    fix_crc(&mut b);
-                    if let Ok(m) = ModelFile::from_bytes(&b) {
-                        // Valid mutants must still classify without panicking.
-                        let _ = m.model().classify(&[12.0; N_FEATURES]);
+        let v = ModelFile::new(with_policy()).unwrap();
+        for bytes in [v.to_bytes(), v.to_legacy_bytes()] {
+            for i in 0..bytes.len() {
+                for x in [0x01u8, 0x80, 0xff] {
+                    let mut b = bytes.clone();
+                    b[i] ^= x;
+                    // Without fixing the CRC: always refused.
+                    assert!(ModelFile::from_bytes(&b).is_err(), "byte {i} ^ {x:#x}");
+                    // With the CRC fixed the body parser must still cope.
+                    if i < b.len() - 4 {
+                        fix_crc(&mut b);
+                        if let Ok(m) = ModelFile::from_bytes(&b) {
+                            // Valid mutants must still classify without panicking.
+                            let _ = m.model().classify(&[12.0; N_FEATURES]);
+                        }
+                        if let Ok(m) = ModelView::parse(&b) {
+                            let _ = m.model().classify(&[12.0; N_FEATURES]);
+                        }
                     }
                 }
             }
-        }
-        for n in 0..bytes.len() {
-            let mut b = bytes[..n].to_vec();
-            assert!(ModelFile::from_bytes(&b).is_err(), "truncated to {n}");
-            if n >= 10 {
-                fix_crc(&mut b);
-                assert!(
-                    ModelFile::from_bytes(&b).is_err(),
-                    "truncated to {n}, CRC fixed"
-                );
+            for n in 0..bytes.len() {
+                let mut b = bytes[..n].to_vec();
+                assert!(ModelFile::from_bytes(&b).is_err(), "truncated to {n}");
+                if n >= 10 {
+                    fix_crc(&mut b);
+                    assert!(
+                        ModelFile::from_bytes(&b).is_err(),
+                        "truncated to {n}, CRC fixed"
+                    );
+                }
             }
         }
     }
 
-    fn reencode(parts_edit: impl FnOnce(&mut Body)) -> Vec<u8> {
-        let bytes = ModelFile::new(small_parts()).unwrap().to_bytes();
-        let (mut body, _): (Body, _) =
+    fn reencode(parts_edit: impl FnOnce(&mut LegacyBody)) -> Vec<u8> {
+        let bytes = ModelFile::new(small_parts()).unwrap().to_legacy_bytes();
+        let (mut body, _): (LegacyBody, _) =
             postcard::take_from_bytes(&bytes[6..bytes.len() - 4]).unwrap();
         parts_edit(&mut body);
         let mut out = bytes[..6].to_vec();
@@ -691,15 +721,15 @@ mod tests {
     }
 
     #[test]
-    fn every_loader_error_names_the_problem() {
+    fn every_version_3_error_names_the_problem() {
         let good = ModelFile::new(small_parts()).unwrap().to_bytes();
         assert!(err(&good[..5]).contains("too short"));
         let mut b = good.clone();
         b[0] = b'X';
         assert!(err(&b).contains("magic"));
         let mut b = good.clone();
-        b[4] = 3;
-        assert!(err(&b).contains("format version 3"));
+        b[4] = 4;
+        assert!(err(&b).contains("format version 4"));
         let mut b = good.clone();
         let n = b.len();
         b[n - 1] ^= 1;
@@ -712,6 +742,54 @@ mod tests {
         b.extend([0; 4]);
         fix_crc(&mut b);
         assert!(err(&b).contains("does not decode"));
+        let with = ModelFile::new(with_policy()).unwrap().to_bytes();
+        macro_rules! e {
+            ($edit:expr) => {{
+                let b = v3_edited(&with, $edit);
+                let core = ModelView::parse(&b).unwrap_err().to_string();
+                let std = err(&b);
+                // One place for the checks: the std reader says what the core says.
+                assert_eq!(core, std);
+                std
+            }};
+        }
+        assert!(e!(|b| b.feature_frac_bits = 8).contains("feature_frac_bits is 8"));
+        assert!(e!(|b| b.conventions = "").contains("conventions"));
+        assert!(e!(|b| b.conventions = "a\nb").contains("first bad byte at Some(1)"));
+        assert!(e!(|b| b.pca_shift[3] = 70).contains("component 3 has shift 70"));
+        let short = [0u8; 18];
+        assert!(e!(|b| b.nodes = &short[..18]).contains("18 bytes, not a multiple of 4"));
+        assert!(e!(|b| b.tree_starts = &short[..5]).contains("5 bytes"));
+        assert!(e!(|b| b.tree_starts = &[]).contains("no trees"));
+        let starts = [0, 0, 0, 0, 3, 0, 0, 0, 3, 0, 0, 0];
+        assert!(e!(|b| b.tree_starts = &starts).contains("tree 2 starts at node 3"));
+        let mut nodes = ModelFile::new(small_parts())
+            .unwrap()
+            .parts()
+            .forest
+            .node_bytes()
+            .to_vec();
+        nodes[10] |= 7; // node 2's feature bits
+        assert!(e!(|b| b.nodes = &nodes).contains("tree 0 node 2 tests feature 7"));
+        let mut nodes = ModelFile::new(small_parts())
+            .unwrap()
+            .parts()
+            .forest
+            .node_bytes()
+            .to_vec();
+        nodes[2] = 0x48; // node 0: link 9, right = node 3 of a 3-node tree
+        assert!(e!(|b| b.nodes = &nodes).contains("links to node 3 of 3"));
+        assert!(e!(|b| b.regression.slope = f64::NAN).contains("not finite"));
+        assert!(e!(|b| b.viewpoints[2].id = 7).contains("entry 2 has id 7"));
+        assert!(e!(|b| b.viewpoints[2].t_av = -1.0).contains("move time -1"));
+        assert!(
+            e!(|b| b.training.explained_variance[1] = f64::NAN).contains("explained_variance[1]")
+        );
+        assert!(e!(|b| b.training.m_try = 0).contains("m_try is 0"));
+    }
+
+    #[test]
+    fn every_legacy_loader_error_names_the_problem() {
         assert!(err(&reencode(|b| b.feature_frac_bits = 8)).contains("feature_frac_bits is 8"));
         assert!(err(&reencode(|b| b.conventions.clear())).contains("conventions"));
         assert!(err(&reencode(|b| b.conventions = "a\nb".into())).contains("conventions"));

@@ -484,8 +484,8 @@ fn run(cmd: Cmd) -> Result<()> {
             println!(
                 "wrote {}: {bytes} bytes, {} nodes ({:.1} bytes/node)",
                 out.display(),
-                file.parts().nodes.len(),
-                bytes as f64 / file.parts().nodes.len() as f64
+                file.parts().forest.n_nodes(),
+                bytes as f64 / file.parts().forest.n_nodes() as f64
             );
         }
         Cmd::Inspect { model } => {
@@ -496,24 +496,32 @@ fn run(cmd: Cmd) -> Result<()> {
             let p = f.parts();
             let m = f.model();
             println!(
-                "{}: {bytes} bytes, format version {}",
+                "{}: {bytes} bytes, format version {}{}",
                 model.display(),
-                f.version()
+                f.read_version(),
+                if f.read_version() < f.version() {
+                    format!(
+                        " (node table converted on load to the version {} layout)",
+                        f.version()
+                    )
+                } else {
+                    String::new()
+                }
             );
             println!("variety      {}", p.variety);
             println!("conventions  {}", p.conventions);
             let sizes: Vec<usize> = (0..m.forest().n_trees())
-                .filter_map(|t| m.forest().tree(t).map(<[_]>::len))
+                .filter_map(|t| m.forest().tree_len(t))
                 .collect();
             let (mn, mx) = (
                 sizes.iter().min().copied().unwrap_or(0),
                 sizes.iter().max().copied().unwrap_or(0),
             );
             println!(
-                "forest       {} trees, {} nodes (per tree {mn}..{mx}, mean {:.1})",
+                "forest       {} trees, {} nodes of 4 bytes (per tree {mn}..{mx}, mean {:.1})",
                 sizes.len(),
-                p.nodes.len(),
-                p.nodes.len() as f64 / sizes.len().max(1) as f64
+                p.forest.n_nodes(),
+                p.forest.n_nodes() as f64 / sizes.len().max(1) as f64
             );
             println!(
                 "regression   p_adv = {:.4} + {:.4} p_class",

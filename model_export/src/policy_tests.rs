@@ -64,7 +64,14 @@ fn core_inference_from_the_model_file_matches_the_trainer() {
             .model_file(Variety::Red, DEFAULT_CONVENTIONS, TIMES)
             .unwrap();
         let back = ModelFile::from_bytes(&file.to_bytes()).unwrap();
-        assert_eq!(back.version(), 2);
+        assert_eq!(back.version(), 3);
+        assert!(back.policy().is_some());
+        assert_eq!(
+            ModelFile::from_bytes(&file.to_legacy_bytes())
+                .unwrap()
+                .read_version(),
+            2
+        );
         let policy = back.policy().unwrap();
         let model = back.model();
         let costs = DecisionCosts::symmetric(COSTS);

@@ -147,6 +147,27 @@ fn exported_model_gives_identical_votes_on_every_row() {
     assert_eq!(back, file);
     let m = back.model();
     assert_eq!(m.forest().n_trees(), 150);
+    // The node table of formats 1 and 2 (the trainer's packing) votes as the
+    // 4-byte layout, tree by tree, and a version 2 file reads back the same.
+    let (nodes, starts) = trained.forest.pack().unwrap();
+    let old = pepper_core::model::NodeForest::new(&nodes, &starts).unwrap();
+    assert_eq!(
+        ModelFile::from_bytes(&file.to_legacy_bytes()).unwrap(),
+        file
+    );
+    use rand::SeedableRng;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+    for _ in 0..2000 {
+        use rand::RngExt;
+        let c: [i16; 5] = std::array::from_fn(|_| rng.random_range(-2000..2000));
+        for t in 0..150 {
+            assert_eq!(
+                old.tree_vote(t, &c),
+                m.forest().tree_vote(t, &c),
+                "tree {t}"
+            );
+        }
+    }
     assert_eq!(m.regression(), trained.regression);
     assert_eq!(m.move_times(), TIMES);
     let mut rows = 0;
@@ -161,6 +182,10 @@ fn exported_model_gives_identical_votes_on_every_row() {
                 assert_eq!(
                     trained.forest.trees[t].predict(&trained.codes(x)),
                     m.forest().tree_vote(t, &m.codes(x)).unwrap()
+                );
+                assert_eq!(
+                    old.tree_vote(t, &m.codes(x)),
+                    m.forest().tree_vote(t, &m.codes(x))
                 );
             }
             rows += 1;

@@ -8,6 +8,7 @@ use crate::policy_fit::{self, PolicyOptions, PolicyRecordVotes};
 use crate::records::{Combination, Features, PepperFeatures};
 use anyhow::{Result, bail};
 use indicatif::ProgressBar;
+use pepper_agent::forest_table::ForestTable;
 use pepper_agent::model_file::{ModelFile, ModelParts, TrainingInfo};
 use pepper_agent::policy_section::PolicySection;
 use pepper_core::Variety;
@@ -216,8 +217,7 @@ impl Trained {
             variety,
             conventions: conventions.to_string(),
             pca: self.pca.quantised,
-            nodes,
-            tree_starts,
+            forest: ForestTable::from_nodes(&nodes, &tree_starts)?,
             regression: self.regression,
             viewpoints: std::array::from_fn(|i| ViewpointTime {
                 id: i as u8 + 1,

@@ -1,4 +1,7 @@
-//! The random forest over borrowed, packed nodes.
+//! The forest's node-table layout of model format versions 1 and 2 and the
+//! trainer ([`Node`], [`NodeForest`]): the reference the 4-byte layout of
+//! [`super::packed`] must vote exactly like, and what a version 1 or 2 file
+//! is converted from on load.
 //!
 //! A tree is a run of [`Node`]s in `nodes[start..next_start]`; its root is the
 //! first. A node tests `codes[feature] <= threshold` (left) and each side is a
@@ -81,6 +84,12 @@ pub enum ForestError {
     /// No trees.
     #[error("the forest has no trees")]
     NoTrees,
+    /// The node bytes are not a whole number of 4-byte nodes.
+    #[error("the node table has {0} bytes, not a multiple of 4")]
+    NodeBytes(usize),
+    /// The tree start bytes are not a whole number of `u32`s.
+    #[error("the tree start table has {0} bytes, not a multiple of 4")]
+    StartBytes(usize),
     /// A tree start is outside the node table or not after the previous one.
     #[error("tree {tree} starts at node {start}, not in {min}..{len}")]
     BadStart {
@@ -96,13 +105,16 @@ pub enum ForestError {
     /// The first tree does not start at node 0.
     #[error("the first tree starts at node {0}, expected 0")]
     FirstStart(u32),
-    /// A tree has more than [`MAX_TREE_NODES`] nodes.
-    #[error("tree {tree} has {nodes} nodes, the maximum is {MAX_TREE_NODES}")]
+    /// A tree has more nodes than its layout holds ([`MAX_TREE_NODES`],
+    /// or [`super::MAX_PACKED_TREE_NODES`] in the 4-byte layout).
+    #[error("tree {tree} has {nodes} nodes, the maximum is {max}")]
     TreeTooLarge {
         /// Tree index.
         tree: usize,
         /// Its size.
         nodes: usize,
+        /// The layout's maximum.
+        max: usize,
     },
     /// A node tests a component that does not exist.
     #[error("tree {tree} node {node} tests feature {feature}, expected < {N_COMPONENTS}")]
@@ -124,7 +136,7 @@ pub enum ForestError {
         /// Node index within the tree.
         node: usize,
         /// The linked index.
-        child: u16,
+        child: u32,
         /// Nodes in the tree.
         size: usize,
     },
@@ -161,14 +173,15 @@ impl Classification {
     }
 }
 
-/// A validated forest over borrowed nodes and tree starts.
+/// A validated forest over borrowed [`Node`]s and tree starts (the layout
+/// of format versions 1 and 2; inference uses [`super::Forest`]).
 #[derive(Debug, Clone, Copy)]
-pub struct Forest<'a> {
+pub struct NodeForest<'a> {
     nodes: &'a [Node],
     starts: &'a [u32],
 }
 
-impl<'a> Forest<'a> {
+impl<'a> NodeForest<'a> {
     /// Validates and wraps a node table: at least one tree, starts `0 <
     /// s_1 < s_2 < ... < nodes.len()`, trees of at most [`MAX_TREE_NODES`]
     /// nodes, features `< 5`, every link forward and inside its tree.
@@ -203,6 +216,7 @@ impl<'a> Forest<'a> {
                 return Err(ForestError::TreeTooLarge {
                     tree: t,
                     nodes: tree.len(),
+                    max: MAX_TREE_NODES,
                 });
             }
             for (i, n) in tree.iter().enumerate() {
@@ -220,7 +234,7 @@ impl<'a> Forest<'a> {
                             return Err(ForestError::Child {
                                 tree: t,
                                 node: i,
-                                child: k,
+                                child: u32::from(k),
                                 size: tree.len(),
                             });
                         }
@@ -228,14 +242,7 @@ impl<'a> Forest<'a> {
                 }
             }
         }
-        Ok(Forest { nodes, starts })
-    }
-    /// Wraps tables already checked by [`Forest::new`] (the model file does).
-    ///
-    /// `nodes` and `starts` must be tables that [`Forest::new`] accepted;
-    /// others may vote wrongly or panic on an out-of-range child.
-    pub fn from_validated(nodes: &'a [Node], starts: &'a [u32]) -> Self {
-        Forest { nodes, starts }
+        Ok(NodeForest { nodes, starts })
     }
     /// Number of trees.
     pub fn n_trees(&self) -> usize {
@@ -343,7 +350,7 @@ mod tests {
     #[test]
     fn hand_built_three_node_tree() {
         let nodes = three_node_tree();
-        let f = Forest::new(&nodes, &[0]).unwrap();
+        let f = NodeForest::new(&nodes, &[0]).unwrap();
         let v = |c: [i16; 5]| f.tree_vote(0, &c).unwrap();
         assert!(v([10, -5, 0, 0, 0])); // <= on both: left, left
         assert!(!v([10, -4, 0, 0, 0]));
@@ -372,7 +379,7 @@ mod tests {
             right: Child::leaf(false),
         });
         let starts = [0, 3, 4];
-        let f = Forest::new(&nodes, &starts).unwrap();
+        let f = NodeForest::new(&nodes, &starts).unwrap();
         assert_eq!(f.n_trees(), 3);
         // codes (0, -5, ..): tree0 mature, tree1 mature, tree2 immature.
         let c = f.classify(&[0, -5, 0, 0, 0]);
@@ -394,13 +401,16 @@ mod tests {
     #[test]
     fn validation_names_the_problem() {
         let good = three_node_tree();
-        assert_eq!(Forest::new(&good, &[]).unwrap_err(), ForestError::NoTrees);
         assert_eq!(
-            Forest::new(&good, &[1]).unwrap_err(),
+            NodeForest::new(&good, &[]).unwrap_err(),
+            ForestError::NoTrees
+        );
+        assert_eq!(
+            NodeForest::new(&good, &[1]).unwrap_err(),
             ForestError::FirstStart(1)
         );
         assert!(matches!(
-            Forest::new(&good, &[0, 3]),
+            NodeForest::new(&good, &[0, 3]),
             Err(ForestError::BadStart {
                 tree: 1,
                 start: 3,
@@ -408,13 +418,13 @@ mod tests {
             })
         ));
         assert!(matches!(
-            Forest::new(&good, &[0, 2, 2]),
+            NodeForest::new(&good, &[0, 2, 2]),
             Err(ForestError::BadStart { tree: 2, .. })
         ));
         let mut bad = good;
         bad[2].feature = 5;
         assert_eq!(
-            Forest::new(&bad, &[0]).unwrap_err(),
+            NodeForest::new(&bad, &[0]).unwrap_err(),
             ForestError::Feature {
                 tree: 0,
                 node: 2,
@@ -424,7 +434,7 @@ mod tests {
         let mut cyc = good;
         cyc[1].left = link(0); // backwards: a cycle
         assert!(matches!(
-            Forest::new(&cyc, &[0]),
+            NodeForest::new(&cyc, &[0]),
             Err(ForestError::Child {
                 node: 1,
                 child: 0,
@@ -433,11 +443,11 @@ mod tests {
         ));
         let mut own = good;
         own[1].left = link(1);
-        assert!(Forest::new(&own, &[0]).is_err());
+        assert!(NodeForest::new(&own, &[0]).is_err());
         let mut out = good;
         out[0].right = link(3);
         assert!(matches!(
-            Forest::new(&out, &[0]),
+            NodeForest::new(&out, &[0]),
             Err(ForestError::Child {
                 child: 3,
                 size: 3,
@@ -446,7 +456,7 @@ mod tests {
         ));
         // Split into trees [0..2] and [2..3]: node 0 links to 2, outside tree 0.
         assert!(matches!(
-            Forest::new(&good, &[0, 2]),
+            NodeForest::new(&good, &[0, 2]),
             Err(ForestError::Child {
                 tree: 0,
                 node: 0,

@@ -2,19 +2,23 @@
 //! 12 colour features to 5 `i16` codes, the random forest vote over those codes,
 //! and the linear regression that predicts `p_adv` from `p_class`.
 //!
-//! Everything here is `no_std` and allocation-free. The forest borrows its nodes
-//! (the `std` runtime holds them in `Vec`s loaded from a `.pcm` file, see
-//! [`file`]; a microcontroller could hold them in `static`s).
+//! Everything here is `no_std` and allocation-free. The forest borrows its
+//! 4-byte nodes ([`packed`]) straight from a `.pcm` file's bytes ([`file`]):
+//! the `std` runtime's loaded buffer, or a microcontroller's flash.
 //!
 //! The trainer (`model-export`) calls the same [`Pca::project`] routine when it
 //! grows the trees, and the trees split on the `i16` codes themselves, so the
 //! exported forest gives exactly the votes the trainer saw, on any target.
 
+pub mod file;
 mod forest;
+pub mod packed;
 mod pca;
 mod regression;
 
-pub use forest::{Child, Classification, Forest, ForestError, MAX_TREE_NODES, Node};
+pub use file::TrainingInfo;
+pub use forest::{Child, Classification, ForestError, MAX_TREE_NODES, Node, NodeForest};
+pub use packed::{Forest, MAX_PACKED_TREE_NODES, NODE_BYTES};
 pub use pca::{
     FEATURE_FRAC_BITS, MAX_SHIFT, Pca, PcaError, project_quantised, quantise_feature,
     quantise_features, round_shift,
@@ -243,13 +247,13 @@ mod tests {
         w[0][0] = 1 << 10; // 1.0 at shift 30 with 20 feature fraction bits
         let pca = Pca::new([0; N_FEATURES], w, [30; N_COMPONENTS]).unwrap();
         // One stump: hue_mean <= 50 -> mature (a red pepper's hue is low).
-        let nodes = [Node {
+        let nodes = packed::pack_node(packed::PackedNode {
             feature: 0,
             threshold: 50,
-            left: Child::leaf(true),
-            right: Child::leaf(false),
-        }];
-        let forest = Forest::new(&nodes, &[0]).unwrap();
+            link: 0b01, // left leaf mature, right leaf immature
+        });
+        let starts = 0u32.to_le_bytes();
+        let forest = Forest::new(&nodes, &starts).unwrap();
         let reg = Regression {
             intercept: 0.5,
             slope: 0.5,
@@ -295,13 +299,13 @@ mod tests {
     #[test]
     fn model_rejects_bad_viewpoint_tables() {
         let pca = Pca::new([0; N_FEATURES], [[0; N_FEATURES]; N_COMPONENTS], [0; 5]).unwrap();
-        let nodes = [Node {
+        let nodes = packed::pack_node(packed::PackedNode {
             feature: 0,
             threshold: 0,
-            left: Child::leaf(true),
-            right: Child::leaf(true),
-        }];
-        let forest = Forest::new(&nodes, &[0]).unwrap();
+            link: 0b11,
+        });
+        let starts = 0u32.to_le_bytes();
+        let forest = Forest::new(&nodes, &starts).unwrap();
         let reg = Regression {
             intercept: 0.0,
             slope: 1.0,

@@ -1,0 +1,428 @@
+//! The forest in its 4-byte node layout (model format version 3), read in
+//! place from borrowed bytes: a model in flash (`include_bytes!`) or in a
+//! loaded file's buffer is used without copying or allocating.
+//!
+//! A tree is a run of nodes in **pre-order** (a node, its left subtree, its
+//! right subtree); the root is the first. A node is one `u32`, little endian:
+//!
+//! | bits | content |
+//! |---|---|
+//! | `0..16` | threshold, `i16` (two's complement): `codes[feature] <= threshold` goes left |
+//! | `16..19` | feature, the PCA component tested, `< 5` |
+//! | `19..32` | link `L`, 13 bits: where each side goes |
+//!
+//! | `L` | left | right |
+//! |---|---|---|
+//! | `0..=3` | leaf, class `L & 1` | leaf, class `(L >> 1) & 1` |
+//! | `4`, `5` | leaf, class `L & 1` | the next node (`i + 1`) |
+//! | `6`, `7` | the next node (`i + 1`) | leaf, class `L & 1` |
+//! | `8..=8191` | the next node (`i + 1`) | node `i + L - 6` |
+//!
+//! Class 1 is mature. A leaf folds into its parent, so a tree of `k` splits is
+//! `k` nodes (`4 k` bytes); a one-class tree is one node with leaves on both
+//! sides. Every link points forward inside the tree, so every walk ends.
+//! A tree holds at most [`MAX_PACKED_TREE_NODES`] nodes (the right link's
+//! reach).
+//!
+//! Tree starts are `u32` little endian, one per tree, in a second byte run.
+
+use super::N_COMPONENTS;
+use super::forest::{Classification, ForestError};
+
+/// Bytes per node.
+pub const NODE_BYTES: usize = 4;
+/// Most nodes one tree may have in the 4-byte layout (a right link reaches
+/// `i + 8185`).
+pub const MAX_PACKED_TREE_NODES: usize = 8186;
+/// Right offset = link - this.
+const LINK_BIAS: u32 = 6;
+
+/// One side of a packed node, decoded.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Side {
+    /// A leaf voting `mature` (true) or immature.
+    Leaf(bool),
+    /// Node `index` of the same tree (relative to the tree's first node).
+    Node(u32),
+}
+
+/// A node of the 4-byte layout, decoded ([`pack_node`] / [`unpack_node`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct PackedNode {
+    /// PCA component tested, `< 5`.
+    pub feature: u8,
+    /// `codes[feature] <= threshold` goes left.
+    pub threshold: i16,
+    /// The 13-bit link (see the module docs).
+    pub link: u16,
+}
+
+impl PackedNode {
+    /// Where the sides of node `index` go.
+    pub fn sides(&self, index: u32) -> (Side, Side) {
+        let l = u32::from(self.link);
+        match l {
+            0..=3 => (Side::Leaf(l & 1 != 0), Side::Leaf(l & 2 != 0)),
+            4 | 5 => (Side::Leaf(l & 1 != 0), Side::Node(index + 1)),
+            6 | 7 => (Side::Node(index + 1), Side::Leaf(l & 1 != 0)),
+            _ => (Side::Node(index + 1), Side::Node(index + l - LINK_BIAS)),
+        }
+    }
+    /// The link for these sides of node `index`: `None` if they cannot be
+    /// expressed (a left node that is not `index + 1`, a right node that is
+    /// not the next node when the left side is a leaf, or out of reach).
+    pub fn link_for(index: u32, left: Side, right: Side) -> Option<u16> {
+        let next = index.checked_add(1)?;
+        let l = match (left, right) {
+            (Side::Leaf(a), Side::Leaf(b)) => u32::from(a) | (u32::from(b) << 1),
+            (Side::Leaf(a), Side::Node(r)) if r == next => 4 | u32::from(a),
+            (Side::Node(k), Side::Leaf(b)) if k == next => 6 | u32::from(b),
+            (Side::Node(k), Side::Node(r)) if k == next && r > next => {
+                let l = (r - index).checked_add(LINK_BIAS)?;
+                if l >= 1 << 13 {
+                    return None;
+                }
+                l
+            }
+            _ => return None,
+        };
+        Some(l as u16)
+    }
+}
+
+/// The four bytes of a node.
+pub const fn pack_node(n: PackedNode) -> [u8; NODE_BYTES] {
+    let w = (n.threshold as u16 as u32) | ((n.feature as u32 & 7) << 16) | ((n.link as u32) << 19);
+    w.to_le_bytes()
+}
+
+/// A node from its four bytes.
+pub const fn unpack_node(b: [u8; NODE_BYTES]) -> PackedNode {
+    let w = u32::from_le_bytes(b);
+    PackedNode {
+        threshold: w as u16 as i16,
+        feature: ((w >> 16) & 7) as u8,
+        link: (w >> 19) as u16,
+    }
+}
+
+fn word(bytes: &[u8], i: usize) -> Option<u32> {
+    let b = bytes.get(i * 4..i * 4 + 4)?;
+    Some(u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+}
+
+/// A validated forest in the 4-byte layout over borrowed bytes.
+#[derive(Debug, Clone, Copy)]
+pub struct Forest<'a> {
+    nodes: &'a [u8],
+    starts: &'a [u8],
+}
+
+impl<'a> Forest<'a> {
+    /// Validates and wraps `nodes` (4 bytes each) and `starts` (a `u32` each,
+    /// little endian): at least one tree, starts `0 < s_1 < ... < n_nodes`,
+    /// trees of at most [`MAX_PACKED_TREE_NODES`] nodes, features `< 5`,
+    /// every node link inside its tree.
+    pub fn new(nodes: &'a [u8], starts: &'a [u8]) -> Result<Self, ForestError> {
+        if !nodes.len().is_multiple_of(NODE_BYTES) {
+            return Err(ForestError::NodeBytes(nodes.len()));
+        }
+        if !starts.len().is_multiple_of(4) {
+            return Err(ForestError::StartBytes(starts.len()));
+        }
+        let n_nodes = nodes.len() / NODE_BYTES;
+        let n_trees = starts.len() / 4;
+        let Some(first) = word(starts, 0) else {
+            return Err(ForestError::NoTrees);
+        };
+        if first != 0 {
+            return Err(ForestError::FirstStart(first));
+        }
+        let mut prev = 0u32;
+        for t in 0..n_trees {
+            let start = word(starts, t).unwrap_or(0);
+            let min = if t == 0 { 0 } else { prev.saturating_add(1) };
+            if start < min || start as usize >= n_nodes {
+                return Err(ForestError::BadStart {
+                    tree: t,
+                    start,
+                    min,
+                    len: n_nodes,
+                });
+            }
+            prev = start;
+        }
+        let f = Forest { nodes, starts };
+        for t in 0..n_trees {
+            let tree = f.tree_bytes(t).unwrap_or(&[]);
+            let size = tree.len() / NODE_BYTES;
+            if size > MAX_PACKED_TREE_NODES {
+                return Err(ForestError::TreeTooLarge {
+                    tree: t,
+                    nodes: size,
+                    max: MAX_PACKED_TREE_NODES,
+                });
+            }
+            for i in 0..size {
+                let n = unpack_node(word(tree, i).unwrap_or(0).to_le_bytes());
+                if usize::from(n.feature) >= N_COMPONENTS {
+                    return Err(ForestError::Feature {
+                        tree: t,
+                        node: i,
+                        feature: n.feature,
+                    });
+                }
+                let (l, r) = n.sides(i as u32);
+                for s in [l, r] {
+                    if let Side::Node(k) = s
+                        && k as usize >= size
+                    {
+                        return Err(ForestError::Child {
+                            tree: t,
+                            node: i,
+                            child: k,
+                            size,
+                        });
+                    }
+                }
+            }
+        }
+        Ok(f)
+    }
+
+    /// Wraps bytes that [`Forest::new`] accepted before (an owned, checked
+    /// table lends its bytes per use). Other bytes cannot make a walk panic
+    /// or loop (every step moves forward and a node outside the bytes ends
+    /// it), but may vote wrongly.
+    pub fn from_validated(nodes: &'a [u8], starts: &'a [u8]) -> Self {
+        Forest { nodes, starts }
+    }
+    /// Number of trees.
+    pub fn n_trees(&self) -> usize {
+        self.starts.len() / 4
+    }
+    /// Number of nodes of all trees.
+    pub fn n_nodes(&self) -> usize {
+        self.nodes.len() / NODE_BYTES
+    }
+    /// The node bytes (4 per node).
+    pub fn node_bytes(&self) -> &'a [u8] {
+        self.nodes
+    }
+    /// The tree start bytes (a `u32` LE per tree).
+    pub fn start_bytes(&self) -> &'a [u8] {
+        self.starts
+    }
+    fn tree_bytes(&self, t: usize) -> Option<&'a [u8]> {
+        let lo = word(self.starts, t)? as usize;
+        let hi = word(self.starts, t + 1).map_or(self.n_nodes(), |s| s as usize);
+        self.nodes.get(lo * NODE_BYTES..hi * NODE_BYTES)
+    }
+    /// Nodes of tree `t` (`None` past the last tree).
+    pub fn tree_len(&self, t: usize) -> Option<usize> {
+        self.tree_bytes(t).map(|b| b.len() / NODE_BYTES)
+    }
+    /// Node `i` of tree `t`, decoded.
+    pub fn node(&self, t: usize, i: usize) -> Option<PackedNode> {
+        word(self.tree_bytes(t)?, i).map(|w| unpack_node(w.to_le_bytes()))
+    }
+    /// The vote of tree `t` (true = mature); `None` past the last tree.
+    pub fn tree_vote(&self, t: usize, codes: &[i16; N_COMPONENTS]) -> Option<bool> {
+        self.tree_bytes(t).map(|tree| walk(tree, &pad(codes)))
+    }
+    /// Votes `[immature, mature]` of all trees.
+    pub fn votes(&self, codes: &[i16; N_COMPONENTS]) -> [u32; 2] {
+        let c = pad(codes);
+        let n = self.n_nodes();
+        let mut mature = 0u32;
+        let mut starts = self.starts.chunks_exact(4).peekable();
+        while let Some(s) = starts.next() {
+            let lo = u32::from_le_bytes([s[0], s[1], s[2], s[3]]) as usize;
+            let hi = starts
+                .peek()
+                .map_or(n, |s| u32::from_le_bytes([s[0], s[1], s[2], s[3]]) as usize);
+            if let Some(tree) = self.nodes.get(lo * NODE_BYTES..hi * NODE_BYTES) {
+                mature += u32::from(walk(tree, &c));
+            }
+        }
+        [self.n_trees() as u32 - mature, mature]
+    }
+    /// The forest's classification of one code vector.
+    pub fn classify(&self, codes: &[i16; N_COMPONENTS]) -> Classification {
+        Classification::from_votes(self.votes(codes))
+    }
+}
+
+/// The codes padded to the 3-bit feature field (unused entries never read
+/// by a validated forest).
+fn pad(codes: &[i16; N_COMPONENTS]) -> [i16; 8] {
+    let mut c = [0i16; 8];
+    c[..N_COMPONENTS].copy_from_slice(codes);
+    c
+}
+
+/// Walks a validated tree from its root (a node outside the bytes, which
+/// validation rules out, ends the walk as immature).
+#[inline]
+fn walk(tree: &[u8], codes: &[i16; 8]) -> bool {
+    let mut i = 0usize;
+    loop {
+        let Some(w) = word(tree, i) else {
+            return false;
+        };
+        let threshold = w as u16 as i16;
+        let left = codes[((w >> 16) & 7) as usize] <= threshold;
+        let link = w >> 19;
+        match link {
+            0..=3 => return (if left { link } else { link >> 1 }) & 1 != 0,
+            4 | 5 => {
+                if left {
+                    return link & 1 != 0;
+                }
+                i += 1;
+            }
+            6 | 7 => {
+                if !left {
+                    return link & 1 != 0;
+                }
+                i += 1;
+            }
+            _ => {
+                i += if left { 1 } else { (link - LINK_BIAS) as usize };
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::vec::Vec;
+
+    fn n(feature: u8, threshold: i16, link: u16) -> [u8; 4] {
+        pack_node(PackedNode {
+            feature,
+            threshold,
+            link,
+        })
+    }
+
+    #[test]
+    fn packing_round_trips_every_field() {
+        for (feature, threshold, link) in
+            [(0, 0, 0), (4, -1, 8191), (3, i16::MIN, 4), (2, i16::MAX, 7)]
+        {
+            let p = PackedNode {
+                feature,
+                threshold,
+                link,
+            };
+            assert_eq!(unpack_node(pack_node(p)), p);
+        }
+        assert_eq!(
+            n(1, -2, 9),
+            (0xFFFEu32 | (1 << 16) | (9 << 19)).to_le_bytes()
+        );
+    }
+
+    #[test]
+    fn links_encode_and_decode_every_shape() {
+        use Side::*;
+        for (l, r) in [
+            (Leaf(false), Leaf(true)),
+            (Leaf(true), Node(6)),
+            (Node(6), Leaf(false)),
+            (Node(6), Node(7)),
+            (Node(6), Node(5 + 8185)),
+        ] {
+            let link = PackedNode::link_for(5, l, r).unwrap();
+            let p = PackedNode {
+                feature: 0,
+                threshold: 0,
+                link,
+            };
+            assert_eq!(p.sides(5), (l, r));
+        }
+        assert_eq!(PackedNode::link_for(5, Node(7), Leaf(true)), None);
+        assert_eq!(PackedNode::link_for(5, Leaf(true), Node(7)), None);
+        assert_eq!(PackedNode::link_for(5, Node(6), Node(5 + 8186)), None);
+        assert_eq!(PackedNode::link_for(5, Node(6), Node(6)), None);
+    }
+
+    /// c0 <= 10 ? (c1 <= -5 ? mature : immature) : (c2 <= 0 ? immature : mature)
+    fn three() -> Vec<u8> {
+        let mut b = Vec::new();
+        b.extend(n(0, 10, 6 + 2)); // left = 1, right = 2 (offset 2)
+        b.extend(n(1, -5, 0b01)); // left mature, right immature
+        b.extend(n(2, 0, 0b10)); // left immature, right mature
+        b
+    }
+
+    #[test]
+    fn hand_built_tree_votes() {
+        let nodes = three();
+        let s0 = 0u32.to_le_bytes();
+        let f = Forest::new(&nodes, &s0).unwrap();
+        let v = |c: [i16; 5]| f.tree_vote(0, &c).unwrap();
+        assert!(v([10, -5, 0, 0, 0]));
+        assert!(!v([10, -4, 0, 0, 0]));
+        assert!(!v([11, -5, 0, 0, 0]));
+        assert!(v([11, -5, 1, 0, 0]));
+        assert_eq!(f.votes(&[11, -5, 1, 0, 0]), [0, 1]);
+        assert_eq!(f.tree_len(0), Some(3));
+        assert_eq!(f.tree_vote(1, &[0; 5]), None);
+    }
+
+    #[test]
+    fn validation_names_the_problem() {
+        let good = three();
+        let s0 = 0u32.to_le_bytes();
+        assert_eq!(
+            Forest::new(&good[..5], &s0).unwrap_err(),
+            ForestError::NodeBytes(5)
+        );
+        assert_eq!(
+            Forest::new(&good, &s0[..3]).unwrap_err(),
+            ForestError::StartBytes(3)
+        );
+        assert_eq!(Forest::new(&good, &[]).unwrap_err(), ForestError::NoTrees);
+        assert_eq!(
+            Forest::new(&good, &1u32.to_le_bytes()).unwrap_err(),
+            ForestError::FirstStart(1)
+        );
+        let mut st = Vec::new();
+        st.extend(0u32.to_le_bytes());
+        st.extend(3u32.to_le_bytes());
+        assert!(matches!(
+            Forest::new(&good, &st),
+            Err(ForestError::BadStart { tree: 1, .. })
+        ));
+        let mut bad = good.clone();
+        bad[8..12].copy_from_slice(&n(5, 0, 0));
+        assert_eq!(
+            Forest::new(&bad, &s0).unwrap_err(),
+            ForestError::Feature {
+                tree: 0,
+                node: 2,
+                feature: 5
+            }
+        );
+        let mut out = good.clone();
+        out[0..4].copy_from_slice(&n(0, 10, 6 + 3)); // right = 3 of 3
+        assert_eq!(
+            Forest::new(&out, &s0).unwrap_err(),
+            ForestError::Child {
+                tree: 0,
+                node: 0,
+                child: 3,
+                size: 3
+            }
+        );
+        let mut last = good.clone();
+        last[8..12].copy_from_slice(&n(0, 0, 6)); // left = node 3 of 3
+        assert!(matches!(
+            Forest::new(&last, &s0),
+            Err(ForestError::Child { child: 3, .. })
+        ));
+    }
+}
