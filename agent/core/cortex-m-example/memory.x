@@ -1,0 +1,6 @@
+/* A Cortex-M4F with 1 MiB of flash and 128 KiB of RAM (STM32F405/F407 class). */
+MEMORY
+{
+  FLASH : ORIGIN = 0x08000000, LENGTH = 1024K
+  RAM   : ORIGIN = 0x20000000, LENGTH = 128K
+}
