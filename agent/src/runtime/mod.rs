@@ -22,7 +22,7 @@
 //! * [`station`]: the link to the controller a board profile names (serial,
 //!   or CAN with the `can` feature);
 //! * [`run`]: `pepper-agent run`;
-//! * [`bench`]: `pepper-agent bench`, per-stage timing on dataset views;
+//! * [`bench`](mod@bench): `pepper-agent bench`, per-stage timing on dataset views;
 //! * [`demo`]: the simulated board end to end (`pepper-agent demo`);
 //! * [`record`]: `pepper-agent record`, a labelled dataset from camera and arm.
 

@@ -3,7 +3,7 @@
 //! and the linear regression that predicts `p_adv` from `p_class`.
 //!
 //! Everything here is `no_std` and allocation-free. The forest borrows its
-//! 4-byte nodes ([`packed`]) straight from a `.pcm` file's bytes ([`file`]):
+//! 4-byte nodes ([`packed`]) straight from a `.pcm` file's bytes ([`file`](mod@file)):
 //! the `std` runtime's loaded buffer, or a microcontroller's flash.
 //!
 //! The trainer (`model-export`) calls the same [`Pca::project`] routine when it
