@@ -149,7 +149,7 @@ fn the_session_over_can_gives_the_offline_verdicts() {
     });
     let (verdicts, stats, agent_stats) = got;
     assert_eq!(verdicts.len(), n);
-    let mut extra = 0;
+    let (mut extra, mut moves) = (0, 0);
     for (v, w) in verdicts.iter().zip(&want) {
         let id = &w["pepper_id"];
         assert_eq!(v.pepper_id as u64, id.as_u64().unwrap());
@@ -169,10 +169,12 @@ fn the_session_over_can_gives_the_offline_verdicts() {
         assert_eq!(views, want_views, "pepper {id}");
         assert!(!v.degraded, "pepper {id}");
         extra += usize::from(views.len() > 1);
+        // The learned policy may take two extra views: one move each.
+        moves += views.len() - 1;
     }
     assert!(extra > 0, "no extra view: moves over CAN are untested");
     assert_eq!(agent_stats.verdicts, n as u64);
-    assert_eq!(agent_stats.moves, extra as u64);
+    assert_eq!(agent_stats.moves, moves as u64);
     // Every message crossed as whole reassembled CAN transfers.
     let pieces = stats.fragments.expect("a CAN link counts its fragments");
     eprintln!("controller: {stats:?}");
