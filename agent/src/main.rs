@@ -150,6 +150,27 @@ enum Command {
         #[arg(long)]
         peppers: Option<usize>,
     },
+    /// The installer's first command: load and validate board and model,
+    /// open the camera and the link without moving the arm, run one frame
+    /// (captured, or synthetic with --synthetic) through the whole pipeline;
+    /// one PASS/FAIL line per check, exit status 1 on any failure.
+    Check {
+        /// Board profile.
+        #[arg(long)]
+        board: PathBuf,
+        /// Model file.
+        #[arg(long)]
+        model: PathBuf,
+        /// Render a synthetic frame (a pepper at viewpoint 0's distance)
+        /// instead of capturing one.
+        #[arg(long)]
+        synthetic: bool,
+        /// Seconds to listen for the controller's heartbeat, 0.1..=60.
+        #[arg(long, default_value_t = 2.0)]
+        link_wait_s: f64,
+        #[command(flatten)]
+        station: StationArgs,
+    },
     /// The simulated board end to end: train a model if none is given, start
     /// the emulated arm (`pepper-sim arm`) on a pty, classify N peppers, print
     /// every verdict and the summary.
@@ -330,6 +351,33 @@ fn run(cli: Cli) -> Result<()> {
             dataset,
             peppers,
         } => offline(&board, &model, &dataset, peppers)?,
+        Command::Check {
+            board,
+            model,
+            synthetic,
+            link_wait_s,
+            station,
+        } => {
+            init_tracing("warn");
+            let (lo, hi) = pepper_agent::runtime::check::LINK_WAIT_RANGE_S;
+            if !(lo..=hi).contains(&link_wait_s) {
+                anyhow::bail!("--link-wait-s {link_wait_s}: must be {lo}..={hi} s");
+            }
+            let opts = pepper_agent::runtime::check::CheckOptions {
+                board,
+                model,
+                port: station.port,
+                spool: station.spool,
+                synthetic,
+                link_wait: Duration::from_secs_f64(link_wait_s),
+            };
+            let report = runtime()?.block_on(async {
+                pepper_agent::runtime::check::check(&opts, &mut std::io::stdout()).await
+            });
+            if report.failed() > 0 {
+                anyhow::bail!("check: {} of the checks failed", report.failed());
+            }
+        }
         Command::Demo(opts) => {
             init_tracing("warn");
             runtime()?.block_on(async { demo(opts, shutdown_signal()).await })?;

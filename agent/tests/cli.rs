@@ -119,3 +119,178 @@ fn bad_files_name_the_file_and_fail() {
 fn s(p: &Path) -> &str {
     p.to_str().unwrap()
 }
+
+/// A small valid model file (three one-split trees, the sim board's move
+/// times): enough for `check` to run the whole pipeline.
+fn write_small_model(path: &Path) {
+    use pepper_agent::model_file::{ModelFile, ModelParts, TrainingInfo};
+    use pepper_core::Variety;
+    use pepper_core::model::{
+        Child, DEFAULT_CONVENTIONS, N_COMPONENTS, N_FEATURES, Node, Pca, Regression, ViewpointTime,
+    };
+    let mut weights = [[0i32; N_FEATURES]; N_COMPONENTS];
+    for (i, row) in weights.iter_mut().enumerate() {
+        row[i] = 1024;
+    }
+    let nodes: Vec<Node> = (0..3)
+        .map(|i| Node {
+            feature: i,
+            threshold: 0,
+            left: Child::leaf(false),
+            right: Child::leaf(true),
+        })
+        .collect();
+    let times = [6.5, 11.29, 8.5, 11.29, 6.5];
+    let model = ModelFile::new(ModelParts {
+        variety: Variety::Red,
+        conventions: DEFAULT_CONVENTIONS.to_string(),
+        pca: Pca::new([0; N_FEATURES], weights, [10; N_COMPONENTS]).unwrap(),
+        nodes,
+        tree_starts: vec![0, 1, 2],
+        regression: Regression {
+            intercept: 0.47,
+            slope: 0.46,
+        },
+        viewpoints: std::array::from_fn(|i| ViewpointTime {
+            id: i as u8 + 1,
+            t_av: times[i],
+        }),
+        training: TrainingInfo {
+            seed: 1,
+            m_try: 1,
+            n_peppers: 12,
+            n_rows: 12,
+            explained_variance: [0.2; N_COMPONENTS],
+        },
+        policy: None,
+    })
+    .unwrap();
+    model.write(path).unwrap();
+}
+
+fn sim_board() -> std::path::PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../boards/sim.toml")
+}
+
+/// Runs `pepper-agent check ARGS`: exit success and stdout.
+fn check(args: &[&str]) -> (bool, String, String) {
+    let out = agent().arg("check").args(args).output().unwrap();
+    let stdout = String::from_utf8(out.stdout).unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    (out.status.success(), stdout, stderr)
+}
+
+/// The line of check `name` with `status`, or a failure showing all lines.
+fn line<'a>(out: &'a str, status: &str, name: &str) -> &'a str {
+    let prefix = format!("{status} {name:<8} ");
+    out.lines()
+        .find(|l| l.starts_with(&prefix))
+        .unwrap_or_else(|| panic!("no `{prefix}` line in:\n{out}"))
+}
+
+#[test]
+fn check_runs_a_synthetic_frame_and_fails_without_the_controller() {
+    let dir = tempfile::tempdir().unwrap();
+    let model = dir.path().join("small.pcm");
+    write_small_model(&model);
+    let board = sim_board();
+    let port = dir.path().join("no-such-tty");
+    let spool = dir.path().join("spool");
+    let (ok, out, err) = check(&[
+        "--board",
+        s(&board),
+        "--model",
+        s(&model),
+        "--synthetic",
+        "--port",
+        s(&port),
+        "--spool",
+        s(&spool),
+    ]);
+    assert!(!ok, "{out}");
+    assert!(err.contains("1 of the checks failed"), "{err}");
+    assert!(line(&out, "PASS", "board").contains("board `sim`, sim camera 640x480 at 30 fps"));
+    assert!(line(&out, "PASS", "board").contains("of the 33.3 ms frame budget]"));
+    assert!(line(&out, "WARN", "moves").contains("viewpoints 1, 2, 3, 4, 5:"));
+    let m = line(&out, "PASS", "model");
+    assert!(
+        m.contains("format v1, red, 3 trees (3 nodes), trained on 12 peppers"),
+        "{m}"
+    );
+    line(&out, "PASS", "camera");
+    assert!(line(&out, "PASS", "frame").contains("a red pepper 215 mm away"));
+    let p = line(&out, "PASS", "pipeline");
+    // Three trees: the certainty is 2/3 or 1.
+    assert!(
+        p.contains("(certainty 0.667)") || p.contains("(certainty 1.000)"),
+        "{p}"
+    );
+    let l = line(&out, "FAIL", "link");
+    assert!(l.contains(s(&port)), "{l}");
+    assert!(out.contains("check: 5 passed, 1 failed, "), "{out}");
+}
+
+#[test]
+fn check_fails_on_a_bad_model_or_a_missing_camera() {
+    let dir = tempfile::tempdir().unwrap();
+    let bad = dir.path().join("bad.pcm");
+    std::fs::write(&bad, b"not a model file at all").unwrap();
+    let board = sim_board();
+    let (ok, out, _) = check(&["--board", s(&board), "--model", s(&bad), "--synthetic"]);
+    assert!(!ok);
+    assert!(line(&out, "FAIL", "model").contains(s(&bad)), "{out}");
+    line(&out, "SKIP", "pipeline");
+    // The link needs only the board: its port is still tried.
+    assert!(line(&out, "FAIL", "link").contains("/dev/ttyUSB0"), "{out}");
+
+    // The sim camera without a spool directory, and without --synthetic.
+    let model = dir.path().join("small.pcm");
+    write_small_model(&model);
+    let (ok, out, _) = check(&["--board", s(&board), "--model", s(&model)]);
+    assert!(!ok);
+    assert!(
+        line(&out, "FAIL", "camera").contains("camera.spool"),
+        "{out}"
+    );
+    line(&out, "SKIP", "pipeline");
+
+    // A sim camera with a spool nobody writes: no frame without --synthetic.
+    let spool = dir.path().join("spool");
+    std::fs::create_dir(&spool).unwrap();
+    let (ok, out, _) = check(&[
+        "--board",
+        s(&board),
+        "--model",
+        s(&model),
+        "--spool",
+        s(&spool),
+        "--port",
+        "/nonexistent/tty",
+    ]);
+    assert!(!ok);
+    assert!(
+        line(&out, "FAIL", "camera").contains("use --synthetic"),
+        "{out}"
+    );
+
+    // The D435 board: this build has no realsense feature, or no camera is
+    // plugged in.
+    let d435 = Path::new(env!("CARGO_MANIFEST_DIR")).join("../boards/sawyer-d435.toml");
+    let (ok, out, _) = check(&["--board", s(&d435), "--model", s(&model), "--synthetic"]);
+    assert!(!ok);
+    line(&out, "FAIL", "camera");
+    line(&out, "WARN", "moves");
+
+    // A bad --link-wait-s is refused before anything runs.
+    let (ok, out, err) = check(&[
+        "--board",
+        s(&board),
+        "--model",
+        s(&model),
+        "--link-wait-s",
+        "0",
+    ]);
+    assert!(!ok && out.is_empty());
+    assert!(err.contains("--link-wait-s 0: must be 0.1..=60 s"), "{err}");
+}

@@ -22,12 +22,14 @@
 //! * [`station`]: the link to the controller a board profile names (serial,
 //!   or CAN with the `can` feature);
 //! * [`run`]: `pepper-agent run`;
+//! * [`check`]: `pepper-agent check`, the installer's self-check;
 //! * [`demo`]: the simulated board end to end (`pepper-agent demo`);
 //! * [`record`]: `pepper-agent record`, a labelled dataset from camera and arm.
 
 pub mod agent;
 pub mod backoff;
 pub mod capture;
+pub mod check;
 pub mod classifier;
 pub mod conversation;
 pub mod demo;
