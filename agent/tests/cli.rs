@@ -294,3 +294,59 @@ fn check_fails_on_a_bad_model_or_a_missing_camera() {
     assert!(!ok && out.is_empty());
     assert!(err.contains("--link-wait-s 0: must be 0.1..=60 s"), "{err}");
 }
+
+#[test]
+fn run_notifies_systemd_ready_watchdog_and_stopping() {
+    use std::os::unix::net::UnixDatagram;
+    use std::time::{Duration, Instant};
+    let dir = tempfile::tempdir().unwrap();
+    let model = dir.path().join("small.pcm");
+    write_small_model(&model);
+    let sock = dir.path().join("notify");
+    let rx = UnixDatagram::bind(&sock).unwrap();
+    rx.set_read_timeout(Some(Duration::from_secs(60))).unwrap();
+    let board = sim_board();
+    // No controller: the agent is ready, then waits for the port.
+    let mut child = agent()
+        .arg("run")
+        .arg("--board")
+        .arg(&board)
+        .arg("--model")
+        .arg(&model)
+        .arg("--log")
+        .arg(dir.path().join("decisions.jsonl"))
+        .arg("--port")
+        .arg(dir.path().join("no-such-tty"))
+        .arg("--spool")
+        .arg(dir.path().join("spool"))
+        .env("NOTIFY_SOCKET", &sock)
+        .env("WATCHDOG_USEC", "200000")
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut buf = [0u8; 64];
+    let mut next = || {
+        let n = rx.recv(&mut buf).expect("a notification within 60 s");
+        String::from_utf8_lossy(&buf[..n]).into_owned()
+    };
+    assert_eq!(next(), "READY=1");
+    let t = Instant::now();
+    assert_eq!(next(), "WATCHDOG=1");
+    assert_eq!(next(), "WATCHDOG=1");
+    // Pings every 100 ms (half of WATCHDOG_USEC): two take 100..1000 ms.
+    assert!(t.elapsed() < Duration::from_secs(1), "{:?}", t.elapsed());
+    let status = std::process::Command::new("kill")
+        .arg("-TERM")
+        .arg(child.id().to_string())
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let mut last = next();
+    while last == "WATCHDOG=1" {
+        last = next();
+    }
+    assert_eq!(last, "STOPPING=1");
+    let status = child.wait().unwrap();
+    assert!(status.success(), "{status}");
+}

@@ -22,6 +22,7 @@
 //! * [`station`]: the link to the controller a board profile names (serial,
 //!   or CAN with the `can` feature);
 //! * [`run`]: `pepper-agent run`;
+//! * [`notify`]: READY, WATCHDOG and STOPPING for systemd (`Type=notify`);
 //! * [`check`]: `pepper-agent check`, the installer's self-check;
 //! * [`demo`]: the simulated board end to end (`pepper-agent demo`);
 //! * [`record`]: `pepper-agent record`, a labelled dataset from camera and arm.
@@ -34,6 +35,7 @@ pub mod classifier;
 pub mod conversation;
 pub mod demo;
 pub mod log;
+pub mod notify;
 pub mod record;
 pub mod run;
 pub mod setup;

@@ -59,6 +59,7 @@ pub async fn run(opts: RunOptions, mut shutdown: watch::Receiver<bool>) -> Resul
         "agent ready; opening {}",
         target.describe()
     );
+    super::notify::ready(&shutdown);
     let Some(link) = open_station(&target, &opts.board, Backoff::default(), &mut shutdown).await?
     else {
         return Ok(SessionStats::default());
