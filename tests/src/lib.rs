@@ -337,6 +337,9 @@ pub struct RunSpec {
     pub board: Option<PathBuf>,
     /// The agent's model (default: the fixture's).
     pub model: Option<PathBuf>,
+    /// The agent's program and leading arguments instead of the x86 build,
+    /// e.g. `["qemu-aarch64", "-L", "/usr/aarch64-linux-gnu", ".../pepper-agent"]`.
+    pub agent_command: Option<Vec<String>>,
 }
 
 impl Default for RunSpec {
@@ -353,6 +356,7 @@ impl Default for RunSpec {
             dataset: None,
             board: None,
             model: None,
+            agent_command: None,
         }
     }
 }
@@ -433,8 +437,30 @@ impl AgentProcess {
         board: &Path,
         model: &Path,
     ) -> Result<Self> {
+        Self::start_command(dir, port, arrival_timeout_s, board, model, None)
+    }
+
+    /// As [`AgentProcess::start_with`], with `command` (program and leading
+    /// arguments, e.g. an emulator and a cross-built agent) instead of the
+    /// release build of this machine.
+    pub fn start_command(
+        dir: &Path,
+        port: &Path,
+        arrival_timeout_s: f64,
+        board: &Path,
+        model: &Path,
+        command: Option<&[String]>,
+    ) -> Result<Self> {
         let stderr = dir.join("agent.stderr");
-        let child = Command::new(&binaries().agent)
+        let mut cmd = match command {
+            Some([program, args @ ..]) => {
+                let mut c = Command::new(program);
+                c.args(args);
+                c
+            }
+            _ => Command::new(&binaries().agent),
+        };
+        let child = cmd
             .arg("run")
             .arg("--board")
             .arg(board)
@@ -562,7 +588,14 @@ pub fn run_bench(spec: &RunSpec) -> Result<RunResult> {
     let arm = ArmProcess::start(spec, dir.path(), &dataset, &board)?;
     let (tty, report, arm_err) = (arm.tty.clone(), arm.report.clone(), arm.stderr.clone());
     let mut arm = arm.child;
-    let agent = AgentProcess::start_with(dir.path(), &tty, spec.arrival_timeout_s, &board, &model)?;
+    let agent = AgentProcess::start_command(
+        dir.path(),
+        &tty,
+        spec.arrival_timeout_s,
+        &board,
+        &model,
+        spec.agent_command.as_deref(),
+    )?;
     let status = wait_for(&mut arm, spec.timeout);
     let agent_stderr = agent.stop();
     let arm_stderr = read_all(&arm_err);

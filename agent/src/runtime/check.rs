@@ -300,12 +300,12 @@ fn describe_model(path: &Path, m: &ModelFile) -> String {
         Variety::Yellow => "yellow",
     };
     let policy = if parts.policy.is_some() {
-        "learned policy"
+        "present"
     } else {
-        "eq. 1"
+        "none"
     };
     format!(
-        "{}: format v{}, {variety}, {} trees ({} nodes), trained on {} peppers, decides by {policy}",
+        "{}: format v{}, {variety}, {} trees ({} nodes), trained on {} peppers, policy section: {policy}",
         path.display(),
         m.version(),
         parts.tree_starts.len(),
