@@ -1,0 +1,87 @@
+#!/usr/bin/env bash
+# scripts/cross-arm.sh: the agent on ARM Linux, checked on an x86 machine.
+#
+#  1. installs Debian's cross linkers and qemu-user (gcc-aarch64-linux-gnu,
+#     gcc-arm-linux-gnueabihf, libc6-dev-arm64-cross, libc6-dev-armhf-cross,
+#     qemu-user) and the Rust targets (rustup target add);
+#  2. cross-builds pepper-agent for aarch64-unknown-linux-gnu in release
+#     (64-bit Raspberry Pi OS, Jetson) and for armv7-unknown-linux-gnueabihf
+#     in the dev profile (32-bit Raspberry Pi OS: catches usize and
+#     alignment assumptions);
+#  3. runs the agent's unit tests for aarch64 under qemu-aarch64 and (unless
+#     PEPPER_CROSS_ARMV7_TESTS=0) for armv7 under qemu-arm (cargo runners set
+#     through CARGO_TARGET_<TRIPLE>_RUNNER for this script only: nothing is
+#     written to a cargo config, x86 builds are untouched);
+#  4. runs tests/tests/cross_agent.rs: the aarch64 `pepper-agent offline`
+#     under qemu prints the x86 agent's lines byte for byte on the same
+#     dataset and model; with PEPPER_CROSS_SERIAL=1 also the aarch64
+#     `pepper-agent run` under qemu against the x86 `pepper-sim arm` over a
+#     pty, whose decision log must equal the x86 agent's (Debian 12's
+#     qemu-user 7.2 cannot open the pty for it: ENOSYS).
+#
+# No realsense feature (see the README for a D435 build on ARM). Prints the
+# time of each step; times under emulation are not the ARM computer's.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+t0=$(date +%s)
+last=$t0
+step() {
+    local now; now=$(date +%s)
+    echo "== cross-arm: $1 (step before: $((now - last)) s, total $((now - t0)) s)"
+    last=$now
+}
+
+step "cross toolchains"
+if command -v apt-get >/dev/null 2>&1; then
+    need=()
+    for p in gcc-aarch64-linux-gnu gcc-arm-linux-gnueabihf libc6-dev-arm64-cross libc6-dev-armhf-cross qemu-user; do
+        dpkg -s "$p" >/dev/null 2>&1 || need+=("$p")
+    done
+    if [ ${#need[@]} -gt 0 ]; then
+        apt-get update -qq
+        DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends "${need[@]}" >/dev/null
+    fi
+fi
+rustup target add aarch64-unknown-linux-gnu armv7-unknown-linux-gnueabihf
+
+export CARGO_TARGET_AARCH64_UNKNOWN_LINUX_GNU_LINKER=aarch64-linux-gnu-gcc
+export CARGO_TARGET_ARMV7_UNKNOWN_LINUX_GNUEABIHF_LINKER=arm-linux-gnueabihf-gcc
+export CARGO_TARGET_AARCH64_UNKNOWN_LINUX_GNU_RUNNER="qemu-aarch64 -L /usr/aarch64-linux-gnu"
+export CARGO_TARGET_ARMV7_UNKNOWN_LINUX_GNUEABIHF_RUNNER="qemu-arm -L /usr/arm-linux-gnueabihf"
+target_dir="${CARGO_TARGET_DIR:-$PWD/target}"
+
+step "release build for aarch64-unknown-linux-gnu"
+cargo build --release -p pepper-agent --bin pepper-agent --target aarch64-unknown-linux-gnu
+a64="$target_dir/aarch64-unknown-linux-gnu/release/pepper-agent"
+file "$a64" 2>/dev/null || true
+$CARGO_TARGET_AARCH64_UNKNOWN_LINUX_GNU_RUNNER "$a64" --version
+
+# armv7 in the dev profile (the agent and its core are optimised there too,
+# see Cargo.toml): the point is 32-bit usize and alignment, not a shipped
+# binary, and it shares its dependencies with the unit tests below.
+# `scripts/package-deb.sh --target armv7-unknown-linux-gnueabihf` makes the
+# release build.
+step "dev build for armv7-unknown-linux-gnueabihf"
+cargo build -p pepper-agent --bin pepper-agent --target armv7-unknown-linux-gnueabihf
+a32="$target_dir/armv7-unknown-linux-gnueabihf/debug/pepper-agent"
+$CARGO_TARGET_ARMV7_UNKNOWN_LINUX_GNUEABIHF_RUNNER "$a32" --version
+
+step "agent unit tests for aarch64 under qemu-aarch64"
+cargo test -p pepper-agent --lib --target aarch64-unknown-linux-gnu
+
+if [ "${PEPPER_CROSS_ARMV7_TESTS:-1}" = 1 ]; then
+    step "agent unit tests for armv7 (32-bit) under qemu-arm"
+    cargo test -p pepper-agent --lib --target armv7-unknown-linux-gnueabihf
+fi
+
+export PEPPER_CROSS_AGENT="$CARGO_TARGET_AARCH64_UNKNOWN_LINUX_GNU_RUNNER $a64"
+step "aarch64 agent under qemu: offline lines equal the x86 agent's"
+cargo test -p pepper-bench-tests --test cross_agent -- --ignored --nocapture the_cross_built_agent_classifies_offline_as_x86
+if [ "${PEPPER_CROSS_SERIAL:-0}" = 1 ]; then
+    # Debian 12's qemu-user 7.2 fails the agent's pty open with ENOSYS (an
+    # ioctl of the serialport crate it does not emulate): opt-in.
+    step "aarch64 agent under qemu against the x86 emulated arm (decision logs equal)"
+    cargo test -p pepper-bench-tests --test cross_agent -- --ignored --nocapture the_cross_built_agent_logs_the_x86_verdicts
+fi
+
+step "done"
