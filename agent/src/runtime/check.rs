@@ -459,7 +459,7 @@ fn camera_and_pipeline(p: &mut Printer<'_>, opts: &CheckOptions, setup: &Setup) 
                     Status::Warn,
                     "pipeline",
                     format!(
-                        "one view took {:.1} ms, over the {:.1} ms frame budget ({} fps): a debug build, an emulator or a slow computer",
+                        "one view took {:.1} ms, over the {:.1} ms frame budget ({} fps): a debug build, an emulator, a loaded or a slow computer",
                         took.as_secs_f64() * 1e3,
                         b.as_secs_f64() * 1e3,
                         c.fps
