@@ -23,6 +23,8 @@
 //!   or CAN with the `can` feature);
 //! * [`run`]: `pepper-agent run`;
 //! * [`bench`](mod@bench): `pepper-agent bench`, per-stage timing on dataset views;
+//! * [`notify`]: READY, WATCHDOG and STOPPING for systemd (`Type=notify`);
+//! * [`check`]: `pepper-agent check`, the installer's self-check;
 //! * [`demo`]: the simulated board end to end (`pepper-agent demo`);
 //! * [`record`]: `pepper-agent record`, a labelled dataset from camera and arm.
 
@@ -30,10 +32,12 @@ pub mod agent;
 pub mod backoff;
 pub mod bench;
 pub mod capture;
+pub mod check;
 pub mod classifier;
 pub mod conversation;
 pub mod demo;
 pub mod log;
+pub mod notify;
 pub mod record;
 pub mod run;
 pub mod setup;
