@@ -145,8 +145,7 @@ fn write_small_model(path: &Path) {
         variety: Variety::Red,
         conventions: DEFAULT_CONVENTIONS.to_string(),
         pca: Pca::new([0; N_FEATURES], weights, [10; N_COMPONENTS]).unwrap(),
-        nodes,
-        tree_starts: vec![0, 1, 2],
+        forest: pepper_agent::forest_table::ForestTable::from_nodes(&nodes, &[0, 1, 2]).unwrap(),
         regression: Regression {
             intercept: 0.47,
             slope: 0.46,

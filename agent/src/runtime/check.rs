@@ -307,9 +307,9 @@ fn describe_model(path: &Path, m: &ModelFile) -> String {
     format!(
         "{}: format v{}, {variety}, {} trees ({} nodes), trained on {} peppers, policy section: {policy}",
         path.display(),
-        m.version(),
-        parts.tree_starts.len(),
-        parts.nodes.len(),
+        m.read_version(),
+        parts.forest.forest().n_trees(),
+        parts.forest.n_nodes(),
         parts.training.n_peppers,
     )
 }
