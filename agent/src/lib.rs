@@ -5,6 +5,8 @@
 //!   ([`dataset`]), the `.pcm` model file ([`model_file`]), PLY clouds
 //!   ([`ply`]), RealSense recordings (`realsense`, feature `realsense`),
 //!   and owned buffers for the core's borrowed-memory APIs ([`buffers`]).
+//!   Every program writes its outputs through [`safe_write`] (never over an
+//!   input, never half a file).
 //!   These are what the trainer and the simulator use.
 //! * The runtime (feature `runtime`, on by default): the serial and CAN links
 //!   with the reliability layer ([`link`]), cameras, the conversation with
@@ -29,6 +31,7 @@ pub mod policy_section;
 pub mod realsense;
 #[cfg(feature = "runtime")]
 pub mod runtime;
+pub mod safe_write;
 pub mod variety_choice;
 
 pub use variety_choice::VarietyChoice;

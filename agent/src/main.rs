@@ -225,6 +225,9 @@ fn run(cli: Cli) -> Result<()> {
             filter,
             ascii,
         } => {
+            pepper_agent::safe_write::Guard::new()
+                .input(&input)
+                .check(&out)?;
             let p = pipeline(&input, &filter)?;
             ply::write(&out, p.filtered(), ascii)?;
             eprintln!(

@@ -393,11 +393,10 @@ impl ModelFile {
             path: path.to_path_buf(),
             source: Box::new(e.into()),
         };
-        let mut tmp = path.as_os_str().to_owned();
-        tmp.push(".tmp");
-        let tmp = PathBuf::from(tmp);
-        std::fs::write(&tmp, self.to_bytes()).map_err(in_file)?;
-        std::fs::rename(&tmp, path).map_err(in_file)
+        crate::safe_write::write_atomic(path, &self.to_bytes()).map_err(|e| match e {
+            crate::safe_write::OutputError::Io { source, .. } => in_file(source),
+            other => in_file(std::io::Error::other(other.to_string())),
+        })
     }
 }
 

@@ -111,6 +111,8 @@ struct Header {
     body_start: usize,
     /// Line number of `end_header`.
     end_line: usize,
+    /// Whether elements (faces, ...) follow the vertices.
+    more_elements: bool,
 }
 
 /// One `element` of the header.
@@ -216,8 +218,14 @@ fn parse_header(file: &Path, data: &[u8]) -> Result<Header, PlyError> {
         .iter()
         .position(|e| e.name == "vertex")
         .ok_or_else(|| herr(lineno, "no `vertex` element".into()))?;
-    let mut skip_bytes = 0;
-    let mut skip_lines = 0;
+    let too_large = |line: usize, name: &str, count: usize| {
+        herr(
+            line,
+            format!("element `{name}` with {count} entries is larger than any file"),
+        )
+    };
+    let mut skip_bytes: usize = 0;
+    let mut skip_lines: usize = 0;
     for e in &elements[..vi] {
         if e.has_list {
             return Err(herr(
@@ -228,8 +236,14 @@ fn parse_header(file: &Path, data: &[u8]) -> Result<Header, PlyError> {
                 ),
             ));
         }
-        skip_bytes += e.count * e.props.iter().map(|p| p.1.size()).sum::<usize>();
-        skip_lines += e.count;
+        let bytes = e
+            .count
+            .checked_mul(e.props.iter().map(|p| p.1.size()).sum::<usize>())
+            .and_then(|b| b.checked_add(skip_bytes));
+        skip_bytes = bytes.ok_or_else(|| too_large(lineno, &e.name, e.count))?;
+        skip_lines = skip_lines
+            .checked_add(e.count)
+            .ok_or_else(|| too_large(lineno, &e.name, e.count))?;
     }
     let v = &elements[vi];
     if v.has_list {
@@ -243,6 +257,7 @@ fn parse_header(file: &Path, data: &[u8]) -> Result<Header, PlyError> {
         props: v.props.clone(),
         body_start: pos,
         end_line: lineno,
+        more_elements: vi + 1 < elements.len(),
     })
 }
 
@@ -313,12 +328,22 @@ pub fn parse(file: &Path, data: &[u8]) -> Result<Vec<ColoredPoint>, PlyError> {
     let h = parse_header(file, data)?;
     let s = slots(file, &h)?;
     let body = &data[h.body_start..];
-    let mut out = Vec::with_capacity(h.vertices.min(1 << 24));
     let mut vals = vec![0.0f64; h.props.len()];
+    let mut out;
     match h.format {
         Format::BinaryLe => {
             let stride: usize = h.props.iter().map(|p| p.1.size()).sum();
-            let need = h.skip_bytes + stride * h.vertices;
+            let need = stride
+                .checked_mul(h.vertices)
+                .and_then(|b| b.checked_add(h.skip_bytes))
+                .ok_or_else(|| PlyError::Header {
+                    file: file.to_path_buf(),
+                    line: h.end_line,
+                    why: format!(
+                        "{} vertices of {stride} bytes are larger than any file",
+                        h.vertices
+                    ),
+                })?;
             if body.len() < need {
                 return Err(PlyError::Body {
                     file: file.to_path_buf(),
@@ -330,6 +355,27 @@ pub fn parse(file: &Path, data: &[u8]) -> Result<Vec<ColoredPoint>, PlyError> {
                     ),
                 });
             }
+            if !h.more_elements && body.len() > need {
+                let hint = if body
+                    .iter()
+                    .all(|b| b.is_ascii_graphic() || b.is_ascii_whitespace())
+                {
+                    " (the body looks like ASCII text: is the format line right?)"
+                } else {
+                    ""
+                };
+                return Err(PlyError::Body {
+                    file: file.to_path_buf(),
+                    at: format!("byte {}", h.body_start + need),
+                    why: format!(
+                        "{} bytes after the {} declared vertices{hint}",
+                        body.len() - need,
+                        h.vertices
+                    ),
+                });
+            }
+            // `need <= body.len()`, so this reserves no more than the file holds.
+            out = Vec::with_capacity(h.vertices);
             for i in 0..h.vertices {
                 let mut off = h.skip_bytes + i * stride;
                 let start = off;
@@ -348,6 +394,8 @@ pub fn parse(file: &Path, data: &[u8]) -> Result<Vec<ColoredPoint>, PlyError> {
                 why: "ASCII body is not text".into(),
             })?;
             let header_lines = data[..h.body_start].iter().filter(|&&b| b == b'\n').count();
+            // Each vertex line holds at least one byte per value and separator.
+            out = Vec::with_capacity(h.vertices.min(text.len() / (2 * h.props.len().max(1))));
             let mut lines = text.lines().enumerate().skip(h.skip_lines);
             for i in 0..h.vertices {
                 let (ln, line) = lines.next().ok_or_else(|| PlyError::Body {
@@ -376,6 +424,15 @@ pub fn parse(file: &Path, data: &[u8]) -> Result<Vec<ColoredPoint>, PlyError> {
                     })?;
                 }
                 out.push(point_from(file, &at, &vals, &s)?);
+            }
+            if !h.more_elements
+                && let Some((ln, _)) = lines.find(|(_, l)| !l.trim().is_empty())
+            {
+                return Err(PlyError::Body {
+                    file: file.to_path_buf(),
+                    at: format!("line {}", header_lines + ln + 1),
+                    why: format!("data after the {} declared vertices", h.vertices),
+                });
             }
         }
     }
@@ -417,7 +474,10 @@ pub fn write(path: &Path, points: &[ColoredPoint], ascii: bool) -> Result<(), Pl
             buf.extend_from_slice(&p.rgb);
         }
     }
-    std::fs::write(path, buf).map_err(io)
+    crate::safe_write::write_atomic(path, &buf).map_err(|e| match e {
+        crate::safe_write::OutputError::Io { source, .. } => io(source),
+        other => io(std::io::Error::other(other.to_string())),
+    })
 }
 
 #[cfg(test)]
@@ -486,5 +546,80 @@ mod tests {
         assert!(e.contains("file ends early"), "{e}");
         let e = bad("ply\nformat ascii 1.0\n");
         assert!(e.contains("no end_header"), "{e}");
+    }
+
+    #[test]
+    fn huge_counts_are_errors_not_overflows_or_reservations() {
+        let props = "property float x\nproperty float y\nproperty float z\n\
+                     property uchar red\nproperty uchar green\nproperty uchar blue\n";
+        for (fmt, before) in [
+            ("binary_little_endian", ""),
+            ("ascii", ""),
+            (
+                "binary_little_endian",
+                "element junk 17216961135462248175\nproperty double a\n",
+            ),
+            (
+                "binary_little_endian",
+                "element junk 9223372036854775807\nproperty int a\n\
+              element junk2 9223372036854775807\nproperty int a\n",
+            ),
+        ] {
+            for count in ["17216961135462248175", "1229782938247303441", "3"] {
+                let text = format!(
+                    "ply\nformat {fmt} 1.0\n{before}element vertex {count}\n{props}end_header\n\
+                     0 0 0 1 2 3\n"
+                );
+                let e = parse(Path::new("huge.ply"), text.as_bytes())
+                    .unwrap_err()
+                    .to_string();
+                assert!(
+                    e.contains("huge.ply")
+                        && (e.contains("larger than any file")
+                            || e.contains("ends early")
+                            || e.contains("ends after")),
+                    "{fmt} {before} {count}: {e}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn undeclared_trailing_data_and_a_binary_header_over_text_are_refused() {
+        let head = "ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\n\
+                    property float z\nproperty uchar red\nproperty uchar green\nproperty uchar blue\n\
+                    end_header\n";
+        let e = parse(
+            Path::new("t.ply"),
+            format!("{head}0 0 0 1 2 3\n4 4 4 1 2 3\n").as_bytes(),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            e.contains("line 12") && e.contains("after the 1 declared"),
+            "{e}"
+        );
+        // Blank trailing lines are fine.
+        assert_eq!(
+            parse(
+                Path::new("t.ply"),
+                format!("{head}0 0 0 1 2 3\n\n").as_bytes()
+            )
+            .unwrap()
+            .len(),
+            1
+        );
+        // 15 bytes per vertex; the text body is 20 bytes.
+        let bin = head.replace("ascii", "binary_little_endian");
+        let e = parse(
+            Path::new("t.ply"),
+            format!("{bin}0.1 0.2 0.3 255 0 0\n").as_bytes(),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            e.contains("5 bytes after") && e.contains("looks like ASCII"),
+            "{e}"
+        );
     }
 }

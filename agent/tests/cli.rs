@@ -119,3 +119,24 @@ fn bad_files_name_the_file_and_fail() {
 fn s(p: &Path) -> &str {
     p.to_str().unwrap()
 }
+
+#[test]
+fn cloud_refuses_to_overwrite_its_input() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = dir.path().join("in.ply");
+    ply::write(&input, &pepper_cloud(), true).unwrap();
+    let before = std::fs::read(&input).unwrap();
+    let same = dir.path().join(".").join("in.ply");
+    for out in [input.as_path(), same.as_path()] {
+        let o = agent()
+            .args(["cloud", "--in", s(&input), "--out", s(out)])
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(
+            !o.status.success() && err.contains("this is the input"),
+            "{err}"
+        );
+    }
+    assert_eq!(std::fs::read(&input).unwrap(), before);
+}

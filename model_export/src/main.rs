@@ -15,6 +15,7 @@ use pepper_agent::board::BoardProfile;
 use pepper_agent::dataset::{DatasetSource, ShotLabel, Subset};
 use pepper_agent::model_file::ModelFile;
 use pepper_agent::policy_section::CostSemantics;
+use pepper_agent::safe_write::{self, Guard};
 use pepper_core::Variety;
 use pepper_core::decision::{C_PEPPER_RED_EUR, C_PEPPER_YELLOW_EUR, C_ROBOT_EUR_PER_S, Costs};
 use pepper_core::model::DEFAULT_CONVENTIONS;
@@ -384,11 +385,61 @@ fn of_variety(recs: &[PepperFeatures], v: Variety, repetitions: bool) -> Vec<Pep
 }
 
 fn write_json<T: serde::Serialize>(path: &Path, value: &T) -> Result<()> {
-    let f = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
-    serde_json::to_writer_pretty(std::io::BufWriter::new(f), value)
-        .with_context(|| format!("writing {}", path.display()))?;
+    let bytes =
+        serde_json::to_vec_pretty(value).with_context(|| format!("writing {}", path.display()))?;
+    safe_write::write_atomic(path, &bytes)?;
     println!("wrote {}", path.display());
     Ok(())
+}
+
+impl Source {
+    /// The inputs that outputs must not overwrite.
+    fn guard(&self, board: Option<&Path>) -> Guard {
+        Guard::new()
+            .input_opt(self.features.as_deref())
+            .input_opt(self.dataset.as_deref())
+            .input_opt(board)
+    }
+}
+
+/// Refuses, before any work is done, outputs that would overwrite an input
+/// of `cmd` or lie inside an input dataset.
+fn check_outputs(cmd: &Cmd) -> Result<()> {
+    let check = |g: &Guard, out: Option<&PathBuf>| -> Result<()> {
+        if let Some(o) = out {
+            g.check(o)?;
+        }
+        Ok(())
+    };
+    match cmd {
+        Cmd::Train {
+            source, out, opts, ..
+        } => check(&source.guard(opts.board.as_deref()), Some(out)),
+        Cmd::Evaluate {
+            source, json, opts, ..
+        }
+        | Cmd::Repeatability {
+            source, json, opts, ..
+        } => check(&source.guard(opts.board.as_deref()), json.as_ref()),
+        Cmd::Sensitivity {
+            source,
+            out_dir,
+            json,
+            opts,
+            ..
+        } => {
+            let g = source.guard(opts.board.as_deref());
+            g.check_dir(out_dir)?;
+            check(&g, json.as_ref())
+        }
+        Cmd::Features { source, board, csv } => check(&source.guard(board.as_deref()), Some(csv)),
+        Cmd::Pool { jsons, json } => {
+            let g = jsons.iter().fold(Guard::new(), |g, j| g.input(j));
+            check(&g, json.as_ref())
+        }
+        Cmd::Synth { csv, .. } => check(&Guard::new(), Some(csv)),
+        Cmd::Inspect { .. } => Ok(()),
+    }
 }
 
 /// Trains on all main-dataset peppers of `v` in `recs`, with a progress bar per tree.
@@ -442,6 +493,7 @@ fn loo(
 }
 
 fn run(cmd: Cmd) -> Result<()> {
+    check_outputs(&cmd)?;
     match cmd {
         Cmd::Train {
             source,
@@ -669,6 +721,7 @@ fn run(cmd: Cmd) -> Result<()> {
             )?;
             std::fs::create_dir_all(&out_dir)
                 .with_context(|| format!("creating {}", out_dir.display()))?;
+            let guard = source.guard(opts.board.as_deref());
             let mut out = Vec::new();
             for v in variety.varieties() {
                 let (preds, _) = loo(&recs, v, &opts)?;
@@ -694,6 +747,9 @@ fn run(cmd: Cmd) -> Result<()> {
                     (Sweep::CRobot, &cr, "figure9"),
                 ] {
                     let stem = out_dir.join(format!("{fig}_{v}"));
+                    for ext in ["png", "svg", "csv"] {
+                        guard.check(&stem.with_extension(ext))?;
+                    }
                     sensitivity::plot(&stem, v, which, pts)?;
                     sensitivity::write_csv(&stem.with_extension("csv"), v, which, pts)?;
                     println!("wrote {}.{{png,svg,csv}}", stem.display());

@@ -225,11 +225,12 @@ pub fn write_csv<W: std::io::Write>(out: W, records: &[PepperFeatures]) -> Resul
     Ok(())
 }
 
-/// Writes records to a CSV file.
+/// Writes records to a CSV file (through a temporary file and a rename).
 pub fn write_csv_file(path: &Path, records: &[PepperFeatures]) -> Result<()> {
-    let f = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
-    write_csv(std::io::BufWriter::new(f), records)
-        .with_context(|| format!("writing {}", path.display()))
+    let mut bytes = Vec::new();
+    write_csv(&mut bytes, records).with_context(|| format!("writing {}", path.display()))?;
+    pepper_agent::safe_write::write_atomic(path, &bytes)?;
+    Ok(())
 }
 
 type Key = (Variety, u32, Option<u8>);

@@ -131,8 +131,7 @@ pub fn sweep(
 
 /// CSV of sweep points (one header line).
 pub fn write_csv(path: &Path, variety: Variety, which: Sweep, points: &[SweepPoint]) -> Result<()> {
-    let mut w =
-        csv::Writer::from_path(path).with_context(|| format!("creating {}", path.display()))?;
+    let mut w = csv::Writer::from_writer(Vec::new());
     let learned = points.iter().all(|p| p.learned.is_some()) && !points.is_empty();
     let mut header = vec![
         "variety",
@@ -184,7 +183,10 @@ pub fn write_csv(path: &Path, variety: Variety, which: Sweep, points: &[SweepPoi
         }
         w.write_record(row)?;
     }
-    w.flush()?;
+    let bytes = w
+        .into_inner()
+        .map_err(|e| anyhow::anyhow!("writing {}: {}", path.display(), e.error()))?;
+    pepper_agent::safe_write::write_atomic(path, &bytes)?;
     Ok(())
 }
 
@@ -334,12 +336,14 @@ pub fn plot(stem: &Path, variety: Variety, which: Sweep, points: &[SweepPoint]) 
     )
     .with_context(|| format!("drawing {}", png.display()))?;
     write_rgb8(&png, SIZE.0, SIZE.1, &rgb)?;
+    let mut text = String::new();
     draw(
-        SVGBackend::new(&svg, SIZE).into_drawing_area(),
+        SVGBackend::with_string(&mut text, SIZE).into_drawing_area(),
         variety,
         which,
         points,
     )
     .with_context(|| format!("drawing {}", svg.display()))?;
+    pepper_agent::safe_write::write_atomic(&svg, text.as_bytes())?;
     Ok(())
 }

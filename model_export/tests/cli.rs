@@ -148,3 +148,51 @@ fn every_command_works_on_a_feature_csv() {
     ]);
     assert!(!ok && out.contains("needs 5 values"), "{out}");
 }
+
+#[test]
+fn outputs_never_overwrite_inputs_or_land_in_a_dataset() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let csv = d.join("synth.csv");
+    let (ok, out) = run(&["synth", "--csv", s(&csv)]);
+    assert!(ok, "{out}");
+    let before = std::fs::read(&csv).unwrap();
+    let (ok, out) = run(&["features", "--features", s(&csv), "--csv", s(&csv)]);
+    assert!(!ok && out.contains("this is the input"), "{out}");
+    for (cmd, flag) in [("train", "--out"), ("evaluate", "--json")] {
+        let (ok, out) = run(&[
+            cmd,
+            "--features",
+            s(&csv),
+            "--variety",
+            "red",
+            flag,
+            s(&csv),
+            "--trees",
+            "2",
+        ]);
+        assert!(!ok && out.contains("this is the input"), "{cmd}: {out}");
+    }
+    assert_eq!(std::fs::read(&csv).unwrap(), before);
+    // A dataset's labels.csv, whether or not the dataset is an input.
+    let data = d.join("data");
+    std::fs::create_dir_all(data.join("peppers")).unwrap();
+    std::fs::write(data.join("labels.csv"), "keep me").unwrap();
+    let (ok, out) = run(&[
+        "features",
+        "--dataset",
+        s(&data),
+        "--csv",
+        s(&data.join("labels.csv")),
+    ]);
+    assert!(!ok && out.contains("inside the input folder"), "{out}");
+    let (ok, out) = run(&["synth", "--csv", s(&data.join("labels.csv"))]);
+    assert!(!ok && out.contains("inside the dataset"), "{out}");
+    assert_eq!(std::fs::read(data.join("labels.csv")).unwrap(), b"keep me");
+    // No temporary files are left beside the outputs.
+    let names: Vec<String> = std::fs::read_dir(d)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    assert!(names.iter().all(|n| !n.contains(".tmp")), "{names:?}");
+}

@@ -99,9 +99,12 @@ pub fn format_labels(labels: &[ShotLabel]) -> String {
     s
 }
 
-/// Writes `labels.csv`.
+/// Writes `labels.csv` (through a temporary file and a rename).
 pub fn write_labels(path: &Path, labels: &[ShotLabel]) -> Result<(), DatasetError> {
-    std::fs::write(path, format_labels(labels)).map_err(|e| DatasetError::io(path, e))
+    crate::safe_write::write_atomic(path, format_labels(labels).as_bytes()).map_err(|e| match e {
+        crate::safe_write::OutputError::Io { source, .. } => DatasetError::io(path, source),
+        other => DatasetError::io(path, std::io::Error::other(other.to_string())),
+    })
 }
 
 /// Reads `labels.csv`.
