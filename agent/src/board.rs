@@ -5,6 +5,7 @@
 //! a whole (the six viewpoints of the paper, positive focal lengths, finite
 //! non-negative costs and times) before anything uses it.
 
+use crate::ranges::{FPS, FRAME_SIDE, FRAME_TIMEOUT_S, MOVE_TIME_S, SETTLE_TIME_S};
 use pepper_core::camera::{Distortion, Intrinsics};
 use pepper_core::decision::Costs;
 use pepper_core::protocol::CanIds;
@@ -104,11 +105,12 @@ pub enum CameraKind {
 pub struct CameraProfile {
     /// Which camera backend the agent uses.
     pub kind: CameraKind,
-    /// Image width, pixels (colour and aligned depth).
+    /// Image width, pixels (colour and aligned depth), 16..=4096
+    /// ([`crate::ranges::FRAME_SIDE`]).
     pub width: u32,
-    /// Image height, pixels.
+    /// Image height, pixels, 16..=4096.
     pub height: u32,
-    /// Frame rate, frames per second.
+    /// Frame rate, frames per second, 1..=300.
     pub fps: u32,
     /// Expected horizontal focal length, pixels. The simulator renders with
     /// it; a real camera reports its own, which wins.
@@ -121,10 +123,12 @@ pub struct CameraProfile {
     pub ppy: f32,
     /// Metres per depth unit.
     pub depth_scale: f32,
-    /// How long to wait after the arm arrives before a frame counts, seconds.
+    /// How long to wait after the arm arrives before a frame counts,
+    /// seconds, 0..=60.
     #[serde(default = "default_settle")]
     pub settle_time_s: f64,
-    /// How long without a frame before the camera counts as stopped, seconds.
+    /// How long without a frame before the camera counts as stopped,
+    /// seconds, 0.001..=600.
     #[serde(default = "default_frame_timeout")]
     pub frame_timeout_s: f64,
     /// Serial number of the RealSense device to open (first found if absent).
@@ -177,7 +181,7 @@ pub struct ViewpointProfile {
     /// Camera distance from the pepper centre, metres.
     pub distance_m: f32,
     /// Time to add this viewpoint from the initial one (move, settle, capture),
-    /// seconds: `t_av` of eq. 1. Zero for viewpoint 0.
+    /// seconds: `t_av` of eq. 1, 0..=600. Zero for viewpoint 0.
     pub move_time_s: f64,
     /// Whether `move_time_s` was measured on this arm (false: an estimate).
     #[serde(default)]
@@ -340,14 +344,25 @@ impl BoardProfile {
             })
         };
         let c = &self.camera;
-        if c.width == 0 || c.height == 0 {
-            return bad(
-                "camera.width".into(),
-                format!("image size {}x{} is empty", c.width, c.height),
-            );
+        for (key, v) in [("width", c.width), ("height", c.height)] {
+            if !FRAME_SIDE.contains(&v) {
+                return bad(
+                    format!("camera.{key}"),
+                    format!(
+                        "{v} pixels: image sides must lie in {}..={} (frame {}x{})",
+                        FRAME_SIDE.start(),
+                        FRAME_SIDE.end(),
+                        c.width,
+                        c.height
+                    ),
+                );
+            }
         }
-        if c.fps == 0 {
-            return bad("camera.fps".into(), "must be at least 1".into());
+        if !FPS.contains(&c.fps) {
+            return bad(
+                "camera.fps".into(),
+                format!("{} must lie in {}..={}", c.fps, FPS.start(), FPS.end()),
+            );
         }
         for (key, v) in [("fx", c.fx), ("fy", c.fy), ("depth_scale", c.depth_scale)] {
             if !(v.is_finite() && v > 0.0) {
@@ -362,15 +377,12 @@ impl BoardProfile {
                 return bad(format!("camera.{key}"), format!("{v} must be finite"));
             }
         }
-        for (key, v) in [
-            ("settle_time_s", c.settle_time_s),
-            ("frame_timeout_s", c.frame_timeout_s),
+        for (key, v, range) in [
+            ("settle_time_s", c.settle_time_s, SETTLE_TIME_S),
+            ("frame_timeout_s", c.frame_timeout_s, FRAME_TIMEOUT_S),
         ] {
-            if !(v.is_finite() && v >= 0.0) {
-                return bad(
-                    format!("camera.{key}"),
-                    format!("{v} must be finite and >= 0"),
-                );
+            if let Err(why) = crate::ranges::seconds(v, &range) {
+                return bad(format!("camera.{key}"), why);
             }
         }
         if c.kind == CameraKind::Folder && c.folder.is_none() {
@@ -396,11 +408,8 @@ impl BoardProfile {
             if self.viewpoints[..i].iter().any(|w| w.id == v.id) {
                 return bad(key("id"), format!("viewpoint {} is defined twice", v.id));
             }
-            if !(v.move_time_s.is_finite() && v.move_time_s >= 0.0) {
-                return bad(
-                    key("move_time_s"),
-                    format!("{} must be finite and >= 0", v.move_time_s),
-                );
+            if let Err(why) = crate::ranges::seconds(v.move_time_s, &MOVE_TIME_S) {
+                return bad(key("move_time_s"), why);
             }
             if v.id == 0 && v.move_time_s != 0.0 {
                 return bad(
@@ -587,6 +596,36 @@ mod tests {
                 "[link]",
                 "[decision]\nmax_extra_views = 6\n\n[link]",
                 "decision.max_extra_views",
+            ),
+            // Sizes: bounded before anything is allocated or rendered.
+            ("height = 480", "height = 2", "camera.height"),
+            ("width = 640", "width = 65535", "camera.width"),
+            ("fps = 30", "fps = 100000", "camera.fps"),
+            // Durations: each would panic in Duration::from_secs_f64 later.
+            (
+                "settle_time_s = 0.2",
+                "settle_time_s = 1e300",
+                "camera.settle_time_s",
+            ),
+            (
+                "frame_timeout_s = 2.0",
+                "frame_timeout_s = 1e20",
+                "camera.frame_timeout_s",
+            ),
+            (
+                "frame_timeout_s = 2.0",
+                "frame_timeout_s = 0.0",
+                "camera.frame_timeout_s",
+            ),
+            (
+                "move_time_s = 6.5",
+                "move_time_s = 1e300",
+                "viewpoints[1].move_time_s",
+            ),
+            (
+                "move_time_s = 6.5",
+                "move_time_s = inf",
+                "viewpoints[1].move_time_s",
             ),
         ];
         for (from, to, key) in cases {

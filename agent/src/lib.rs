@@ -25,8 +25,10 @@ pub mod dataset;
 #[cfg(feature = "runtime")]
 pub mod link;
 pub mod model_file;
+pub mod owned_dir;
 pub mod ply;
 pub mod policy_section;
+pub mod ranges;
 #[cfg(feature = "realsense")]
 pub mod realsense;
 #[cfg(feature = "runtime")]

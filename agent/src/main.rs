@@ -46,9 +46,9 @@ struct StationArgs {
     /// Spool directory of a `sim` camera, instead of the profile's `camera.spool`.
     #[arg(long)]
     spool: Option<PathBuf>,
-    /// Seconds to wait for Arrived after a move (default: twice the
-    /// viewpoint's move time plus 5 s).
-    #[arg(long)]
+    /// Seconds to wait for Arrived after a move, 0.001..=3600 (default:
+    /// twice the viewpoint's move time plus 5 s).
+    #[arg(long, value_parser = pepper_agent::ranges::arrival_timeout_s)]
     arrival_timeout_s: Option<f64>,
 }
 

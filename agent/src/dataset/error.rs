@@ -7,6 +7,19 @@ use pepper_core::camera::CameraError;
 /// What went wrong reading or writing a dataset.
 #[derive(Debug, thiserror::Error)]
 pub enum DatasetError {
+    /// An output folder that is not this program's to write.
+    #[error(transparent)]
+    Owned(#[from] crate::owned_dir::OwnedDirError),
+    /// A shot folder exists that the dataset's `labels.csv` does not list.
+    #[error(
+        "{dir}: exists, but {labels} does not list this shot; move the folder away (or add its row) before recording it"
+    )]
+    UnlistedShot {
+        /// The shot's folder.
+        dir: PathBuf,
+        /// The dataset's labels file.
+        labels: PathBuf,
+    },
     /// A file could not be read or written.
     #[error("{path}: {source}")]
     Io {

@@ -28,8 +28,8 @@ pub const SIM_BOARD: &str = include_str!("../../../boards/sim.toml");
 /// What `pepper-agent demo` is told (also its command-line arguments).
 #[derive(Debug, Clone, clap::Args)]
 pub struct DemoOptions {
-    /// Peppers to classify.
-    #[arg(long, default_value_t = 30)]
+    /// Peppers to classify, at least 1.
+    #[arg(long, default_value_t = 30, value_parser = crate::ranges::at_least_one)]
     pub peppers: usize,
     /// Seed: the model trains on sim:SEED, the arm shows sim:SEED+1.
     #[arg(long, default_value_t = 1)]
@@ -46,8 +46,8 @@ pub struct DemoOptions {
     /// Board profile (default: the built-in boards/sim.toml).
     #[arg(long)]
     pub board: Option<PathBuf>,
-    /// Arm move times are multiplied by this.
-    #[arg(long, default_value_t = 0.02)]
+    /// Arm move times are multiplied by this, 0..=100.
+    #[arg(long, default_value_t = 0.02, value_parser = crate::ranges::time_scale)]
     pub time_scale: f64,
     /// Trees of the trained model.
     #[arg(long, default_value_t = 300)]
@@ -285,13 +285,34 @@ async fn train(model: &Path, board: &Path, opts: &DemoOptions) -> Result<()> {
     Ok(())
 }
 
+/// The peppers the arm shows: `--dataset`, else sim:SEED+1.
+fn arm_dataset(opts: &DemoOptions) -> Result<String> {
+    match &opts.dataset {
+        Some(d) => Ok(d.clone()),
+        None => match opts.seed.checked_add(1) {
+            Some(s) => Ok(format!("sim:{s}")),
+            None => bail!(
+                "--seed {}: the arm shows sim:SEED+1, so the seed must be below {}",
+                opts.seed,
+                u64::MAX
+            ),
+        },
+    }
+}
+
+/// The marker of a demo's work folder.
+pub const WORK_MARKER: &str = ".pepper-demo";
+
 /// Runs the demo; returns its summary.
 pub async fn demo(opts: DemoOptions, shutdown: watch::Receiver<bool>) -> Result<DemoSummary> {
+    arm_dataset(&opts)?;
     let fresh_work = opts.work.is_none();
     let work = opts.work.clone().unwrap_or_else(|| {
         std::env::temp_dir().join(format!("pepper-demo-{}", std::process::id()))
     });
-    std::fs::create_dir_all(&work).with_context(|| format!("creating {}", work.display()))?;
+    // A work folder given by the user must be new, empty or an earlier
+    // demo's: the demo replaces its board copy, report, pty link and spool.
+    crate::owned_dir::OwnedDir::claim(&work, "pepper-agent demo", WORK_MARKER, "demo work folder")?;
     let result = demo_in(&opts, &work, shutdown).await;
     if fresh_work {
         let _ = std::fs::remove_dir_all(&work);
@@ -339,10 +360,7 @@ async fn demo_in(
         .log
         .clone()
         .unwrap_or_else(|| PathBuf::from("pepper-demo-decisions.jsonl"));
-    let dataset = opts
-        .dataset
-        .clone()
-        .unwrap_or_else(|| format!("sim:{}", opts.seed + 1));
+    let dataset = arm_dataset(opts)?;
     let _ = std::fs::remove_file(&report);
     let mut arm = tokio::process::Command::new(&arm_bin);
     arm.arg("arm")

@@ -84,17 +84,41 @@ pub fn write_frame(spool: &Path, key: &FrameKey, view: &View) -> Result<PathBuf,
     Ok(dest)
 }
 
-/// Removes every frame and temporary frame from `spool` (the writer does this
-/// at boot); creates the directory if it is missing.
-pub fn clear(spool: &Path) -> std::io::Result<()> {
-    std::fs::create_dir_all(spool)?;
-    for entry in std::fs::read_dir(spool)? {
-        let entry = entry?;
-        let name = entry.file_name();
-        let name = name.to_string_lossy();
-        let ours = name.starts_with("c-") || name.starts_with("m-") || name.starts_with(".tmp-");
-        if ours && entry.file_type()?.is_dir() {
-            std::fs::remove_dir_all(entry.path())?;
+/// The marker file of a spool folder: the writer creates it in a new or
+/// empty folder and refuses a non-empty folder without it.
+pub const SPOOL_MARKER: &str = ".pepper-sim-spool";
+
+/// Whether `name` is the name of a frame or temporary frame as
+/// [`write_frame`] makes them (`c-`/`m-`, 16 hex digits, seq, `p<id>`, `v<i>`).
+pub fn is_frame_name(name: &str) -> bool {
+    let name = name.strip_prefix(".tmp-").unwrap_or(name);
+    let parts: Vec<&str> = name.split('-').collect();
+    let digits = |s: &str| !s.is_empty() && s.bytes().all(|b| b.is_ascii_digit());
+    matches!(parts.as_slice(), [kind, nonce, seq, p, v]
+        if (*kind == "c" || *kind == "m")
+            && nonce.len() == 16
+            && nonce.bytes().all(|b| b.is_ascii_hexdigit())
+            && digits(seq)
+            && p.strip_prefix('p').is_some_and(digits)
+            && v.strip_prefix('v').is_some_and(digits))
+}
+
+/// Takes `spool` for the frame writer (the writer does this at boot): creates
+/// it if missing; an empty folder gets the marker [`SPOOL_MARKER`]; a
+/// non-empty folder without the marker is refused. Then removes the frames
+/// and temporary frames a previous run left there (and nothing else).
+pub fn clear(spool: &Path) -> Result<(), DatasetError> {
+    crate::owned_dir::OwnedDir::claim(spool, "pepper-sim arm", SPOOL_MARKER, "frame spool")?;
+    let entries = std::fs::read_dir(spool).map_err(|e| DatasetError::io(spool, e))?;
+    for entry in entries {
+        let entry = entry.map_err(|e| DatasetError::io(spool, e))?;
+        let path = entry.path();
+        let is_dir = entry
+            .file_type()
+            .map_err(|e| DatasetError::io(&path, e))?
+            .is_dir();
+        if is_dir && is_frame_name(&entry.file_name().to_string_lossy()) {
+            std::fs::remove_dir_all(&path).map_err(|e| DatasetError::io(&path, e))?;
         }
     }
     Ok(())
@@ -120,5 +144,28 @@ mod tests {
             ..k
         };
         assert_eq!(c.dir_name(), "c-0000000000000abc-7-p12-v0");
+    }
+
+    #[test]
+    fn clear_takes_only_its_own_folder_and_deletes_only_frames() {
+        let d = tempfile::tempdir().unwrap();
+        // A user's folder with frame-like names: refused, nothing deleted.
+        let user = d.path().join("user");
+        std::fs::create_dir_all(user.join("c-notes")).unwrap();
+        let e = clear(&user).unwrap_err().to_string();
+        assert!(e.contains("not empty") && e.contains(SPOOL_MARKER), "{e}");
+        assert!(user.join("c-notes").is_dir());
+        // The writer's own folder: frames go, other entries stay.
+        let spool = d.path().join("spool");
+        clear(&spool).unwrap();
+        let frame = "m-0000000000000abc-7-p12-v3";
+        for name in [frame, ".tmp-c-0000000000000abc-1-p2-v0", "m-keep"] {
+            std::fs::create_dir_all(spool.join(name)).unwrap();
+        }
+        clear(&spool).unwrap();
+        assert!(!spool.join(frame).exists());
+        assert!(!spool.join(".tmp-c-0000000000000abc-1-p2-v0").exists());
+        assert!(spool.join("m-keep").is_dir());
+        assert!(is_frame_name(frame) && !is_frame_name("m-keep"));
     }
 }

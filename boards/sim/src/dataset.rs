@@ -7,8 +7,10 @@ use std::path::Path;
 
 use indicatif::{ProgressBar, ProgressStyle};
 use pepper_agent::dataset::{
-    DatasetError, DatasetSource, ShotLabel, Split, VIEWPOINTS, View, write_labels, write_view,
+    DatasetError, DatasetSource, ShotLabel, Split, VIEWPOINTS, View, format_labels, write_labels,
+    write_view,
 };
+use pepper_agent::owned_dir::OwnedDir;
 use pepper_core::Variety;
 use rand::RngExt;
 use rayon::prelude::*;
@@ -253,19 +255,53 @@ impl DatasetSource for SimDataset {
 
 /// Writes the dataset to `out` (created if needed): `labels.csv` and every
 /// shot, rendered in parallel; shows a progress bar when `progress`.
+/// See [`write_shots`] for which folders are accepted.
 pub fn write_dataset(ds: &SimDataset, out: &Path, progress: bool) -> Result<(), DatasetError> {
     write_shots(ds, ds.labels(), out, progress)
 }
 
-/// Writes `labels.csv` with `shots` and those shots' views into `out`.
+/// The marker file of an unfinished `pepper-sim dataset` output.
+pub const DATASET_MARKER: &str = ".pepper-sim-dataset";
+
+/// FNV-1a, for a short fingerprint of the settings in the marker.
+fn fnv1a(text: &str) -> u64 {
+    text.bytes().fold(0xcbf2_9ce4_8422_2325, |h, b| {
+        (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3)
+    })
+}
+
+/// Writes `shots` and their views into `out`, then `labels.csv`.
+///
+/// `out` must be new, empty, or this program's unfinished output with the
+/// same settings (it holds the marker [`DATASET_MARKER`]); any other folder
+/// is refused, so no user file is replaced. Each shot is rendered into
+/// `out/.staging/` and renamed into place when complete, and `labels.csv`
+/// is written last, so a stopped run never leaves labels naming missing
+/// shots; run again with the same settings to finish it (complete shots are
+/// kept).
 pub fn write_shots(
     ds: &SimDataset,
     shots: &[ShotLabel],
     out: &Path,
     progress: bool,
 ) -> Result<(), DatasetError> {
-    std::fs::create_dir_all(out).map_err(|e| DatasetError::io(out, e))?;
-    write_labels(&out.join("labels.csv"), shots)?;
+    let settings = format!(
+        "{}, {} shots, settings {:016x}",
+        ds.describe(),
+        shots.len(),
+        fnv1a(&format!(
+            "{:?} {:?} {}",
+            ds.params,
+            ds.rig,
+            format_labels(shots)
+        ))
+    );
+    let owned = OwnedDir::claim(out, "pepper-sim dataset", DATASET_MARKER, &settings)?;
+    let staging = out.join(".staging");
+    if staging.exists() {
+        std::fs::remove_dir_all(&staging).map_err(|e| DatasetError::io(&staging, e))?;
+    }
+    std::fs::create_dir_all(&staging).map_err(|e| DatasetError::io(&staging, e))?;
     let bar = if progress {
         let b = ProgressBar::new(shots.len() as u64);
         if let Ok(style) = ProgressStyle::with_template(
@@ -279,13 +315,26 @@ pub fn write_shots(
     };
     shots.par_iter().try_for_each(|shot| {
         let dir = out.join(shot.shot_dir());
-        std::fs::create_dir_all(&dir).map_err(|e| DatasetError::io(&dir, e))?;
-        for view in ds.load_shot(shot)? {
-            write_view(&dir, &view)?;
+        if !dir.exists() {
+            let tmp = staging.join(match shot.repetition {
+                Some(k) => format!("r{}_{k}", shot.pepper_id),
+                None => format!("p{}", shot.pepper_id),
+            });
+            std::fs::create_dir_all(&tmp).map_err(|e| DatasetError::io(&tmp, e))?;
+            for view in ds.load_shot(shot)? {
+                write_view(&tmp, &view)?;
+            }
+            if let Some(parent) = dir.parent() {
+                std::fs::create_dir_all(parent).map_err(|e| DatasetError::io(parent, e))?;
+            }
+            std::fs::rename(&tmp, &dir).map_err(|e| DatasetError::io(&dir, e))?;
         }
         bar.inc(1);
         Ok::<(), DatasetError>(())
     })?;
     bar.finish();
+    write_labels(&out.join("labels.csv"), shots)?;
+    std::fs::remove_dir_all(&staging).map_err(|e| DatasetError::io(&staging, e))?;
+    owned.release()?;
     Ok(())
 }

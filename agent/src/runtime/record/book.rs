@@ -10,7 +10,10 @@
 use std::collections::HashSet;
 use std::path::{Path, PathBuf};
 
-use crate::dataset::{DatasetError, ShotLabel, format_labels, read_labels};
+use crate::dataset::{DatasetError, ShotLabel, read_labels, write_labels};
+
+/// The journal in `.partial/` naming the shot being renamed into place.
+const COMMITTING: &str = ".committing";
 
 /// A shot: pepper id and repetition (unique in a labels file).
 type ShotKey = (u32, Option<u8>);
@@ -47,6 +50,18 @@ impl ShotBook {
         let wanted = read_labels(labels)?;
         std::fs::create_dir_all(out).map_err(|e| DatasetError::io(out, e))?;
         let labels_out = out.join("labels.csv");
+        let partial = out.join(".partial");
+        if !labels_out.is_file() && !partial.is_dir() {
+            let mut entries = std::fs::read_dir(out).map_err(|e| DatasetError::io(out, e))?;
+            if entries.next().is_some() {
+                return Err(crate::owned_dir::OwnedDirError::NotOurs {
+                    dir: out.to_path_buf(),
+                    program: "pepper-agent record",
+                    marker: "labels.csv",
+                }
+                .into());
+            }
+        }
         let recorded = if labels_out.is_file() {
             read_labels(&labels_out)?
         } else {
@@ -61,13 +76,33 @@ impl ShotBook {
                 });
             }
         }
-        let partial = out.join(".partial");
+        // A shot renamed into place whose labels row was not written yet
+        // (a crash in between): ours, so it is removed and recorded again.
+        let journal = partial.join(COMMITTING);
+        if let Ok(dir) = std::fs::read_to_string(&journal) {
+            let dir = out.join(dir.trim_end());
+            let listed = recorded.iter().any(|l| out.join(l.shot_dir()) == dir);
+            if !listed && dir.starts_with(out) && dir.is_dir() {
+                std::fs::remove_dir_all(&dir).map_err(|e| DatasetError::io(&dir, e))?;
+            }
+        }
         if partial.exists() {
             tracing::warn!(
                 "removing unfinished shots of an earlier recording in {}",
                 partial.display()
             );
             std::fs::remove_dir_all(&partial).map_err(|e| DatasetError::io(&partial, e))?;
+        }
+        // Any other folder of a wanted shot that labels.csv does not list
+        // holds someone's files: refuse rather than replace it.
+        for l in &wanted {
+            let dir = out.join(l.shot_dir());
+            if dir.exists() && !recorded.iter().any(|r| key(r) == key(l)) {
+                return Err(DatasetError::UnlistedShot {
+                    dir,
+                    labels: labels_out,
+                });
+            }
         }
         Ok(ShotBook {
             out: out.to_path_buf(),
@@ -131,19 +166,21 @@ impl ShotBook {
         if let Some(parent) = dir.parent() {
             std::fs::create_dir_all(parent).map_err(|e| DatasetError::io(parent, e))?;
         }
+        let path = self.out.join("labels.csv");
         if dir.exists() {
-            // A folder of a shot not in labels.csv: left over by a crash
-            // between the rename and the labels update. Replace it.
-            std::fs::remove_dir_all(&dir).map_err(|e| DatasetError::io(&dir, e))?;
+            // Not ours (open() removed our own leftovers): never replaced.
+            return Err(DatasetError::UnlistedShot { dir, labels: path });
         }
+        let journal = self.out.join(".partial").join(COMMITTING);
+        let rel = shot.shot_dir();
+        crate::safe_write::write_atomic(&journal, rel.to_string_lossy().as_bytes())
+            .map_err(|e| DatasetError::io(&journal, std::io::Error::other(e.to_string())))?;
         std::fs::rename(staged, &dir).map_err(|e| DatasetError::io(&dir, e))?;
-        self.prune(staged);
         let mut labels = self.recorded.clone();
         labels.push(*shot);
-        let path = self.out.join("labels.csv");
-        let tmp = self.out.join(".labels.csv.tmp");
-        std::fs::write(&tmp, format_labels(&labels)).map_err(|e| DatasetError::io(&tmp, e))?;
-        std::fs::rename(&tmp, &path).map_err(|e| DatasetError::io(&path, e))?;
+        write_labels(&path, &labels)?;
+        std::fs::remove_file(&journal).map_err(|e| DatasetError::io(&journal, e))?;
+        self.prune(staged);
         self.recorded = labels;
         Ok(dir)
     }
@@ -173,7 +210,7 @@ impl ShotBook {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::dataset::{Split, write_labels};
+    use crate::dataset::Split;
     use pepper_core::Variety;
 
     fn label(pepper_id: u32, repetition: Option<u8>) -> ShotLabel {
@@ -254,5 +291,46 @@ mod tests {
         write_labels(&labels, &[label(5, None)]).unwrap();
         let e = ShotBook::open(&out, &labels).unwrap_err();
         assert!(e.to_string().contains("peppers/5"), "{e}");
+    }
+
+    #[test]
+    fn a_user_folder_is_never_replaced_and_a_crash_leftover_is() {
+        let tmp = tempfile::tempdir().unwrap();
+        let wanted = [label(1, None), label(2, None)];
+        // A non-empty folder that is not a dataset.
+        let labels = tmp.path().join("wanted.csv");
+        write_labels(&labels, &wanted).unwrap();
+        let home = tmp.path().join("home");
+        std::fs::create_dir_all(&home).unwrap();
+        std::fs::write(home.join("notes.txt"), "mine").unwrap();
+        let e = ShotBook::open(&home, &labels).unwrap_err().to_string();
+        assert!(e.contains("not empty"), "{e}");
+        // A dataset with a folder of a wanted shot that labels.csv lacks.
+        let mut b = book(tmp.path(), &wanted);
+        let s1 = b.stage(&wanted[0]).unwrap();
+        b.commit(&wanted[0], &s1).unwrap();
+        let user = tmp.path().join("out/peppers/2");
+        std::fs::create_dir_all(&user).unwrap();
+        std::fs::write(user.join("photo.png"), "mine").unwrap();
+        let e = ShotBook::open(&tmp.path().join("out"), &labels)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("peppers/2") && e.contains("does not list"),
+            "{e}"
+        );
+        let s2 = b.stage(&wanted[1]).unwrap();
+        assert!(b.commit(&wanted[1], &s2).is_err());
+        assert_eq!(std::fs::read(user.join("photo.png")).unwrap(), b"mine");
+        std::fs::remove_dir_all(&user).unwrap();
+        // A crash between the rename and the labels update: the journal
+        // names the shot, which is removed at the next start.
+        std::fs::create_dir_all(&user).unwrap();
+        let partial = tmp.path().join("out/.partial");
+        std::fs::create_dir_all(&partial).unwrap();
+        std::fs::write(partial.join(COMMITTING), "peppers/2").unwrap();
+        let b = book(tmp.path(), &wanted);
+        assert!(!user.exists());
+        assert_eq!(b.remaining(), 1);
     }
 }

@@ -31,8 +31,8 @@ pub struct ArmArgs {
     /// or the copy built into the program].
     #[arg(long)]
     board: Option<PathBuf>,
-    /// Move times are multiplied by this (0.01: a 6.5 s move takes 65 ms).
-    #[arg(long, default_value_t = 1.0)]
+    /// Move times are multiplied by this (0.01: a 6.5 s move takes 65 ms), 0..=100.
+    #[arg(long, default_value_t = 1.0, value_parser = pepper_agent::ranges::time_scale)]
     time_scale: f64,
     /// A fault to inject, `KIND[=RATE]`: drop, corrupt, duplicate, garbage
     /// (per frame), delay, no-arrival (per move), reboot, disconnect (per
@@ -84,9 +84,6 @@ pub fn run(a: ArmArgs) -> Result<()> {
         LinkProfile::Serial { baud, .. } => *baud,
         LinkProfile::Can { .. } => 115_200,
     };
-    if !(a.time_scale.is_finite() && a.time_scale >= 0.0) {
-        anyhow::bail!("--time-scale {}: must be finite and >= 0", a.time_scale);
-    }
     let cfg = ArmConfig {
         port: a.port,
         create_pty: a.create_pty,

@@ -148,7 +148,8 @@ impl Arm {
     /// Opens the dataset, the port and the report.
     pub fn new(cfg: ArmConfig) -> Result<Self> {
         let source: Arc<dyn DatasetSource> = Arc::from(open_source(&cfg.dataset, &cfg.board)?);
-        spool::clear(&cfg.spool).with_context(|| format!("spool {}", cfg.spool.display()))?;
+        // The error names the folder.
+        spool::clear(&cfg.spool)?;
         let plan = FaultPlan::new(&cfg.faults, cfg.fault_seed).shared();
         let mut port = ArmPort::new(&cfg.port, cfg.baud, cfg.create_pty);
         let stream = port
