@@ -146,8 +146,8 @@ enum Command {
         /// Dataset folder.
         #[arg(long)]
         dataset: PathBuf,
-        /// Only the first N main-dataset shots of the model's variety.
-        #[arg(long)]
+        /// Only the first N main-dataset shots of the model's variety (N >= 1).
+        #[arg(long, value_parser = pepper_agent::ranges::at_least_one)]
         peppers: Option<usize>,
     },
     /// The simulated board end to end: train a model if none is given, start
@@ -360,7 +360,9 @@ fn offline(board: &Path, model: &Path, dataset: &Path, peppers: Option<usize>) -
         .iter()
         .filter(|l| l.repetition.is_none() && l.variety == variety)
         .take(peppers.unwrap_or(usize::MAX));
+    let mut printed = 0;
     for shot in shots {
+        printed += 1;
         let v = classify_offline(&mut classifier, &source, shot)?;
         let line = serde_json::json!({
             "pepper_id": v.pepper_id,
@@ -373,6 +375,14 @@ fn offline(board: &Path, model: &Path, dataset: &Path, peppers: Option<usize>) -
             "entropies": v.first.entropies,
         });
         println!("{line}");
+    }
+    if printed == 0 {
+        anyhow::bail!(
+            "{}: no main-set shot of {} (the variety of {}) to classify",
+            dataset.display(),
+            variety,
+            model.display()
+        );
     }
     Ok(())
 }

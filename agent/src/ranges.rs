@@ -93,6 +93,13 @@ pub fn arrival_timeout_s(s: &str) -> Result<f64, String> {
     Ok(v)
 }
 
+/// Value parser: one move time, seconds, in [`MOVE_TIME_S`].
+pub fn move_time_s(s: &str) -> Result<f64, String> {
+    let v = parse_f64(s)?;
+    seconds(v, &MOVE_TIME_S)?;
+    Ok(v)
+}
+
 /// Value parser: a count of at least 1.
 pub fn at_least_one(s: &str) -> Result<usize, String> {
     let v: usize = s

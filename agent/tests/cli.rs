@@ -140,3 +140,52 @@ fn cloud_refuses_to_overwrite_its_input() {
     }
     assert_eq!(std::fs::read(&input).unwrap(), before);
 }
+
+#[test]
+fn bad_numbers_are_refused_with_their_flag() {
+    for args in [
+        &[
+            "offline",
+            "--board",
+            "b",
+            "--model",
+            "m",
+            "--dataset",
+            "d",
+            "--peppers",
+            "0",
+        ][..],
+        &[
+            "run",
+            "--board",
+            "b",
+            "--model",
+            "m",
+            "--arrival-timeout-s",
+            "1e300",
+        ],
+        &[
+            "run",
+            "--board",
+            "b",
+            "--model",
+            "m",
+            "--arrival-timeout-s",
+            "nan",
+        ],
+        &["demo", "--time-scale", "inf"],
+        &["demo", "--peppers", "0"],
+    ] {
+        let o = agent().args(args).output().unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        let flag = args[args.len() - 2];
+        assert!(!o.status.success() && err.contains(flag), "{args:?}: {err}");
+    }
+    // sim:SEED+1 would wrap to sim:0.
+    let o = agent()
+        .args(["demo", "--seed", "18446744073709551615"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("--seed"), "{err}");
+}

@@ -15,6 +15,7 @@ use pepper_agent::board::BoardProfile;
 use pepper_agent::dataset::{DatasetSource, ShotLabel, Subset};
 use pepper_agent::model_file::ModelFile;
 use pepper_agent::policy_section::CostSemantics;
+use pepper_agent::ranges;
 use pepper_agent::safe_write::{self, Guard};
 use pepper_core::Variety;
 use pepper_core::decision::{C_PEPPER_RED_EUR, C_PEPPER_YELLOW_EUR, C_ROBOT_EUR_PER_S, Costs};
@@ -48,8 +49,8 @@ struct Source {
 
 #[derive(Args, Clone)]
 struct TrainOpts {
-    /// Trees per forest.
-    #[arg(long, default_value_t = 1000)]
+    /// Trees per forest, at least 1.
+    #[arg(long, default_value_t = 1000, value_parser = ranges::at_least_one)]
     trees: usize,
     /// Components drawn per split (default: 1 for red, 2 for yellow).
     #[arg(long)]
@@ -57,30 +58,31 @@ struct TrainOpts {
     /// Random seed.
     #[arg(long, default_value_t = 1)]
     seed: u64,
-    /// Worker threads.
-    #[arg(long, default_value_t = 2)]
+    /// Worker threads, at least 1.
+    #[arg(long, default_value_t = 2, value_parser = ranges::at_least_one)]
     threads: usize,
     /// Move times of viewpoints 1..=5 in seconds, comma separated (default:
-    /// the board profile's).
-    #[arg(long, value_delimiter = ',', num_args = 1)]
+    /// the board profile's), each finite and in 0..=600.
+    #[arg(long, value_delimiter = ',', num_args = 1, value_parser = ranges::move_time_s)]
     move_times: Option<Vec<f64>>,
     /// Board profile: move times, and for --dataset the camera size and
     /// segmentation thresholds (default: the built-in boards/sim.toml).
     #[arg(long)]
     board: Option<PathBuf>,
-    /// Cost of misclassifying a pepper, EUR (default: the variety's 2019 mean price).
-    #[arg(long)]
+    /// Cost of misclassifying a pepper, EUR, finite and > 0 (default: the
+    /// variety's 2019 mean price).
+    #[arg(long, value_parser = ranges::positive)]
     c_pepper: Option<f64>,
-    /// Cost of a second of robot time, EUR/s.
-    #[arg(long, default_value_t = C_ROBOT_EUR_PER_S)]
+    /// Cost of a second of robot time, EUR/s, finite and >= 0.
+    #[arg(long, default_value_t = C_ROBOT_EUR_PER_S, value_parser = ranges::non_negative)]
     c_robot: f64,
     /// The learned method: cost of calling an immature pepper mature, EUR,
     /// finite and > 0 (default: the board's `[costs] c_false_mature`, else c_pepper).
-    #[arg(long)]
+    #[arg(long, value_parser = ranges::positive)]
     c_false_mature: Option<f64>,
     /// The learned method: cost of calling a mature pepper immature, EUR,
     /// finite and > 0 (default: the board's `[costs] c_false_immature`, else c_pepper).
-    #[arg(long)]
+    #[arg(long, value_parser = ranges::positive)]
     c_false_immature: Option<f64>,
     /// The learned method: most additional views, 0..=5 (default: the board's
     /// `[decision] max_extra_views`, 2).
@@ -292,8 +294,9 @@ impl TrainOpts {
                     .as_slice()
                     .try_into()
                     .map_err(|_| anyhow::anyhow!("--move-times needs 5 values, got {}", v.len()))?;
-                if t.iter().any(|x| !(x.is_finite() && *x >= 0.0)) {
-                    bail!("--move-times must be finite and >= 0, got {t:?}");
+                for x in t {
+                    ranges::duration_s(x, &ranges::MOVE_TIME_S, "--move-times")
+                        .map_err(anyhow::Error::msg)?;
                 }
                 Ok(t)
             }

@@ -354,11 +354,18 @@ pub fn table4(e: &VarietyEvaluation) -> String {
     row(&mut s, "Costs per pepper (EUR/piece)", &|m| {
         format!("{:.3}", m.cost_per_pepper)
     });
-    let _ = writeln!(
-        s,
-        "Dynamic chose the upper bound's viewpoint for {:.0}% of the peppers it added one for",
-        100.0 * e.dynamic_matches_upper_bound
-    );
+    if e.dynamic_matches_upper_bound.is_finite() {
+        let _ = writeln!(
+            s,
+            "Dynamic chose the upper bound's viewpoint for {:.0}% of the peppers it added one for",
+            100.0 * e.dynamic_matches_upper_bound
+        );
+    } else {
+        let _ = writeln!(
+            s,
+            "Dynamic added no viewpoint, so there is no share of its choices to compare with the upper bound's"
+        );
+    }
     s
 }
 

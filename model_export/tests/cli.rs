@@ -196,3 +196,26 @@ fn outputs_never_overwrite_inputs_or_land_in_a_dataset() {
         .collect();
     assert!(names.iter().all(|n| !n.contains(".tmp")), "{names:?}");
 }
+
+#[test]
+fn bad_numbers_are_refused_with_their_flag_before_any_work() {
+    for (flag, value) in [
+        ("--c-robot", "nan"),
+        ("--c-robot", "inf"),
+        ("--c-robot", "-1"),
+        ("--c-pepper", "-1"),
+        ("--c-pepper", "0"),
+        ("--c-false-mature", "nan"),
+        ("--trees", "0"),
+        ("--threads", "0"),
+        ("--move-times", "1,2,3,4,1e300"),
+    ] {
+        let arg = format!("{flag}={value}");
+        let (ok, out) = run(&["evaluate", "--features", "does-not-matter.csv", &arg]);
+        assert!(!ok && out.contains(flag), "{flag} {value}: {out}");
+        assert!(
+            !out.contains("does-not-matter"),
+            "{flag} {value}: checked first: {out}"
+        );
+    }
+}

@@ -32,7 +32,9 @@ pub struct ColoredPoint {
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
 pub enum CloudError {
     /// More occupied cells than the grid's capacity.
-    #[error("the cloud needs more than {capacity} voxels")]
+    #[error(
+        "the cloud needs more than {capacity} voxels: it covers more than one pepper (check the mask or the board's segmentation thresholds) or the voxel size is too small"
+    )]
     CapacityExceeded {
         /// The grid's cell capacity.
         capacity: usize,
@@ -47,6 +49,12 @@ pub enum CloudError {
         /// z in metres.
         z: f32,
     },
+    /// One cell would hold more than [`MAX_POINTS_PER_CELL`] points (its
+    /// colour sums would overflow).
+    #[error(
+        "a voxel would hold more than {MAX_POINTS_PER_CELL} points (the limit of its colour sums): use a larger voxel size or fewer points"
+    )]
+    CellFull,
     /// The voxel size is not a finite length of at least [`MIN_VOXEL`].
     #[error("voxel size {0} m must be finite and at least 0.1 mm")]
     BadVoxelSize(f32),
@@ -64,6 +72,11 @@ pub enum CloudError {
     #[error(transparent)]
     Camera(#[from] CameraError),
 }
+
+/// The most points one cell takes: its `u32` colour sums hold 255 times this.
+/// (Six 4096 x 4096 views give at most 100 M points in all; only a crafted
+/// cloud reaches this in one 5 mm cell.)
+pub const MAX_POINTS_PER_CELL: u32 = u32::MAX / 255;
 
 /// Bits per axis of a packed cell key.
 const KEY_BITS: u32 = 21;
@@ -230,6 +243,9 @@ impl<const N: usize> VoxelGrid<N> {
         // Truncation toward zero to 2^-24 m (60 nm): exact, deterministic.
         let fixed = |v: f32| (v * POS_SCALE) as i64;
         let cell = &mut self.cells[i];
+        if cell.count == MAX_POINTS_PER_CELL {
+            return Err(CloudError::CellFull);
+        }
         cell.pos[0] += fixed(x);
         cell.pos[1] += fixed(y);
         cell.pos[2] += fixed(z);
@@ -296,8 +312,9 @@ impl<const N: usize> VoxelGrid<N> {
         self.cells[..self.len].iter().map(|c| {
             let n = c.count as i64;
             let mean = |s: i64| (s as f64 / n as f64 / POS_SCALE as f64) as f32;
+            // s <= 255 n and n <= MAX_POINTS_PER_CELL: no overflow.
             let n32 = c.count;
-            let col = |s: u32| ((s + n32 / 2) / n32) as u8;
+            let col = |s: u32| ((s as u64 + n32 as u64 / 2) / n32 as u64) as u8;
             ColoredPoint {
                 xyz: [mean(c.pos[0]), mean(c.pos[1]), mean(c.pos[2])],
                 rgb: [col(c.rgb[0]), col(c.rgb[1]), col(c.rgb[2])],
@@ -506,5 +523,17 @@ mod tests {
         // Pixels 0 and 3 are masked with depth; pixel 2 has no depth.
         assert_eq!(g.add_view(&cam, &rgb, &depth, &mask).unwrap(), 2);
         assert!(g.add_view(&cam, &rgb[..3], &depth, &mask).is_err());
+    }
+
+    #[test]
+    fn a_cell_past_its_colour_sums_limit_is_an_error_not_a_wrong_colour() {
+        let mut g = VoxelGrid::<2>::new(0.005).unwrap();
+        let p = pt(0.001, 0.001, 0.001, [255, 255, 255]);
+        for _ in 0..MAX_POINTS_PER_CELL {
+            g.add(p).unwrap();
+        }
+        assert_eq!(g.points().next().unwrap().rgb, [255, 255, 255]);
+        assert_eq!(g.add(p), Err(CloudError::CellFull));
+        assert_eq!(g.points().next().unwrap().rgb, [255, 255, 255]);
     }
 }

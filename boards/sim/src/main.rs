@@ -76,8 +76,8 @@ enum Command {
     },
     /// Measure the agent's segmentation against the ground-truth masks (IoU).
     Iou {
-        /// At most this many shots of each variety, class and split.
-        #[arg(long, default_value_t = 4)]
+        /// At most this many shots of each variety, class and split (at least 1).
+        #[arg(long, default_value_t = 4, value_parser = pepper_agent::ranges::at_least_one)]
         per_class: usize,
         #[command(flatten)]
         common: Common,
@@ -90,7 +90,7 @@ fn open(c: &Common) -> Result<SimDataset> {
         Some(p) => {
             let text =
                 std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
-            SimParams::from_toml(&text).with_context(|| format!("{}", p.display()))?
+            SimParams::from_toml(&text).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?
         }
         None => SimParams::default(),
     };

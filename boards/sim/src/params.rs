@@ -151,8 +151,292 @@ impl SimParams {
         p
     }
 
-    /// Parses parameters from TOML (missing keys take their defaults).
-    pub fn from_toml(text: &str) -> Result<Self, toml::de::Error> {
-        toml::from_str(text)
+    /// Parses parameters from TOML (missing keys take their defaults) and
+    /// checks every value against its range ([`SimParams::validate`]).
+    pub fn from_toml(text: &str) -> Result<Self, ParamsError> {
+        let p: Self = toml::from_str(text).map_err(|e| ParamsError::Parse(e.to_string()))?;
+        p.validate()?;
+        Ok(p)
+    }
+
+    /// Checks every parameter against its documented range (the table in
+    /// `docs/simulation.md`, section "Parameter ranges"): out-of-range, NaN
+    /// or infinite values would render blank or wrong frames under normal
+    /// labels, or exhaust memory.
+    pub fn validate(&self) -> Result<(), ParamsError> {
+        let d = &self.difficulty;
+        let ph = &self.physical;
+        let real: [(&str, f64, f64, f64); 27] = [
+            (
+                "difficulty.field_concentration",
+                d.field_concentration,
+                0.01,
+                1000.0,
+            ),
+            ("difficulty.transition_band", d.transition_band, 0.001, 10.0),
+            ("difficulty.green_hue_deg", d.green_hue_deg, -360.0, 360.0),
+            ("difficulty.yellow_hue_deg", d.yellow_hue_deg, -360.0, 360.0),
+            ("difficulty.red_hue_deg", d.red_hue_deg, -360.0, 360.0),
+            ("difficulty.hue_jitter_deg", d.hue_jitter_deg, 0.0, 60.0),
+            (
+                "difficulty.saturation_jitter",
+                d.saturation_jitter,
+                0.0,
+                1.0,
+            ),
+            ("difficulty.value_jitter", d.value_jitter, 0.0, 1.0),
+            (
+                "difficulty.white_balance_sigma",
+                d.white_balance_sigma,
+                0.0,
+                1.0,
+            ),
+            (
+                "difficulty.colour_noise_scale",
+                d.colour_noise_scale,
+                0.0,
+                100.0,
+            ),
+            (
+                "physical.placement_sigma_m",
+                ph.placement_sigma_m,
+                0.0,
+                0.05,
+            ),
+            (
+                "physical.depth_sigma_at_25cm_m",
+                ph.depth_sigma_at_25cm_m,
+                0.0,
+                0.05,
+            ),
+            ("physical.min_depth_m", ph.min_depth_m, 0.0, 1.0),
+            ("physical.stereo_baseline_m", ph.stereo_baseline_m, 0.0, 0.5),
+            (
+                "physical.grazing_hole_cos[0]",
+                ph.grazing_hole_cos[0],
+                0.0,
+                1.0,
+            ),
+            (
+                "physical.grazing_hole_cos[1]",
+                ph.grazing_hole_cos[1],
+                0.0,
+                1.0,
+            ),
+            (
+                "physical.flying_pixel_probability",
+                ph.flying_pixel_probability,
+                0.0,
+                1.0,
+            ),
+            (
+                "physical.flying_pixel_edge_m",
+                ph.flying_pixel_edge_m,
+                0.0,
+                1.0,
+            ),
+            (
+                "physical.background_dropout",
+                ph.background_dropout,
+                0.0,
+                1.0,
+            ),
+            (
+                "physical.arm_translation_sigma_m",
+                ph.arm_translation_sigma_m,
+                0.0,
+                0.05,
+            ),
+            (
+                "physical.arm_rotation_sigma_deg",
+                ph.arm_rotation_sigma_deg,
+                0.0,
+                10.0,
+            ),
+            (
+                "physical.full_well_electrons",
+                ph.full_well_electrons,
+                1.0,
+                1.0e7,
+            ),
+            (
+                "physical.read_noise_electrons",
+                ph.read_noise_electrons,
+                0.0,
+                1000.0,
+            ),
+            (
+                "physical.pepper_width_m[0]",
+                ph.pepper_width_m[0],
+                0.01,
+                0.3,
+            ),
+            (
+                "physical.pepper_width_m[1]",
+                ph.pepper_width_m[1],
+                0.01,
+                0.3,
+            ),
+            (
+                "physical.pepper_height_m[0]",
+                ph.pepper_height_m[0],
+                0.01,
+                0.3,
+            ),
+            (
+                "physical.pepper_height_m[1]",
+                ph.pepper_height_m[1],
+                0.01,
+                0.3,
+            ),
+        ];
+        for (key, v, lo, hi) in real {
+            if !(lo..=hi).contains(&v) {
+                return Err(ParamsError::Invalid {
+                    key: key.into(),
+                    why: format!("{v} must be finite and in {lo}..={hi}"),
+                });
+            }
+        }
+        let pairs: [(&str, [f64; 2], f64, f64); 2] = [
+            ("difficulty.key_light", d.key_light, 0.0, 100.0),
+            ("difficulty.ambient_light", d.ambient_light, 0.0, 100.0),
+        ];
+        for (key, [a, b], lo, hi) in pairs {
+            if !((lo..=hi).contains(&a) && (lo..=hi).contains(&b)) {
+                return Err(ParamsError::Invalid {
+                    key: key.into(),
+                    why: format!("[{a}, {b}]: both ends must be finite and in {lo}..={hi}"),
+                });
+            }
+        }
+        let ordered: [(&str, f64, f64); 5] = [
+            ("difficulty.key_light", d.key_light[0], d.key_light[1]),
+            (
+                "difficulty.ambient_light",
+                d.ambient_light[0],
+                d.ambient_light[1],
+            ),
+            (
+                "physical.pepper_width_m",
+                ph.pepper_width_m[0],
+                ph.pepper_width_m[1],
+            ),
+            (
+                "physical.pepper_height_m",
+                ph.pepper_height_m[0],
+                ph.pepper_height_m[1],
+            ),
+            (
+                "physical.grazing_hole_cos",
+                ph.grazing_hole_cos[0],
+                ph.grazing_hole_cos[1],
+            ),
+        ];
+        for (key, a, b) in ordered {
+            if a > b {
+                return Err(ParamsError::Invalid {
+                    key: key.into(),
+                    why: format!("[{a}, {b}]: the first value must not exceed the second"),
+                });
+            }
+        }
+        let ints: [(&str, u64, u64, u64); 4] = [
+            ("difficulty.field_bumps", d.field_bumps as u64, 1, 64),
+            (
+                "difficulty.front_leaves[0]",
+                u64::from(d.front_leaves[0]),
+                0,
+                10,
+            ),
+            (
+                "difficulty.front_leaves[1]",
+                u64::from(d.front_leaves[1]),
+                0,
+                10,
+            ),
+            ("physical.blur_passes", u64::from(ph.blur_passes), 0, 10),
+        ];
+        for (key, v, lo, hi) in ints {
+            if !(lo..=hi).contains(&v) {
+                return Err(ParamsError::Invalid {
+                    key: key.into(),
+                    why: format!("{v} must be in {lo}..={hi}"),
+                });
+            }
+        }
+        if d.front_leaves[0] > d.front_leaves[1] {
+            return Err(ParamsError::Invalid {
+                key: "difficulty.front_leaves".into(),
+                why: "the first value must not exceed the second".into(),
+            });
+        }
+        Ok(())
+    }
+}
+
+/// A bad `--params` file.
+#[derive(Debug, thiserror::Error)]
+pub enum ParamsError {
+    /// Not TOML, or an unknown key or wrong type.
+    #[error("{0}")]
+    Parse(String),
+    /// A value outside its range.
+    #[error("key `{key}`: {why}")]
+    Invalid {
+        /// The dotted key.
+        key: String,
+        /// What is wrong.
+        why: String,
+    },
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_and_ideal_are_in_range() {
+        SimParams::default().validate().unwrap();
+        SimParams::ideal().validate().unwrap();
+        assert_eq!(SimParams::from_toml("").unwrap(), SimParams::default());
+    }
+
+    #[test]
+    fn zero_negative_nan_and_huge_values_are_refused_with_their_key() {
+        for (text, key) in [
+            (
+                "[physical]\ndepth_sigma_at_25cm_m = nan",
+                "physical.depth_sigma_at_25cm_m",
+            ),
+            (
+                "[difficulty]\ncolour_noise_scale = -1.0",
+                "difficulty.colour_noise_scale",
+            ),
+            (
+                "[physical]\nfull_well_electrons = 0.0",
+                "physical.full_well_electrons",
+            ),
+            (
+                "[physical]\nblur_passes = 4000000000",
+                "physical.blur_passes",
+            ),
+            ("[difficulty]\nfield_bumps = 0", "difficulty.field_bumps"),
+            (
+                "[difficulty]\nkey_light = [2.0, 1.0]",
+                "difficulty.key_light",
+            ),
+            (
+                "[physical]\npepper_width_m = [0.06, inf]",
+                "physical.pepper_width_m",
+            ),
+            (
+                "[difficulty]\nfront_leaves = [0, 100000]",
+                "difficulty.front_leaves",
+            ),
+        ] {
+            let e = SimParams::from_toml(text).unwrap_err().to_string();
+            assert!(e.contains(key), "{text}: {e}");
+        }
     }
 }
