@@ -1,10 +1,12 @@
 //! Fuzzes the board-profile parser: any text must parse or fail with an error
 //! naming the file, never panic; a profile that loads has the six viewpoints
-//! and finite, non-negative move times.
+//! and finite, non-negative move times, a bounded frame size and durations
+//! that convert without a panic.
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
 use pepper_agent::board::BoardProfile;
+use pepper_agent::ranges;
 use std::path::Path;
 
 fuzz_target!(|data: &[u8]| {
@@ -17,6 +19,14 @@ fuzz_target!(|data: &[u8]| {
                 assert!(b.viewpoint(id).is_some());
             }
             assert!(b.move_times().iter().all(|t| t.is_finite() && *t >= 0.0));
+            // Every number that later becomes a size or a duration is bounded.
+            let c = &b.camera;
+            assert!(ranges::FRAME_SIDE.contains(&c.width) && ranges::FRAME_SIDE.contains(&c.height));
+            for t in b.move_times() {
+                std::time::Duration::from_secs_f64(2.0 * t + 5.0);
+            }
+            std::time::Duration::from_secs_f64(c.settle_time_s);
+            std::time::Duration::from_secs_f64(c.frame_timeout_s);
         }
         Err(e) => assert!(e.to_string().starts_with("fuzz.toml")),
     }
