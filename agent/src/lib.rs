@@ -22,6 +22,7 @@
 pub mod board;
 pub mod buffers;
 pub mod dataset;
+pub mod error_report;
 #[cfg(feature = "runtime")]
 pub mod link;
 pub mod model_file;

@@ -196,6 +196,7 @@ fn init_tracing(default: &str) {
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(default));
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)
+        .with_ansi(pepper_agent::error_report::use_colour())
         .with_writer(std::io::stderr)
         .try_init();
 }
@@ -408,7 +409,10 @@ fn main() -> std::process::ExitCode {
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("pepper-agent: {e:#}");
+            eprintln!(
+                "pepper-agent: {}",
+                pepper_agent::error_report::one_line(e.chain())
+            );
             std::process::ExitCode::FAILURE
         }
     }

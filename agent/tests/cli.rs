@@ -189,3 +189,19 @@ fn bad_numbers_are_refused_with_their_flag() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success() && err.contains("--seed"), "{err}");
 }
+
+#[test]
+fn a_cause_is_printed_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let o = agent()
+        .args(["cloud", "--in", s(dir.path()), "--out", "x.ply"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success(), "{err}");
+    assert_eq!(err.matches("os error 21").count(), 1, "{err}");
+    assert!(
+        !err.contains('\u{1b}'),
+        "no colour codes into a pipe: {err}"
+    );
+}

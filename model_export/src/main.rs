@@ -850,8 +850,20 @@ fn run(cmd: Cmd) -> Result<()> {
     Ok(())
 }
 
-fn main() -> Result<()> {
-    let cli = Cli::parse();
+fn main() -> std::process::ExitCode {
+    match run_cli(Cli::parse()) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!(
+                "pepper-train: {}",
+                pepper_agent::error_report::one_line(e.chain())
+            );
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+fn run_cli(cli: Cli) -> Result<()> {
     let threads = match &cli.cmd {
         Cmd::Train { opts, .. }
         | Cmd::Evaluate { opts, .. }

@@ -98,8 +98,20 @@ fn open(c: &Common) -> Result<SimDataset> {
     Ok(SimDataset::new(c.seed, variety, params, rig))
 }
 
-fn main() -> Result<()> {
-    let cli = Cli::parse();
+fn main() -> std::process::ExitCode {
+    match run(Cli::parse()) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!(
+                "pepper-sim: {}",
+                pepper_agent::error_report::one_line(e.chain())
+            );
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Arm(args) => pepper_sim::arm::cli::run(args)?,
         Command::Iou { per_class, common } => {

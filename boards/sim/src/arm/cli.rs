@@ -78,6 +78,7 @@ pub fn run(a: ArmArgs) -> Result<()> {
                 .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
         )
         .with_writer(std::io::stderr)
+        .with_ansi(pepper_agent::error_report::use_colour())
         .init();
     let board = crate::rig::profile_or_default(a.board.as_deref())?;
     let baud = match &board.link {
