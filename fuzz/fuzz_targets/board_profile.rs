@@ -23,10 +23,10 @@ fuzz_target!(|data: &[u8]| {
             let c = &b.camera;
             assert!(ranges::FRAME_SIDE.contains(&c.width) && ranges::FRAME_SIDE.contains(&c.height));
             for t in b.move_times() {
-                std::time::Duration::from_secs_f64(2.0 * t + 5.0);
+                let _ = std::time::Duration::from_secs_f64(2.0 * t + 5.0);
             }
-            std::time::Duration::from_secs_f64(c.settle_time_s);
-            std::time::Duration::from_secs_f64(c.frame_timeout_s);
+            let _ = std::time::Duration::from_secs_f64(c.settle_time_s);
+            let _ = std::time::Duration::from_secs_f64(c.frame_timeout_s);
         }
         Err(e) => assert!(e.to_string().starts_with("fuzz.toml")),
     }
