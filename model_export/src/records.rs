@@ -40,7 +40,9 @@ pub struct PolicyRecord {
 /// Everything the trainer needs about one pepper (one repetition).
 #[derive(Debug, Clone, PartialEq)]
 pub struct PepperFeatures {
-    /// Pepper id (unique within a variety).
+    /// Pepper id. A feature CSV needs `(variety, pepper_id, repetition)`
+    /// unique (synthetic files reuse ids across varieties); a dataset's ids
+    /// are unique across the whole dataset (docs/dataset-format.md).
     pub pepper_id: u32,
     /// Variety.
     pub variety: Variety,
