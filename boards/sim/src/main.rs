@@ -84,6 +84,15 @@ enum Command {
     },
 }
 
+impl Common {
+    /// The inputs that outputs must not overwrite.
+    fn guard(&self) -> pepper_agent::safe_write::Guard {
+        pepper_agent::safe_write::Guard::new()
+            .input_opt(self.board.as_deref())
+            .input_opt(self.params.as_deref())
+    }
+}
+
 fn open(c: &Common) -> Result<SimDataset> {
     let rig = Rig::from_profile(&profile_or_default(c.board.as_deref())?);
     let params = match &c.params {
@@ -150,6 +159,7 @@ fn run(cli: Cli) -> Result<()> {
             );
         }
         Command::Preview { out, common } => {
+            common.guard().check(&out)?;
             let ds = open(&common)?;
             let sheet = contact_sheet(&ds)?;
             write_rgb8(&out, sheet.width as u32, sheet.height as u32, &sheet.rgb)?;
@@ -161,6 +171,7 @@ fn run(cli: Cli) -> Result<()> {
             repetition,
             common,
         } => {
+            common.guard().check_dir(&out)?;
             let ds = open(&common)?;
             let Some(label) = ds
                 .labels()

@@ -59,4 +59,22 @@ fn bad_flags_and_params_are_refused() {
         !o.status.success() && err.contains("camera.height"),
         "{err}"
     );
+    // An output over an input is refused.
+    std::fs::write(&board, include_str!("../../sim.toml")).unwrap();
+    let o = sim(&[
+        "preview",
+        "--board",
+        board.to_str().unwrap(),
+        "--out",
+        board.to_str().unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && err.contains("this is the input"),
+        "{err}"
+    );
+    assert_eq!(
+        std::fs::read_to_string(&board).unwrap(),
+        include_str!("../../sim.toml")
+    );
 }
