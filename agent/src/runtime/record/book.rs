@@ -52,8 +52,12 @@ impl ShotBook {
         let labels_out = out.join("labels.csv");
         let partial = out.join(".partial");
         if !labels_out.is_file() && !partial.is_dir() {
-            let mut entries = std::fs::read_dir(out).map_err(|e| DatasetError::io(out, e))?;
-            if entries.next().is_some() {
+            let entries = std::fs::read_dir(out).map_err(|e| DatasetError::io(out, e))?;
+            // The record log of an earlier run that recorded nothing is ours.
+            let foreign = entries
+                .filter_map(Result::ok)
+                .any(|e| e.file_name() != "record-log.jsonl");
+            if foreign {
                 return Err(crate::owned_dir::OwnedDirError::NotOurs {
                     dir: out.to_path_buf(),
                     program: "pepper-agent record",
@@ -305,6 +309,11 @@ mod tests {
         std::fs::write(home.join("notes.txt"), "mine").unwrap();
         let e = ShotBook::open(&home, &labels).unwrap_err().to_string();
         assert!(e.contains("not empty"), "{e}");
+        // The log of an earlier run that recorded nothing does not count.
+        let fresh = tmp.path().join("fresh");
+        std::fs::create_dir_all(&fresh).unwrap();
+        std::fs::write(fresh.join("record-log.jsonl"), "{}\n").unwrap();
+        ShotBook::open(&fresh, &labels).unwrap();
         // A dataset with a folder of a wanted shot that labels.csv lacks.
         let mut b = book(tmp.path(), &wanted);
         let s1 = b.stage(&wanted[0]).unwrap();
