@@ -46,9 +46,9 @@ struct StationArgs {
     /// Spool directory of a `sim` camera, instead of the profile's `camera.spool`.
     #[arg(long)]
     spool: Option<PathBuf>,
-    /// Seconds to wait for Arrived after a move (default: twice the
-    /// viewpoint's move time plus 5 s).
-    #[arg(long)]
+    /// Seconds to wait for Arrived after a move, 0.001..=3600 (default:
+    /// twice the viewpoint's move time plus 5 s).
+    #[arg(long, value_parser = pepper_agent::ranges::arrival_timeout_s)]
     arrival_timeout_s: Option<f64>,
 }
 
@@ -146,8 +146,8 @@ enum Command {
         /// Dataset folder.
         #[arg(long)]
         dataset: PathBuf,
-        /// Only the first N main-dataset shots of the model's variety.
-        #[arg(long)]
+        /// Only the first N main-dataset shots of the model's variety (N >= 1).
+        #[arg(long, value_parser = pepper_agent::ranges::at_least_one)]
         peppers: Option<usize>,
     },
     /// The installer's first command: load and validate board and model,
@@ -243,6 +243,7 @@ fn init_tracing(default: &str) {
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(default));
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)
+        .with_ansi(pepper_agent::error_report::use_colour())
         .with_writer(std::io::stderr)
         .try_init();
 }
@@ -272,6 +273,9 @@ fn run(cli: Cli) -> Result<()> {
             filter,
             ascii,
         } => {
+            pepper_agent::safe_write::Guard::new()
+                .input(&input)
+                .check(&out)?;
             let p = pipeline(&input, &filter)?;
             ply::write(&out, p.filtered(), ascii)?;
             eprintln!(
@@ -455,7 +459,9 @@ fn offline(board: &Path, model: &Path, dataset: &Path, peppers: Option<usize>) -
         .iter()
         .filter(|l| l.repetition.is_none() && l.variety == variety)
         .take(peppers.unwrap_or(usize::MAX));
+    let mut printed = 0;
     for shot in shots {
+        printed += 1;
         let v = classify_offline(&mut classifier, &source, shot)?;
         let line = serde_json::json!({
             "pepper_id": v.pepper_id,
@@ -474,6 +480,14 @@ fn offline(board: &Path, model: &Path, dataset: &Path, peppers: Option<usize>) -
                 .collect::<Vec<_>>(),
         });
         println!("{line}");
+    }
+    if printed == 0 {
+        anyhow::bail!(
+            "{}: no main-set shot of {} (the variety of {}) to classify",
+            dataset.display(),
+            variety,
+            model.display()
+        );
     }
     Ok(())
 }
@@ -499,7 +513,10 @@ fn main() -> std::process::ExitCode {
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("pepper-agent: {e:#}");
+            eprintln!(
+                "pepper-agent: {}",
+                pepper_agent::error_report::one_line(e.chain())
+            );
             std::process::ExitCode::FAILURE
         }
     }

@@ -349,3 +349,89 @@ fn run_notifies_systemd_ready_watchdog_and_stopping() {
     let status = child.wait().unwrap();
     assert!(status.success(), "{status}");
 }
+
+#[test]
+fn cloud_refuses_to_overwrite_its_input() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = dir.path().join("in.ply");
+    ply::write(&input, &pepper_cloud(), true).unwrap();
+    let before = std::fs::read(&input).unwrap();
+    let same = dir.path().join(".").join("in.ply");
+    for out in [input.as_path(), same.as_path()] {
+        let o = agent()
+            .args(["cloud", "--in", s(&input), "--out", s(out)])
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(
+            !o.status.success() && err.contains("this is the input"),
+            "{err}"
+        );
+    }
+    assert_eq!(std::fs::read(&input).unwrap(), before);
+}
+
+#[test]
+fn bad_numbers_are_refused_with_their_flag() {
+    for args in [
+        &[
+            "offline",
+            "--board",
+            "b",
+            "--model",
+            "m",
+            "--dataset",
+            "d",
+            "--peppers",
+            "0",
+        ][..],
+        &[
+            "run",
+            "--board",
+            "b",
+            "--model",
+            "m",
+            "--arrival-timeout-s",
+            "1e300",
+        ],
+        &[
+            "run",
+            "--board",
+            "b",
+            "--model",
+            "m",
+            "--arrival-timeout-s",
+            "nan",
+        ],
+        &["demo", "--time-scale", "inf"],
+        &["demo", "--peppers", "0"],
+    ] {
+        let o = agent().args(args).output().unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        let flag = args[args.len() - 2];
+        assert!(!o.status.success() && err.contains(flag), "{args:?}: {err}");
+    }
+    // sim:SEED+1 would wrap to sim:0.
+    let o = agent()
+        .args(["demo", "--seed", "18446744073709551615"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("--seed"), "{err}");
+}
+
+#[test]
+fn a_cause_is_printed_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let o = agent()
+        .args(["cloud", "--in", s(dir.path()), "--out", "x.ply"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success(), "{err}");
+    assert_eq!(err.matches("os error 21").count(), 1, "{err}");
+    assert!(
+        !err.contains('\u{1b}'),
+        "no colour codes into a pipe: {err}"
+    );
+}

@@ -15,6 +15,8 @@ use pepper_agent::board::BoardProfile;
 use pepper_agent::dataset::{DatasetSource, ShotLabel, Subset};
 use pepper_agent::model_file::ModelFile;
 use pepper_agent::policy_section::CostSemantics;
+use pepper_agent::ranges;
+use pepper_agent::safe_write::{self, Guard};
 use pepper_core::Variety;
 use pepper_core::decision::{C_PEPPER_RED_EUR, C_PEPPER_YELLOW_EUR, C_ROBOT_EUR_PER_S, Costs};
 use pepper_core::model::DEFAULT_CONVENTIONS;
@@ -47,8 +49,8 @@ struct Source {
 
 #[derive(Args, Clone)]
 struct TrainOpts {
-    /// Trees per forest.
-    #[arg(long, default_value_t = 1000)]
+    /// Trees per forest, at least 1.
+    #[arg(long, default_value_t = 1000, value_parser = ranges::at_least_one)]
     trees: usize,
     /// Components drawn per split (default: 1 for red, 2 for yellow).
     #[arg(long)]
@@ -56,30 +58,31 @@ struct TrainOpts {
     /// Random seed.
     #[arg(long, default_value_t = 1)]
     seed: u64,
-    /// Worker threads.
-    #[arg(long, default_value_t = 2)]
+    /// Worker threads, at least 1.
+    #[arg(long, default_value_t = 2, value_parser = ranges::at_least_one)]
     threads: usize,
     /// Move times of viewpoints 1..=5 in seconds, comma separated (default:
-    /// the board profile's).
-    #[arg(long, value_delimiter = ',', num_args = 1)]
+    /// the board profile's), each finite and in 0..=600.
+    #[arg(long, value_delimiter = ',', num_args = 1, value_parser = ranges::move_time_s)]
     move_times: Option<Vec<f64>>,
     /// Board profile: move times, and for --dataset the camera size and
     /// segmentation thresholds (default: the built-in boards/sim.toml).
     #[arg(long)]
     board: Option<PathBuf>,
-    /// Cost of misclassifying a pepper, EUR (default: the variety's 2019 mean price).
-    #[arg(long)]
+    /// Cost of misclassifying a pepper, EUR, finite and > 0 (default: the
+    /// variety's 2019 mean price).
+    #[arg(long, value_parser = ranges::positive)]
     c_pepper: Option<f64>,
-    /// Cost of a second of robot time, EUR/s.
-    #[arg(long, default_value_t = C_ROBOT_EUR_PER_S)]
+    /// Cost of a second of robot time, EUR/s, finite and >= 0.
+    #[arg(long, default_value_t = C_ROBOT_EUR_PER_S, value_parser = ranges::non_negative)]
     c_robot: f64,
     /// The learned method: cost of calling an immature pepper mature, EUR,
     /// finite and > 0 (default: the board's `[costs] c_false_mature`, else c_pepper).
-    #[arg(long)]
+    #[arg(long, value_parser = ranges::positive)]
     c_false_mature: Option<f64>,
     /// The learned method: cost of calling a mature pepper immature, EUR,
     /// finite and > 0 (default: the board's `[costs] c_false_immature`, else c_pepper).
-    #[arg(long)]
+    #[arg(long, value_parser = ranges::positive)]
     c_false_immature: Option<f64>,
     /// The learned method: most additional views, 0..=5 (default: the board's
     /// `[decision] max_extra_views`, 2).
@@ -291,8 +294,9 @@ impl TrainOpts {
                     .as_slice()
                     .try_into()
                     .map_err(|_| anyhow::anyhow!("--move-times needs 5 values, got {}", v.len()))?;
-                if t.iter().any(|x| !(x.is_finite() && *x >= 0.0)) {
-                    bail!("--move-times must be finite and >= 0, got {t:?}");
+                for x in t {
+                    ranges::duration_s(x, &ranges::MOVE_TIME_S, "--move-times")
+                        .map_err(anyhow::Error::msg)?;
                 }
                 Ok(t)
             }
@@ -384,11 +388,61 @@ fn of_variety(recs: &[PepperFeatures], v: Variety, repetitions: bool) -> Vec<Pep
 }
 
 fn write_json<T: serde::Serialize>(path: &Path, value: &T) -> Result<()> {
-    let f = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
-    serde_json::to_writer_pretty(std::io::BufWriter::new(f), value)
-        .with_context(|| format!("writing {}", path.display()))?;
+    let bytes =
+        serde_json::to_vec_pretty(value).with_context(|| format!("writing {}", path.display()))?;
+    safe_write::write_atomic(path, &bytes)?;
     println!("wrote {}", path.display());
     Ok(())
+}
+
+impl Source {
+    /// The inputs that outputs must not overwrite.
+    fn guard(&self, board: Option<&Path>) -> Guard {
+        Guard::new()
+            .input_opt(self.features.as_deref())
+            .input_opt(self.dataset.as_deref())
+            .input_opt(board)
+    }
+}
+
+/// Refuses, before any work is done, outputs that would overwrite an input
+/// of `cmd` or lie inside an input dataset.
+fn check_outputs(cmd: &Cmd) -> Result<()> {
+    let check = |g: &Guard, out: Option<&PathBuf>| -> Result<()> {
+        if let Some(o) = out {
+            g.check(o)?;
+        }
+        Ok(())
+    };
+    match cmd {
+        Cmd::Train {
+            source, out, opts, ..
+        } => check(&source.guard(opts.board.as_deref()), Some(out)),
+        Cmd::Evaluate {
+            source, json, opts, ..
+        }
+        | Cmd::Repeatability {
+            source, json, opts, ..
+        } => check(&source.guard(opts.board.as_deref()), json.as_ref()),
+        Cmd::Sensitivity {
+            source,
+            out_dir,
+            json,
+            opts,
+            ..
+        } => {
+            let g = source.guard(opts.board.as_deref());
+            g.check_dir(out_dir)?;
+            check(&g, json.as_ref())
+        }
+        Cmd::Features { source, board, csv } => check(&source.guard(board.as_deref()), Some(csv)),
+        Cmd::Pool { jsons, json } => {
+            let g = jsons.iter().fold(Guard::new(), |g, j| g.input(j));
+            check(&g, json.as_ref())
+        }
+        Cmd::Synth { csv, .. } => check(&Guard::new(), Some(csv)),
+        Cmd::Inspect { .. } => Ok(()),
+    }
 }
 
 /// Trains on all main-dataset peppers of `v` in `recs`, with a progress bar per tree.
@@ -442,6 +496,7 @@ fn loo(
 }
 
 fn run(cmd: Cmd) -> Result<()> {
+    check_outputs(&cmd)?;
     match cmd {
         Cmd::Train {
             source,
@@ -677,6 +732,7 @@ fn run(cmd: Cmd) -> Result<()> {
             )?;
             std::fs::create_dir_all(&out_dir)
                 .with_context(|| format!("creating {}", out_dir.display()))?;
+            let guard = source.guard(opts.board.as_deref());
             let mut out = Vec::new();
             for v in variety.varieties() {
                 let (preds, _) = loo(&recs, v, &opts)?;
@@ -702,6 +758,9 @@ fn run(cmd: Cmd) -> Result<()> {
                     (Sweep::CRobot, &cr, "figure9"),
                 ] {
                     let stem = out_dir.join(format!("{fig}_{v}"));
+                    for ext in ["png", "svg", "csv"] {
+                        guard.check(&stem.with_extension(ext))?;
+                    }
                     sensitivity::plot(&stem, v, which, pts)?;
                     sensitivity::write_csv(&stem.with_extension("csv"), v, which, pts)?;
                     println!("wrote {}.{{png,svg,csv}}", stem.display());
@@ -799,8 +858,20 @@ fn run(cmd: Cmd) -> Result<()> {
     Ok(())
 }
 
-fn main() -> Result<()> {
-    let cli = Cli::parse();
+fn main() -> std::process::ExitCode {
+    match run_cli(Cli::parse()) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!(
+                "pepper-train: {}",
+                pepper_agent::error_report::one_line(e.chain())
+            );
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+fn run_cli(cli: Cli) -> Result<()> {
     let threads = match &cli.cmd {
         Cmd::Train { opts, .. }
         | Cmd::Evaluate { opts, .. }

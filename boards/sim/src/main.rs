@@ -76,12 +76,21 @@ enum Command {
     },
     /// Measure the agent's segmentation against the ground-truth masks (IoU).
     Iou {
-        /// At most this many shots of each variety, class and split.
-        #[arg(long, default_value_t = 4)]
+        /// At most this many shots of each variety, class and split (at least 1).
+        #[arg(long, default_value_t = 4, value_parser = pepper_agent::ranges::at_least_one)]
         per_class: usize,
         #[command(flatten)]
         common: Common,
     },
+}
+
+impl Common {
+    /// The inputs that outputs must not overwrite.
+    fn guard(&self) -> pepper_agent::safe_write::Guard {
+        pepper_agent::safe_write::Guard::new()
+            .input_opt(self.board.as_deref())
+            .input_opt(self.params.as_deref())
+    }
 }
 
 fn open(c: &Common) -> Result<SimDataset> {
@@ -90,7 +99,7 @@ fn open(c: &Common) -> Result<SimDataset> {
         Some(p) => {
             let text =
                 std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
-            SimParams::from_toml(&text).with_context(|| format!("{}", p.display()))?
+            SimParams::from_toml(&text).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?
         }
         None => SimParams::default(),
     };
@@ -98,8 +107,20 @@ fn open(c: &Common) -> Result<SimDataset> {
     Ok(SimDataset::new(c.seed, variety, params, rig))
 }
 
-fn main() -> Result<()> {
-    let cli = Cli::parse();
+fn main() -> std::process::ExitCode {
+    match run(Cli::parse()) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!(
+                "pepper-sim: {}",
+                pepper_agent::error_report::one_line(e.chain())
+            );
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Arm(args) => pepper_sim::arm::cli::run(args)?,
         Command::Iou { per_class, common } => {
@@ -138,6 +159,7 @@ fn main() -> Result<()> {
             );
         }
         Command::Preview { out, common } => {
+            common.guard().check(&out)?;
             let ds = open(&common)?;
             let sheet = contact_sheet(&ds)?;
             write_rgb8(&out, sheet.width as u32, sheet.height as u32, &sheet.rgb)?;
@@ -149,6 +171,7 @@ fn main() -> Result<()> {
             repetition,
             common,
         } => {
+            common.guard().check_dir(&out)?;
             let ds = open(&common)?;
             let Some(label) = ds
                 .labels()
