@@ -214,7 +214,7 @@ fn check_runs_a_synthetic_frame_and_fails_without_the_controller() {
     assert!(line(&out, "WARN", "moves").contains("viewpoints 1, 2, 3, 4, 5:"));
     let m = line(&out, "PASS", "model");
     assert!(
-        m.contains("format v1, red, 3 trees (3 nodes), trained on 12 peppers"),
+        m.contains("format v3, red, 3 trees (3 nodes), trained on 12 peppers"),
         "{m}"
     );
     line(&out, "PASS", "camera");
