@@ -67,9 +67,14 @@ fn check_passes_on_the_sim_board_against_the_emulated_arm() {
     let l = line("PASS", "link");
     assert!(l.contains("controller heartbeat (boot nonce "), "{l}");
     assert!(stdout.contains("check: 6 passed, 0 failed, "), "{stdout}");
-    // Nothing was asked of the arm: no frame was spooled.
+    // Nothing was asked of the arm: no frame was spooled (the arm's own
+    // ownership marker, a dot file, is not a frame).
     let spooled = std::fs::read_dir(&arm.spool)
-        .map(|d| d.count())
+        .map(|d| {
+            d.flatten()
+                .filter(|e| !e.file_name().to_string_lossy().starts_with('.'))
+                .count()
+        })
         .unwrap_or(0);
     assert_eq!(spooled, 0, "the arm spooled frames during check");
 }
