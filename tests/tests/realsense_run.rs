@@ -103,12 +103,18 @@ fn make_datasets(root: &Path) -> (PathBuf, PathBuf, Vec<ShotLabel>) {
     (png, bag, shots)
 }
 
-/// `boards/sim.toml` with cheap robot time (eq. 1 fires whenever the
-/// regression predicts a gain, so that extra views are taken) and, for
-/// `folder`, a `kind = "folder"` camera on that folder.
+/// `boards/sim.toml` with the paper's rule and cheap robot time (eq. 1 fires
+/// whenever the regression predicts a gain, so that extra views are taken;
+/// the learned policy may take none on six peppers) and, for `folder`, a
+/// `kind = "folder"` camera on that folder.
 fn board(dir: &Path, name: &str, folder: Option<&Path>) -> PathBuf {
     let text = std::fs::read_to_string(sim_board()).unwrap();
     let mut text = text.replace("c_robot = 4.76e-4", "c_robot = 1.0e-6");
+    assert!(
+        !text.contains("\n[decision]"),
+        "the sim board has no [decision] yet"
+    );
+    text = text.replacen("\n[link]", "\n[decision]\npolicy = \"paper\"\n\n[link]", 1);
     if let Some(folder) = folder {
         let camera = format!(
             "kind = \"folder\"\nfolder = {}",
