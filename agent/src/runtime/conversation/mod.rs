@@ -686,10 +686,28 @@ impl<L: Reconnect, H: Handler> Conversation<L, H> {
     /// `Classify` gets too (`docs/protocol.md` section 3.1). A frame being
     /// processed is answered when its task returns.
     async fn abandon_after_reset(&mut self, state: State<H>) -> (State<H>, Result<(), LinkError>) {
+        let (state, seqs) = self.abandon_presented(state, Abandon::LinkReset);
         let mut result = Ok(());
+        for seq in seqs {
+            result = result.and(self.endpoint.reply(abandoned_reply(seq)).await);
+        }
+        (state, result)
+    }
+
+    /// The controller rebooted: every pepper it presented is abandoned.
+    fn abandon_all(&mut self, state: State<H>) -> State<H> {
+        self.abandon_presented(state, Abandon::Rebooted).0
+    }
+
+    /// Abandons the queued peppers and the one in progress for `why`; a
+    /// frame still being processed is dropped when its task returns (a
+    /// reboot wins over a reset). Returns the numbers of the `Classify`
+    /// requests abandoned now, in order.
+    fn abandon_presented(&mut self, state: State<H>, why: Abandon) -> (State<H>, Vec<u32>) {
+        let mut seqs = Vec::new();
         for (c, nonce) in std::mem::take(&mut self.queue) {
-            self.handler.abandon_queued(&c, nonce, Abandon::LinkReset);
-            result = result.and(self.endpoint.reply(abandoned_reply(c.seq)).await);
+            self.handler.abandon_queued(&c, nonce, why);
+            seqs.push(c.seq);
         }
         let state = match state {
             State::Idle { worker } => State::Idle { worker },
@@ -703,45 +721,19 @@ impl<L: Reconnect, H: Handler> Conversation<L, H> {
                 active,
                 viewpoint,
                 move_ms,
-                abandoned: abandoned.or(Some(Abandon::LinkReset)),
+                abandoned: match abandoned {
+                    Some(Abandon::Rebooted) => Some(Abandon::Rebooted),
+                    _ => Some(why),
+                },
                 task,
             },
             State::Moving { active, worker, .. } => {
-                let seq = active.classify.seq;
-                self.handler.abandon(active.job, Abandon::LinkReset);
-                result = result.and(self.endpoint.reply(abandoned_reply(seq)).await);
+                seqs.push(active.classify.seq);
+                self.handler.abandon(active.job, why);
                 State::Idle { worker }
             }
         };
-        (state, result)
-    }
-
-    /// The controller rebooted: every pepper it presented is abandoned.
-    fn abandon_all(&mut self, state: State<H>) -> State<H> {
-        for (c, nonce) in std::mem::take(&mut self.queue) {
-            self.handler.abandon_queued(&c, nonce, Abandon::Rebooted);
-        }
-        match state {
-            State::Idle { worker } => State::Idle { worker },
-            State::Stepping {
-                active,
-                viewpoint,
-                move_ms,
-                task,
-                ..
-            } => State::Stepping {
-                // The frame is still being processed: drop its result later.
-                active,
-                viewpoint,
-                move_ms,
-                abandoned: Some(Abandon::Rebooted),
-                task,
-            },
-            State::Moving { active, worker, .. } => {
-                self.handler.abandon(active.job, Abandon::Rebooted);
-                State::Idle { worker }
-            }
-        }
+        (state, seqs)
     }
 
     async fn on_step(&mut self, state: State<H>, worker: H::Worker, step: H::Step) -> Handled<H> {
