@@ -13,6 +13,8 @@ pub mod can;
 pub mod endpoint;
 mod fault;
 mod stream;
+#[cfg(unix)]
+mod termios;
 
 use std::future::Future;
 

@@ -119,7 +119,28 @@ impl<S: AsyncRead + AsyncWrite + Unpin + Send> Link for StreamLink<S> {
 /// The port of a [`SerialLink`]: empty between closing the old port and
 /// opening the new one (reads and writes then fail as "not connected").
 #[derive(Debug, Default)]
-pub struct PortSlot(Option<SerialStream>);
+pub struct PortSlot(Option<Port>);
+
+/// An open port: through `tokio-serial`, or through POSIX `termios` where
+/// `termios2` is missing (see [`super::termios`]).
+#[derive(Debug)]
+enum Port {
+    Serial(SerialStream),
+    #[cfg(unix)]
+    Termios(super::termios::TermiosPort),
+}
+
+/// Runs `$e` on the open port `$p` whichever kind it is.
+macro_rules! on_port {
+    ($slot:expr, $p:ident => $e:expr) => {
+        match &mut $slot.get_mut().0 {
+            Some(Port::Serial($p)) => $e,
+            #[cfg(unix)]
+            Some(Port::Termios($p)) => $e,
+            None => Poll::Ready(Err(not_connected())),
+        }
+    };
+}
 
 fn not_connected() -> std::io::Error {
     std::io::Error::new(std::io::ErrorKind::NotConnected, "serial port closed")
@@ -131,10 +152,7 @@ impl AsyncRead for PortSlot {
         cx: &mut Context<'_>,
         buf: &mut ReadBuf<'_>,
     ) -> Poll<std::io::Result<()>> {
-        match &mut self.get_mut().0 {
-            Some(p) => Pin::new(p).poll_read(cx, buf),
-            None => Poll::Ready(Err(not_connected())),
-        }
+        on_port!(self, p => Pin::new(p).poll_read(cx, buf))
     }
 }
 
@@ -144,20 +162,16 @@ impl AsyncWrite for PortSlot {
         cx: &mut Context<'_>,
         buf: &[u8],
     ) -> Poll<std::io::Result<usize>> {
-        match &mut self.get_mut().0 {
-            Some(p) => Pin::new(p).poll_write(cx, buf),
-            None => Poll::Ready(Err(not_connected())),
-        }
+        on_port!(self, p => Pin::new(p).poll_write(cx, buf))
     }
     fn poll_flush(self: Pin<&mut Self>, cx: &mut Context<'_>) -> Poll<std::io::Result<()>> {
-        match &mut self.get_mut().0 {
-            Some(p) => Pin::new(p).poll_flush(cx),
-            None => Poll::Ready(Err(not_connected())),
-        }
+        on_port!(self, p => Pin::new(p).poll_flush(cx))
     }
     fn poll_shutdown(self: Pin<&mut Self>, cx: &mut Context<'_>) -> Poll<std::io::Result<()>> {
         match &mut self.get_mut().0 {
-            Some(p) => Pin::new(p).poll_shutdown(cx),
+            Some(Port::Serial(p)) => Pin::new(p).poll_shutdown(cx),
+            #[cfg(unix)]
+            Some(Port::Termios(p)) => Pin::new(p).poll_shutdown(cx),
             None => Poll::Ready(Ok(())),
         }
     }
@@ -171,18 +185,41 @@ pub struct SerialLink {
     origin: Option<(String, u32)>,
 }
 
-fn open_port(path: &str, baud: u32) -> Result<SerialStream, LinkError> {
-    tokio_serial::new(path, baud)
-        .open_native_async()
-        .map_err(|e| LinkError::Open {
-            link: path.to_string(),
-            detail: e.to_string(),
-        })
+/// Opens `path` with `tokio-serial`; where that fails for a reason other
+/// than a missing, busy or forbidden device (qemu-user, for one, does not
+/// emulate the `termios2` ioctls it sets the baud rate with, and answers
+/// `ENOTTY`), opens it again with POSIX `termios` (unix only).
+fn open_port(path: &str, baud: u32) -> Result<Port, LinkError> {
+    let e = match tokio_serial::new(path, baud).open_native_async() {
+        Ok(p) => return Ok(Port::Serial(p)),
+        Err(e) => e,
+    };
+    let failed = |detail: String| LinkError::Open {
+        link: path.to_string(),
+        detail,
+    };
+    #[cfg(unix)]
+    if e.kind() == tokio_serial::ErrorKind::Unknown {
+        return match super::termios::open(path, baud) {
+            Ok(p) => {
+                tracing::warn!(
+                    link = path,
+                    "opened with POSIX termios: the serial library failed ({e}); \
+                     is this an emulator without termios2?"
+                );
+                Ok(Port::Termios(p))
+            }
+            Err(posix) => Err(failed(format!("{e}; with POSIX termios: {posix}"))),
+        };
+    }
+    Err(failed(e.to_string()))
 }
 
 impl SerialLink {
     /// Opens `path` (e.g. `/dev/ttyACM0`) at `baud`, 8N1, no flow control,
-    /// exclusively.
+    /// exclusively. Where the serial library cannot set the port up (no
+    /// `termios2`, as under qemu-user) a terminal at a standard baud rate is
+    /// opened with POSIX `termios` instead, with a warning.
     pub fn open(path: &str, baud: u32) -> Result<Self, LinkError> {
         Ok(SerialLink {
             inner: StreamLink::new(PortSlot(Some(open_port(path, baud)?)), path),
@@ -194,7 +231,7 @@ impl SerialLink {
     /// link cannot be reopened by path.
     pub fn from_stream(stream: SerialStream, name: impl Into<String>) -> Self {
         SerialLink {
-            inner: StreamLink::new(PortSlot(Some(stream)), name),
+            inner: StreamLink::new(PortSlot(Some(Port::Serial(stream))), name),
             origin: None,
         }
     }
@@ -218,9 +255,13 @@ impl SerialLink {
     }
 
     /// The port, mutably (for raw writes in tests, or port settings); `None`
-    /// after a failed [`SerialLink::reopen`].
+    /// after a failed [`SerialLink::reopen`], or when the port had to be
+    /// opened with POSIX `termios` (see [`SerialLink::open`]).
     pub fn port_mut(&mut self) -> Option<&mut SerialStream> {
-        self.inner.get_mut().0.as_mut()
+        match self.inner.get_mut().0.as_mut() {
+            Some(Port::Serial(p)) => Some(p),
+            _ => None,
+        }
     }
 }
 impl Link for SerialLink {
