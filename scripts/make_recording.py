@@ -8,6 +8,8 @@ depth sensor (z16, the depth units as its read-only option) and a colour sensor 
 both with the JSON's intrinsics and identity depth-to-colour extrinsics (the depth PNG is
 already aligned to colour), and records `--frames` identical frame pairs with
 `rs.recorder` into `<out>/view<i>.bag` (ROS1 bag: librealsense 2.56.5 writes .bag).
+With `--vary` the pairs differ: frame k (from 0) adds k to every non-zero depth value
+and to every colour byte (mod 256), so a reader can tell which pair it got.
 
 Frame k of both streams has frame number k + 1 and the timestamp
 `t0 + k * 1000 / fps` milliseconds (hardware clock domain). The frames are also fed
@@ -21,7 +23,7 @@ Needs python 3.11 with pyrealsense2==2.56.5.9235, numpy and pypng; run it throug
 `scripts/make-recording.sh`, which sets that venv up.
 
 Usage: make_recording.py SHOT_DIR [--views 0 1 ...] [--out DIR] [--frames N] [--fps F]
-       [--t0-ms T] [--depth-only]
+       [--t0-ms T] [--vary] [--depth-only]
 """
 
 import argparse
@@ -117,7 +119,15 @@ def video_stream(kind, uid, fmt, bpp, k, fps):
     return s
 
 
-def record_view(shot_dir, view, out_dir, frames, fps, t0_ms, depth_only):
+def frame_pixels(depth, color, k):
+    """Depth and colour bytes of frame k (0-based) of a `--vary` recording: every
+    non-zero depth value plus k, every colour byte plus k (mod 256)."""
+    d = np.where(depth > 0, np.minimum(depth.astype(np.uint32) + k, 65535), 0).astype("<u2")
+    c = None if color is None else ((color.astype(np.uint16) + k) % 256).astype(np.uint8)
+    return d, c
+
+
+def record_view(shot_dir, view, out_dir, frames, fps, t0_ms, depth_only, vary=False):
     base = os.path.join(shot_dir, f"view{view}")
     width, height, fx, fy, ppx, ppy, model, coeffs, scale = read_view_json(base + ".json")
     depth = read_png(base + "_depth.png", 1, 16).astype("<u2")
@@ -135,7 +145,7 @@ def record_view(shot_dir, view, out_dir, frames, fps, t0_ms, depth_only):
     depth_sensor.add_read_only_option(rs.option.depth_units, scale)
     depth_profile = depth_sensor.add_video_stream(
         video_stream(rs.stream.depth, 0, rs.format.z16, 2, k, fps))
-    sensors = [(depth_sensor, depth_profile, depth.tobytes(), 2 * width, 2)]
+    sensors = [(depth_sensor, depth_profile, 0, 2 * width, 2)]
     if color is not None:
         color_sensor = dev.add_sensor("RGB Camera")
         color_profile = color_sensor.add_video_stream(
@@ -144,7 +154,7 @@ def record_view(shot_dir, view, out_dir, frames, fps, t0_ms, depth_only):
         identity.rotation = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
         identity.translation = [0.0, 0.0, 0.0]
         depth_profile.register_extrinsics_to(color_profile, identity)
-        sensors.append((color_sensor, color_profile, color.tobytes(), 3 * width, 3))
+        sensors.append((color_sensor, color_profile, 1, 3 * width, 3))
 
     os.makedirs(out_dir, exist_ok=True)
     path = os.path.join(out_dir, f"view{view}.bag")
@@ -158,11 +168,14 @@ def record_view(shot_dir, view, out_dir, frames, fps, t0_ms, depth_only):
         rec.open(profile)
         rec.start(lambda f: delivered.append(f.get_frame_number()))
     start = time.monotonic()
+    same = [depth.tobytes(), None if color is None else color.tobytes()]
     for i in range(frames):
+        pixels = [p.tobytes() if p is not None else None
+                  for p in frame_pixels(depth, color, i)] if vary else same
         time.sleep(max(0.0, start + (LEAD_IN_S if i else 0.0) + i / fps - time.monotonic()))
-        for sensor, profile, pixels, stride, bpp in sensors:
+        for sensor, profile, which, stride, bpp in sensors:
             f = rs.software_video_frame()
-            f.pixels = pixels
+            f.pixels = pixels[which]
             f.stride, f.bpp = stride, bpp
             f.timestamp = t0_ms + i * 1000.0 / fps
             f.domain = rs.timestamp_domain.hardware_clock
@@ -190,6 +203,9 @@ def main(argv):
     p.add_argument("--frames", type=int, default=5, help="frames per stream (default 5)")
     p.add_argument("--fps", type=int, default=30, help="stream rate (default 30)")
     p.add_argument("--t0-ms", type=float, default=1000.0, help="first timestamp, ms (default 1000)")
+    p.add_argument("--vary", action="store_true",
+                   help="frame k (from 0) adds k to every non-zero depth value and to every "
+                        "colour byte (mod 256), so a reader can tell the frames apart")
     p.add_argument("--depth-only", action="store_true",
                    help="record no colour stream (to test the reader's stream check)")
     a = p.parse_args(argv)
@@ -206,7 +222,7 @@ def main(argv):
     try:
         for v in views:
             print(record_view(a.shot_dir, v, a.out or a.shot_dir, a.frames, a.fps, a.t0_ms,
-                              a.depth_only))
+                              a.depth_only, a.vary))
     except InputError as e:
         print(f"make_recording: {e}", file=sys.stderr)
         return 2

@@ -339,6 +339,103 @@ mod realsense {
         assert!((2..=5).contains(&frames.reopens()), "{}", frames.reopens());
     }
 
+    /// Frame `k` (from 0) of a `--vary` recording of `v` (see make_recording.py):
+    /// non-zero depth plus `k`, every colour byte plus `k` (mod 256).
+    fn varied(v: &View, k: u64) -> (Vec<u8>, Vec<u16>) {
+        let rgb = v.rgb.iter().map(|&c| c.wrapping_add(k as u8)).collect();
+        let depth = v
+            .depth
+            .iter()
+            .map(|&d| {
+                if d == 0 {
+                    0
+                } else {
+                    d.saturating_add(k as u16)
+                }
+            })
+            .collect();
+        (rgb, depth)
+    }
+
+    /// Which frame of a `--vary` recording of `v` the pixels of `f` are, for
+    /// colour and depth separately (`None`: neither of the first `n`).
+    fn which_frame(
+        v: &View,
+        f: &pepper_agent::realsense::RealsenseFrame,
+        n: u64,
+    ) -> (Option<u64>, Option<u64>) {
+        let frames: Vec<_> = (0..n).map(|k| varied(v, k)).collect();
+        (
+            frames
+                .iter()
+                .position(|(rgb, _)| *rgb == f.rgb)
+                .map(|k| k as u64 + 1),
+            frames
+                .iter()
+                .position(|(_, d)| *d == f.depth)
+                .map(|k| k as u64 + 1),
+        )
+    }
+
+    /// A recording of five different frame pairs: every read gives the same
+    /// pair, pair 2 (the docs' "first complete pair the SDK delivers"), its
+    /// colour and depth from the same recorded frame; and the camera delivers
+    /// pairs 2 to 5, each colour with its own depth.
+    #[test]
+    fn the_pair_read_is_the_same_on_every_read() {
+        let v = synthetic(64, 48);
+        let (_dir, bag) = one_recording(&v, &["--frames", "5", "--vary"]);
+        let mut seen = Vec::new();
+        for _ in 0..10 {
+            let t = std::time::Instant::now();
+            let f = read_recording(&bag).unwrap();
+            seen.push((f.frame_number, which_frame(&v, &f, 5), t.elapsed()));
+        }
+        eprintln!("reads (frame number, (colour, depth) frame, time): {seen:?}");
+        for (number, content, _) in &seen {
+            assert_eq!((*number, *content), (2, (Some(2), Some(2))), "{seen:?}");
+        }
+        let mut cam = RealsenseCamera::open(RealsenseSettings::recording(&bag)).unwrap();
+        let mut pairs = Vec::new();
+        let numbers = read_all(&mut cam, |f| pairs.push(which_frame(&v, f, 5)));
+        assert_eq!(numbers, [2, 3, 4, 5]);
+        let want: Vec<_> = (2..=5).map(|k| (Some(k), Some(k))).collect();
+        assert_eq!(pairs, want);
+    }
+
+    /// A recording of one frame pair has no pair the SDK delivers: the error
+    /// says so at once (playback has ended), naming the file, instead of
+    /// waiting out the frame timeout and blaming the camera.
+    #[test]
+    fn a_recording_of_one_pair_is_refused_at_once() {
+        let v = synthetic(64, 48);
+        let (_dir, bag) = one_recording(&v, &["--frames", "1"]);
+        let t = std::time::Instant::now();
+        let err = read_recording(&bag).unwrap_err();
+        let took = t.elapsed();
+        let msg = err.to_string();
+        eprintln!("{msg} ({took:?})");
+        assert!(
+            matches!(err, RealsenseError::NoFramePair { sets: 0, .. }),
+            "{err:?}"
+        );
+        assert!(msg.contains(&bag.display().to_string()), "{msg}");
+        assert!(
+            msg.contains("never delivers a recording's first depth frame")
+                && msg.contains("at least two frame pairs"),
+            "{msg}"
+        );
+        assert!(took < Duration::from_secs(2), "{took:?}");
+        // The camera says the same, and a recording of two pairs reads.
+        let mut cam = RealsenseCamera::open(RealsenseSettings::recording(&bag)).unwrap();
+        assert!(matches!(
+            cam.next_frame(),
+            Err(RealsenseError::NoFramePair { .. })
+        ));
+        let (_dir2, two) = one_recording(&v, &["--frames", "2"]);
+        assert_eq!(read_recording(&two).unwrap().frame_number, 2);
+    }
+
     #[test]
     fn missing_file_is_named() {
         let path = PathBuf::from("/nonexistent/pepper/view3.bag");

@@ -2,7 +2,7 @@
 
 use super::convert::{self, StreamInfo};
 use super::error::RealsenseError;
-use super::playback::{Playback, Status};
+use super::playback::{Playback, RecordingPipeline, Started, Status};
 use nalgebra::Isometry3;
 use pepper_core::camera::{DepthCamera, Intrinsics};
 use realsense_rust::config::Config;
@@ -10,7 +10,7 @@ use realsense_rust::context::Context;
 use realsense_rust::device::Device;
 use realsense_rust::frame::{ColorFrame, CompositeFrame, DepthFrame, FrameEx};
 use realsense_rust::kind::{Rs2CameraInfo, Rs2Format, Rs2Option, Rs2StreamKind};
-use realsense_rust::pipeline::{ActivePipeline, FrameWaitError, InactivePipeline};
+use realsense_rust::pipeline::{ActivePipeline, FrameWaitError, InactivePipeline, PipelineProfile};
 use realsense_rust::processing_blocks::align::Align;
 use std::collections::HashSet;
 use std::ffi::CString;
@@ -148,16 +148,36 @@ struct Calibration {
     period_ms: f64,
 }
 
+/// The pipeline of a live camera (realsense-rust's) or of a recording (started
+/// non-real-time through the C API, see `playback`).
+enum Pipe {
+    /// A live camera. Fields drop in order: the pipeline before its context.
+    Live {
+        pipeline: ActivePipeline,
+        _context: Context,
+    },
+    /// A recording, with its playback device.
+    Recording {
+        playback: Playback,
+        pipeline: RecordingPipeline,
+    },
+}
+
+impl Pipe {
+    fn playback(&self) -> Option<&Playback> {
+        match self {
+            Pipe::Live { .. } => None,
+            Pipe::Recording { playback, .. } => Some(playback),
+        }
+    }
+}
+
 /// The SDK objects of one opened stream. Fields drop in order: the align block
-/// and playback handle before the pipeline, the pipeline before its context.
+/// before the pipeline.
 struct Session {
     align: Align,
-    playback: Option<Playback>,
-    pipeline: ActivePipeline,
-    _context: Context,
+    pipe: Pipe,
     calib: Calibration,
-    /// Recordings: the playback device is switched to non-real-time on the first frame.
-    switch_to_non_real_time: bool,
 }
 
 /// A RealSense camera or recording streaming colour and colour-aligned depth.
@@ -167,7 +187,10 @@ pub struct RealsenseCamera {
     session: Option<Session>,
     calib: Calibration,
     frame: RealsenseFrame,
+    /// Pairs delivered since the source was opened.
     delivered: u64,
+    /// Frame sets the SDK delivered since the source was opened (pairs or not).
+    sets: u64,
 }
 
 // SAFETY: realsense-rust's pipeline, align block and frame queue hold raw
@@ -243,6 +266,12 @@ fn check_streams(
     Ok(())
 }
 
+/// The SDK's block aligning depth to colour.
+fn new_align(device: &str) -> Result<Align, RealsenseError> {
+    Align::new(Rs2StreamKind::Color, 1)
+        .map_err(|e| sdk(device, "creating the align block")(e.into()))
+}
+
 impl Session {
     fn open(settings: &RealsenseSettings, device: &mut String) -> Result<Self, RealsenseError> {
         let ctx_err = |e: realsense_rust::context::ContextConstructionError| RealsenseError::Sdk {
@@ -250,10 +279,8 @@ impl Session {
             what: "creating a librealsense context",
             reason: e.to_string(),
         };
-        let context = Context::new().map_err(ctx_err)?;
         let req = settings.streams;
-        let mut config = Config::new();
-        let is_recording = match &settings.source {
+        match &settings.source {
             Source::Recording(path) => {
                 if let Err(e) = std::fs::File::open(path) {
                     return Err(RealsenseError::FileNotFound {
@@ -273,15 +300,26 @@ impl Session {
                         })?;
                     check_streams(device, &streams_of(&dev), req)?;
                 }
-                config.enable_device_from_file(path, false).map_err(|e| {
+                let Started {
+                    pipeline,
+                    playback,
+                    profile,
+                } = RecordingPipeline::start(path, req.tuple()).map_err(|e| {
                     RealsenseError::BadRecording {
                         path: path.clone(),
-                        reason: e.to_string(),
+                        reason: format!("cannot start playback: {e}"),
                     }
                 })?;
-                true
+                let calib = Self::calibration(&profile, device)?;
+                Ok(Self {
+                    align: new_align(device)?,
+                    pipe: Pipe::Recording { playback, pipeline },
+                    calib,
+                })
             }
             Source::Live { serial } => {
+                let context = Context::new().map_err(ctx_err)?;
+                let mut config = Config::new();
                 let devices = context.query_devices(HashSet::new());
                 let found: Vec<String> = devices.iter().map(serial_of).collect();
                 let chosen = match serial {
@@ -303,45 +341,35 @@ impl Session {
                 config
                     .enable_device_from_serial(&cs)
                     .map_err(|e| sdk(device, "selecting the camera")(e.into()))?;
-                false
+                let (w, h, fps) = (req.width as usize, req.height as usize, req.fps as usize);
+                config
+                    .enable_stream(Rs2StreamKind::Depth, None, w, h, Rs2Format::Z16, fps)
+                    .map_err(|e| sdk(device, "enabling the depth stream")(e.into()))?;
+                config
+                    .enable_stream(Rs2StreamKind::Color, None, w, h, Rs2Format::Rgb8, fps)
+                    .map_err(|e| sdk(device, "enabling the colour stream")(e.into()))?;
+                let pipeline = InactivePipeline::try_from(&context)
+                    .map_err(sdk(device, "creating the pipeline"))?
+                    .start(Some(config))
+                    .map_err(sdk(device, "starting the pipeline"))?;
+                let calib = Self::calibration(pipeline.profile(), device)?;
+                Ok(Self {
+                    align: new_align(device)?,
+                    pipe: Pipe::Live {
+                        pipeline,
+                        _context: context,
+                    },
+                    calib,
+                })
             }
-        };
-        let (w, h, fps) = (req.width as usize, req.height as usize, req.fps as usize);
-        config
-            .enable_stream(Rs2StreamKind::Depth, None, w, h, Rs2Format::Z16, fps)
-            .map_err(|e| sdk(device, "enabling the depth stream")(e.into()))?;
-        config
-            .enable_stream(Rs2StreamKind::Color, None, w, h, Rs2Format::Rgb8, fps)
-            .map_err(|e| sdk(device, "enabling the colour stream")(e.into()))?;
-        let pipeline = InactivePipeline::try_from(&context)
-            .map_err(sdk(device, "creating the pipeline"))?
-            .start(Some(config))
-            .map_err(|e| match &settings.source {
-                Source::Recording(path) => RealsenseError::BadRecording {
-                    path: path.clone(),
-                    reason: format!("cannot start playback: {e}"),
-                },
-                Source::Live { .. } => sdk(device, "starting the pipeline")(e),
-            })?;
-        let calib = Self::calibration(&pipeline, device)?;
-        let align = Align::new(Rs2StreamKind::Color, 1)
-            .map_err(|e| sdk(device, "creating the align block")(e.into()))?;
-        Ok(Self {
-            align,
-            playback: None,
-            pipeline,
-            _context: context,
-            calib,
-            switch_to_non_real_time: is_recording,
-        })
+        }
     }
 
-    fn calibration(pipeline: &ActivePipeline, device: &str) -> Result<Calibration, RealsenseError> {
+    fn calibration(profile: &PipelineProfile, device: &str) -> Result<Calibration, RealsenseError> {
         let bad = |reason: String| RealsenseError::BadCalibration {
             device: device.to_string(),
             reason,
         };
-        let profile = pipeline.profile();
         let find = |kind| profile.streams().iter().find(|s| s.kind() == kind);
         let (Some(depth), Some(color)) = (find(Rs2StreamKind::Depth), find(Rs2StreamKind::Color))
         else {
@@ -388,8 +416,14 @@ impl Session {
     }
 }
 
-/// Reads the first aligned frame of a recording, e.g. a dataset's `view<i>.bag`
-/// (see `DATASET_VIEW_FORMAT.md`).
+/// Reads the first aligned frame pair the SDK delivers from a recording, e.g. a
+/// dataset's `view<i>.bag` (see `docs/dataset-format.md`): the recording's
+/// second depth frame with the colour frame of its timestamp (within half a
+/// frame period), so frame pair 2 of a recording written by
+/// `scripts/make_recording.py`. The SDK's pipeline never delivers a recording's
+/// first depth frame, and playback runs non-real-time from its first frame, so
+/// the same file gives the same pair on every read. A recording of one frame
+/// pair is [`RealsenseError::NoFramePair`], reported as soon as playback ends.
 ///
 /// A recording has no frame rate to keep up with, so the wait is long: on a
 /// loaded machine the SDK's first playback frame has been seen to take over
@@ -443,6 +477,7 @@ impl RealsenseCamera {
             calib,
             frame: RealsenseFrame::empty(calib.color, calib.depth_scale),
             delivered: 0,
+            sets: 0,
         })
     }
 
@@ -456,6 +491,7 @@ impl RealsenseCamera {
         self.calib = session.calib;
         self.session = Some(session);
         self.delivered = 0;
+        self.sets = 0;
         Ok(())
     }
 
@@ -495,7 +531,8 @@ impl RealsenseCamera {
     ///
     /// Errors: [`RealsenseError::FrameTimeout`] when no usable pair arrives within
     /// the frame timeout, [`RealsenseError::EndOfRecording`] after the last pair of
-    /// a recording, [`RealsenseError::BadFrame`] for frames that are not as
+    /// a recording, [`RealsenseError::NoFramePair`] when a recording ends before
+    /// its first pair (a recording of one frame pair), [`RealsenseError::BadFrame`] for frames that are not as
     /// promised, and those of [`Self::reopen`] if the camera is closed after a
     /// failed reopen.
     pub fn next_frame(&mut self) -> Result<&RealsenseFrame, RealsenseError> {
@@ -510,6 +547,7 @@ impl RealsenseCamera {
                 return Err(self.timeout_error(timeout));
             }
             let set = self.wait_set(remaining)?;
+            self.sets += 1;
             if self.take_pair(set, remaining)? {
                 self.delivered += 1;
                 return Ok(&self.frame);
@@ -563,8 +601,14 @@ impl RealsenseCamera {
             let stopped = self
                 .session
                 .as_ref()
-                .and_then(|s| s.playback.as_ref())
+                .and_then(|s| s.pipe.playback())
                 .is_some_and(|p| p.status() == Status::Stopped);
+            if stopped && self.delivered == 0 {
+                return RealsenseError::NoFramePair {
+                    path: path.clone(),
+                    sets: self.sets,
+                };
+            }
             if stopped {
                 return RealsenseError::EndOfRecording {
                     path: path.clone(),
@@ -588,27 +632,30 @@ impl RealsenseCamera {
             let Some(session) = self.session.as_mut() else {
                 return Err(self.timeout_error(start.elapsed()));
             };
-            let slice = if session.playback.is_some() {
-                remaining.min(SLICE)
-            } else {
-                remaining
+            let waited = match &mut session.pipe {
+                Pipe::Live { pipeline, .. } => match pipeline.wait(Some(remaining)) {
+                    Ok(set) => Ok(Some(set)),
+                    Err(FrameWaitError::DidTimeoutBeforeFrameArrival) => Ok(None),
+                    Err(e) => Err(e.to_string()),
+                },
+                Pipe::Recording { pipeline, .. } => pipeline.wait(remaining.min(SLICE)),
             };
-            match session.pipeline.wait(Some(slice)) {
-                Ok(set) => return Ok(set),
-                Err(FrameWaitError::DidTimeoutBeforeFrameArrival) => {
+            match waited {
+                Ok(Some(set)) => return Ok(set),
+                Ok(None) => {
                     let end = matches!(
                         self.timeout_error(Duration::ZERO),
-                        RealsenseError::EndOfRecording { .. }
+                        RealsenseError::EndOfRecording { .. } | RealsenseError::NoFramePair { .. }
                     );
                     if end || start.elapsed() >= timeout {
                         return Err(self.timeout_error(start.elapsed()));
                     }
                 }
-                Err(e) => {
+                Err(reason) => {
                     return Err(RealsenseError::Sdk {
                         device: self.device.clone(),
                         what: "waiting for frames",
-                        reason: e.to_string(),
+                        reason,
                     });
                 }
             }
@@ -625,29 +672,12 @@ impl RealsenseCamera {
         let Some(session) = self.session.as_mut() else {
             return Ok(false);
         };
-        let mut depths: Vec<DepthFrame> = set.frames_of_type();
+        let depths: Vec<DepthFrame> = set.frames_of_type();
         let colors: Vec<ColorFrame> = set.frames_of_type();
         let (Some(d), Some(c)) = (depths.last(), colors.first()) else {
             return Ok(false);
         };
         let gap = (d.timestamp() - c.timestamp()).abs();
-        if let (true, Some(frame)) = (session.switch_to_non_real_time, depths.pop()) {
-            session.switch_to_non_real_time = false;
-            let pb = Playback::of_frame(frame).map_err(|reason| RealsenseError::Sdk {
-                device: self.device.clone(),
-                what: "finding the playback device",
-                reason,
-            })?;
-            if let Some(pb) = &pb {
-                pb.set_real_time(false)
-                    .map_err(|reason| RealsenseError::Sdk {
-                        device: self.device.clone(),
-                        what: "switching playback to non-real-time",
-                        reason,
-                    })?;
-            }
-            session.playback = pb;
-        }
         drop(depths);
         drop(colors);
         if gap > 0.5 * session.calib.period_ms {

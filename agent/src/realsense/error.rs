@@ -73,6 +73,17 @@ pub enum RealsenseError {
         /// Frame sets delivered since it was opened.
         frames: u64,
     },
+    /// A recording ended before the SDK delivered one matched depth + colour pair:
+    /// a recording of a single frame pair (the SDK's pipeline never delivers a
+    /// recording's first depth frame), or one whose depth and colour timestamps
+    /// never come within half a frame period of each other.
+    #[error("recording {path}: {}", no_pair_reason(*sets))]
+    NoFramePair {
+        /// The file.
+        path: PathBuf,
+        /// Frame sets the SDK delivered (none of them a matched pair).
+        sets: u64,
+    },
     /// A frame is not what the stream promised (format, size, data length).
     #[error("{device}: bad frame: {reason}")]
     BadFrame {
@@ -99,4 +110,18 @@ pub enum RealsenseError {
         /// librealsense's message.
         reason: String,
     },
+}
+
+fn no_pair_reason(sets: u64) -> String {
+    if sets == 0 {
+        "playback ended before the RealSense SDK delivered any frame, as it does for a recording \
+         of one frame pair: the SDK's playback never delivers a recording's first depth frame; \
+         record at least two frame pairs"
+            .to_string()
+    } else {
+        format!(
+            "playback ended after {sets} frame sets, none pairing a depth and a colour frame \
+             within half a frame period of each other"
+        )
+    }
 }

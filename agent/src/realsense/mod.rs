@@ -7,17 +7,21 @@
 //! buffers it reuses. Intrinsics, depth units and depth-to-colour extrinsics come
 //! from the device (or the recording), never from configuration.
 //!
-//! Recordings are played back non-real-time, so that no frame is dropped however
-//! slowly the caller consumes them. Two SDK behaviours a reader of a recording
-//! sees (measured with librealsense 2.56.5, see `scripts/make_recording.py`):
+//! Recordings are played back non-real-time from their first frame (the
+//! playback device is switched before the pipeline starts), so that no frame is
+//! dropped however slowly the caller consumes them and the same file gives the
+//! same frames on every run. Two SDK behaviours a reader of a recording sees
+//! (measured with librealsense 2.56.5, see `scripts/make_recording.py`):
 //!
 //! * the pipeline's syncer does not pair depth and colour of a played-back
 //!   recording: it emits a set per arriving frame, half of them pairing depth `k`
 //!   with colour `k - 1`. [`RealsenseCamera`] skips sets whose depth and colour
 //!   timestamps differ by more than half a frame period, as the SDK's own
 //!   timestamp matcher would;
-//! * the first depth frame of a recording is never delivered by the pipeline, so a
-//!   recording of `n` frame pairs yields pairs `2..=n`.
+//! * the first depth frame of a recording is never delivered by the pipeline
+//!   (the playback device's sensors do deliver it), so a recording of `n` frame
+//!   pairs yields pairs `2..=n`, and one of a single pair yields none
+//!   ([`RealsenseError::NoFramePair`]).
 //!
 //! The SDK is found with pkg-config; `scripts/realsense-sdk.sh` provides it on a
 //! machine without Intel's packages.
