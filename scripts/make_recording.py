@@ -16,14 +16,17 @@ Frame k of both streams has frame number k + 1 and the timestamp
 1/fps apart in wall time, because real-time playback (librealsense's default, in force
 until a reader switches the playback device to non-real-time) paces frames by their
 recorded arrival times: fed back to back, a reader would see only the last pair. After
-the first pair the feed pauses LEAD_IN_S, so that a reader has time to switch playback to
-non-real-time (it can only do so once it holds a frame) before the second pair arrives.
+the first pair the feed pauses `--lead-in-s` (default LEAD_IN_S), so that a reader that
+switches playback to non-real-time only once it holds a frame (as pyrealsense2 users do)
+has time to before the second pair arrives. The agent needs no pause: it switches before
+the pipeline starts (agent/src/realsense/playback.rs), and its tests record with
+`--lead-in-s 0` too.
 
 Needs python 3.11 with pyrealsense2==2.56.5.9235, numpy and pypng; run it through
 `scripts/make-recording.sh`, which sets that venv up.
 
 Usage: make_recording.py SHOT_DIR [--views 0 1 ...] [--out DIR] [--frames N] [--fps F]
-       [--t0-ms T] [--vary] [--depth-only]
+       [--t0-ms T] [--lead-in-s S] [--vary] [--depth-only]
 """
 
 import argparse
@@ -127,7 +130,8 @@ def frame_pixels(depth, color, k):
     return d, c
 
 
-def record_view(shot_dir, view, out_dir, frames, fps, t0_ms, depth_only, vary=False):
+def record_view(shot_dir, view, out_dir, frames, fps, t0_ms, depth_only, vary=False,
+                lead_in_s=LEAD_IN_S):
     base = os.path.join(shot_dir, f"view{view}")
     width, height, fx, fy, ppx, ppy, model, coeffs, scale = read_view_json(base + ".json")
     depth = read_png(base + "_depth.png", 1, 16).astype("<u2")
@@ -172,7 +176,7 @@ def record_view(shot_dir, view, out_dir, frames, fps, t0_ms, depth_only, vary=Fa
     for i in range(frames):
         pixels = [p.tobytes() if p is not None else None
                   for p in frame_pixels(depth, color, i)] if vary else same
-        time.sleep(max(0.0, start + (LEAD_IN_S if i else 0.0) + i / fps - time.monotonic()))
+        time.sleep(max(0.0, start + (lead_in_s if i else 0.0) + i / fps - time.monotonic()))
         for sensor, profile, which, stride, bpp in sensors:
             f = rs.software_video_frame()
             f.pixels = pixels[which]
@@ -203,6 +207,9 @@ def main(argv):
     p.add_argument("--frames", type=int, default=5, help="frames per stream (default 5)")
     p.add_argument("--fps", type=int, default=30, help="stream rate (default 30)")
     p.add_argument("--t0-ms", type=float, default=1000.0, help="first timestamp, ms (default 1000)")
+    p.add_argument("--lead-in-s", type=float, default=LEAD_IN_S,
+                   help=f"wall-time pause after the first pair, s (default {LEAD_IN_S}; 0 paces "
+                        "every frame 1/fps apart, as a camera does)")
     p.add_argument("--vary", action="store_true",
                    help="frame k (from 0) adds k to every non-zero depth value and to every "
                         "colour byte (mod 256), so a reader can tell the frames apart")
@@ -219,10 +226,13 @@ def main(argv):
     if a.frames < 1 or a.fps < 1:
         print("make_recording: --frames and --fps must be at least 1", file=sys.stderr)
         return 2
+    if not 0.0 <= a.lead_in_s <= 10.0:
+        print("make_recording: --lead-in-s must be from 0 to 10", file=sys.stderr)
+        return 2
     try:
         for v in views:
             print(record_view(a.shot_dir, v, a.out or a.shot_dir, a.frames, a.fps, a.t0_ms,
-                              a.depth_only, a.vary))
+                              a.depth_only, a.vary, a.lead_in_s))
     except InputError as e:
         print(f"make_recording: {e}", file=sys.stderr)
         return 2

@@ -377,16 +377,30 @@ mod realsense {
         )
     }
 
-    /// A recording of five different frame pairs: every read gives the same
-    /// pair, pair 2 (the docs' "first complete pair the SDK delivers"), its
-    /// colour and depth from the same recorded frame; and the camera delivers
-    /// pairs 2 to 5, each colour with its own depth.
+    /// A recording of five different frame pairs, 5 ms apart with no pause
+    /// (a reader that let real-time playback run until its first frame, as
+    /// before, got pair 3 on about one read in thirty, and lost pairs when
+    /// reading them all): every read gives the same pair, pair 2 (the docs'
+    /// "first complete pair the SDK delivers"), its colour and depth from the
+    /// same recorded frame; and the camera delivers pairs 2 to 5, each colour
+    /// with its own depth.
     #[test]
     fn the_pair_read_is_the_same_on_every_read() {
         let v = synthetic(64, 48);
-        let (_dir, bag) = one_recording(&v, &["--frames", "5", "--vary"]);
+        let (_dir, bag) = one_recording(
+            &v,
+            &[
+                "--frames",
+                "5",
+                "--vary",
+                "--lead-in-s",
+                "0",
+                "--fps",
+                "200",
+            ],
+        );
         let mut seen = Vec::new();
-        for _ in 0..10 {
+        for _ in 0..20 {
             let t = std::time::Instant::now();
             let f = read_recording(&bag).unwrap();
             seen.push((f.frame_number, which_frame(&v, &f, 5), t.elapsed()));
