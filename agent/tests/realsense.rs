@@ -513,6 +513,26 @@ mod realsense {
         );
         assert!(err.to_string().contains("cut.bag"), "{err}");
 
+        // A rosbag2 file (SDK 2.57 and later), whatever its name: format named.
+        let sqlite = dir.path().join("view2.bag");
+        let mut db = b"SQLite format 3\0".to_vec();
+        db.extend_from_slice(&[0u8; 84]);
+        std::fs::write(&sqlite, &db).unwrap();
+        let err = RealsenseCamera::open(RealsenseSettings::recording(&sqlite)).unwrap_err();
+        let msg = err.to_string();
+        eprintln!("{msg}");
+        assert!(
+            matches!(err, RealsenseError::BadRecording { .. }),
+            "{err:?}"
+        );
+        assert!(
+            msg.contains("view2.bag")
+                && msg.contains("rosbag2 recording (SQLite")
+                && msg.contains("2.57")
+                && msg.contains("ROS1 bags"),
+            "{msg}"
+        );
+
         let junk = dir.path().join("junk.bag");
         std::fs::write(&junk, b"not a bag at all\n").unwrap();
         let err = RealsenseCamera::open(RealsenseSettings::recording(&junk)).unwrap_err();

@@ -46,6 +46,26 @@ pub enum DatasetError {
         /// The recording that would hold it instead.
         bag: PathBuf,
     },
+    /// A view has its JSON and, in place of its images, a recording in a format
+    /// this build cannot read (a rosbag2 `view<i>.db3`, which RealSense SDK 2.57
+    /// and later write; the agent's SDK 2.56 reads ROS1 `view<i>.bag` only).
+    #[error(
+        "view {viewpoint}: {path} is a {format}, which RealSense SDK 2.57 and later write; \
+         this program reads a view as the PNG pair {color} + view{viewpoint}_depth.png or as a \
+         ROS1 recording {bag} (RealSense SDK 2.56 and earlier)"
+    )]
+    UnsupportedRecording {
+        /// The viewpoint asked for.
+        viewpoint: u8,
+        /// The recording found.
+        path: PathBuf,
+        /// Its format, e.g. `rosbag2 recording (SQLite)`.
+        format: &'static str,
+        /// The colour PNG that would hold the view.
+        color: PathBuf,
+        /// The ROS1 recording that would hold it instead.
+        bag: PathBuf,
+    },
     /// The shot is not in this dataset's labels.
     #[error("{source_name}: no shot for pepper {pepper_id} repetition {repetition:?}")]
     UnknownShot {

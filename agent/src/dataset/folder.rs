@@ -101,9 +101,24 @@ pub enum ViewImages {
 }
 
 impl ViewFiles {
+    /// A recording beside the view in a format no build reads: `view<i>.db3`
+    /// (rosbag2 on SQLite, RealSense SDK 2.57 and later) or `view<i>.mcap`
+    /// (rosbag2 on MCAP), with a name for the format.
+    pub fn unsupported_recording(&self) -> Option<(PathBuf, &'static str)> {
+        [
+            ("db3", "rosbag2 recording (SQLite `.db3`)"),
+            ("mcap", "rosbag2 recording (MCAP)"),
+        ]
+        .into_iter()
+        .map(|(ext, format)| (self.bag.with_extension(ext), format))
+        .find(|(path, _)| path.is_file())
+    }
+
     /// Which images hold viewpoint `viewpoint`: the PNG pair when
     /// `view<i>_color.png` exists (then `view<i>_depth.png` must too), else
-    /// `view<i>.bag`. The error names the missing file (or both candidates).
+    /// `view<i>.bag`. The error names the missing file (or both candidates),
+    /// or, when the view is a `view<i>.db3` (rosbag2, RealSense SDK 2.57 and
+    /// later), that file, its format and what is read instead.
     pub fn images(&self, viewpoint: u8) -> Result<ViewImages, DatasetError> {
         let missing = |path: &Path| DatasetError::MissingView {
             viewpoint,
@@ -118,6 +133,14 @@ impl ViewFiles {
             Ok(ViewImages::Bag)
         } else if self.depth.is_file() {
             Err(missing(&self.color))
+        } else if let Some((path, format)) = self.unsupported_recording() {
+            Err(DatasetError::UnsupportedRecording {
+                viewpoint,
+                path,
+                format,
+                color: self.color.clone(),
+                bag: self.bag.clone(),
+            })
         } else {
             Err(DatasetError::MissingImages {
                 viewpoint,

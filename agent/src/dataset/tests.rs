@@ -239,6 +239,42 @@ fn bag_views_need_the_realsense_feature() {
     );
 }
 
+/// A rosbag2 recording `view<i>.db3` (RealSense SDK 2.57 and later) in place of
+/// the images is named with its format and what is read instead, not reported
+/// as a missing view; a `.bag` beside it wins.
+#[test]
+fn rosbag2_views_are_named_with_what_is_supported() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (l, _) = make_dataset(tmp.path());
+    let dir = tmp.path().join(l.shot_dir());
+    std::fs::remove_file(dir.join("view3_color.png")).unwrap();
+    std::fs::remove_file(dir.join("view3_depth.png")).unwrap();
+    std::fs::write(dir.join("view3.db3"), b"SQLite format 3\0").unwrap();
+    let e = err_of(tmp.path(), &l, 3);
+    let db3 = dir.join("view3.db3").display().to_string();
+    assert!(
+        e.starts_with(&format!(
+            "view 3: {db3} is a rosbag2 recording (SQLite `.db3`)"
+        )),
+        "{e}"
+    );
+    assert!(
+        e.contains("RealSense SDK 2.57 and later")
+            && e.contains("view3_color.png + view3_depth.png")
+            && e.contains(&dir.join("view3.bag").display().to_string())
+            && e.contains("SDK 2.56 and earlier"),
+        "{e}"
+    );
+    assert!(!e.contains("missing view"), "{e}");
+    let files = view_files(&dir, 3);
+    assert!(matches!(
+        files.images(3),
+        Err(DatasetError::UnsupportedRecording { viewpoint: 3, .. })
+    ));
+    std::fs::write(dir.join("view3.bag"), b"#ROSBAG V2.0\n").unwrap();
+    assert_eq!(files.images(3).unwrap(), ViewImages::Bag);
+}
+
 #[test]
 fn specs_parse() {
     assert_eq!(

@@ -266,6 +266,22 @@ fn check_streams(
     Ok(())
 }
 
+/// Why a file whose first bytes are `head` is a recording librealsense 2.56
+/// cannot play: rosbag2, which RealSense SDK 2.57 and later write. `None` for
+/// anything else (a ROS1 bag starts `#ROSBAG V2.0`; the SDK judges the rest).
+fn foreign_recording(head: &[u8]) -> Option<&'static str> {
+    if head.starts_with(b"SQLite format 3\0") {
+        Some(
+            "a rosbag2 recording (SQLite, as RealSense SDK 2.57 and later write); \
+             librealsense 2.56 plays ROS1 bags (`#ROSBAG V2.0`) only",
+        )
+    } else if head.starts_with(b"\x89MCAP") {
+        Some("a rosbag2 recording (MCAP); librealsense 2.56 plays ROS1 bags (`#ROSBAG V2.0`) only")
+    } else {
+        None
+    }
+}
+
 /// The SDK's block aligning depth to colour.
 fn new_align(device: &str) -> Result<Align, RealsenseError> {
     Align::new(Rs2StreamKind::Color, 1)
@@ -282,10 +298,26 @@ impl Session {
         let req = settings.streams;
         match &settings.source {
             Source::Recording(path) => {
-                if let Err(e) = std::fs::File::open(path) {
-                    return Err(RealsenseError::FileNotFound {
+                let mut head = [0u8; 16];
+                let read = std::fs::File::open(path).and_then(|mut f| {
+                    use std::io::Read;
+                    let mut n = 0;
+                    while n < head.len() {
+                        match f.read(&mut head[n..])? {
+                            0 => break,
+                            k => n += k,
+                        }
+                    }
+                    Ok(n)
+                });
+                let n = read.map_err(|e| RealsenseError::FileNotFound {
+                    path: path.clone(),
+                    reason: e.to_string(),
+                })?;
+                if let Some(reason) = foreign_recording(&head[..n]) {
+                    return Err(RealsenseError::BadRecording {
                         path: path.clone(),
-                        reason: e.to_string(),
+                        reason: reason.into(),
                     });
                 }
                 // Inspect the file in a context of its own: a readable recording and

@@ -137,6 +137,23 @@ fn folder_camera_missing_images_name_the_files() {
             name("view1.bag")
         )
     );
+    // A rosbag2 recording in place of view 1's images: its format and what is read.
+    std::fs::write(shot.join("view1.db3"), b"SQLite format 3\0").unwrap();
+    let e = cam.capture(&request(4, 1)).unwrap_err();
+    assert!(
+        matches!(
+            &e,
+            CaptureError::View(DatasetError::UnsupportedRecording { viewpoint: 1, .. })
+        ),
+        "{e:?}"
+    );
+    assert!(
+        e.to_string().contains(&format!(
+            "view 1: {} is a rosbag2 recording (SQLite `.db3`)",
+            name("view1.db3")
+        )) && e.to_string().contains(&name("view1.bag")),
+        "{e}"
+    );
     let e = cam.capture(&request(4, 2)).unwrap_err();
     assert_eq!(
         e.to_string(),
