@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Runs scripts/make_recording.py in the venv of scripts/realsense-sdk.sh (pyrealsense2 2.56.5),
 # adding numpy and pypng to it on first use. Arguments go to make_recording.py:
-#   scripts/make-recording.sh SHOT_DIR [--views 0 1] [--out DIR] [--frames 5] [--depth-only]
+#   scripts/make-recording.sh SHOT_DIR [--views 0 1] [--out DIR] [--frames 5] [--vary]
+#       [--lead-in-s 0.25] [--depth-only]
 # The SDK prefix is ${REALSENSE_SDK_PREFIX:-${CARGO_TARGET_DIR:-<repo>/target}/realsense-sdk}.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"

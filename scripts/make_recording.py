@@ -19,8 +19,8 @@ recorded arrival times: fed back to back, a reader would see only the last pair.
 the first pair the feed pauses `--lead-in-s` (default LEAD_IN_S), so that a reader that
 switches playback to non-real-time only once it holds a frame (as pyrealsense2 users do)
 has time to before the second pair arrives. The agent needs no pause: it switches before
-the pipeline starts (agent/src/realsense/playback.rs), and its tests record with
-`--lead-in-s 0` too.
+the pipeline starts (agent/src/realsense/playback.rs); its determinism test records
+with `--lead-in-s 0`.
 
 Needs python 3.11 with pyrealsense2==2.56.5.9235, numpy and pypng; run it through
 `scripts/make-recording.sh`, which sets that venv up.
