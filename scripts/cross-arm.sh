@@ -14,10 +14,12 @@
 #     written to a cargo config, x86 builds are untouched);
 #  4. runs tests/tests/cross_agent.rs: the aarch64 `pepper-agent offline`
 #     under qemu prints the x86 agent's lines byte for byte on the same
-#     dataset and model; with PEPPER_CROSS_SERIAL=1 also the aarch64
-#     `pepper-agent run` under qemu against the x86 `pepper-sim arm` over a
-#     pty, whose decision log must equal the x86 agent's (Debian 12's
-#     qemu-user 7.2 cannot open the pty for it: ENOSYS).
+#     dataset and model; then the aarch64 `pepper-agent run` under qemu
+#     against the x86 `pepper-sim arm` over a pty, whose decision log must
+#     equal the x86 agent's (PEPPER_CROSS_SERIAL=0 skips it). qemu-user does
+#     not emulate the termios2 ioctls the serial library sets the baud rate
+#     with; the agent then opens the port with POSIX termios (a warning in
+#     its log), see agent/src/link/termios.rs.
 #
 # No realsense feature (see the README for a D435 build on ARM). Prints the
 # time of each step; times under emulation are not the ARM computer's.
@@ -71,20 +73,13 @@ cargo test -p pepper-agent --lib --target aarch64-unknown-linux-gnu
 
 if [ "${PEPPER_CROSS_ARMV7_TESTS:-1}" = 1 ]; then
     step "agent unit tests for armv7 (32-bit) under qemu-arm"
-    # Known 32-bit finding (to fix in dataset/png_io.rs): a PNG header
-    # claiming 65000x65000 is refused by the png crate's own limits inside
-    # read_info ("limits are exceeded", naming the file) before our size
-    # check, so the error is not SizeMismatch there. Skipped until fixed.
-    cargo test -p pepper-agent --lib --target armv7-unknown-linux-gnueabihf -- \
-        --skip dataset::png_io::tests::a_huge_claimed_size_is_refused_from_the_header
+    cargo test -p pepper-agent --lib --target armv7-unknown-linux-gnueabihf
 fi
 
 export PEPPER_CROSS_AGENT="$CARGO_TARGET_AARCH64_UNKNOWN_LINUX_GNU_RUNNER $a64"
 step "aarch64 agent under qemu: offline lines equal the x86 agent's"
 cargo test -p pepper-bench-tests --test cross_agent -- --ignored --nocapture the_cross_built_agent_classifies_offline_as_x86
-if [ "${PEPPER_CROSS_SERIAL:-0}" = 1 ]; then
-    # Debian 12's qemu-user 7.2 fails the agent's pty open with ENOSYS (an
-    # ioctl of the serialport crate it does not emulate): opt-in.
+if [ "${PEPPER_CROSS_SERIAL:-1}" = 1 ]; then
     step "aarch64 agent under qemu against the x86 emulated arm (decision logs equal)"
     cargo test -p pepper-bench-tests --test cross_agent -- --ignored --nocapture the_cross_built_agent_logs_the_x86_verdicts
 fi

@@ -3,10 +3,10 @@
 //! * `pepper-agent offline` on the same dataset and model prints the same
 //!   lines (verdicts, certainties, eq. 1's inputs, entropies);
 //! * `pepper-agent run` against the x86 emulated arm over a pty logs the
-//!   same decisions. Debian 12's qemu-user 7.2 cannot open the pty for the
-//!   agent ("Function not implemented": an ioctl of the serialport crate,
-//!   termios2 most likely, is not emulated), so `scripts/cross-arm.sh` runs
-//!   this one only with `PEPPER_CROSS_SERIAL=1` (a newer qemu-user).
+//!   same decisions. qemu-user does not emulate the `termios2` ioctls of the
+//!   serialport crate; the agent's link falls back to POSIX `termios` there
+//!   (`agent/src/link/termios.rs`). `scripts/cross-arm.sh` runs it unless
+//!   `PEPPER_CROSS_SERIAL=0`.
 //!
 //! Both need the cross build, so they are ignored by default;
 //! `scripts/cross-arm.sh` runs them with
@@ -83,7 +83,7 @@ const SAME: [&str; 9] = [
 ];
 
 #[test]
-#[ignore = "needs a cross-built agent and a qemu-user that opens ptys: scripts/cross-arm.sh with PEPPER_CROSS_SERIAL=1"]
+#[ignore = "needs a cross-built agent under qemu-user: scripts/cross-arm.sh"]
 fn the_cross_built_agent_logs_the_x86_verdicts() {
     let command = cross_command();
     let n = 8;

@@ -3,7 +3,7 @@
 //! that setting implies, no metadata chunks), so equal pixels give equal bytes.
 
 use std::fs::File;
-use std::io::{BufReader, BufWriter};
+use std::io::{BufReader, BufWriter, Read, Seek, SeekFrom};
 use std::path::Path;
 
 use png::{BitDepth, ColorType, Compression, Decoder, Encoder, Transformations};
@@ -74,11 +74,21 @@ pub fn decode_into(
     want: ExpectedSize<'_>,
     out: &mut Vec<u8>,
 ) -> Result<(), DatasetError> {
-    let file = File::open(path).map_err(|e| DatasetError::io(path, e))?;
+    let mut file = File::open(path).map_err(|e| DatasetError::io(path, e))?;
     let png_err = |e: png::DecodingError| DatasetError::Png {
         path: path.to_path_buf(),
         message: e.to_string(),
     };
+    // The claimed size, from the header's bytes, before the png crate sees
+    // it: its own memory limit refuses a huge image (before our check) where
+    // `usize` is 32 bits.
+    let mut head = [0u8; IHDR_SIZE_END];
+    let got = read_up_to(&mut file, &mut head).map_err(|e| DatasetError::io(path, e))?;
+    if let Some((width, height)) = claimed_size(&head[..got]) {
+        check_size(path, width, height, want)?;
+    }
+    file.seek(SeekFrom::Start(0))
+        .map_err(|e| DatasetError::io(path, e))?;
     let mut decoder = Decoder::new(BufReader::new(file));
     decoder.set_transformations(Transformations::IDENTITY);
     let mut reader = decoder.read_info().map_err(png_err)?;
@@ -90,16 +100,7 @@ pub fn decode_into(
             found: describe(info.color_type, info.bit_depth),
         });
     }
-    if (info.width, info.height) != (want.width, want.height) {
-        return Err(DatasetError::SizeMismatch {
-            path: path.to_path_buf(),
-            found_width: info.width,
-            found_height: info.height,
-            reference: want.reference.display().to_string(),
-            width: want.width,
-            height: want.height,
-        });
-    }
+    check_size(path, info.width, info.height, want)?;
     let size = (want.width as usize)
         .checked_mul(want.height as usize)
         .and_then(|n| n.checked_mul(format.bytes_per_pixel()))
@@ -114,6 +115,55 @@ pub fn decode_into(
     out.resize(size, 0);
     reader.next_frame(out).map_err(png_err)?;
     Ok(())
+}
+
+/// Where the IHDR chunk's height ends: signature (8), chunk length (4) and
+/// type (4), width (4), height (4).
+const IHDR_SIZE_END: usize = 24;
+
+/// Fills `buf` from `r` as far as `r` goes; the number of bytes read.
+fn read_up_to(r: &mut impl Read, buf: &mut [u8]) -> std::io::Result<usize> {
+    let mut n = 0;
+    while n < buf.len() {
+        match r.read(&mut buf[n..]) {
+            Ok(0) => break,
+            Ok(k) => n += k,
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+            Err(e) => return Err(e),
+        }
+    }
+    Ok(n)
+}
+
+/// The width and height a PNG's first bytes claim; `None` unless they are a
+/// PNG signature and an IHDR chunk (the png crate then names what is wrong).
+fn claimed_size(head: &[u8]) -> Option<(u32, u32)> {
+    const SIGNATURE: [u8; 8] = [0x89, b'P', b'N', b'G', b'\r', b'\n', 0x1a, b'\n'];
+    let head: &[u8; IHDR_SIZE_END] = head.try_into().ok()?;
+    if head[..8] != SIGNATURE || &head[12..16] != b"IHDR" {
+        return None;
+    }
+    let be = |at: usize| u32::from_be_bytes([head[at], head[at + 1], head[at + 2], head[at + 3]]);
+    Some((be(16), be(20)))
+}
+
+fn check_size(
+    path: &Path,
+    width: u32,
+    height: u32,
+    want: ExpectedSize<'_>,
+) -> Result<(), DatasetError> {
+    if (width, height) == (want.width, want.height) {
+        return Ok(());
+    }
+    Err(DatasetError::SizeMismatch {
+        path: path.to_path_buf(),
+        found_width: width,
+        found_height: height,
+        reference: want.reference.display().to_string(),
+        width: want.width,
+        height: want.height,
+    })
 }
 
 /// 16-bit samples from the big-endian bytes of a [`GRAY16`] PNG.
@@ -208,6 +258,29 @@ mod tests {
         let liar = dir.join("liar.png");
         std::fs::write(&liar, bytes).unwrap();
         liar
+    }
+
+    #[test]
+    fn the_claimed_size_is_read_only_from_a_png_signature_and_ihdr() {
+        let dir = tempfile::tempdir().unwrap();
+        let liar = std::fs::read(claiming(dir.path(), 70_000, 3)).unwrap();
+        assert_eq!(claimed_size(&liar[..IHDR_SIZE_END]), Some((70_000, 3)));
+        assert_eq!(claimed_size(&liar[..IHDR_SIZE_END - 1]), None, "short");
+        let mut other = liar[..IHDR_SIZE_END].to_vec();
+        other[12..16].copy_from_slice(b"IDAT");
+        assert_eq!(claimed_size(&other), None, "first chunk not IHDR");
+        other[..8].copy_from_slice(b"GIF89a\0\0");
+        assert_eq!(claimed_size(&other), None, "not a PNG");
+        // A file shorter than the header goes on to the png crate's error.
+        let short = dir.path().join("short.png");
+        std::fs::write(&short, &liar[..10]).unwrap();
+        let want = ExpectedSize {
+            width: 2,
+            height: 2,
+            reference: &short,
+        };
+        let e = decode_into(&short, GRAY16, want, &mut Vec::new()).unwrap_err();
+        assert!(matches!(e, DatasetError::Png { .. }), "{e}");
     }
 
     #[test]
