@@ -182,8 +182,15 @@ fn parse_header(file: &Path, data: &[u8]) -> Result<Header, PlyError> {
                 if let Some(e) = current.take() {
                     elements.push(e);
                 }
-                let n: usize = count.parse().map_err(|_| {
+                let n: u64 = count.parse().map_err(|_| {
                     herr(lineno, format!("element count `{count}` is not a number"))
+                })?;
+                // Past `usize` (a 32-bit target) no file can hold it either.
+                let n = usize::try_from(n).map_err(|_| {
+                    herr(
+                        lineno,
+                        format!("element `{name}` with {n} entries is larger than any file"),
+                    )
                 })?;
                 current = Some(Element {
                     name: name.to_string(),
