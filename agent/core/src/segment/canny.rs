@@ -26,10 +26,8 @@
 
 use super::{BoundingBox, SegmentError};
 
-// Codes in the `edges` buffer while the detector runs. Direction sectors are
-// written by the gradient pass; states by suppression and hysteresis. Both
-// sets are disjoint so that the 1-pixel ring around the region (which keeps its
-// sector codes) is never taken for a weak edge.
+// Direction sectors (computed where the magnitude passes the low threshold)
+// and the codes in the `edges` buffer while the detector runs.
 const SECTOR_H: u8 = 0; // gradient ~horizontal: compare left / right
 const SECTOR_D1: u8 = 1; // gx, gy same sign: compare up-left / down-right
 const SECTOR_V: u8 = 2; // gradient ~vertical: compare up / down
@@ -106,6 +104,8 @@ pub fn canny_depth(
         edges,
     );
     Ok(suppress_and_link(
+        depth,
+        range,
         width as usize,
         roi,
         thresholds,
@@ -115,7 +115,12 @@ pub fn canny_depth(
     ))
 }
 
-/// Sobel magnitude and direction sector over `roi` grown by one pixel.
+/// Sobel magnitude over `roi` grown by one pixel, branch-free per row so
+/// that the compiler vectorises it. The direction sector is needed only
+/// where the magnitude passes the low threshold, so [`suppress_and_link`]
+/// computes it there ([`sector_at`]). The `edges` ring just outside `roi`
+/// is set to [`NONE`] (never [`WEAK`]), which keeps the hysteresis walk
+/// inside.
 fn gradient(
     depth: &[u16],
     w: usize,
@@ -127,62 +132,75 @@ fn gradient(
 ) {
     let (x0, x1) = (roi.u_min as usize - 1, roi.u_max as usize + 1);
     let (y0, y1) = (roi.v_min as usize - 1, roi.v_max as usize + 1);
+    let (lo, span) = (range.min, range.max.wrapping_sub(range.min));
     for y in y0..=y1 {
         let row = y * w;
+        if y == y0 || y == y1 {
+            edges[row + x0..=row + x1].fill(NONE);
+        } else {
+            edges[row + x0] = NONE;
+            edges[row + x1] = NONE;
+        }
         if y == 0 || y == h - 1 {
             grad[row + x0..=row + x1].fill(0);
-            edges[row + x0..=row + x1].fill(SECTOR_H);
             continue;
         }
         // Image-border columns of the grown region get no gradient.
         let (xa, xb) = (x0.max(1), x1.min(w - 2));
         for x in (x0..xa).chain(xb + 1..=x1) {
             grad[row + x] = 0;
-            edges[row + x] = SECTOR_H;
         }
-        let (up, mid, down) = (
-            &depth[row - w + xa - 1..=row - w + xb + 1],
-            &depth[row + xa - 1..=row + xb + 1],
-            &depth[row + w + xa - 1..=row + w + xb + 1],
-        );
-        let out_g = &mut grad[row + xa..=row + xb];
-        let out_e = &mut edges[row + xa..=row + xb];
-        let windows = up.windows(3).zip(mid.windows(3)).zip(down.windows(3));
-        for (((u, m), d), (g, e)) in windows.zip(out_g.iter_mut().zip(out_e.iter_mut())) {
-            let c = m[1];
-            if !range.contains(c) {
-                *g = 0;
-                *e = SECTOR_H;
-                continue;
-            }
-            let all_valid = range.contains(u[0])
-                & range.contains(u[1])
-                & range.contains(u[2])
-                & range.contains(m[0])
-                & range.contains(m[2])
-                & range.contains(d[0])
-                & range.contains(d[1])
-                & range.contains(d[2]);
-            let (gx, gy) = if all_valid {
-                sobel([u[0], u[1], u[2], m[0], m[2], d[0], d[1], d[2]].map(i32::from))
-            } else {
-                let pick = |v: u16| i32::from(if range.contains(v) { v } else { c });
-                sobel([u[0], u[1], u[2], m[0], m[2], d[0], d[1], d[2]].map(pick))
-            };
-            let (ax, ay) = (i64::from(gx.unsigned_abs()), i64::from(gy.unsigned_abs()));
-            *g = (ax + ay).min(i64::from(u16::MAX)) as u16;
-            let tg22x = ax * TG22;
-            let y15 = ay << 15;
-            *e = if y15 < tg22x {
-                SECTOR_H
-            } else if y15 > tg22x + (ax << 16) {
-                SECTOR_V
-            } else if (gx ^ gy) < 0 {
-                SECTOR_D2
-            } else {
-                SECTOR_D1
-            };
+        let n = xb + 1 - xa;
+        let at = |r: usize, k: usize| &depth[r + xa - 1 + k..r + xa - 1 + k + n];
+        let (tl, tc, tr) = (at(row - w, 0), at(row - w, 1), at(row - w, 2));
+        let (ml, mc, mr) = (at(row, 0), at(row, 1), at(row, 2));
+        let (bl, bc, br) = (at(row + w, 0), at(row + w, 1), at(row + w, 2));
+        let out = &mut grad[row + xa..row + xa + n];
+        for k in 0..n {
+            let c = mc[k];
+            let valid = |v: u16| v.wrapping_sub(lo) <= span;
+            // Invalid neighbours take the centre's depth.
+            let pick = |v: u16| i32::from(if valid(v) { v } else { c });
+            let (a, b, cc) = (pick(tl[k]), pick(tc[k]), pick(tr[k]));
+            let (d, e) = (pick(ml[k]), pick(mr[k]));
+            let (f, g, hh) = (pick(bl[k]), pick(bc[k]), pick(br[k]));
+            let gx = (cc + 2 * e + hh) - (a + 2 * d + f);
+            let gy = (f + 2 * g + hh) - (a + 2 * b + cc);
+            let m = (gx.abs() + gy.abs()).min(i32::from(u16::MAX)) as u16;
+            out[k] = if valid(c) { m } else { 0 };
         }
+    }
+}
+
+/// The direction sector of the gradient at interior pixel `i` (whose depth
+/// is valid), from the same Sobel sums as [`gradient`].
+fn sector_at(depth: &[u16], w: usize, i: usize, range: DepthRange) -> u8 {
+    let c = depth[i];
+    let pick = |j: usize| {
+        let v = depth[j];
+        i32::from(if range.contains(v) { v } else { c })
+    };
+    let (gx, gy) = sobel([
+        pick(i - w - 1),
+        pick(i - w),
+        pick(i - w + 1),
+        pick(i - 1),
+        pick(i + 1),
+        pick(i + w - 1),
+        pick(i + w),
+        pick(i + w + 1),
+    ]);
+    let (ax, ay) = (i64::from(gx.unsigned_abs()), i64::from(gy.unsigned_abs()));
+    let tg22x = ax * TG22;
+    let y15 = ay << 15;
+    if y15 < tg22x {
+        SECTOR_H
+    } else if y15 > tg22x + (ax << 16) {
+        SECTOR_V
+    } else if (gx ^ gy) < 0 {
+        SECTOR_D2
+    } else {
+        SECTOR_D1
     }
 }
 
@@ -198,6 +216,8 @@ fn sobel(n: [i32; 8]) -> (i32, i32) {
 
 /// Non-maximum suppression, double threshold and hysteresis over `roi`.
 fn suppress_and_link(
+    depth: &[u16],
+    range: DepthRange,
     w: usize,
     roi: BoundingBox,
     t: CannyThresholds,
@@ -214,7 +234,7 @@ fn suppress_and_link(
                 edges[i] = NONE;
                 continue;
             }
-            let keep = match edges[i] {
+            let keep = match sector_at(depth, w, i, range) {
                 SECTOR_H => m > grad[i - 1] && m >= grad[i + 1],
                 SECTOR_V => m > grad[i - w] && m >= grad[i + w],
                 SECTOR_D1 => m > grad[i - w - 1] && m > grad[i + w + 1],
@@ -233,7 +253,7 @@ fn suppress_and_link(
     }
     // Grow strong edges through 8-connected weak ones, breadth-first with the
     // queue as an append-only list, so that afterwards `queue[..tail]` lists
-    // every edge pixel. Pixels outside the region hold sector codes, never
+    // every edge pixel. Pixels just outside the region hold NONE, never
     // WEAK, so the walk stays inside.
     let mut head = 0;
     while head < tail {

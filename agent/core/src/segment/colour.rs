@@ -32,6 +32,41 @@ impl ColourGate {
         }
     }
 
+    /// When every hue passes, the gate as a table: a pixel with HSV value
+    /// `v = max(r, g, b)` and `diff = v - min(r, g, b)` passes exactly when
+    /// `diff >= table[v]` (256: never). Saturation depends only on `v` and
+    /// `diff` and does not decrease with `diff`, so the table holds the
+    /// smallest passing `diff` per `v`. `None` when hues are limited.
+    pub(crate) fn diff_table(&self) -> Option<[u16; 256]> {
+        if !self.all_hues {
+            return None;
+        }
+        let mut table = [256u16; 256];
+        for (v, t) in table.iter_mut().enumerate() {
+            let v8 = v as u8;
+            if v8 < self.min_value {
+                continue;
+            }
+            // The colour (v, v - diff, v - diff) has value v and that diff.
+            let passes = |diff: u8| rgb_to_hsv8(v8, v8 - diff, v8 - diff).1 >= self.min_saturation;
+            if !passes(v8) {
+                continue;
+            }
+            // Smallest passing diff in 0..=v by bisection (monotone).
+            let (mut lo, mut hi) = (0u8, v8);
+            while lo < hi {
+                let mid = lo + (hi - lo) / 2;
+                if passes(mid) {
+                    hi = mid;
+                } else {
+                    lo = mid + 1;
+                }
+            }
+            *t = u16::from(lo);
+        }
+        Some(table)
+    }
+
     /// Whether a pixel passes the saturation, value and hue thresholds:
     /// thresholding [`rgb_to_hsv8`]'s output (OpenCV's fixed-point tables, no
     /// division), with the value test first since it is the cheapest.
@@ -74,6 +109,40 @@ mod tests {
         // The whole table is checked against OpenCV in `crate::hue`.
         // A red just past magenta: raw = -10, diff = 200: h = -1.5 -> -1 -> 179.
         assert_eq!(rgb_to_hsv8(200, 0, 10), (179, 255, 200));
+    }
+
+    #[test]
+    fn diff_table_equals_the_gate() {
+        for (min_saturation, min_value) in
+            [(60, 35), (0, 0), (1, 20), (255, 0), (128, 255), (200, 1)]
+        {
+            let p = SegmentParams {
+                min_saturation,
+                min_value,
+                ..SegmentParams::DEFAULT
+            };
+            let gate = ColourGate::new(&p);
+            let table = gate.diff_table().expect("all hues pass");
+            for r in 0..=255u8 {
+                for g in (0..=255u8).step_by(3) {
+                    for b in (0..=255u8).step_by(7) {
+                        let v = r.max(g).max(b);
+                        let diff = v - r.min(g).min(b);
+                        assert_eq!(
+                            u16::from(diff) >= table[usize::from(v)],
+                            gate.passes(r, g, b),
+                            "s {min_saturation} v {min_value} rgb {r} {g} {b}"
+                        );
+                    }
+                }
+            }
+        }
+        let limited = SegmentParams {
+            hue_min: 10,
+            hue_max: 40,
+            ..SegmentParams::DEFAULT
+        };
+        assert!(ColourGate::new(&limited).diff_table().is_none());
     }
 
     #[test]

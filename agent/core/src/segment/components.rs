@@ -56,8 +56,9 @@ impl Chooser {
 }
 
 /// Labels every 4-connected component of `CAND` pixels inside `region` as
-/// `OTHER` and returns the seed pixel of the best-scoring eligible one, plus
-/// the number of components.
+/// `OTHER` and returns the seed pixel (its first in raster order) of the
+/// best-scoring eligible one, plus the number of components. Components are
+/// flooded run by run ([`span_fill`]): area and centroid sums per run.
 pub(crate) fn choose(
     mask: &mut [u8],
     w: usize,
@@ -65,7 +66,38 @@ pub(crate) fn choose(
     rule: &Chooser,
     queue: &mut [u32],
 ) -> (Option<usize>, u32) {
-    choose_among(mask, w, region, CAND, OTHER, rule, queue, |_| true)
+    let mut best: Option<(usize, f32)> = None;
+    let mut count = 0;
+    for y in region.v_min as usize..=region.v_max as usize {
+        let row = y * w;
+        let mut x = region.u_min as usize;
+        let x1 = region.u_max as usize;
+        while x <= x1 {
+            // Skip to the next candidate of the row.
+            let Some(k) = mask[row + x..=row + x1].iter().position(|&m| m == CAND) else {
+                break;
+            };
+            x += k;
+            let seed = row + x;
+            count += 1;
+            let (mut su, mut sv, mut area) = (0u64, 0u64, 0u32);
+            span_fill(mask, w, region, seed, CAND, OTHER, queue, |y, l, r| {
+                let len = (r - l + 1) as u64;
+                su += (l + r) as u64 * len / 2;
+                sv += y as u64 * len;
+                area += len as u32;
+            });
+            x += 1;
+            if area < rule.min_area.max(1) {
+                continue;
+            }
+            let s = rule.score(area, su, sv);
+            if best.is_none_or(|(_, b)| s > b) {
+                best = Some((seed, s));
+            }
+        }
+    }
+    (best.map(|(seed, _)| seed), count)
 }
 
 /// Labels every 4-connected component of `member` codes in `codes` inside
@@ -153,23 +185,26 @@ fn choose_among(
     (best.map(|(seed, _)| seed), count)
 }
 
-/// Marks the component of `seed` (`OTHER`) as `KEEP`. Returns its pixel
-/// count `n` (the pixels are `queue[..n]`) and bounding box.
+/// Marks the component of `seed` (`OTHER`) as `KEEP`; returns its bounding
+/// box (`queue` is overwritten; [`list_kept`] lists the pixels).
 pub(crate) fn keep(
     mask: &mut [u8],
     w: usize,
     h: usize,
     seed: usize,
     queue: &mut [u32],
-) -> (usize, BoundingBox) {
+) -> BoundingBox {
     let image = BoundingBox {
         u_min: 0,
         v_min: 0,
         u_max: w as u32 - 1,
         v_max: h as u32 - 1,
     };
-    let n = flood::<false>(mask, w, image, seed, |c| c == OTHER, KEEP, queue, |_, _| {});
-    (n, bounds(&queue[..n], w))
+    let mut bb: Option<BoundingBox> = None;
+    span_fill(mask, w, image, seed, OTHER, KEEP, queue, |y, l, r| {
+        bb = Some(BoundingBox::with_row(bb, y as u32, l as u32, r as u32));
+    });
+    bb.unwrap_or(image)
 }
 
 /// Lists the `KEEP` pixels inside `b` in `queue`; returns their count.
@@ -317,6 +352,75 @@ pub(crate) fn fill_holes(
         }
     }
     filled
+}
+
+/// Scanline flood from `seed` (a `member` pixel) over the 4-connected
+/// `member` pixels of `region`: labels them `label` (not `member`) a maximal
+/// row run at a time and calls `on_run(y, x_first, x_last)` once per run.
+/// `queue` is a stack of run starts: a run is pushed once, so `width *
+/// height` entries suffice. A popped run's end is found again by scanning its
+/// label: the pixel after a maximal run was not `member` when the run was
+/// labelled, so it never takes `label` in this flood, and it cannot hold
+/// `label` from before (it would have been 4-connected to the run).
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn span_fill(
+    mask: &mut [u8],
+    w: usize,
+    region: BoundingBox,
+    seed: usize,
+    member: u8,
+    label: u8,
+    queue: &mut [u32],
+    mut on_run: impl FnMut(usize, usize, usize),
+) {
+    let (x0, x1) = (region.u_min as usize, region.u_max as usize);
+    let (y0, y1) = (region.v_min as usize, region.v_max as usize);
+    let mut top = 0usize;
+    // Labels the maximal member run through (x, y), pushes its start and
+    // returns its last x.
+    let mut fill_run = |mask: &mut [u8], queue: &mut [u32], top: &mut usize, x: usize, y: usize| {
+        let row = y * w;
+        let mut l = x;
+        while l > x0 && mask[row + l - 1] == member {
+            l -= 1;
+        }
+        let mut r = x;
+        while r < x1 && mask[row + r + 1] == member {
+            r += 1;
+        }
+        mask[row + l..=row + r].fill(label);
+        on_run(y, l, r);
+        queue[*top] = (row + l) as u32;
+        *top += 1;
+        r
+    };
+    let rc = RowCol::new(w);
+    let (sx, sy) = rc.split(seed);
+    fill_run(mask, queue, &mut top, sx, sy);
+    while top > 0 {
+        top -= 1;
+        let start = queue[top] as usize;
+        let (l, y) = rc.split(start);
+        let row = y * w;
+        let mut r = l;
+        while r < x1 && mask[row + r + 1] == label {
+            r += 1;
+        }
+        for yy in [y.wrapping_sub(1), y + 1] {
+            if yy < y0 || yy > y1 {
+                continue;
+            }
+            let mut x = l;
+            while x <= r {
+                if mask[yy * w + x] == member {
+                    x = fill_run(mask, queue, &mut top, x, yy) + 1;
+                } else {
+                    x += 1;
+                }
+            }
+        }
+    }
 }
 
 /// Breadth-first flood from `seed` over pixels of `region` whose code passes

@@ -47,6 +47,11 @@ mod opening;
 mod params;
 mod scratch;
 
+/// The segmentation before issue 13's speed work, the parity reference of
+/// the tests (feature `segment-reference` for other crates' tests).
+#[cfg(any(test, feature = "segment-reference"))]
+pub mod reference;
+
 #[cfg(test)]
 mod test_scene;
 #[cfg(test)]
@@ -173,9 +178,10 @@ pub fn segment(
         mask.fill(0);
         return Ok(stats);
     };
-    let (mut n_kept, mut kept) = components::keep(mask, w, h, seed, scratch.queue);
+    let mut kept = components::keep(mask, w, h, seed, scratch.queue);
 
     // 5. Open: cut thin parts (stem, peduncle) off the pepper.
+    let n_kept;
     if params.open_radius_px > 0 {
         let core_rule = components::Chooser {
             min_area: 1,
@@ -200,6 +206,8 @@ pub fn segment(
             // The opening used the queue: list the component again.
             n_kept = components::list_kept(mask, w, kept, scratch.queue);
         }
+    } else {
+        n_kept = components::list_kept(mask, w, kept, scratch.queue);
     }
     // 6. Regrow into the cut band and close.
     let kept = components::regrow(mask, w, h, n_kept, kept, params.regrow_px, scratch.queue);
@@ -238,30 +246,36 @@ fn threshold(
 ) -> Option<BoundingBox> {
     let w = frame.width as usize;
     let (mut bb, mut count) = (None::<BoundingBox>, 0u32);
+    let table = gate.diff_table();
+    let (lo_d, span) = (range.min, range.max.wrapping_sub(range.min));
     let rows = frame
         .rgb
         .chunks_exact(3 * w)
         .zip(frame.depth.chunks_exact(w))
         .zip(mask.chunks_exact_mut(w));
     for (v, ((rgb, depth), out)) in rows.enumerate() {
-        let (mut lo, mut hi) = (usize::MAX, 0usize);
-        for (u, ((px, &d), m)) in rgb
-            .chunks_exact(3)
-            .zip(depth)
-            .zip(out.iter_mut())
-            .enumerate()
-        {
-            let on = range.contains(d) && gate.passes(px[0], px[1], px[2]);
-            *m = u8::from(on) * CAND;
-            if on {
-                lo = lo.min(u);
-                hi = u;
-                count += 1;
+        let px = rgb.chunks_exact(3).zip(depth).zip(out.iter_mut());
+        if let Some(t) = &table {
+            // Every hue passes: branch-free, value and saturation by table.
+            for ((p, &d), m) in px {
+                let (r, g, b) = (p[0], p[1], p[2]);
+                let max = r.max(g).max(b);
+                let diff = max - r.min(g).min(b);
+                let on = (d.wrapping_sub(lo_d) <= span) & (u16::from(diff) >= t[usize::from(max)]);
+                *m = u8::from(on) * CAND;
+            }
+        } else {
+            for ((p, &d), m) in px {
+                let on = range.contains(d) && gate.passes(p[0], p[1], p[2]);
+                *m = u8::from(on) * CAND;
             }
         }
-        if lo <= hi {
-            bb = Some(BoundingBox::with_row(bb, v as u32, lo as u32, hi as u32));
-        }
+        let Some(lo) = out.iter().position(|&m| m != 0) else {
+            continue;
+        };
+        let hi = out.iter().rposition(|&m| m != 0).unwrap_or(lo);
+        count += out[lo..=hi].iter().map(|&m| u32::from(m != 0)).sum::<u32>();
+        bb = Some(BoundingBox::with_row(bb, v as u32, lo as u32, hi as u32));
     }
     stats.candidate_count = count;
     bb

@@ -850,3 +850,123 @@ fn a_component_without_a_core_is_kept_whole() {
     assert_eq!(plain, opened);
     assert_eq!(s0, s1);
 }
+
+/// Runs [`segment`] and the pre-issue-13 [`reference::segment`] on one frame
+/// and asserts that masks, statistics and result agree bit for bit.
+fn assert_parity(w: u32, h: u32, rgb: &[u8], depth: &[u16], params: &SegmentParams, what: &str) {
+    let frame = RgbdFrame {
+        width: w,
+        height: h,
+        rgb,
+        depth,
+        depth_scale: 0.001,
+    };
+    let (mut a, mut b) = (
+        ScratchBuffers::new(w, h).unwrap(),
+        ScratchBuffers::new(w, h).unwrap(),
+    );
+    let (mut ma, mut mb) = (vec![7u8; depth.len()], vec![9u8; depth.len()]);
+    let sa = segment(&frame, params, &mut a.scratch(), &mut ma);
+    let sb = reference::segment(&frame, params, &mut b.scratch(), &mut mb);
+    assert_eq!(sa, sb, "{what}: stats");
+    assert!(ma == mb, "{what}: masks differ");
+}
+
+#[test]
+fn masks_equal_the_reference_on_rendered_scenes() {
+    let mut checked_nonempty = 0;
+    for seed in 0..12u64 {
+        for (k, params) in [
+            SegmentParams::DEFAULT,
+            with_morphology(14, 2),
+            with_morphology(6, 0),
+            SegmentParams {
+                hue_min: 170,
+                hue_max: 20,
+                open_radius_px: 10,
+                close_radius_px: 1,
+                edge_dilation_px: 3,
+                regrow_px: 3,
+                ..SegmentParams::DEFAULT
+            },
+            SegmentParams {
+                min_saturation: 0,
+                min_value: 0,
+                max_hole_px: 0,
+                edge_dilation_px: 0,
+                regrow_px: 0,
+                ..SegmentParams::DEFAULT
+            },
+        ]
+        .iter()
+        .enumerate()
+        {
+            let mut c = SceneConfig::red(160 + 8 * seed as u32, 120 + 5 * seed as u32, seed);
+            c.leaves = seed % 3 != 1;
+            c.holes = seed % 2 == 0;
+            c.highlight = seed % 4 != 3;
+            c.background_mm = if seed % 5 == 2 { 0 } else { 800 };
+            c.noise_mm = 0.5 + (seed % 4) as f32;
+            if seed % 2 == 1 {
+                c.pepper_rgb = [200.0, 170.0, 20.0];
+            }
+            let s = render(&c);
+            let (mask, _) = run(&s, params);
+            checked_nonempty += usize::from(mask.contains(&MASK_ON));
+            assert_parity(
+                s.width,
+                s.height,
+                &s.rgb,
+                &s.depth,
+                params,
+                &std::format!("seed {seed} params {k}"),
+            );
+        }
+    }
+    assert!(checked_nonempty >= 40, "{checked_nonempty} non-empty masks");
+}
+
+#[test]
+fn masks_equal_the_reference_on_random_frames() {
+    // Blocky random depth and colour: many components, edges, holes.
+    use rand::{RngExt, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(13);
+    for trial in 0..40 {
+        let (w, h) = (rng.random_range(3..90u32), rng.random_range(3..70u32));
+        let block = rng.random_range(1..6u32);
+        let n = (w * h) as usize;
+        let (bw, bh) = (w.div_ceil(block), h.div_ceil(block));
+        let cells: Vec<(u16, [u8; 3])> = (0..bw * bh)
+            .map(|_| {
+                let d = match rng.random_range(0..6) {
+                    0 => 0,
+                    1 => 900,
+                    _ => rng.random_range(150..400u16),
+                };
+                (d, [rng.random(), rng.random(), rng.random()])
+            })
+            .collect();
+        let (mut rgb, mut depth) = (vec![0u8; 3 * n], vec![0u16; n]);
+        for v in 0..h {
+            for u in 0..w {
+                let (d, c) = cells[((v / block) * bw + u / block) as usize];
+                let i = (v * w + u) as usize;
+                depth[i] = if d > 0 && d < 900 {
+                    d + rng.random_range(0..3u16)
+                } else {
+                    d
+                };
+                rgb[3 * i..3 * i + 3].copy_from_slice(&c);
+            }
+        }
+        let params = SegmentParams {
+            min_component_px: rng.random_range(1..30),
+            open_radius_px: rng.random_range(0..5),
+            close_radius_px: rng.random_range(0..3),
+            max_hole_px: rng.random_range(0..50),
+            min_saturation: rng.random_range(0..120),
+            ..SegmentParams::DEFAULT
+        };
+        assert_parity(w, h, &rgb, &depth, &params, &std::format!("trial {trial}"));
+    }
+}

@@ -1,0 +1,382 @@
+//! The opening and closing before issue 13 (parity reference).
+
+use super::components::{Chooser, RowCol, choose_flags};
+use crate::segment::BoundingBox;
+use crate::segment::canny::DepthRange;
+use crate::segment::codes::{BG, CUT, EDGE, KEEP, OTHER};
+
+/// Chamfer 3-4 step along a row or column (3 units per pixel). (The
+/// closing's squares are separable and need no distance transform.)
+const AXIAL: u16 = 3;
+/// Chamfer 3-4 step along a diagonal.
+const DIAGONAL: u16 = 4;
+
+/// Flags in the `flags` buffer.
+mod flag {
+    /// Outside the (closed) set.
+    pub const OUT: u8 = 0;
+    /// In the (closed) set.
+    pub const IN: u8 = 1;
+    /// In the core, not yet labelled.
+    pub const CORE: u8 = 2;
+    /// In a core blob that was not chosen.
+    pub const OTHER_CORE: u8 = 3;
+    /// In the chosen core blob.
+    pub const CHOSEN: u8 = 4;
+}
+
+/// Which sides of a grid have sources beyond them.
+#[derive(Debug, Clone, Copy)]
+struct Sides {
+    left: bool,
+    right: bool,
+    top: bool,
+    bottom: bool,
+}
+
+impl Sides {
+    const NONE: Self = Self {
+        left: false,
+        right: false,
+        top: false,
+        bottom: false,
+    };
+}
+
+/// Opens the `KEEP` component (bounding box `kept`) as the module docs
+/// describe. Pixels the opening removes become `OTHER`. Returns the new
+/// bounding box of `KEEP` and its pixel count `n`, the pixels listed in
+/// `queue[..n]`; or `None` when no core blob holds a `KEEP` pixel, the mask
+/// unchanged but `queue` overwritten.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn open_component(
+    mask: &mut [u8],
+    depth: &[u16],
+    range: DepthRange,
+    w: usize,
+    h: usize,
+    kept: BoundingBox,
+    radius: u8,
+    close: u8,
+    rule: &Chooser,
+    dist: &mut [u16],
+    flags: &mut [u8],
+    queue: &mut [u32],
+) -> Option<(BoundingBox, usize)> {
+    let (r2, c2) = (u16::from(radius).div_ceil(2), u16::from(close).div_ceil(2));
+    // Far enough out that the box border, taken as outside, erodes no pixel
+    // of the component.
+    let margin = 2 * u32::from(r2 + 2 * c2) + 2;
+    let b = kept.grow(margin, w as u32, h as u32);
+    let (bw, bh) = (b.width() as usize, b.height() as usize);
+    let (gw, gh) = (bw.div_ceil(2), bh.div_ceil(2));
+    let grid = BoundingBox {
+        u_min: 0,
+        v_min: 0,
+        u_max: gw as u32 - 1,
+        v_max: gh as u32 - 1,
+    };
+    let (x0, y0) = (b.u_min as usize, b.v_min as usize);
+    // The surface mask on the grid: per pixel row first (into `dist`, free
+    // until the transforms), then 2x2 cells.
+    let surface_row = |y: usize, out: &mut [u16]| {
+        let (m, d) = (
+            &mask[y * w + x0..y * w + x0 + bw],
+            &depth[y * w + x0..y * w + x0 + bw],
+        );
+        for ((o, &m), &d) in out.iter_mut().zip(m).zip(d) {
+            *o = u16::from(range.contains(d) & (m != CUT) & (m != EDGE));
+        }
+    };
+    for gy in 0..gh {
+        let (sa, rest) = dist.split_at_mut(bw);
+        let sb = &mut rest[..bw];
+        surface_row(y0 + 2 * gy, sa);
+        // A missing second row counts as the first (the cell is judged on
+        // the pixels it has).
+        if 2 * gy + 1 < bh {
+            surface_row(y0 + 2 * gy + 1, sb);
+        } else {
+            sb.copy_from_slice(sa);
+        }
+        let out = &mut flags[gy * gw..(gy + 1) * gw];
+        let pairs = sa.chunks_exact(2).zip(sb.chunks_exact(2));
+        for (o, (a, b)) in out.iter_mut().zip(pairs) {
+            *o = if a[0] + a[1] + b[0] + b[1] >= 2 {
+                flag::IN
+            } else {
+                flag::OUT
+            };
+        }
+        if bw % 2 == 1 {
+            // The last column alone.
+            out[gw - 1] = if sa[bw - 1] + sb[bw - 1] >= 1 {
+                flag::IN
+            } else {
+                flag::OUT
+            };
+        }
+    }
+    let (r, c) = (AXIAL * r2, AXIAL * c2);
+    // 1. Close: dilate by c (distance to S)...
+    chamfer(flags, gw, grid, dist, c, flag::IN, Sides::NONE);
+    for (f, &d) in flags[..gw * gh].iter_mut().zip(&dist[..gw * gh]) {
+        *f = if d <= c { flag::IN } else { flag::OUT };
+    }
+    // ...then erode by c and by r (2.) at once: the core is farther than
+    // r + c from the dilated set's outside. Beyond the box is outside, except
+    // beyond the image border.
+    let beyond = Sides {
+        left: b.u_min > 0,
+        right: (b.u_max as usize) + 1 < w,
+        top: b.v_min > 0,
+        bottom: (b.v_max as usize) + 1 < h,
+    };
+    chamfer(flags, gw, grid, dist, r + c, flag::OUT, beyond);
+    for (f, &d) in flags[..gw * gh].iter_mut().zip(&dist[..gw * gh]) {
+        if d > r + c {
+            *f = flag::CORE;
+        }
+    }
+    // 3. Choose a core blob by its cells holding component pixels.
+    let rc = RowCol::new(gw.max(2));
+    let holds_kept = |i: usize| {
+        let (gx, gy) = if gw >= 2 { rc.split(i) } else { (0, i) };
+        let p = (y0 + 2 * gy) * w + x0 + 2 * gx;
+        let right = 2 * gx + 1 < bw;
+        let down = 2 * gy + 1 < bh;
+        mask[p] == KEEP
+            || (right && mask[p + 1] == KEEP)
+            || (down && mask[p + w] == KEEP)
+            || (right && down && mask[p + w + 1] == KEEP)
+    };
+    let grid_rule = Chooser {
+        aim: (
+            (rule.aim.0 - x0 as f32) / 2.0,
+            (rule.aim.1 - y0 as f32) / 2.0,
+        ),
+        inv_sigma2: rule.inv_sigma2 * 4.0,
+        ..*rule
+    };
+    choose_flags(
+        flags,
+        gw,
+        grid,
+        flag::CORE,
+        flag::OTHER_CORE,
+        flag::CHOSEN,
+        &grid_rule,
+        queue,
+        holds_kept,
+    )?;
+    // 4. Dilate it by r + c and a cell, within the component.
+    let reach = r + c + AXIAL;
+    chamfer(flags, gw, grid, dist, reach, flag::CHOSEN, Sides::NONE);
+    let mut bb: Option<BoundingBox> = None;
+    let mut n = 0;
+    for y in kept.v_min as usize..=kept.v_max as usize {
+        let grow_row = &dist[((y - y0) / 2) * gw..((y - y0) / 2 + 1) * gw];
+        let (mut lo, mut hi) = (usize::MAX, 0);
+        for x in kept.u_min as usize..=kept.u_max as usize {
+            let i = y * w + x;
+            if mask[i] != KEEP {
+                continue;
+            }
+            if grow_row[(x - x0) / 2] > reach {
+                mask[i] = OTHER;
+                continue;
+            }
+            queue[n] = i as u32;
+            n += 1;
+            lo = lo.min(x);
+            hi = x;
+        }
+        if lo <= hi {
+            bb = Some(BoundingBox::with_row(bb, y as u32, lo as u32, hi as u32));
+        }
+    }
+    bb.map(|b| (b, n))
+}
+
+/// Chamfer 3-4 distance (saturated at `cap + 1`) from the cells of `codes`
+/// equal to `source`, over the box `b` of a grid `stride` cells wide, into
+/// `dist`. Beyond the box, a side in `sources` is all sources, the others
+/// are infinitely far.
+#[allow(clippy::too_many_arguments)]
+fn chamfer(
+    codes: &[u8],
+    stride: usize,
+    b: BoundingBox,
+    dist: &mut [u16],
+    cap: u16,
+    source: u8,
+    sources: Sides,
+) {
+    let far = cap.saturating_add(1);
+    let (x0, x1) = (b.u_min as usize, b.u_max as usize);
+    let (y0, y1) = (b.v_min as usize, b.v_max as usize);
+    let n = x1 - x0 + 1;
+    let out = |s: bool| if s { 0 } else { far };
+    let (left_out, right_out) = (out(sources.left), out(sources.right));
+    let (top_out, bottom_out) = (out(sources.top), out(sources.bottom));
+    // Forward pass: up-left, up, up-right (vectorisable), then left.
+    for y in y0..=y1 {
+        let row = y * stride + x0;
+        let (done, cur) = dist.split_at_mut(row);
+        let cur = &mut cur[..n];
+        if y > y0 {
+            let up = &done[row - stride..row - stride + n];
+            min_from_row(cur, up, left_out, right_out, true);
+        } else {
+            cur.fill(top_out.saturating_add(AXIAL).min(far));
+        }
+        let mut left = left_out;
+        for (d, &m) in cur.iter_mut().zip(&codes[row..row + n]) {
+            let v = if m == source {
+                0
+            } else {
+                (*d).min(left + AXIAL).min(far)
+            };
+            *d = v;
+            left = v;
+        }
+    }
+    // Backward pass: down-left, down, down-right (vectorisable), then right.
+    for y in (y0..=y1).rev() {
+        let row = y * stride + x0;
+        let (cur, below) = dist.split_at_mut(row + n);
+        let cur = &mut cur[row..];
+        if y < y1 {
+            let below = &below[stride - n..stride];
+            min_from_row(cur, below, left_out, right_out, false);
+        } else {
+            let v = bottom_out.saturating_add(AXIAL);
+            cur.iter_mut().for_each(|d| *d = (*d).min(v));
+        }
+        let mut right = right_out;
+        for d in cur.iter_mut().rev() {
+            let v = (*d).min(right + AXIAL);
+            *d = v;
+            right = v;
+        }
+    }
+}
+
+/// `out[k] = min(row[k] + axial, row[k-1] + diagonal, row[k+1] + diagonal)`,
+/// with `left` / `right` beyond the ends; `min`ed with the old `out[k]`
+/// unless `replace`.
+#[inline(always)]
+fn min_from_row(out: &mut [u16], row: &[u16], left: u16, right: u16, replace: bool) {
+    let (axial, diagonal) = (AXIAL, DIAGONAL);
+    let n = out.len();
+    let edge = |k: usize, l: u16, r: u16| (row[k] + axial).min(l + diagonal).min(r + diagonal);
+    let first = edge(0, left, if n > 1 { row[1] } else { right });
+    let last = (n > 1).then(|| edge(n - 1, row[n - 2], right));
+    if n > 2 {
+        let inner = out[1..n - 1].iter_mut().zip(row.windows(3));
+        if replace {
+            for (o, t) in inner {
+                *o = (t[1] + axial).min(t[0] + diagonal).min(t[2] + diagonal);
+            }
+        } else {
+            for (o, t) in inner {
+                *o = (*o)
+                    .min(t[1] + axial)
+                    .min(t[0] + diagonal)
+                    .min(t[2] + diagonal);
+            }
+        }
+    }
+    let put = |o: &mut u16, v: u16| *o = if replace { v } else { (*o).min(v) };
+    put(&mut out[0], first);
+    if let Some(v) = last {
+        put(&mut out[n - 1], v);
+    }
+}
+
+/// Closes the `KEEP` pixels (bounding box `kept`) with a square of
+/// `2 radius + 1` pixels: pixels that failed the thresholds (`BG`: no depth,
+/// or a colour off the gate) in bites of the outline up to `2 radius` wide
+/// become `KEEP`. Pixels of other components, and the cut band of depth edges, are
+/// never added. Returns the number of pixels added, all inside `kept` (an
+/// added pixel lies between kept ones).
+pub(crate) fn close_kept(
+    mask: &mut [u8],
+    w: usize,
+    h: usize,
+    kept: BoundingBox,
+    radius: u8,
+    rows: &mut [u16],
+    flags: &mut [u8],
+) -> u32 {
+    // The square is separable: dilate (then erode) along rows, then along
+    // columns, with slice operations the compiler vectorises.
+    let c = usize::from(radius);
+    let b = kept.grow(u32::from(radius) + 1, w as u32, h as u32);
+    let (x0, y0) = (b.u_min as usize, b.v_min as usize);
+    let (bw, bh) = (b.width() as usize, b.height() as usize);
+    let (rows, flags) = (&mut rows[..bw * bh], &mut flags[..bw * bh]);
+    for (gy, out) in flags.chunks_exact_mut(bw).enumerate() {
+        let m = &mask[(y0 + gy) * w + x0..(y0 + gy) * w + x0 + bw];
+        for (o, &m) in out.iter_mut().zip(m) {
+            *o = u8::from(m == KEEP);
+        }
+    }
+    // Dilate along rows (rows = 1 within c of a kept pixel in the row), then
+    // along columns (flags = 1 in the dilated set).
+    for (out, src) in rows.chunks_exact_mut(bw).zip(flags.chunks_exact(bw)) {
+        window(src, out, c, u16::max, None);
+    }
+    for gy in 0..bh {
+        let out = &mut flags[gy * bw..(gy + 1) * bw];
+        out.fill(0);
+        for y in gy.saturating_sub(c)..=(gy + c).min(bh - 1) {
+            for (o, &r) in out.iter_mut().zip(&rows[y * bw..(y + 1) * bw]) {
+                *o |= r as u8;
+            }
+        }
+    }
+    // Erode along rows (beyond the box and the image is outside), then along
+    // columns for the pixels that may be added.
+    for (out, src) in rows.chunks_exact_mut(bw).zip(flags.chunks_exact(bw)) {
+        window(src, out, c, u16::min, Some(0));
+    }
+    let mut added = 0;
+    for y in kept.v_min as usize..=kept.v_max as usize {
+        let gy = y - y0;
+        if gy < c || gy + c >= bh {
+            continue;
+        }
+        for x in kept.u_min as usize..=kept.u_max as usize {
+            let i = y * w + x;
+            if mask[i] == BG && (gy - c..=gy + c).all(|yy| rows[yy * bw + x - x0] == 1) {
+                mask[i] = KEEP;
+                added += 1;
+            }
+        }
+    }
+    added
+}
+
+/// `out[x] = op(src[x - c..=x + c])`, with `beyond` past the ends (`None`:
+/// the window is clipped to the row); one vectorisable pass per offset.
+fn window(src: &[u8], out: &mut [u16], c: usize, op: fn(u16, u16) -> u16, beyond: Option<u16>) {
+    let n = src.len();
+    for (o, &s) in out.iter_mut().zip(src) {
+        *o = u16::from(s);
+    }
+    for k in 1..=c.min(n) {
+        for (o, &s) in out[..n - k].iter_mut().zip(&src[k..]) {
+            *o = op(*o, u16::from(s));
+        }
+        for (o, &s) in out[k..].iter_mut().zip(&src[..n - k]) {
+            *o = op(*o, u16::from(s));
+        }
+    }
+    if let Some(p) = beyond {
+        let edge = c.min(n);
+        for x in (0..edge).chain(n - edge..n) {
+            out[x] = op(out[x], p);
+        }
+    }
+}
