@@ -226,29 +226,39 @@ fn suppress_and_link(
     queue: &mut [u32],
 ) -> u32 {
     let mut tail = 0usize;
+    // A magnitude passes when it exceeds `low` (never, past u16::MAX).
+    let low = t.low.min(u32::from(u16::MAX)) as u16;
+    /// Pixels skipped at once when none of them passes (vectorised max).
+    const CHUNK: usize = 32;
     for y in roi.v_min as usize..=roi.v_max as usize {
-        for x in roi.u_min as usize..=roi.u_max as usize {
-            let i = y * w + x;
-            let m = grad[i];
-            if u32::from(m) <= t.low {
-                edges[i] = NONE;
+        let (a, b) = (y * w + roi.u_min as usize, y * w + roi.u_max as usize + 1);
+        edges[a..b].fill(NONE);
+        for (c, chunk) in grad[a..b].chunks(CHUNK).enumerate() {
+            if chunk.iter().fold(0u16, |acc, &m| acc.max(m)) <= low {
                 continue;
             }
-            let keep = match sector_at(depth, w, i, range) {
-                SECTOR_H => m > grad[i - 1] && m >= grad[i + 1],
-                SECTOR_V => m > grad[i - w] && m >= grad[i + w],
-                SECTOR_D1 => m > grad[i - w - 1] && m > grad[i + w + 1],
-                _ => m > grad[i - w + 1] && m > grad[i + w - 1],
-            };
-            edges[i] = if !keep {
-                NONE
-            } else if u32::from(m) > t.high {
-                queue[tail] = i as u32;
-                tail += 1;
-                EDGE
-            } else {
-                WEAK
-            };
+            for (k, &m) in chunk.iter().enumerate() {
+                if m <= low {
+                    continue;
+                }
+                let i = a + c * CHUNK + k;
+                let keep = match sector_at(depth, w, i, range) {
+                    SECTOR_H => m > grad[i - 1] && m >= grad[i + 1],
+                    SECTOR_V => m > grad[i - w] && m >= grad[i + w],
+                    SECTOR_D1 => m > grad[i - w - 1] && m > grad[i + w + 1],
+                    _ => m > grad[i - w + 1] && m > grad[i + w - 1],
+                };
+                if !keep {
+                    continue;
+                }
+                edges[i] = if u32::from(m) > t.high {
+                    queue[tail] = i as u32;
+                    tail += 1;
+                    EDGE
+                } else {
+                    WEAK
+                };
+            }
         }
     }
     // Grow strong edges through 8-connected weak ones, breadth-first with the

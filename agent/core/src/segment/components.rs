@@ -385,10 +385,7 @@ fn span_fill(
         while l > x0 && mask[row + l - 1] == member {
             l -= 1;
         }
-        let mut r = x;
-        while r < x1 && mask[row + r + 1] == member {
-            r += 1;
-        }
+        let r = x + run_len(&mask[row + x + 1..=row + x1], member);
         mask[row + l..=row + r].fill(label);
         on_run(y, l, r);
         queue[*top] = (row + l) as u32;
@@ -403,24 +400,28 @@ fn span_fill(
         let start = queue[top] as usize;
         let (l, y) = rc.split(start);
         let row = y * w;
-        let mut r = l;
-        while r < x1 && mask[row + r + 1] == label {
-            r += 1;
-        }
+        let r = l + run_len(&mask[row + l + 1..=row + x1], label);
         for yy in [y.wrapping_sub(1), y + 1] {
             if yy < y0 || yy > y1 {
                 continue;
             }
             let mut x = l;
             while x <= r {
-                if mask[yy * w + x] == member {
-                    x = fill_run(mask, queue, &mut top, x, yy) + 1;
-                } else {
-                    x += 1;
-                }
+                // The next member pixel over the run, if any.
+                let over = &mask[yy * w + x..=yy * w + r];
+                let Some(k) = over.iter().position(|&m| m == member) else {
+                    break;
+                };
+                x = fill_run(mask, queue, &mut top, x + k, yy) + 1;
             }
         }
     }
+}
+
+/// How many leading pixels of `row` equal `code`.
+#[inline(always)]
+fn run_len(row: &[u8], code: u8) -> usize {
+    row.iter().position(|&m| m != code).unwrap_or(row.len())
 }
 
 /// Breadth-first flood from `seed` over pixels of `region` whose code passes
