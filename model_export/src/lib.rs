@@ -6,6 +6,7 @@
 pub mod cart;
 pub mod evaluate;
 pub mod extract;
+pub mod feature_cache;
 pub mod forest_train;
 pub mod metrics;
 pub mod pca_fit;

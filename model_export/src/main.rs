@@ -9,10 +9,10 @@ use model_export::records::{self, PepperFeatures};
 use model_export::report::{self, Settings};
 use model_export::sensitivity::{self, Sweep};
 use model_export::train::{self, TrainParams, Trained};
-use model_export::{extract, pool, repeatability, synth};
+use model_export::{extract, feature_cache, pool, repeatability, synth};
 use pepper_agent::VarietyChoice;
 use pepper_agent::board::BoardProfile;
-use pepper_agent::dataset::{DatasetSource, ShotLabel, Subset};
+use pepper_agent::dataset::{DatasetSource, DatasetSpec, ShotLabel, Subset};
 use pepper_agent::model_file::ModelFile;
 use pepper_agent::policy_section::CostSemantics;
 use pepper_agent::ranges;
@@ -45,6 +45,19 @@ struct Source {
     /// A feature CSV as written by `pepper-train features`.
     #[arg(long)]
     features: Option<PathBuf>,
+}
+
+/// The feature cache (`model_export::feature_cache`): features extracted
+/// from a dataset are kept, by content hash, and read back next time.
+#[derive(Args, Clone, Default)]
+struct CacheOpts {
+    /// Feature cache directory (default: $XDG_CACHE_HOME/pepper-train/features,
+    /// else $HOME/.cache/pepper-train/features); never inside the dataset.
+    #[arg(long)]
+    feature_cache: Option<PathBuf>,
+    /// Extract the features afresh and do not write them to the cache.
+    #[arg(long, conflicts_with = "feature_cache")]
+    no_feature_cache: bool,
 }
 
 #[derive(Args, Clone)]
@@ -100,6 +113,8 @@ enum Cmd {
     Train {
         #[command(flatten)]
         source: Source,
+        #[command(flatten)]
+        cache: CacheOpts,
         #[arg(long, value_enum)]
         variety: VarietyChoice,
         /// Output model file.
@@ -115,6 +130,8 @@ enum Cmd {
     Evaluate {
         #[command(flatten)]
         source: Source,
+        #[command(flatten)]
+        cache: CacheOpts,
         #[arg(long, value_enum, default_value = "both")]
         variety: VarietyChoice,
         /// Write the JSON report here.
@@ -132,6 +149,8 @@ enum Cmd {
     Features {
         #[command(flatten)]
         source: Source,
+        #[command(flatten)]
+        cache: CacheOpts,
         /// Board profile: camera size and segmentation thresholds (default:
         /// the built-in boards/sim.toml).
         #[arg(long)]
@@ -144,6 +163,8 @@ enum Cmd {
     Sensitivity {
         #[command(flatten)]
         source: Source,
+        #[command(flatten)]
+        cache: CacheOpts,
         #[arg(long, value_enum, default_value = "both")]
         variety: VarietyChoice,
         /// Directory for the figures and CSVs.
@@ -159,6 +180,8 @@ enum Cmd {
     Repeatability {
         #[command(flatten)]
         source: Source,
+        #[command(flatten)]
+        cache: CacheOpts,
         #[arg(long, value_enum, default_value = "both")]
         variety: VarietyChoice,
         /// Write the JSON report here.
@@ -233,7 +256,12 @@ impl Needed {
     }
 }
 
-fn load(source: &Source, board_path: Option<&Path>, needed: Needed) -> Result<Vec<PepperFeatures>> {
+fn load(
+    source: &Source,
+    cache: &CacheOpts,
+    board_path: Option<&Path>,
+    needed: Needed,
+) -> Result<Vec<PepperFeatures>> {
     match (&source.features, &source.dataset) {
         (Some(csv), _) => records::read_csv_file(csv),
         (None, Some(spec)) => {
@@ -244,6 +272,35 @@ fn load(source: &Source, board_path: Option<&Path>, needed: Needed) -> Result<Ve
             } else {
                 let what = needed.describe();
                 Box::new(Subset::new(all, &what, |l| needed.keeps(l)))
+            };
+            let dir =
+                feature_cache::directory(cache.feature_cache.as_deref(), cache.no_feature_cache);
+            let entry = match &dir {
+                Some(d) => {
+                    let t0 = Instant::now();
+                    let parsed = DatasetSpec::parse(spec)?;
+                    if let DatasetSpec::Folder(root) = &parsed {
+                        Guard::new()
+                            .input(root)
+                            .check_dir(d)
+                            .context("--feature-cache")?;
+                    }
+                    let key = feature_cache::key(&parsed, source.labels(), &board)?;
+                    let e = feature_cache::entry(d, key);
+                    if e.is_file() {
+                        let recs = feature_cache::read(&e, source.labels())?;
+                        eprintln!(
+                            "{}: features of {} shots from the cache {} in {:.1} s",
+                            source.describe(),
+                            recs.len(),
+                            e.display(),
+                            t0.elapsed().as_secs_f64()
+                        );
+                        return Ok(recs);
+                    }
+                    Some(e)
+                }
+                None => None,
             };
             let pb = bar(source.labels().len() as u64, "features");
             let t0 = Instant::now();
@@ -260,6 +317,10 @@ fn load(source: &Source, board_path: Option<&Path>, needed: Needed) -> Result<Ve
                 recs.len(),
                 t0.elapsed().as_secs_f64()
             );
+            if let Some(e) = entry {
+                feature_cache::write(&e, &recs)
+                    .with_context(|| format!("writing the feature cache {}", e.display()))?;
+            }
             Ok(recs)
         }
         (None, None) => bail!("give --dataset DIR|sim:SEED or --features FILE.csv"),
@@ -435,7 +496,9 @@ fn check_outputs(cmd: &Cmd) -> Result<()> {
             g.check_dir(out_dir)?;
             check(&g, json.as_ref())
         }
-        Cmd::Features { source, board, csv } => check(&source.guard(board.as_deref()), Some(csv)),
+        Cmd::Features {
+            source, board, csv, ..
+        } => check(&source.guard(board.as_deref()), Some(csv)),
         Cmd::Pool { jsons, json } => {
             let g = jsons.iter().fold(Guard::new(), |g, j| g.input(j));
             check(&g, json.as_ref())
@@ -500,6 +563,7 @@ fn run(cmd: Cmd) -> Result<()> {
     match cmd {
         Cmd::Train {
             source,
+            cache,
             variety,
             out,
             conventions,
@@ -508,7 +572,12 @@ fn run(cmd: Cmd) -> Result<()> {
             let [v] = variety.varieties()[..] else {
                 bail!("--variety both: train one variety at a time");
             };
-            let recs = load(&source, opts.board.as_deref(), Needed::of(vec![v], false))?;
+            let recs = load(
+                &source,
+                &cache,
+                opts.board.as_deref(),
+                Needed::of(vec![v], false),
+            )?;
             let params = opts.params(v)?;
             let t0 = Instant::now();
             let main = of_variety(&recs, v, false);
@@ -635,8 +704,13 @@ fn run(cmd: Cmd) -> Result<()> {
                 }
             }
         }
-        Cmd::Features { source, csv, board } => {
-            let recs = load(&source, board.as_deref(), Needed::all())?;
+        Cmd::Features {
+            source,
+            cache,
+            csv,
+            board,
+        } => {
+            let recs = load(&source, &cache, board.as_deref(), Needed::all())?;
             records::write_csv_file(&csv, &recs)?;
             let rows = if recs.iter().all(|r| r.policy.is_some()) {
                 32
@@ -682,12 +756,14 @@ fn run(cmd: Cmd) -> Result<()> {
         }
         Cmd::Evaluate {
             source,
+            cache,
             variety,
             json,
             opts,
         } => {
             let recs = load(
                 &source,
+                &cache,
                 opts.board.as_deref(),
                 Needed::of(variety.varieties(), false),
             )?;
@@ -720,6 +796,7 @@ fn run(cmd: Cmd) -> Result<()> {
         }
         Cmd::Sensitivity {
             source,
+            cache,
             variety,
             out_dir,
             json,
@@ -727,6 +804,7 @@ fn run(cmd: Cmd) -> Result<()> {
         } => {
             let recs = load(
                 &source,
+                &cache,
                 opts.board.as_deref(),
                 Needed::of(variety.varieties(), false),
             )?;
@@ -801,12 +879,14 @@ fn run(cmd: Cmd) -> Result<()> {
         }
         Cmd::Repeatability {
             source,
+            cache,
             variety,
             json,
             opts,
         } => {
             let recs = load(
                 &source,
+                &cache,
                 opts.board.as_deref(),
                 Needed::of(variety.varieties(), true),
             )?;

@@ -1,0 +1,202 @@
+//! A cache of the features extracted from a dataset, keyed by content hash,
+//! so that `evaluate`, `train`, `sensitivity`, `repeatability` and
+//! `features` extract a dataset's features once (issue 13).
+//!
+//! * **Where**: `--feature-cache DIR`, else `$XDG_CACHE_HOME/pepper-train/features`,
+//!   else `$HOME/.cache/pepper-train/features`; `--no-feature-cache` turns it
+//!   off. Never inside the input dataset (such a directory is refused).
+//! * **Key**: a 128-bit hash (two CRC-64s, ECMA and XZ polynomials, over the
+//!   same bytes) of: a format tag; the running `pepper-train` executable's
+//!   bytes (a rebuilt trainer, whose perception may differ, never reads old
+//!   entries); the board profile (camera and segmentation thresholds, as
+//!   JSON); and the shots, in order: each label row and, for a dataset
+//!   folder, the name, length and content of every file in the shot's
+//!   folder (for `sim:SEED`, the seed: the renderer is part of the
+//!   executable).
+//! * **Entry**: `<key>.csv`, the records in the CSV form of
+//!   [`crate::records`] (exact: `{}` of a float parses back to the same
+//!   value), written through a temporary file and a rename. An entry is only
+//!   read back for the same key; one that does not hold exactly the shots
+//!   asked for is an error naming the file.
+//! * **Invalidation**: any change of the dataset's files, of the shots
+//!   chosen, of the board profile or of the executable changes the key, so a
+//!   stale entry is never read; entries are never deleted by the program
+//!   (delete the directory to reclaim the space).
+
+use std::collections::HashMap;
+use std::io::Read;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use pepper_agent::board::BoardProfile;
+use pepper_agent::dataset::{DatasetSpec, ShotLabel, format_labels};
+use pepper_core::Variety;
+use rayon::prelude::*;
+
+use crate::records::{self, PepperFeatures};
+
+/// Bumped when the entry format or the key's inputs change.
+const FORMAT_TAG: &[u8] = b"pepper-train feature cache v1\n";
+
+type Crc64 = crc::Crc<u64, crc::Table<16>>;
+const ECMA: Crc64 = Crc64::new(&crc::CRC_64_ECMA_182);
+const XZ: Crc64 = Crc64::new(&crc::CRC_64_XZ);
+
+/// Two CRC-64s over the same bytes: a 128-bit key.
+struct Hasher {
+    a: crc::Digest<'static, u64, crc::Table<16>>,
+    b: crc::Digest<'static, u64, crc::Table<16>>,
+}
+
+impl Hasher {
+    fn new() -> Self {
+        Self {
+            a: ECMA.digest(),
+            b: XZ.digest(),
+        }
+    }
+    fn update(&mut self, bytes: &[u8]) {
+        self.a.update(bytes);
+        self.b.update(bytes);
+    }
+    /// A length-prefixed field, so that fields cannot run into each other.
+    fn field(&mut self, bytes: &[u8]) {
+        self.update(&(bytes.len() as u64).to_le_bytes());
+        self.update(bytes);
+    }
+    fn finish(self) -> u128 {
+        (u128::from(self.a.finalize()) << 64) | u128::from(self.b.finalize())
+    }
+}
+
+/// Where the cache lives, from the flags and the environment; `None`: off.
+pub fn directory(flag: Option<&Path>, disabled: bool) -> Option<PathBuf> {
+    if disabled {
+        return None;
+    }
+    if let Some(d) = flag {
+        return Some(d.to_path_buf());
+    }
+    let base = std::env::var_os("XDG_CACHE_HOME")
+        .filter(|v| !v.is_empty())
+        .map(PathBuf::from)
+        .or_else(|| {
+            std::env::var_os("HOME")
+                .filter(|v| !v.is_empty())
+                .map(|h| PathBuf::from(h).join(".cache"))
+        })?;
+    Some(base.join("pepper-train").join("features"))
+}
+
+/// Hashes a file's name, length and content.
+fn hash_file(h: &mut Hasher, path: &Path, name: &str) -> Result<()> {
+    let mut f = std::fs::File::open(path).with_context(|| format!("opening {}", path.display()))?;
+    h.field(name.as_bytes());
+    let len = f
+        .metadata()
+        .with_context(|| format!("reading {}", path.display()))?
+        .len();
+    h.update(&len.to_le_bytes());
+    let mut buf = vec![0u8; 1 << 20];
+    let mut seen = 0u64;
+    loop {
+        let n = f
+            .read(&mut buf)
+            .with_context(|| format!("reading {}", path.display()))?;
+        if n == 0 {
+            break;
+        }
+        h.update(&buf[..n]);
+        seen += n as u64;
+    }
+    if seen != len {
+        bail!("{}: changed while being read", path.display());
+    }
+    Ok(())
+}
+
+/// The per-shot part of the key of a dataset folder: every file of the
+/// shot's folder, by name.
+fn shot_hash(root: &Path, label: &ShotLabel) -> Result<u128> {
+    let dir = root.join(label.shot_dir());
+    let mut h = Hasher::new();
+    h.field(format_labels(std::slice::from_ref(label)).as_bytes());
+    let mut names: Vec<(String, PathBuf)> = std::fs::read_dir(&dir)
+        .with_context(|| format!("listing {}", dir.display()))?
+        .map(|e| {
+            let e = e.with_context(|| format!("listing {}", dir.display()))?;
+            Ok((e.file_name().to_string_lossy().into_owned(), e.path()))
+        })
+        .collect::<Result<_>>()?;
+    names.sort();
+    for (name, path) in &names {
+        if path.is_file() {
+            hash_file(&mut h, path, name)?;
+        }
+    }
+    Ok(h.finish())
+}
+
+/// The cache key of the features of `labels` (in this order) of the dataset
+/// `spec` under `board`.
+pub fn key(spec: &DatasetSpec, labels: &[ShotLabel], board: &BoardProfile) -> Result<u128> {
+    let mut h = Hasher::new();
+    h.update(FORMAT_TAG);
+    let exe = std::env::current_exe().context("locating the pepper-train executable")?;
+    hash_file(&mut h, &exe, "executable")?;
+    h.field(serde_json::to_string(board)?.as_bytes());
+    match spec {
+        DatasetSpec::Sim { seed } => {
+            h.field(b"sim");
+            h.update(&seed.to_le_bytes());
+            h.field(format_labels(labels).as_bytes());
+        }
+        DatasetSpec::Folder(root) => {
+            h.field(b"folder");
+            let shots: Vec<u128> = labels
+                .par_iter()
+                .map(|l| shot_hash(root, l))
+                .collect::<Result<_>>()?;
+            for s in shots {
+                h.update(&s.to_le_bytes());
+            }
+        }
+    }
+    Ok(h.finish())
+}
+
+/// The entry file of `key` in `dir`.
+pub fn entry(dir: &Path, key: u128) -> PathBuf {
+    dir.join(format!("{key:032x}.csv"))
+}
+
+/// Reads the entry `path` and returns its records in the order of `labels`;
+/// an error if the entry does not hold exactly those shots.
+pub fn read(path: &Path, labels: &[ShotLabel]) -> Result<Vec<PepperFeatures>> {
+    let recs = records::read_csv_file(path)?;
+    let mut by_key: HashMap<(Variety, u32, Option<u8>), PepperFeatures> = recs
+        .into_iter()
+        .map(|r| ((r.variety, r.pepper_id, r.repetition), r))
+        .collect();
+    let out: Option<Vec<PepperFeatures>> = labels
+        .iter()
+        .map(|l| by_key.remove(&(l.variety, l.pepper_id, l.repetition)))
+        .collect();
+    match out {
+        Some(v) if by_key.is_empty() => Ok(v),
+        _ => bail!(
+            "{}: the cache entry does not hold the {} shots asked for (delete it)",
+            path.display(),
+            labels.len()
+        ),
+    }
+}
+
+/// Writes the entry `path` (creating the directory), through a temporary
+/// file and a rename.
+pub fn write(path: &Path, recs: &[PepperFeatures]) -> Result<()> {
+    if let Some(d) = path.parent() {
+        std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
+    }
+    records::write_csv_file(path, recs)
+}
