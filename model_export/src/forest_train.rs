@@ -137,6 +137,24 @@ impl TrainedForest {
         }
         v
     }
+    /// [`oob_votes`](Self::oob_votes) of several code vectors of pepper
+    /// `group` at once: one pass over the trees (vote counts do not depend
+    /// on the order they are counted in).
+    pub fn oob_votes_many<const N: usize>(
+        &self,
+        group: usize,
+        codes: &[Codes; N],
+    ) -> [[u32; 2]; N] {
+        let mut v = [[0; 2]; N];
+        for (t, bag) in self.trees.iter().zip(&self.in_bag) {
+            if bag[group] == 0 {
+                for (v, c) in v.iter_mut().zip(codes) {
+                    v[usize::from(t.predict(c))] += 1;
+                }
+            }
+        }
+        v
+    }
     /// Packs the trees into the agent's node table: `(nodes, tree_starts)`.
     pub fn pack(&self) -> Result<(Vec<Node>, Vec<u32>)> {
         let mut nodes = Vec::new();
@@ -192,5 +210,42 @@ impl TrainedForest {
             }
         }
         Ok((nodes, starts))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{RngExt, SeedableRng};
+
+    #[test]
+    fn oob_votes_many_equals_one_at_a_time() {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let n = 120;
+        let codes: Vec<Codes> = (0..n)
+            .map(|_| std::array::from_fn(|_| rng.random_range(-50..50i16)))
+            .collect();
+        let labels: Vec<bool> = codes.iter().map(|c| c[0] + c[1] > 0).collect();
+        let group: Vec<u32> = (0..n as u32).map(|i| i / 4).collect();
+        let set = TrainSet {
+            codes: &codes,
+            labels: &labels,
+            group: &group,
+            n_groups: n / 4,
+        };
+        let params = ForestParams {
+            n_trees: 40,
+            m_try: 2,
+            seed: 3,
+        };
+        let forest = train(&set, &params, None).unwrap();
+        for g in 0..n / 4 {
+            let probe: [Codes; 6] = std::array::from_fn(|k| codes[(g * 4 + k * 7) % n]);
+            let many = forest.oob_votes_many(g, &probe);
+            for (k, c) in probe.iter().enumerate() {
+                assert_eq!(many[k], forest.oob_votes(g, c), "group {g} probe {k}");
+            }
+            assert!(many[0][0] + many[0][1] > 0, "group {g} is out of some bags");
+        }
     }
 }

@@ -311,17 +311,27 @@ pub fn fit_logistic(samples: &[Sample]) -> Result<PolicyModel> {
             (r, f64::from(u8::from(*y)))
         })
         .collect();
+    // `w * v_i` of the current row.
+    let mut wv: Vec<f64> = Vec::with_capacity(2 + CANDIDATES + N_INPUTS);
     for _ in 0..30 {
         let mut g = penalty.component_mul(&theta);
         let mut h = DMatrix::<f64>::from_diagonal(&penalty);
+        // Column-major: `hs[i + k * dim]` is `h[(i, k)]`. Every entry gets
+        // `(w * v_i) * v_k` once per row, rows in order, as it always did.
+        let hs = h.as_mut_slice();
         for (r, y) in &rows {
             let z: f64 = r.iter().map(|&(i, v)| theta[i] * v).sum();
             let p = sigmoid(z);
             let w = (p * (1.0 - p)).max(1e-10);
+            wv.clear();
             for &(i, vi) in r {
                 g[i] += (p - y) * vi;
-                for &(k, vk) in r {
-                    h[(i, k)] += w * vi * vk;
+                wv.push(w * vi);
+            }
+            for &(k, vk) in r {
+                let col = &mut hs[k * dim..(k + 1) * dim];
+                for (&(i, _), &a) in r.iter().zip(&wv) {
+                    col[i] += a * vk;
                 }
             }
         }

@@ -13,6 +13,7 @@ use pepper_agent::model_file::{ModelFile, ModelParts, TrainingInfo};
 use pepper_agent::policy_section::PolicySection;
 use pepper_core::Variety;
 use pepper_core::model::{Classification, Regression, ViewpointTime};
+use pepper_core::policy::VIEW_SETS;
 use pepper_core::viewpoint::CANDIDATES;
 use std::sync::Arc;
 
@@ -129,14 +130,18 @@ pub fn train_with_policy(
     // Regression pairs: OOB certainty of view 0 -> OOB certainty of 0+i.
     let mut pairs = Vec::with_capacity(CANDIDATES * peppers.len());
     for (g, p) in peppers.iter().enumerate() {
-        let v0 = forest.oob_votes(g, &pca.quantised.project(&p.view0));
+        let codes: [Codes; 1 + CANDIDATES] = std::array::from_fn(|k| match k {
+            0 => pca.quantised.project(&p.view0),
+            _ => pca.quantised.project(&p.pairs[k - 1]),
+        });
+        let votes = forest.oob_votes_many(g, &codes);
+        let v0 = votes[0];
         if v0[0] + v0[1] == 0 {
             continue;
         }
         let x = Classification::from_votes(v0).certainty;
-        for pair in &p.pairs {
-            let y = Classification::from_votes(forest.oob_votes(g, &pca.quantised.project(pair)))
-                .certainty;
+        for v in &votes[1..] {
+            let y = Classification::from_votes(*v).certainty;
             pairs.push((x, y));
         }
     }
@@ -181,13 +186,11 @@ impl Trained {
         oob: Option<usize>,
     ) -> Option<PolicyRecordVotes> {
         let pr = p.policy.as_ref()?;
-        let votes = std::array::from_fn(|m| {
-            let codes = self.codes(&pr.features[m]);
-            match oob {
-                Some(g) => self.forest.oob_votes(g, &codes),
-                None => self.forest.votes(&codes),
-            }
-        });
+        let codes: [Codes; VIEW_SETS] = std::array::from_fn(|m| self.codes(&pr.features[m]));
+        let votes = match oob {
+            Some(g) => self.forest.oob_votes_many(g, &codes),
+            None => codes.map(|c| self.forest.votes(&c)),
+        };
         Some(PolicyRecordVotes {
             votes,
             coloured: pr.coloured,
