@@ -156,6 +156,28 @@ fn gradient(
         let (ml, mc, mr) = (at(row, 0), at(row, 1), at(row, 2));
         let (bl, bc, br) = (at(row + w, 0), at(row + w, 1), at(row + w, 2));
         let out = &mut grad[row + xa..row + xa + n];
+        if span <= NARROW_SPAN {
+            // Depth offsets from `lo` fit in 12 bits, so the Sobel sums fit
+            // in i16 (|Gx| + |Gy| <= 8 * span): twice the lanes, same values.
+            // An invalid centre's offset is clamped only to keep the
+            // discarded sums in range.
+            for k in 0..n {
+                let c = mc[k].wrapping_sub(lo);
+                let cv = c.min(span);
+                let pick = |v: u16| {
+                    let o = v.wrapping_sub(lo);
+                    (if o <= span { o } else { cv }) as i16
+                };
+                let (a, b, cc) = (pick(tl[k]), pick(tc[k]), pick(tr[k]));
+                let (d, e) = (pick(ml[k]), pick(mr[k]));
+                let (f, g, hh) = (pick(bl[k]), pick(bc[k]), pick(br[k]));
+                let gx = (cc + 2 * e + hh) - (a + 2 * d + f);
+                let gy = (f + 2 * g + hh) - (a + 2 * b + cc);
+                let m = gx.unsigned_abs() + gy.unsigned_abs();
+                out[k] = if c <= span { m } else { 0 };
+            }
+            continue;
+        }
         for k in 0..n {
             let c = mc[k];
             let valid = |v: u16| v.wrapping_sub(lo) <= span;
@@ -171,6 +193,10 @@ fn gradient(
         }
     }
 }
+
+/// Widest depth range (raw units) whose Sobel sums [`gradient`] takes in
+/// 16-bit lanes.
+const NARROW_SPAN: u16 = 4095;
 
 /// The direction sector of the gradient at interior pixel `i` (whose depth
 /// is valid), from the same Sobel sums as [`gradient`].

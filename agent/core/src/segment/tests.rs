@@ -889,6 +889,13 @@ fn masks_equal_the_reference_on_rendered_scenes() {
                 regrow_px: 3,
                 ..SegmentParams::DEFAULT
             },
+            // A depth range over 4095 raw units: the 32-bit Sobel lanes.
+            SegmentParams {
+                depth_max_m: 6.0,
+                open_radius_px: 8,
+                close_radius_px: 2,
+                ..SegmentParams::DEFAULT
+            },
             SegmentParams {
                 min_saturation: 0,
                 min_value: 0,
