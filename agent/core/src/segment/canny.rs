@@ -241,6 +241,7 @@ fn sobel(n: [i32; 8]) -> (i32, i32) {
 }
 
 /// Non-maximum suppression, double threshold and hysteresis over `roi`.
+#[allow(clippy::too_many_arguments)]
 fn suppress_and_link(
     depth: &[u16],
     range: DepthRange,
