@@ -93,15 +93,7 @@ struct Grower<'a, R> {
     m_try: usize,
     rng: &'a mut R,
     nodes: Vec<TreeNode>,
-    /// Per component, the rows sorted by `(code, row)`; a node owns the same
-    /// segment `lo..hi` of each (the same rows in five orders), and a split
-    /// partitions every segment stably, so each stays sorted and no node
-    /// sorts.
-    order: [Vec<u32>; N_COMPONENTS],
-    /// Per row: goes to the left child of the split being made.
-    goes_left: Vec<bool>,
-    /// The right side of a partition.
-    tmp: Vec<u32>,
+    keys: Vec<u64>,
 }
 
 /// Grows one tree on the rows `rows` (indices into `codes`, `labels`,
@@ -114,16 +106,11 @@ pub fn grow<R: rand::Rng>(
     m_try: usize,
     rng: &mut R,
 ) -> Tree {
-    let rows: Vec<u32> = rows
+    let mut rows: Vec<u32> = rows
         .iter()
         .copied()
         .filter(|&r| weights[r as usize] > 0)
         .collect();
-    let order = std::array::from_fn(|f| {
-        let mut o = rows.clone();
-        o.sort_unstable_by_key(|&r| (codes[r as usize][f], r));
-        o
-    });
     let mut g = Grower {
         codes,
         labels,
@@ -131,11 +118,9 @@ pub fn grow<R: rand::Rng>(
         m_try: m_try.clamp(1, N_COMPONENTS),
         rng,
         nodes: Vec::new(),
-        order,
-        goes_left: vec![false; codes.len()],
-        tmp: Vec::with_capacity(rows.len()),
+        keys: Vec::with_capacity(rows.len()),
     };
-    g.build(0, rows.len());
+    g.build(&mut rows);
     Tree { nodes: g.nodes }
 }
 
@@ -153,20 +138,27 @@ impl<R: rand::Rng> Grower<'_, R> {
         (w0, w1)
     }
 
-    /// Best split on feature `f` of the node `lo..hi`: (score, threshold).
-    fn best_on(&self, lo: usize, hi: usize, f: usize, w0: u64, w1: u64) -> Option<(f64, i16)> {
-        let rows = &self.order[f][lo..hi];
+    /// Best split on feature `f`: (score, threshold).
+    fn best_on(&mut self, rows: &[u32], f: usize, w0: u64, w1: u64) -> Option<(f64, i16)> {
+        self.keys.clear();
+        for &r in rows {
+            let c = self.codes[r as usize][f];
+            self.keys
+                .push((((i32::from(c) + 32768) as u64) << 32) | u64::from(r));
+        }
+        self.keys.sort_unstable();
+        let code = |k: u64| ((k >> 32) as i32 - 32768) as i16;
         let (mut l0, mut l1) = (0u64, 0u64);
         let mut best: Option<(f64, i16)> = None;
-        for k in 0..rows.len() - 1 {
-            let r = rows[k] as usize;
+        for k in 0..self.keys.len() - 1 {
+            let r = (self.keys[k] & 0xFFFF_FFFF) as usize;
             let w = u64::from(self.weights[r]);
             if self.labels[r] {
                 l1 += w;
             } else {
                 l0 += w;
             }
-            let (a, b) = (self.codes[r][f], self.codes[rows[k + 1] as usize][f]);
+            let (a, b) = (code(self.keys[k]), code(self.keys[k + 1]));
             if a == b {
                 continue;
             }
@@ -181,9 +173,9 @@ impl<R: rand::Rng> Grower<'_, R> {
         best
     }
 
-    fn build(&mut self, lo: usize, hi: usize) -> u32 {
+    fn build(&mut self, rows: &mut [u32]) -> u32 {
         let idx = self.nodes.len() as u32;
-        let (w0, w1) = self.counts(&self.order[0][lo..hi]);
+        let (w0, w1) = self.counts(rows);
         if w0 == 0 || w1 == 0 {
             self.nodes.push(TreeNode::Leaf(w1 > w0));
             return idx;
@@ -198,7 +190,7 @@ impl<R: rand::Rng> Grower<'_, R> {
             if k >= self.m_try && best.is_some() {
                 break;
             }
-            if let Some((s, t)) = self.best_on(lo, hi, usize::from(f), w0, w1)
+            if let Some((s, t)) = self.best_on(rows, usize::from(f), w0, w1)
                 && best.is_none_or(|(bs, _, _)| s > bs)
             {
                 best = Some((s, f, t));
@@ -208,31 +200,19 @@ impl<R: rand::Rng> Grower<'_, R> {
             self.nodes.push(TreeNode::Leaf(w1 > w0));
             return idx;
         };
-        // Partition every order: rows with code <= threshold first, each
-        // side in its old (sorted) order.
+        // Partition: rows with code <= threshold first.
         let f = usize::from(feature);
-        for &r in &self.order[0][lo..hi] {
-            self.goes_left[r as usize] = self.codes[r as usize][f] <= threshold;
-        }
-        let mut split = lo;
-        for o in &mut self.order {
-            self.tmp.clear();
-            let mut at = lo;
-            for i in lo..hi {
-                let r = o[i];
-                if self.goes_left[r as usize] {
-                    o[at] = r;
-                    at += 1;
-                } else {
-                    self.tmp.push(r);
-                }
+        let mut split = 0;
+        for i in 0..rows.len() {
+            if self.codes[rows[i] as usize][f] <= threshold {
+                rows.swap(i, split);
+                split += 1;
             }
-            o[at..hi].copy_from_slice(&self.tmp);
-            split = at;
         }
         self.nodes.push(TreeNode::Leaf(false)); // placeholder
-        let left = self.build(lo, split);
-        let right = self.build(split, hi);
+        let (lo, hi) = rows.split_at_mut(split);
+        let left = self.build(lo);
+        let right = self.build(hi);
         self.nodes[idx as usize] = TreeNode::Split {
             feature,
             threshold,
@@ -240,151 +220,6 @@ impl<R: rand::Rng> Grower<'_, R> {
             right,
         };
         idx
-    }
-}
-
-/// The grower before issue 13 (a sort per node and component), kept as the
-/// parity reference of the tests.
-#[cfg(test)]
-mod reference {
-    use super::{Codes, N_COMPONENTS, Tree, TreeNode};
-    use rand::RngExt;
-
-    struct RefGrower<'a, R> {
-        codes: &'a [Codes],
-        labels: &'a [bool],
-        weights: &'a [u32],
-        m_try: usize,
-        rng: &'a mut R,
-        nodes: Vec<TreeNode>,
-        keys: Vec<u64>,
-    }
-
-    /// Grows one tree on the rows `rows` (indices into `codes`, `labels`,
-    /// `weights`; rows with weight 0 are ignored).
-    pub(crate) fn grow_reference<R: rand::Rng>(
-        codes: &[Codes],
-        labels: &[bool],
-        weights: &[u32],
-        rows: &[u32],
-        m_try: usize,
-        rng: &mut R,
-    ) -> Tree {
-        let mut rows: Vec<u32> = rows
-            .iter()
-            .copied()
-            .filter(|&r| weights[r as usize] > 0)
-            .collect();
-        let mut g = RefGrower {
-            codes,
-            labels,
-            weights,
-            m_try: m_try.clamp(1, N_COMPONENTS),
-            rng,
-            nodes: Vec::new(),
-            keys: Vec::with_capacity(rows.len()),
-        };
-        g.build(&mut rows);
-        Tree { nodes: g.nodes }
-    }
-
-    impl<R: rand::Rng> RefGrower<'_, R> {
-        fn counts(&self, rows: &[u32]) -> (u64, u64) {
-            let (mut w0, mut w1) = (0u64, 0u64);
-            for &r in rows {
-                let w = u64::from(self.weights[r as usize]);
-                if self.labels[r as usize] {
-                    w1 += w;
-                } else {
-                    w0 += w;
-                }
-            }
-            (w0, w1)
-        }
-
-        /// Best split on feature `f`: (score, threshold).
-        fn best_on(&mut self, rows: &[u32], f: usize, w0: u64, w1: u64) -> Option<(f64, i16)> {
-            self.keys.clear();
-            for &r in rows {
-                let c = self.codes[r as usize][f];
-                self.keys
-                    .push((((i32::from(c) + 32768) as u64) << 32) | u64::from(r));
-            }
-            self.keys.sort_unstable();
-            let code = |k: u64| ((k >> 32) as i32 - 32768) as i16;
-            let (mut l0, mut l1) = (0u64, 0u64);
-            let mut best: Option<(f64, i16)> = None;
-            for k in 0..self.keys.len() - 1 {
-                let r = (self.keys[k] & 0xFFFF_FFFF) as usize;
-                let w = u64::from(self.weights[r]);
-                if self.labels[r] {
-                    l1 += w;
-                } else {
-                    l0 += w;
-                }
-                let (a, b) = (code(self.keys[k]), code(self.keys[k + 1]));
-                if a == b {
-                    continue;
-                }
-                let (r0, r1) = (w0 - l0, w1 - l1);
-                let nl = (l0 + l1) as f64;
-                let nr = (r0 + r1) as f64;
-                let score = ((l0 * l0 + l1 * l1) as f64) / nl + ((r0 * r0 + r1 * r1) as f64) / nr;
-                if best.is_none_or(|(s, _)| score > s) {
-                    best = Some((score, a));
-                }
-            }
-            best
-        }
-
-        fn build(&mut self, rows: &mut [u32]) -> u32 {
-            let idx = self.nodes.len() as u32;
-            let (w0, w1) = self.counts(rows);
-            if w0 == 0 || w1 == 0 {
-                self.nodes.push(TreeNode::Leaf(w1 > w0));
-                return idx;
-            }
-            let mut perm = [0u8, 1, 2, 3, 4];
-            for i in 0..N_COMPONENTS - 1 {
-                let j = self.rng.random_range(i..N_COMPONENTS);
-                perm.swap(i, j);
-            }
-            let mut best: Option<(f64, u8, i16)> = None;
-            for (k, &f) in perm.iter().enumerate() {
-                if k >= self.m_try && best.is_some() {
-                    break;
-                }
-                if let Some((s, t)) = self.best_on(rows, usize::from(f), w0, w1)
-                    && best.is_none_or(|(bs, _, _)| s > bs)
-                {
-                    best = Some((s, f, t));
-                }
-            }
-            let Some((_, feature, threshold)) = best else {
-                self.nodes.push(TreeNode::Leaf(w1 > w0));
-                return idx;
-            };
-            // Partition: rows with code <= threshold first.
-            let f = usize::from(feature);
-            let mut split = 0;
-            for i in 0..rows.len() {
-                if self.codes[rows[i] as usize][f] <= threshold {
-                    rows.swap(i, split);
-                    split += 1;
-                }
-            }
-            self.nodes.push(TreeNode::Leaf(false)); // placeholder
-            let (lo, hi) = rows.split_at_mut(split);
-            let left = self.build(lo);
-            let right = self.build(hi);
-            self.nodes[idx as usize] = TreeNode::Split {
-                feature,
-                threshold,
-                left,
-                right,
-            };
-            idx
-        }
     }
 }
 
@@ -396,36 +231,6 @@ mod tests {
 
     fn c1(x: i16) -> Codes {
         [x, 0, 0, 0, 0]
-    }
-
-    #[test]
-    fn trees_equal_the_reference_grower() {
-        // Random codes with many ties, random bootstrap weights (zeros too),
-        // every m_try: the same trees node for node, and the same draws.
-        use rand::RngExt;
-        let mut data = ChaCha8Rng::seed_from_u64(99);
-        for trial in 0..60 {
-            let n = data.random_range(2..300usize);
-            let spread = [3i16, 20, 2000][trial % 3];
-            let codes: Vec<Codes> = (0..n)
-                .map(|_| std::array::from_fn(|_| data.random_range(-spread..=spread)))
-                .collect();
-            let labels: Vec<bool> = (0..n)
-                .map(|i| (codes[i][0] > 0) ^ data.random_bool(0.2))
-                .collect();
-            let weights: Vec<u32> = (0..n).map(|_| data.random_range(0..4)).collect();
-            let rows: Vec<u32> = (0..n as u32).filter(|_| data.random_bool(0.9)).collect();
-            let m_try = 1 + trial % 5;
-            let seed = data.random::<u64>();
-            let (mut a, mut b) = (
-                ChaCha8Rng::seed_from_u64(seed),
-                ChaCha8Rng::seed_from_u64(seed),
-            );
-            let t = grow(&codes, &labels, &weights, &rows, m_try, &mut a);
-            let r = reference::grow_reference(&codes, &labels, &weights, &rows, m_try, &mut b);
-            assert_eq!(t, r, "trial {trial}");
-            assert_eq!(a.random::<u64>(), b.random::<u64>(), "trial {trial}: draws");
-        }
     }
 
     #[test]
