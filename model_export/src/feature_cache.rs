@@ -22,6 +22,9 @@
 //!   chosen, of the board profile or of the executable changes the key, so a
 //!   stale entry is never read; entries are never deleted by the program
 //!   (delete the directory to reclaim the space).
+//! * **Failures**: a key that cannot be computed or an entry that cannot be
+//!   written is a warning (the features are extracted as without a cache);
+//!   an entry that cannot be read back is an error naming its file.
 
 use std::collections::HashMap;
 use std::io::Read;

@@ -285,10 +285,16 @@ fn load(
                             .check_dir(d)
                             .context("--feature-cache")?;
                     }
-                    let key = feature_cache::key(&parsed, source.labels(), &board)?;
-                    let e = feature_cache::entry(d, key);
-                    if e.is_file() {
-                        let recs = feature_cache::read(&e, source.labels())?;
+                    let key = match feature_cache::key(&parsed, source.labels(), &board) {
+                        Ok(k) => Some(k),
+                        Err(err) => {
+                            eprintln!("feature cache not used: {err:#}");
+                            None
+                        }
+                    };
+                    let e = key.map(|k| feature_cache::entry(d, k));
+                    if let Some(e) = e.as_ref().filter(|e| e.is_file()) {
+                        let recs = feature_cache::read(e, source.labels())?;
                         eprintln!(
                             "{}: features of {} shots from the cache {} in {:.1} s",
                             source.describe(),
@@ -298,7 +304,7 @@ fn load(
                         );
                         return Ok(recs);
                     }
-                    Some(e)
+                    e
                 }
                 None => None,
             };
@@ -317,9 +323,12 @@ fn load(
                 recs.len(),
                 t0.elapsed().as_secs_f64()
             );
-            if let Some(e) = entry {
-                feature_cache::write(&e, &recs)
-                    .with_context(|| format!("writing the feature cache {}", e.display()))?;
+            if let Some(e) = entry
+                && let Err(err) = feature_cache::write(&e, &recs)
+            {
+                // The features are computed: a cache that cannot be written
+                // costs the next run time, not this one its results.
+                eprintln!("feature cache not written: {}: {err:#}", e.display());
             }
             Ok(recs)
         }
