@@ -278,13 +278,8 @@ fn load(
             let entry = match &dir {
                 Some(d) => {
                     let t0 = Instant::now();
+                    // (check_outputs refused a directory inside the dataset.)
                     let parsed = DatasetSpec::parse(spec)?;
-                    if let DatasetSpec::Folder(root) = &parsed {
-                        Guard::new()
-                            .input(root)
-                            .check_dir(d)
-                            .context("--feature-cache")?;
-                    }
                     let key = match feature_cache::key(&parsed, source.labels(), &board) {
                         Ok(k) => Some(k),
                         Err(err) => {
@@ -484,6 +479,21 @@ fn check_outputs(cmd: &Cmd) -> Result<()> {
         }
         Ok(())
     };
+    // The feature cache is an output too: never inside the dataset.
+    if let Cmd::Train { source, cache, .. }
+    | Cmd::Evaluate { source, cache, .. }
+    | Cmd::Repeatability { source, cache, .. }
+    | Cmd::Sensitivity { source, cache, .. }
+    | Cmd::Features { source, cache, .. } = cmd
+        && source.dataset.is_some()
+        && let Some(d) =
+            feature_cache::directory(cache.feature_cache.as_deref(), cache.no_feature_cache)
+    {
+        Guard::new()
+            .input_opt(source.dataset.as_deref())
+            .check_dir(&d)
+            .context("--feature-cache")?;
+    }
     match cmd {
         Cmd::Train {
             source, out, opts, ..

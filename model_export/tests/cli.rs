@@ -186,6 +186,20 @@ fn outputs_never_overwrite_inputs_or_land_in_a_dataset() {
         s(&data.join("labels.csv")),
     ]);
     assert!(!ok && out.contains("inside the input folder"), "{out}");
+    // The feature cache is refused there too, before any work.
+    let cache = data.join("cache");
+    let (ok, out) = run(&[
+        "evaluate",
+        "--dataset",
+        s(&data),
+        "--feature-cache",
+        s(&cache),
+    ]);
+    assert!(
+        !ok && out.contains("--feature-cache") && out.contains("inside the input folder"),
+        "{out}"
+    );
+    assert!(!cache.exists());
     let (ok, out) = run(&["synth", "--csv", s(&data.join("labels.csv"))]);
     assert!(!ok && out.contains("inside the dataset"), "{out}");
     assert_eq!(std::fs::read(data.join("labels.csv")).unwrap(), b"keep me");
