@@ -74,7 +74,7 @@ pub(crate) fn choose(
         let x1 = region.u_max as usize;
         while x <= x1 {
             // Skip to the next candidate of the row.
-            let Some(k) = mask[row + x..=row + x1].iter().position(|&m| m == CAND) else {
+            let Some(k) = find(&mask[row + x..=row + x1], |m| m == CAND) else {
                 break;
             };
             x += k;
@@ -409,7 +409,7 @@ fn span_fill(
             while x <= r {
                 // The next member pixel over the run, if any.
                 let over = &mask[yy * w + x..=yy * w + r];
-                let Some(k) = over.iter().position(|&m| m == member) else {
+                let Some(k) = find(over, |m| m == member) else {
                     break;
                 };
                 x = fill_run(mask, queue, &mut top, x + k, yy) + 1;
@@ -421,7 +421,44 @@ fn span_fill(
 /// How many leading pixels of `row` equal `code`.
 #[inline(always)]
 fn run_len(row: &[u8], code: u8) -> usize {
-    row.iter().position(|&m| m != code).unwrap_or(row.len())
+    find(row, |m| m != code).unwrap_or(row.len())
+}
+
+/// Bytes tested at once by [`find`] and [`rfind`].
+const SCAN: usize = 32;
+
+/// The index of the first byte of `s` for which `hit` holds: 32 bytes at a
+/// time (the test of a whole chunk vectorises), then within the chunk.
+#[inline(always)]
+pub(crate) fn find(s: &[u8], hit: impl Fn(u8) -> bool + Copy) -> Option<usize> {
+    let mut chunks = s.chunks_exact(SCAN);
+    let mut base = 0;
+    for c in &mut chunks {
+        if c.iter().fold(false, |a, &m| a | hit(m)) {
+            return c.iter().position(|&m| hit(m)).map(|k| base + k);
+        }
+        base += SCAN;
+    }
+    chunks
+        .remainder()
+        .iter()
+        .position(|&m| hit(m))
+        .map(|k| base + k)
+}
+
+/// The index of the last byte of `s` for which `hit` holds (see [`find`]).
+#[inline(always)]
+pub(crate) fn rfind(s: &[u8], hit: impl Fn(u8) -> bool + Copy) -> Option<usize> {
+    let mut chunks = s.rchunks_exact(SCAN);
+    let mut end = s.len();
+    for c in &mut chunks {
+        let start = end - SCAN;
+        if c.iter().fold(false, |a, &m| a | hit(m)) {
+            return c.iter().rposition(|&m| hit(m)).map(|k| start + k);
+        }
+        end = start;
+    }
+    chunks.remainder().iter().rposition(|&m| hit(m))
 }
 
 /// Breadth-first flood from `seed` over pixels of `region` whose code passes
@@ -493,7 +530,46 @@ fn flood<const EIGHT: bool>(
 
 #[cfg(test)]
 mod tests {
-    use super::RowCol;
+    use super::{RowCol, find, rfind};
+
+    #[test]
+    fn find_and_rfind_equal_position_and_rposition() {
+        let mut s = [0u8; 200];
+        for len in [0usize, 1, 31, 32, 33, 64, 95, 200] {
+            for at in [
+                None,
+                Some(0),
+                Some(5),
+                Some(31),
+                Some(32),
+                Some(63),
+                Some(150),
+                Some(199),
+            ] {
+                s.fill(0);
+                for k in [Some(2usize), at, Some(len.saturating_sub(3))]
+                    .into_iter()
+                    .flatten()
+                {
+                    if k < len {
+                        s[k] = 7;
+                    }
+                }
+                let v = &s[..len];
+                let hit = |m: u8| m == 7;
+                assert_eq!(
+                    find(v, hit),
+                    v.iter().position(|&m| hit(m)),
+                    "len {len} at {at:?}"
+                );
+                assert_eq!(
+                    rfind(v, hit),
+                    v.iter().rposition(|&m| hit(m)),
+                    "len {len} at {at:?}"
+                );
+            }
+        }
+    }
 
     #[test]
     fn row_col_equals_division() {

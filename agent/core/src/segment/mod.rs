@@ -270,10 +270,10 @@ fn threshold(
                 *m = u8::from(on) * CAND;
             }
         }
-        let Some(lo) = out.iter().position(|&m| m != 0) else {
+        let Some(lo) = components::find(out, |m| m != 0) else {
             continue;
         };
-        let hi = out.iter().rposition(|&m| m != 0).unwrap_or(lo);
+        let hi = components::rfind(out, |m| m != 0).unwrap_or(lo);
         count += out[lo..=hi].iter().map(|&m| u32::from(m != 0)).sum::<u32>();
         bb = Some(BoundingBox::with_row(bb, v as u32, lo as u32, hi as u32));
     }
