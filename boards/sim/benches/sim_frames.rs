@@ -8,7 +8,7 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use pepper_agent::buffers::{PerceptionBuffers, ScratchBuffers};
 use pepper_agent::dataset::DatasetSource;
 use pepper_core::Variety;
-use pepper_core::segment::{RgbdFrame, segment};
+use pepper_core::segment::{RgbdFrame, reference, segment};
 use pepper_sim::rig::profile_or_default;
 use pepper_sim::{Rig, SimDataset, SimParams};
 use std::hint::black_box;
@@ -51,6 +51,30 @@ fn bench(c: &mut Criterion) {
             );
         }
     };
+    // The segmentation before issue 13's speed work (same masks), for a
+    // ratio measured in the same run.
+    let mut ref_scratch = ScratchBuffers::new(w, h).expect("scratch");
+    let mut ref_mask = vec![0u8; (w * h) as usize];
+    let mut reference_all = || {
+        for (v, params) in &views {
+            let f = RgbdFrame {
+                width: w,
+                height: h,
+                rgb: &v.rgb,
+                depth: &v.depth,
+                depth_scale: v.camera.depth_scale,
+            };
+            black_box(
+                reference::segment(
+                    black_box(&f),
+                    params,
+                    &mut ref_scratch.scratch(),
+                    &mut ref_mask,
+                )
+                .expect("segment"),
+            );
+        }
+    };
     let mut buffers = PerceptionBuffers::new(w, h).expect("buffers");
     let mut perceive_all = || {
         for (v, params) in &views {
@@ -81,10 +105,12 @@ fn bench(c: &mut Criterion) {
         t.sort_by(f64::total_cmp);
         t[15]
     };
+    let old = per_frame(&mut reference_all);
     let seg = per_frame(&mut segment_all);
     let all = per_frame(&mut perceive_all);
     eprintln!(
-        "sim_frames: {n} simulated viewpoint-0 frames, per frame: segmentation {seg:.3} ms, segmentation to features {all:.3} ms (ratio {:.2})",
+        "sim_frames: {n} simulated viewpoint-0 frames, per frame: segmentation {seg:.3} ms ({:.2} x the pre-issue-13 segmentation's {old:.3} ms), segmentation to features {all:.3} ms (ratio {:.2})",
+        seg / old,
         all / seg
     );
 }
