@@ -56,8 +56,9 @@ impl Chooser {
 }
 
 /// Labels every 4-connected component of `CAND` pixels inside `region` as
-/// `OTHER` and returns the seed pixel of the best-scoring eligible one, plus
-/// the number of components.
+/// `OTHER` and returns the seed pixel (its first in raster order) of the
+/// best-scoring eligible one, plus the number of components. Components are
+/// flooded run by run ([`span_fill`]): area and centroid sums per run.
 pub(crate) fn choose(
     mask: &mut [u8],
     w: usize,
@@ -65,7 +66,38 @@ pub(crate) fn choose(
     rule: &Chooser,
     queue: &mut [u32],
 ) -> (Option<usize>, u32) {
-    choose_among(mask, w, region, CAND, OTHER, rule, queue, |_| true)
+    let mut best: Option<(usize, f32)> = None;
+    let mut count = 0;
+    for y in region.v_min as usize..=region.v_max as usize {
+        let row = y * w;
+        let mut x = region.u_min as usize;
+        let x1 = region.u_max as usize;
+        while x <= x1 {
+            // Skip to the next candidate of the row.
+            let Some(k) = find(&mask[row + x..=row + x1], |m| m == CAND) else {
+                break;
+            };
+            x += k;
+            let seed = row + x;
+            count += 1;
+            let (mut su, mut sv, mut area) = (0u64, 0u64, 0u32);
+            span_fill(mask, w, region, seed, CAND, OTHER, queue, |y, l, r| {
+                let len = (r - l + 1) as u64;
+                su += (l + r) as u64 * len / 2;
+                sv += y as u64 * len;
+                area += len as u32;
+            });
+            x += 1;
+            if area < rule.min_area.max(1) {
+                continue;
+            }
+            let s = rule.score(area, su, sv);
+            if best.is_none_or(|(_, b)| s > b) {
+                best = Some((seed, s));
+            }
+        }
+    }
+    (best.map(|(seed, _)| seed), count)
 }
 
 /// Labels every 4-connected component of `member` codes in `codes` inside
@@ -153,23 +185,26 @@ fn choose_among(
     (best.map(|(seed, _)| seed), count)
 }
 
-/// Marks the component of `seed` (`OTHER`) as `KEEP`. Returns its pixel
-/// count `n` (the pixels are `queue[..n]`) and bounding box.
+/// Marks the component of `seed` (`OTHER`) as `KEEP`; returns its bounding
+/// box (`queue` is overwritten; [`list_kept`] lists the pixels).
 pub(crate) fn keep(
     mask: &mut [u8],
     w: usize,
     h: usize,
     seed: usize,
     queue: &mut [u32],
-) -> (usize, BoundingBox) {
+) -> BoundingBox {
     let image = BoundingBox {
         u_min: 0,
         v_min: 0,
         u_max: w as u32 - 1,
         v_max: h as u32 - 1,
     };
-    let n = flood::<false>(mask, w, image, seed, |c| c == OTHER, KEEP, queue, |_, _| {});
-    (n, bounds(&queue[..n], w))
+    let mut bb: Option<BoundingBox> = None;
+    span_fill(mask, w, image, seed, OTHER, KEEP, queue, |y, l, r| {
+        bb = Some(BoundingBox::with_row(bb, y as u32, l as u32, r as u32));
+    });
+    bb.unwrap_or(image)
 }
 
 /// Lists the `KEEP` pixels inside `b` in `queue`; returns their count.
@@ -319,6 +354,113 @@ pub(crate) fn fill_holes(
     filled
 }
 
+/// Scanline flood from `seed` (a `member` pixel) over the 4-connected
+/// `member` pixels of `region`: labels them `label` (not `member`) a maximal
+/// row run at a time and calls `on_run(y, x_first, x_last)` once per run.
+/// `queue` is a stack of run starts: a run is pushed once, so `width *
+/// height` entries suffice. A popped run's end is found again by scanning its
+/// label: the pixel after a maximal run was not `member` when the run was
+/// labelled, so it never takes `label` in this flood, and it cannot hold
+/// `label` from before (it would have been 4-connected to the run).
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn span_fill(
+    mask: &mut [u8],
+    w: usize,
+    region: BoundingBox,
+    seed: usize,
+    member: u8,
+    label: u8,
+    queue: &mut [u32],
+    mut on_run: impl FnMut(usize, usize, usize),
+) {
+    let (x0, x1) = (region.u_min as usize, region.u_max as usize);
+    let (y0, y1) = (region.v_min as usize, region.v_max as usize);
+    let mut top = 0usize;
+    // Labels the maximal member run through (x, y), pushes its start and
+    // returns its last x.
+    let mut fill_run = |mask: &mut [u8], queue: &mut [u32], top: &mut usize, x: usize, y: usize| {
+        let row = y * w;
+        let mut l = x;
+        while l > x0 && mask[row + l - 1] == member {
+            l -= 1;
+        }
+        let r = x + run_len(&mask[row + x + 1..=row + x1], member);
+        mask[row + l..=row + r].fill(label);
+        on_run(y, l, r);
+        queue[*top] = (row + l) as u32;
+        *top += 1;
+        r
+    };
+    let rc = RowCol::new(w);
+    let (sx, sy) = rc.split(seed);
+    fill_run(mask, queue, &mut top, sx, sy);
+    while top > 0 {
+        top -= 1;
+        let start = queue[top] as usize;
+        let (l, y) = rc.split(start);
+        let row = y * w;
+        let r = l + run_len(&mask[row + l + 1..=row + x1], label);
+        for yy in [y.wrapping_sub(1), y + 1] {
+            if yy < y0 || yy > y1 {
+                continue;
+            }
+            let mut x = l;
+            while x <= r {
+                // The next member pixel over the run, if any.
+                let over = &mask[yy * w + x..=yy * w + r];
+                let Some(k) = find(over, |m| m == member) else {
+                    break;
+                };
+                x = fill_run(mask, queue, &mut top, x + k, yy) + 1;
+            }
+        }
+    }
+}
+
+/// How many leading pixels of `row` equal `code`.
+#[inline(always)]
+fn run_len(row: &[u8], code: u8) -> usize {
+    find(row, |m| m != code).unwrap_or(row.len())
+}
+
+/// Bytes tested at once by [`find`] and [`rfind`].
+const SCAN: usize = 32;
+
+/// The index of the first byte of `s` for which `hit` holds: 32 bytes at a
+/// time (the test of a whole chunk vectorises), then within the chunk.
+#[inline(always)]
+pub(crate) fn find(s: &[u8], hit: impl Fn(u8) -> bool + Copy) -> Option<usize> {
+    let mut chunks = s.chunks_exact(SCAN);
+    let mut base = 0;
+    for c in &mut chunks {
+        if c.iter().fold(false, |a, &m| a | hit(m)) {
+            return c.iter().position(|&m| hit(m)).map(|k| base + k);
+        }
+        base += SCAN;
+    }
+    chunks
+        .remainder()
+        .iter()
+        .position(|&m| hit(m))
+        .map(|k| base + k)
+}
+
+/// The index of the last byte of `s` for which `hit` holds (see [`find`]).
+#[inline(always)]
+pub(crate) fn rfind(s: &[u8], hit: impl Fn(u8) -> bool + Copy) -> Option<usize> {
+    let mut chunks = s.rchunks_exact(SCAN);
+    let mut end = s.len();
+    for c in &mut chunks {
+        let start = end - SCAN;
+        if c.iter().fold(false, |a, &m| a | hit(m)) {
+            return c.iter().rposition(|&m| hit(m)).map(|k| start + k);
+        }
+        end = start;
+    }
+    chunks.remainder().iter().rposition(|&m| hit(m))
+}
+
 /// Breadth-first flood from `seed` over pixels of `region` whose code passes
 /// `member`, 4- or 8-connected; marks them `mark` (which must fail `member`)
 /// and calls `on_push(pixel, old_code)` for each. Returns the pixel count;
@@ -388,7 +530,46 @@ fn flood<const EIGHT: bool>(
 
 #[cfg(test)]
 mod tests {
-    use super::RowCol;
+    use super::{RowCol, find, rfind};
+
+    #[test]
+    fn find_and_rfind_equal_position_and_rposition() {
+        let mut s = [0u8; 200];
+        for len in [0usize, 1, 31, 32, 33, 64, 95, 200] {
+            for at in [
+                None,
+                Some(0),
+                Some(5),
+                Some(31),
+                Some(32),
+                Some(63),
+                Some(150),
+                Some(199),
+            ] {
+                s.fill(0);
+                for k in [Some(2usize), at, Some(len.saturating_sub(3))]
+                    .into_iter()
+                    .flatten()
+                {
+                    if k < len {
+                        s[k] = 7;
+                    }
+                }
+                let v = &s[..len];
+                let hit = |m: u8| m == 7;
+                assert_eq!(
+                    find(v, hit),
+                    v.iter().position(|&m| hit(m)),
+                    "len {len} at {at:?}"
+                );
+                assert_eq!(
+                    rfind(v, hit),
+                    v.iter().rposition(|&m| hit(m)),
+                    "len {len} at {at:?}"
+                );
+            }
+        }
+    }
 
     #[test]
     fn row_col_equals_division() {
