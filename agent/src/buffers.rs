@@ -58,6 +58,12 @@ impl PerceptionBuffers {
         Perception::new(&mut self.pipeline, self.scratch.scratch(), &mut self.mask)
     }
 
+    /// The segmentation mask of the last view added (255 on pepper pixels;
+    /// the frame's `width * height` first bytes).
+    pub fn mask(&self) -> &[u8] {
+        &self.mask
+    }
+
     /// The filtered cloud of the last [`Perception::describe`].
     pub fn filtered(&self) -> &[pepper_core::voxel_grid::ColoredPoint] {
         self.pipeline.filtered()

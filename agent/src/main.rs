@@ -64,6 +64,40 @@ impl StationArgs {
     }
 }
 
+/// The visual log of `run`, `offline` and `record` (feature `rerun`).
+#[cfg(feature = "rerun")]
+#[derive(clap::Args)]
+struct RerunArgs {
+    /// Write a visual log (every frame and depth image used, the
+    /// segmentation masks, the clouds, the camera poses, the boxes and the
+    /// decisions, per pepper) to this Rerun recording (.rrd; replaced if it
+    /// exists; open it with `rerun FILE.rrd`).
+    #[arg(long, value_name = "FILE.rrd")]
+    rerun: Option<PathBuf>,
+    /// Stream the visual log to a running Rerun viewer instead: HOST:PORT of
+    /// its gRPC server (the viewer's default is 127.0.0.1:9876), or a
+    /// `rerun+http://HOST:PORT/proxy` URL.
+    #[arg(long, value_name = "ADDR", conflicts_with = "rerun")]
+    rerun_connect: Option<String>,
+}
+
+#[cfg(feature = "rerun")]
+impl RerunArgs {
+    /// The target, with `--rerun FILE` checked against the command's inputs.
+    fn target(
+        self,
+        inputs: &pepper_agent::safe_write::Guard,
+    ) -> Result<Option<pepper_agent::runtime::rerun_log::RerunTarget>> {
+        if let Some(f) = &self.rerun {
+            inputs.check(f).context("--rerun")?;
+        }
+        Ok(pepper_agent::runtime::rerun_log::RerunTarget::from_flags(
+            self.rerun,
+            self.rerun_connect,
+        ))
+    }
+}
+
 #[derive(Subcommand)]
 enum Command {
     /// Voxel-grid a PLY cloud and remove outliers; write the filtered cloud.
@@ -108,6 +142,9 @@ enum Command {
         log: PathBuf,
         #[command(flatten)]
         station: StationArgs,
+        #[cfg(feature = "rerun")]
+        #[command(flatten)]
+        visual: RerunArgs,
     },
     /// Record a labelled dataset from the board's camera and arm: for each
     /// pepper the controller presents, take viewpoint 0, move through
@@ -132,6 +169,9 @@ enum Command {
         /// Keep serving (refusing further peppers) after every labelled shot is recorded.
         #[arg(long)]
         keep_serving: bool,
+        #[cfg(feature = "rerun")]
+        #[command(flatten)]
+        visual: RerunArgs,
     },
     /// Classify the peppers of a dataset folder as `run` would (viewpoint 0,
     /// eq. 1, the chosen view if it pays), without arm or link; print one
@@ -149,6 +189,9 @@ enum Command {
         /// Only the first N main-dataset shots of the model's variety (N >= 1).
         #[arg(long, value_parser = pepper_agent::ranges::at_least_one)]
         peppers: Option<usize>,
+        #[cfg(feature = "rerun")]
+        #[command(flatten)]
+        visual: RerunArgs,
     },
     /// The installer's first command: load and validate board and model,
     /// open the camera and the link without moving the arm, run one frame
@@ -321,9 +364,20 @@ fn run(cli: Cli) -> Result<()> {
             model,
             log,
             station,
+            #[cfg(feature = "rerun")]
+            visual,
         } => {
             init_tracing("info");
+            #[cfg(feature = "rerun")]
+            let rerun = visual.target(
+                &pepper_agent::safe_write::Guard::new()
+                    .input(&board)
+                    .input(&model)
+                    .input(&log),
+            )?;
             let opts = RunOptions {
+                #[cfg(feature = "rerun")]
+                rerun,
                 board,
                 model,
                 log,
@@ -349,9 +403,21 @@ fn run(cli: Cli) -> Result<()> {
             log,
             station,
             keep_serving,
+            #[cfg(feature = "rerun")]
+            visual,
         } => {
             init_tracing("info");
+            #[cfg(feature = "rerun")]
+            let rerun = visual.target(
+                &pepper_agent::safe_write::Guard::new()
+                    .input(&board)
+                    .input(&labels)
+                    .input(&out)
+                    .input_opt(log.as_ref()),
+            )?;
             let opts = RecordOptions {
+                #[cfg(feature = "rerun")]
+                rerun,
                 board,
                 out: out.clone(),
                 labels,
@@ -380,7 +446,24 @@ fn run(cli: Cli) -> Result<()> {
             model,
             dataset,
             peppers,
-        } => offline(&board, &model, &dataset, peppers)?,
+            #[cfg(feature = "rerun")]
+            visual,
+        } => {
+            #[cfg(feature = "rerun")]
+            let visual = {
+                init_tracing("warn");
+                visual.target(
+                    &pepper_agent::safe_write::Guard::new()
+                        .input(&board)
+                        .input(&model)
+                        .input(&dataset),
+                )?
+            };
+            let classifier = offline_classifier(&board, &model)?;
+            #[cfg(feature = "rerun")]
+            let classifier = with_visual_log(classifier, visual.as_ref())?;
+            offline(classifier, &model, &dataset, peppers)?
+        }
         Command::Bench {
             board,
             model,
@@ -438,22 +521,49 @@ fn run(cli: Cli) -> Result<()> {
     Ok(())
 }
 
-fn offline(board: &Path, model: &Path, dataset: &Path, peppers: Option<usize>) -> Result<()> {
-    use pepper_agent::dataset::{DatasetSource, FolderDataset};
-    use pepper_agent::runtime::classifier::{ClassifierConfig, PepperClassifier, classify_offline};
-    use pepper_agent::runtime::log::LoggedStep;
+/// The classifier `offline` runs: board and model loaded.
+fn offline_classifier(
+    board: &Path,
+    model: &Path,
+) -> Result<pepper_agent::runtime::classifier::PepperClassifier> {
+    use pepper_agent::runtime::classifier::{ClassifierConfig, PepperClassifier};
     use pepper_agent::runtime::setup::Setup;
     let setup = Setup::load(board, model)?;
-    let source = FolderDataset::open(dataset)?;
-    let variety = setup.model.parts().variety;
     let c = &setup.board.camera;
     let config = ClassifierConfig::from_setup(&setup);
-    let mut classifier = PepperClassifier::new(
+    Ok(PepperClassifier::new(
         std::sync::Arc::new(setup.model.clone()),
         config,
         c.width,
         c.height,
-    )?;
+    )?)
+}
+
+/// `classifier` with the visual log `target` names, if any.
+#[cfg(feature = "rerun")]
+fn with_visual_log(
+    mut classifier: pepper_agent::runtime::classifier::PepperClassifier,
+    target: Option<&pepper_agent::runtime::rerun_log::RerunTarget>,
+) -> Result<pepper_agent::runtime::classifier::PepperClassifier> {
+    if let Some(t) = target {
+        let visual = pepper_agent::runtime::rerun_log::RerunLog::open(t, "pepper-agent")?;
+        classifier.set_visual_log(Box::new(visual));
+    }
+    Ok(classifier)
+}
+
+fn offline(
+    mut classifier: pepper_agent::runtime::classifier::PepperClassifier,
+    model: &Path,
+    dataset: &Path,
+    peppers: Option<usize>,
+) -> Result<()> {
+    use pepper_agent::dataset::{DatasetSource, FolderDataset};
+    use pepper_agent::runtime::classifier::classify_offline;
+    use pepper_agent::runtime::log::LoggedStep;
+    let source = FolderDataset::open(dataset)?;
+    let variety = classifier.model().parts().variety;
+    let config = *classifier.config();
     let shots = source
         .labels()
         .iter()

@@ -296,6 +296,7 @@ impl Handler for Classifying {
 
     fn step(worker: &mut Worker, viewpoint: u8, request: &CaptureRequest) -> StepOutcome {
         let first = viewpoint == 0;
+        worker.classifier.visual_pepper(request.key.pepper_id);
         let t = StdInstant::now();
         let frame = worker.camera.capture(request);
         let capture_ms = t.elapsed().as_secs_f64() * 1e3;

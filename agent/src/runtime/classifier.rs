@@ -10,6 +10,7 @@ use serde::Serialize;
 
 use super::capture::CapturedFrame;
 use super::setup::{DecisionRule, Setup};
+use super::visual::{ViewSeen, VisualLog};
 use crate::buffers::PerceptionBuffers;
 use crate::dataset::{DatasetError, DatasetSource, ShotLabel};
 use crate::model_file::ModelFile;
@@ -195,6 +196,8 @@ pub struct PepperClassifier {
     /// The learned policy's memory of the pepper in progress: what it kept of
     /// view 0 and the views merged since.
     learned: Option<(ViewZero, ViewSet)>,
+    /// The visual log, when one was asked for, and the pepper it is told of.
+    visual: Option<(Box<dyn VisualLog>, u32)>,
 }
 
 impl PepperClassifier {
@@ -212,7 +215,45 @@ impl PepperClassifier {
             config,
             buffers: PerceptionBuffers::new(width, height)?,
             learned: None,
+            visual: None,
         })
+    }
+
+    /// Sends every view classified from now on to `visual` (`--rerun`).
+    pub fn set_visual_log(&mut self, visual: Box<dyn VisualLog>) {
+        self.visual = Some((visual, 0));
+    }
+
+    /// Names the pepper the next views belong to, for the visual log (no-op
+    /// without one).
+    pub fn visual_pepper(&mut self, pepper_id: u32) {
+        if let Some((_, id)) = &mut self.visual {
+            *id = pepper_id;
+        }
+    }
+
+    /// Hands one classified view to the visual log, if there is one.
+    fn show(
+        &mut self,
+        frame: &CapturedFrame<'_>,
+        viewpoint: u8,
+        look: &Look,
+        first: Option<&FirstLook>,
+        decided: &Decided,
+    ) {
+        let Some((visual, pepper_id)) = &mut self.visual else {
+            return;
+        };
+        visual.view(&ViewSeen {
+            pepper_id: *pepper_id,
+            viewpoint,
+            frame,
+            mask: self.buffers.mask(),
+            merged: self.buffers.filtered(),
+            look,
+            first,
+            decided,
+        });
     }
 
     /// The model.
@@ -315,14 +356,18 @@ impl PepperClassifier {
                 learned_decision(&policy, &v0, &now, &costs, &self.config, max_extra_views)
             }
         };
-        Ok(FirstLook {
+        let first = FirstLook {
             look,
             entropies,
             viewpoint,
             rule,
             decided,
             decide_ms: ms(t),
-        })
+        };
+        if self.visual.is_some() {
+            self.show(frame, 0, &first.look, Some(&first), &first.decided);
+        }
+        Ok(first)
     }
 
     /// Adds viewpoint `viewpoint` of the same pepper, classifies the merged
@@ -370,11 +415,15 @@ impl PepperClassifier {
                 learned: None,
             },
         };
-        Ok(LaterLook {
+        let later = LaterLook {
             look,
             decided,
             decide_ms: ms(t),
-        })
+        };
+        if self.visual.is_some() {
+            self.show(frame, viewpoint, &later.look, None, &later.decided);
+        }
+        Ok(later)
     }
 }
 
@@ -464,6 +513,7 @@ pub fn classify_offline(
             source,
         }
     };
+    classifier.visual_pepper(pepper_id);
     let v0 = source.load_view(shot, 0)?;
     let f0 = CapturedFrame {
         camera: v0.meta().camera(),

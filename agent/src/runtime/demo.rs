@@ -423,6 +423,8 @@ async fn demo_in(
         arrival_timeout: Some(Duration::from_secs_f64(
             (2.0 * 11.29 * opts.time_scale).max(0.5) + 2.0,
         )),
+        #[cfg(feature = "rerun")]
+        rerun: None,
     };
     let agent = tokio::spawn(run(run_opts, agent_shutdown));
     let mut shutdown = shutdown;

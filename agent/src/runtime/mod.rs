@@ -26,7 +26,9 @@
 //! * [`notify`]: READY, WATCHDOG and STOPPING for systemd (`Type=notify`);
 //! * [`check`]: `pepper-agent check`, the installer's self-check;
 //! * [`demo`]: the simulated board end to end (`pepper-agent demo`);
-//! * [`record`]: `pepper-agent record`, a labelled dataset from camera and arm.
+//! * [`record`]: `pepper-agent record`, a labelled dataset from camera and arm;
+//! * [`visual`]: the hook of a visual log (`--rerun`), a no-op unless asked
+//!   for; `rerun_log` (feature `rerun`) writes it for the Rerun viewer.
 
 pub mod agent;
 pub mod backoff;
@@ -39,7 +41,10 @@ pub mod demo;
 pub mod log;
 pub mod notify;
 pub mod record;
+#[cfg(feature = "rerun")]
+pub mod rerun_log;
 pub mod run;
 pub mod setup;
 pub mod spool;
 pub mod station;
+pub mod visual;

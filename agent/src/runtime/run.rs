@@ -32,6 +32,9 @@ pub struct RunOptions {
     pub spool: Option<PathBuf>,
     /// Arrival timeout for every move, overriding twice the move time + 5 s.
     pub arrival_timeout: Option<Duration>,
+    /// The visual log (`--rerun`, `--rerun-connect`), if any.
+    #[cfg(feature = "rerun")]
+    pub rerun: Option<super::rerun_log::RerunTarget>,
 }
 
 /// Loads the model and board, opens camera, log and link, and serves until
@@ -42,13 +45,20 @@ pub async fn run(opts: RunOptions, mut shutdown: watch::Receiver<bool>) -> Resul
     let camera = capture::open(&setup.board, opts.spool.as_deref())?;
     let model = Arc::new(setup.model.clone());
     let c = &setup.board.camera;
-    let classifier = PepperClassifier::new(
+    #[cfg_attr(not(feature = "rerun"), allow(unused_mut))]
+    let mut classifier = PepperClassifier::new(
         model,
         ClassifierConfig::from_setup(&setup),
         c.width,
         c.height,
     )
     .context("perception buffers")?;
+    #[cfg(feature = "rerun")]
+    if let Some(t) = &opts.rerun {
+        let visual = super::rerun_log::RerunLog::open(t, "pepper-agent")?;
+        tracing::info!("visual log to {}", visual.target());
+        classifier.set_visual_log(Box::new(visual));
+    }
     let log = DecisionLog::open(&opts.log)
         .with_context(|| format!("decision log {}", opts.log.display()))?;
     tracing::info!(

@@ -45,6 +45,9 @@ pub struct RecordOptions {
     pub arrival_timeout: Option<Duration>,
     /// Keep serving after every labelled shot is recorded.
     pub keep_serving: bool,
+    /// The visual log (`--rerun`, `--rerun-connect`), if any.
+    #[cfg(feature = "rerun")]
+    pub rerun: Option<super::rerun_log::RerunTarget>,
 }
 
 /// What a recording did, and the dataset it left.
@@ -75,6 +78,12 @@ pub async fn record(
         });
     }
     let camera = capture::open(&board, opts.spool.as_deref())?;
+    #[cfg(feature = "rerun")]
+    let visual = opts
+        .rerun
+        .as_ref()
+        .map(|t| super::rerun_log::RerunLog::open(t, "pepper-agent"))
+        .transpose()?;
     let log_path = opts
         .log
         .clone()
@@ -101,6 +110,11 @@ pub async fn record(
     cfg.session.arrival_timeout = opts.arrival_timeout;
     cfg.stop_when_complete = !opts.keep_serving;
     let recorder = Recorder::new(link, camera, book, log, board, cfg);
+    #[cfg(feature = "rerun")]
+    let recorder = match visual {
+        Some(visual) => recorder.with_visual_log(Box::new(visual)),
+        None => recorder,
+    };
     let (stats, book) = recorder.serve(shutdown).await?;
     Ok(RecordReport {
         stats,

@@ -11,7 +11,7 @@
 //! the shot away and answers with the failure; a controller reboot abandons
 //! it. One JSON line per presented pepper goes to the record log.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use nalgebra::Isometry3;
 use serde::Serialize;
@@ -24,11 +24,13 @@ use super::super::conversation::{
     unix_ms,
 };
 use super::super::log::DecisionLog;
+use super::super::visual::VisualLog;
 use super::book::ShotBook;
-use crate::board::BoardProfile;
+use crate::board::{BoardProfile, SegmentProfile};
 use crate::dataset::{DatasetError, ShotLabel, VIEWPOINTS, View, write_view};
 use crate::link::Reconnect;
 use pepper_core::protocol::{Classify, ErrorCode, ErrorReport, Message};
+use pepper_core::segment::SegmentParams;
 
 /// Settings of a recording session.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -122,11 +124,34 @@ pub struct Shot {
     views: Vec<ViewTaken>,
 }
 
+/// The camera, and the visual log when one was asked for (`--rerun`).
+pub struct RecordWorker {
+    camera: Box<dyn Camera>,
+    visual: Option<Box<dyn VisualLog>>,
+}
+
+/// What a view of a shot needs: the staging folder, and the segmentation
+/// thresholds of the shot's variety (for the visual log's mask).
+pub struct ViewInput {
+    dir: PathBuf,
+    segment: SegmentParams,
+}
+
 /// Takes one frame and writes it as view `viewpoint` into `dir`.
-fn take_view(camera: &mut dyn Camera, request: &CaptureRequest, dir: &Path) -> Result<(), String> {
-    let frame = camera
+fn take_view(
+    worker: &mut RecordWorker,
+    request: &CaptureRequest,
+    input: &ViewInput,
+) -> Result<(), String> {
+    let dir = &input.dir;
+    let frame = worker
+        .camera
         .capture(request)
         .map_err(|e: CaptureError| format!("camera: {e}"))?;
+    if let Some(visual) = &mut worker.visual {
+        let key = &request.key;
+        visual.frame(key.pepper_id, key.viewpoint, &frame, Some(&input.segment));
+    }
     let k = &frame.camera.intrinsics;
     let view = View {
         viewpoint: request.key.viewpoint,
@@ -143,6 +168,7 @@ fn take_view(camera: &mut dyn Camera, request: &CaptureRequest, dir: &Path) -> R
 /// Records shots and logs each presented pepper.
 pub struct Recording {
     book: ShotBook,
+    segment: SegmentProfile,
     log: DecisionLog,
     stop_when_complete: bool,
     stats: RecordStats,
@@ -242,10 +268,10 @@ impl Recording {
 }
 
 impl Handler for Recording {
-    type Worker = Box<dyn Camera>;
+    type Worker = RecordWorker;
     type Job = Shot;
-    /// The shot's staging folder.
-    type StepInput = PathBuf;
+    /// The shot's staging folder and segmentation thresholds.
+    type StepInput = ViewInput;
     /// Whether the view was written, and the milliseconds it took.
     type Step = (Result<(), String>, f64);
 
@@ -289,17 +315,20 @@ impl Handler for Recording {
         }
     }
 
-    fn step_input(&self, shot: &Shot, _viewpoint: u8) -> PathBuf {
-        shot.staged.clone()
+    fn step_input(&self, shot: &Shot, _viewpoint: u8) -> ViewInput {
+        ViewInput {
+            dir: shot.staged.clone(),
+            segment: *self.segment.for_variety(shot.label.variety),
+        }
     }
 
     fn step(
-        camera: &mut Box<dyn Camera>,
-        dir: PathBuf,
+        worker: &mut RecordWorker,
+        input: ViewInput,
         request: &CaptureRequest,
     ) -> (Result<(), String>, f64) {
         let t = std::time::Instant::now();
-        let result = take_view(camera.as_mut(), request, &dir);
+        let result = take_view(worker, request, &input);
         (result, t.elapsed().as_secs_f64() * 1e3)
     }
 
@@ -373,7 +402,7 @@ impl Handler for Recording {
 /// The recorder on a link.
 pub struct Recorder<L> {
     conversation: Conversation<L, Recording>,
-    camera: Box<dyn Camera>,
+    worker: RecordWorker,
 }
 
 impl<L: Reconnect> Recorder<L> {
@@ -394,14 +423,24 @@ impl<L: Reconnect> Recorder<L> {
         );
         let handler = Recording {
             book,
+            segment: board.segment,
             log,
             stop_when_complete: cfg.stop_when_complete,
             stats: RecordStats::default(),
         };
         Recorder {
             conversation: Conversation::new(link, handler, board, cfg.session),
-            camera,
+            worker: RecordWorker {
+                camera,
+                visual: None,
+            },
         }
+    }
+
+    /// Sends every frame taken to `visual` (`--rerun`).
+    pub fn with_visual_log(mut self, visual: Box<dyn VisualLog>) -> Self {
+        self.worker.visual = Some(visual);
+        self
     }
 
     /// The dataset being recorded.
@@ -415,7 +454,7 @@ impl<L: Reconnect> Recorder<L> {
         self,
         shutdown: watch::Receiver<bool>,
     ) -> Result<(RecordStats, ShotBook), SessionError> {
-        let (talk, handler) = self.conversation.serve(self.camera, shutdown).await?;
+        let (talk, handler) = self.conversation.serve(self.worker, shutdown).await?;
         let stats = RecordStats {
             moves: talk.moves,
             reconnects: talk.reconnects,

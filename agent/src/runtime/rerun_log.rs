@@ -1,0 +1,525 @@
+//! The visual log for the Rerun viewer (feature `rerun`, issue 15): what the
+//! agent saw and decided, per pepper, written to an `.rrd` file
+//! (`--rerun FILE.rrd`) or streamed to a running viewer
+//! (`--rerun-connect ADDR`).
+//!
+//! Two sequence timelines: `pepper` (0, 1, 2, ... one step per pepper
+//! presented) and `view` (one step per view taken, over the whole run).
+//! Entities (`docs/runtime.md` has the table):
+//!
+//! * `world`: the robot base frame (z up), with the mask's annotation context;
+//! * `world/view/{j}`: the camera-to-base pose of viewpoint `j` (Transform3D);
+//!   under it `image` (Pinhole), `image/rgb`, `image/depth`, `image/mask`;
+//! * `world/view/0/boxes`: the five candidate boxes of eq. 2 in the initial
+//!   camera's frame, labelled with their entropies, the chosen one green;
+//! * `world/cloud/view/{j}`: the filtered cloud of view `j` alone, base frame;
+//! * `world/cloud/merged`: the filtered cloud of the views merged so far;
+//! * `pepper/id`, `decision/certainty`, `decision/chosen_viewpoint`,
+//!   `decision/eq1/expected_gain`, `decision/eq1/move_cost`,
+//!   `decision/policy/p_mature`, `decision/policy/saving/{j}` (Scalars) and
+//!   `decision/log` (TextLog, one line per view).
+//!
+//! At the end of each pepper the viewpoints it did not take are cleared, so
+//! the viewer shows one pepper's views at a time on the `pepper` timeline.
+//!
+//! Nothing here is on the per-frame path unless a [`RerunLog`] was made:
+//! the classifier and the recorder call it through [`VisualLog`].
+
+use std::path::PathBuf;
+
+use pepper_core::camera::DepthCamera;
+use pepper_core::segment::SegmentParams;
+use pepper_core::voxel_grid::ColoredPoint;
+use rerun::{
+    AnnotationContext, Boxes3D, ChannelDatatype, Clear, Color, DepthImage, Image, ImageFormat,
+    Pinhole, Points3D, Quaternion, RecordingStream, RecordingStreamBuilder, Rgba32, Scalars,
+    SegmentationImage, TextLog, Transform3D, ViewCoordinates,
+};
+
+use super::capture::CapturedFrame;
+use super::visual::{ViewSeen, VisualLog};
+use crate::buffers::PerceptionBuffers;
+
+/// Where the visual log goes.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum RerunTarget {
+    /// An `.rrd` file, created (an existing file is replaced).
+    File(PathBuf),
+    /// A running viewer's gRPC proxy: `HOST:PORT`, or a full
+    /// `rerun+http://HOST:PORT/proxy` URL.
+    Connect(String),
+}
+
+impl RerunTarget {
+    /// The target the flags name: `--rerun FILE` or `--rerun-connect ADDR`
+    /// (none: no visual log).
+    pub fn from_flags(file: Option<PathBuf>, connect: Option<String>) -> Option<Self> {
+        match (file, connect) {
+            (Some(f), _) => Some(RerunTarget::File(f)),
+            (None, Some(a)) => Some(RerunTarget::Connect(a)),
+            (None, None) => None,
+        }
+    }
+
+    /// The gRPC URL of [`RerunTarget::Connect`].
+    pub fn url(addr: &str) -> String {
+        if addr.contains("://") {
+            addr.to_string()
+        } else {
+            format!("rerun+http://{addr}/proxy")
+        }
+    }
+
+    /// For messages.
+    pub fn describe(&self) -> String {
+        match self {
+            RerunTarget::File(p) => p.display().to_string(),
+            RerunTarget::Connect(a) => Self::url(a),
+        }
+    }
+}
+
+/// Why the visual log could not be started.
+#[derive(Debug, thiserror::Error)]
+pub enum RerunError {
+    /// The recording stream could not be made (file not writable, bad URL).
+    #[error("rerun log {target}: {source}")]
+    Open {
+        /// The file or URL.
+        target: String,
+        /// Why.
+        source: rerun::RecordingStreamError,
+    },
+}
+
+/// Class id of pepper pixels in the segmentation mask.
+const PEPPER_CLASS: u16 = 255;
+
+/// The visual log written for the Rerun viewer.
+pub struct RerunLog {
+    rec: RecordingStream,
+    target: String,
+    /// The `pepper` timeline: peppers begun so far, minus one.
+    pepper: i64,
+    /// The `view` timeline: views logged so far, minus one.
+    view: i64,
+    /// Perception buffers for the per-view cloud (and `record`'s masks), by
+    /// frame size; made at the first frame.
+    buffers: Option<((u32, u32), PerceptionBuffers)>,
+    /// Log calls that failed (the first is reported).
+    failures: u64,
+    /// Viewpoints logged for the pepper in progress, and ever.
+    taken: [bool; 6],
+    logged: [bool; 6],
+}
+
+impl RerunLog {
+    /// Opens the log for application `app` (`pepper-agent`, `pepper-train`).
+    pub fn open(target: &RerunTarget, app: &'static str) -> Result<Self, RerunError> {
+        let builder = RecordingStreamBuilder::new(app);
+        let rec = match target {
+            RerunTarget::File(p) => builder.save(p),
+            RerunTarget::Connect(a) => builder.connect_grpc_opts(RerunTarget::url(a)),
+        }
+        .map_err(|source| RerunError::Open {
+            target: target.describe(),
+            source,
+        })?;
+        let mut log = RerunLog {
+            rec,
+            target: target.describe(),
+            pepper: -1,
+            view: -1,
+            buffers: None,
+            failures: 0,
+            taken: [false; 6],
+            logged: [false; 6],
+        };
+        let r = log
+            .rec
+            .log_static("world", &ViewCoordinates::RIGHT_HAND_Z_UP());
+        log.check(r);
+        let r = log.rec.log_static(
+            "world",
+            &AnnotationContext::new([
+                (0, "background", Rgba32::from_unmultiplied_rgba(0, 0, 0, 0)),
+                (
+                    PEPPER_CLASS,
+                    "pepper",
+                    Rgba32::from_unmultiplied_rgba(40, 120, 255, 255),
+                ),
+            ]),
+        );
+        log.check(r);
+        Ok(log)
+    }
+
+    /// The file or URL.
+    pub fn target(&self) -> &str {
+        &self.target
+    }
+
+    /// Log calls that failed so far.
+    pub fn failures(&self) -> u64 {
+        self.failures
+    }
+
+    fn check(&mut self, r: rerun::RecordingStreamResult<()>) {
+        if let Err(e) = r {
+            if self.failures == 0 {
+                tracing::warn!(
+                    "rerun log {}: {e} (further failures not reported)",
+                    self.target
+                );
+            }
+            self.failures += 1;
+        }
+    }
+
+    fn log<A: ?Sized + rerun::AsComponents>(&mut self, path: &str, what: &A) {
+        let r = self.rec.log(path, what);
+        self.check(r);
+    }
+
+    fn scalar(&mut self, path: &str, v: f64) {
+        self.log(path, &Scalars::single(v));
+    }
+
+    /// Starts pepper `pepper_id` on the `pepper` timeline (ending the one
+    /// in progress).
+    pub fn begin_pepper(&mut self, pepper_id: u32) {
+        self.end_pepper();
+        self.pepper += 1;
+        self.rec.set_time_sequence("pepper", self.pepper);
+        self.scalar("pepper/id", f64::from(pepper_id));
+    }
+
+    /// Clears, at the pepper's own time, the viewpoints an earlier pepper
+    /// logged and this one did not take, so that each step of the `pepper`
+    /// timeline shows that pepper's views only. (Not a clear of everything
+    /// at the next pepper's time: the viewer resolves a transform cleared and
+    /// logged at the same time as cleared.)
+    fn end_pepper(&mut self) {
+        if self.pepper < 0 {
+            return;
+        }
+        for j in 0..6 {
+            if self.logged[j] && !self.taken[j] {
+                self.log(&format!("world/view/{j}"), &Clear::recursive());
+                self.log(&format!("world/cloud/view/{j}"), &Clear::recursive());
+            }
+        }
+        self.taken = [false; 6];
+    }
+
+    /// Moves the `view` timeline on by one view.
+    pub fn next_view(&mut self) {
+        self.view += 1;
+        self.rec.set_time_sequence("view", self.view);
+    }
+
+    /// A text line on `decision/log`.
+    pub fn text(&mut self, text: &str) {
+        self.log("decision/log", &TextLog::new(text));
+    }
+
+    /// A scalar on any entity path (for callers outside the agent, e.g.
+    /// `pepper-train evaluate`).
+    pub fn value(&mut self, path: &str, v: f64) {
+        self.scalar(path, v);
+    }
+
+    /// The frame of viewpoint `j`: pose, intrinsics, colour, depth and, if
+    /// given, the segmentation mask over the colour frame.
+    pub fn frame_images(&mut self, j: u8, frame: &CapturedFrame<'_>, mask: Option<&[u8]>) {
+        if let Some(t) = self.taken.get_mut(usize::from(j)) {
+            *t = true;
+            self.logged[usize::from(j)] = true;
+        }
+        let base = format!("world/view/{j}");
+        let c = &frame.camera;
+        let k = &c.intrinsics;
+        let (w, h) = (k.width, k.height);
+        self.log(&base, &pose(c));
+        self.log(
+            &format!("{base}/image"),
+            &Pinhole::new([[k.fx, 0.0, 0.0], [0.0, k.fy, 0.0], [k.ppx, k.ppy, 1.0]])
+                .with_resolution([w as f32, h as f32])
+                .with_image_plane_distance(0.05),
+        );
+        self.log(
+            &format!("{base}/image/rgb"),
+            &Image::from_rgb24(frame.rgb.to_vec(), [w, h]),
+        );
+        let depth: Vec<u8> = frame.depth.iter().flat_map(|d| d.to_le_bytes()).collect();
+        self.log(
+            &format!("{base}/image/depth"),
+            &DepthImage::from_gray16(depth, [w, h]).with_meter(1.0 / c.depth_scale),
+        );
+        if let Some(mask) = mask {
+            let n = (w as usize) * (h as usize);
+            if let Some(mask) = mask.get(..n) {
+                self.log(
+                    &format!("{base}/image/mask"),
+                    &SegmentationImage::new(
+                        mask.to_vec(),
+                        ImageFormat::segmentation([w, h], ChannelDatatype::U8),
+                    )
+                    .with_opacity(0.5),
+                );
+            }
+        }
+    }
+
+    /// A cloud (base frame) at `path`.
+    pub fn cloud(&mut self, path: &str, points: &[ColoredPoint]) {
+        let cloud = Points3D::new(points.iter().map(|p| p.xyz))
+            .with_colors(
+                points
+                    .iter()
+                    .map(|p| Color::from_rgb(p.rgb[0], p.rgb[1], p.rgb[2])),
+            )
+            .with_radii([0.0015]);
+        self.log(path, &cloud);
+    }
+
+    /// Runs the agent's perception on one frame alone and logs the filtered
+    /// cloud of that view at `world/cloud/view/{j}`. With `mask`, the mask
+    /// the agent used; with `segment`, segments the frame first (and returns
+    /// true when a mask was made, to be read with [`Self::last_mask`]).
+    fn view_cloud(
+        &mut self,
+        j: u8,
+        frame: &CapturedFrame<'_>,
+        mask: Option<&[u8]>,
+        segment: Option<&SegmentParams>,
+    ) -> bool {
+        let k = &frame.camera.intrinsics;
+        let size = (k.width, k.height);
+        if self.buffers.as_ref().is_none_or(|(s, _)| *s != size) {
+            match PerceptionBuffers::new(size.0, size.1) {
+                Ok(b) => self.buffers = Some((size, b)),
+                Err(e) => {
+                    tracing::warn!("rerun log: no perception buffers for {size:?}: {e}");
+                    self.buffers = None;
+                    return false;
+                }
+            }
+        }
+        let Some((_, buffers)) = self.buffers.as_mut() else {
+            return false;
+        };
+        let mut p = buffers.perception();
+        p.clear();
+        let (added, segmented) = match (mask, segment) {
+            (Some(m), _) => (
+                p.add_masked_view(&frame.camera, frame.rgb, frame.depth, m)
+                    .map(|_| ()),
+                false,
+            ),
+            (None, Some(params)) => (
+                p.add_view(&frame.camera, frame.rgb, frame.depth, params)
+                    .map(|_| ()),
+                true,
+            ),
+            (None, None) => return false,
+        };
+        let described = added.and_then(|()| p.describe().map(|_| ()));
+        let path = format!("world/cloud/view/{j}");
+        match described {
+            Ok(()) => {
+                let points = buffers.filtered().to_vec();
+                self.cloud(&path, &points);
+            }
+            Err(e) => {
+                tracing::debug!("rerun log: view {j} gives no cloud: {e}");
+                self.cloud(&path, &[]);
+            }
+        }
+        segmented
+    }
+
+    /// A view not classified by the agent (`record`, `pepper-train
+    /// evaluate`): begins pepper `pepper_id` at viewpoint 0, then logs the
+    /// frame and, with `segment`, the mask and the view's filtered cloud.
+    pub fn shot_view(
+        &mut self,
+        pepper_id: u32,
+        viewpoint: u8,
+        frame: &CapturedFrame<'_>,
+        segment: Option<&SegmentParams>,
+    ) {
+        if viewpoint == 0 {
+            self.begin_pepper(pepper_id);
+        }
+        self.next_view();
+        let mask = if self.view_cloud(viewpoint, frame, None, segment) {
+            self.last_mask()
+        } else {
+            None
+        };
+        self.frame_images(viewpoint, frame, mask.as_deref());
+    }
+
+    /// The mask of the last frame segmented by the log itself.
+    fn last_mask(&self) -> Option<Vec<u8>> {
+        self.buffers.as_ref().map(|(_, b)| b.mask().to_vec())
+    }
+
+    /// The five candidate boxes of eq. 2 (Figure 7) of the initial view's
+    /// filtered cloud, in the initial camera's frame, with their entropies;
+    /// the chosen one (eq. 3) is green.
+    pub fn boxes(
+        &mut self,
+        initial: &DepthCamera,
+        cloud: &[ColoredPoint],
+        entropies: &[f64; 5],
+        chosen: u8,
+    ) {
+        let to_cam = initial.pose.inverse();
+        let mut min = [f32::INFINITY; 3];
+        let mut max = [f32::NEG_INFINITY; 3];
+        for p in cloud {
+            let c = to_cam * nalgebra::Point3::from(p.xyz);
+            for (i, v) in [c.x, c.y, c.z].into_iter().enumerate() {
+                min[i] = min[i].min(v);
+                max[i] = max[i].max(v);
+            }
+        }
+        if cloud.is_empty() {
+            return;
+        }
+        // [row][col] as in `pepper_core::viewpoint::box_of`: row 0 is y min.
+        const LAYOUT: [[u8; 3]; 2] = [[4, 3, 2], [5, 0, 1]];
+        let (dx, dy) = ((max[0] - min[0]) / 3.0, (max[1] - min[1]) / 2.0);
+        let dz = max[2] - min[2];
+        let mut centres = Vec::new();
+        let mut sizes = Vec::new();
+        let mut labels = Vec::new();
+        let mut colours = Vec::new();
+        for (row, ids) in LAYOUT.iter().enumerate() {
+            for (col, &id) in ids.iter().enumerate() {
+                if id == 0 {
+                    continue;
+                }
+                centres.push([
+                    min[0] + dx * (col as f32 + 0.5),
+                    min[1] + dy * (row as f32 + 0.5),
+                    min[2] + dz * 0.5,
+                ]);
+                sizes.push([dx, dy, dz]);
+                let e = entropies[usize::from(id) - 1];
+                let mark = if id == chosen { " (chosen)" } else { "" };
+                labels.push(format!("box {id}: H={e:.3}{mark}"));
+                colours.push(if id == chosen {
+                    Color::from_rgb(40, 220, 60)
+                } else {
+                    Color::from_rgb(160, 160, 160)
+                });
+            }
+        }
+        self.log(
+            "world/view/0/boxes",
+            &Boxes3D::from_centers_and_sizes(centres, sizes)
+                .with_labels(labels)
+                .with_colors(colours),
+        );
+    }
+}
+
+/// The camera-to-base pose as a Transform3D.
+fn pose(c: &DepthCamera) -> Transform3D {
+    let t = c.pose.translation.vector;
+    let q = c.pose.rotation;
+    Transform3D::from_translation_rotation(
+        [t.x, t.y, t.z],
+        Quaternion::from_xyzw([q.i, q.j, q.k, q.w]),
+    )
+}
+
+impl VisualLog for RerunLog {
+    fn view(&mut self, s: &ViewSeen<'_>) {
+        if s.viewpoint == 0 {
+            self.begin_pepper(s.pepper_id);
+        }
+        self.next_view();
+        let j = s.viewpoint;
+        self.frame_images(j, s.frame, Some(s.mask));
+        self.view_cloud(j, s.frame, Some(s.mask), None);
+        self.cloud("world/cloud/merged", s.merged);
+        let d = s.decided;
+        self.scalar("decision/certainty", d.certainty);
+        let mut line = format!(
+            "pepper {} view {j}: forest {} ({:.3}); ",
+            s.pepper_id,
+            if s.look.classification.mature {
+                "mature"
+            } else {
+                "immature"
+            },
+            s.look.classification.certainty
+        );
+        if let Some(f) = s.first {
+            self.boxes(&s.frame.camera, s.merged, &f.entropies, f.viewpoint);
+            self.scalar("decision/chosen_viewpoint", f64::from(f.viewpoint));
+            self.scalar("decision/eq1/expected_gain", f.rule.expected_gain);
+            self.scalar("decision/eq1/move_cost", f.rule.move_cost);
+            line += &format!(
+                "box {} (H {:?}); eq. 1: gain {:.4} EUR vs cost {:.4} EUR -> {}; ",
+                f.viewpoint,
+                f.entropies.map(|e| (e * 1000.0).round() / 1000.0),
+                f.rule.expected_gain,
+                f.rule.move_cost,
+                if f.rule.add_view { "add" } else { "no" }
+            );
+        }
+        if let Some(l) = &d.learned {
+            self.scalar("decision/policy/p_mature", l.p_mature);
+            let mut best = None::<(u8, f64)>;
+            for c in l.step.candidates.iter().flatten() {
+                self.scalar(&format!("decision/policy/saving/{}", c.id), c.saving);
+                if best.is_none_or(|(_, s)| c.saving > s) {
+                    best = Some((c.id, c.saving));
+                }
+            }
+            line += &format!(
+                "policy: P(mature) {:.3}, risk {:.4} EUR, best saving {}; ",
+                l.p_mature,
+                l.step.verdict.risk,
+                match best {
+                    Some((id, s)) => format!("{s:.4} EUR (view {id})"),
+                    None => "none".into(),
+                }
+            );
+        }
+        line += &match d.next {
+            Some(n) => format!("next view {n}"),
+            None => format!(
+                "verdict {} at {:.3}",
+                if d.mature { "mature" } else { "immature" },
+                d.certainty
+            ),
+        };
+        self.text(&line);
+    }
+
+    fn frame(
+        &mut self,
+        pepper_id: u32,
+        viewpoint: u8,
+        frame: &CapturedFrame<'_>,
+        segment: Option<&SegmentParams>,
+    ) {
+        self.shot_view(pepper_id, viewpoint, frame, segment);
+        self.text(&format!("pepper {pepper_id} view {viewpoint}: recorded"));
+    }
+}
+
+impl Drop for RerunLog {
+    fn drop(&mut self) {
+        self.end_pepper();
+        if let Err(e) = self.rec.flush_blocking() {
+            tracing::warn!("rerun log {}: {e}", self.target);
+        }
+    }
+}
