@@ -14,6 +14,8 @@ pub mod pool;
 pub mod records;
 pub mod repeatability;
 pub mod report;
+#[cfg(feature = "rerun")]
+pub mod rerun_eval;
 pub mod sensitivity;
 pub mod synth;
 pub mod train;

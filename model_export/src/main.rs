@@ -122,6 +122,13 @@ enum Cmd {
         json: Option<PathBuf>,
         #[command(flatten)]
         opts: TrainOpts,
+        /// Write each test pepper's six views (colour, depth, mask, pose,
+        /// cloud) with what each method decided to this Rerun recording
+        /// (.rrd, replaced if it exists). Needs --dataset for the views
+        /// (with --features too, the records come from the CSV).
+        #[cfg(feature = "rerun")]
+        #[arg(long, value_name = "FILE.rrd")]
+        rerun: Option<PathBuf>,
     },
     /// Print a model file's contents and size.
     Inspect {
@@ -263,6 +270,50 @@ fn load(source: &Source, board_path: Option<&Path>, needed: Needed) -> Result<Ve
             Ok(recs)
         }
         (None, None) => bail!("give --dataset DIR|sim:SEED or --features FILE.csv"),
+    }
+}
+
+/// `evaluate --rerun`: the log, the dataset whose views it shows and the
+/// board that segments them.
+#[cfg(feature = "rerun")]
+struct EvalRerun {
+    log: pepper_agent::runtime::rerun_log::RerunLog,
+    source: Box<dyn DatasetSource>,
+    board: BoardProfile,
+}
+
+#[cfg(feature = "rerun")]
+impl EvalRerun {
+    fn open(path: &Path, source: &Source, board_path: Option<&Path>) -> Result<Self> {
+        use pepper_agent::runtime::rerun_log::{RerunLog, RerunTarget};
+        let Some(spec) = &source.dataset else {
+            bail!("--rerun shows the views of a dataset: give --dataset, not --features");
+        };
+        let log = RerunLog::open(&RerunTarget::File(path.to_path_buf()), "pepper-train")?;
+        Ok(EvalRerun {
+            log,
+            source: open_dataset(spec)?,
+            board: board(board_path)?,
+        })
+    }
+
+    /// Logs one variety's test peppers, on a thread with room for the
+    /// perception buffers.
+    fn log(&mut self, v: Variety, preds: &[PepperPrediction], settings: &Settings) -> Result<()> {
+        let EvalRerun { log, source, board } = self;
+        let source = source.as_ref();
+        std::thread::scope(|s| {
+            std::thread::Builder::new()
+                .stack_size(64 << 20)
+                .spawn_scoped(s, || {
+                    model_export::rerun_eval::log_predictions(
+                        log, source, board, v, preds, settings,
+                    )
+                })
+                .context("starting the rerun log thread")?
+                .join()
+                .unwrap_or_else(|_| bail!("the rerun log panicked"))
+        })
     }
 }
 
@@ -418,10 +469,23 @@ fn check_outputs(cmd: &Cmd) -> Result<()> {
         Cmd::Train {
             source, out, opts, ..
         } => check(&source.guard(opts.board.as_deref()), Some(out)),
+        #[cfg(feature = "rerun")]
+        Cmd::Evaluate {
+            source,
+            json,
+            opts,
+            rerun,
+            ..
+        } => {
+            let g = source.guard(opts.board.as_deref());
+            check(&g, rerun.as_ref())?;
+            check(&g, json.as_ref())
+        }
+        #[cfg(not(feature = "rerun"))]
         Cmd::Evaluate {
             source, json, opts, ..
-        }
-        | Cmd::Repeatability {
+        } => check(&source.guard(opts.board.as_deref()), json.as_ref()),
+        Cmd::Repeatability {
             source, json, opts, ..
         } => check(&source.guard(opts.board.as_deref()), json.as_ref()),
         Cmd::Sensitivity {
@@ -685,7 +749,14 @@ fn run(cmd: Cmd) -> Result<()> {
             variety,
             json,
             opts,
+            #[cfg(feature = "rerun")]
+            rerun,
         } => {
+            #[cfg(feature = "rerun")]
+            let mut visual = match &rerun {
+                Some(path) => Some(EvalRerun::open(path, &source, opts.board.as_deref())?),
+                None => None,
+            };
             let recs = load(
                 &source,
                 opts.board.as_deref(),
@@ -696,7 +767,12 @@ fn run(cmd: Cmd) -> Result<()> {
             for v in variety.varieties() {
                 let (preds, secs) = loo(&recs, v, &opts)?;
                 let learned = preds.iter().all(|p| p.policy.is_some()) && !preds.is_empty();
-                let e = report::variety_evaluation(v, &preds, opts.settings(v, learned)?, secs);
+                let settings = opts.settings(v, learned)?;
+                #[cfg(feature = "rerun")]
+                if let Some(r) = visual.as_mut() {
+                    r.log(v, &preds, &settings)?;
+                }
+                let e = report::variety_evaluation(v, &preds, settings, secs);
                 if let Some(rows) = &e.calibration {
                     println!("{}", report::ece_table(rows));
                 }
