@@ -1,0 +1,81 @@
+#!/usr/bin/env bash
+# Tests the visual log (feature `rerun`, issue 15) end to end: builds
+# pepper-agent and pepper-train with the feature (dev profile, the one CI's
+# tests already build), makes a small simulated dataset and a model with the
+# release programs CI builds anyway, runs `pepper-agent offline --rerun` with
+# the paper's rule and with the learned policy and `pepper-train evaluate
+# --rerun`, and reads each recording back with the Python rerun-sdk of the
+# crate's version (scripts/check_rerun_recording.py: entity paths and counts
+# per pepper against the JSON the same runs print). Prints build and run
+# times and the recordings' sizes.
+#   scripts/test-rerun.sh            (KEEP=DIR keeps the recordings in DIR)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+root=$PWD
+target="${CARGO_TARGET_DIR:-$root/target}"
+t0=$(date +%s)
+say() { echo "test-rerun: $* ($(($(date +%s) - t0)) s)"; }
+
+# The Python SDK must be the crate's version (the .rrd format follows it).
+version=$(awk '/^name = "rerun"$/ { getline; gsub(/version = |"/, ""); print; exit }' Cargo.lock)
+[ -n "$version" ] || { echo "test-rerun: no rerun crate in Cargo.lock" >&2; exit 1; }
+
+work=$(mktemp -d)
+trap 'rm -rf "$work"' EXIT
+python3 -m venv "$work/venv"
+py="$work/venv/bin/python"
+timeout 600 "$py" -m pip install -q --disable-pip-version-check "rerun-sdk==$version"
+say "rerun-sdk $version installed"
+
+# Release programs for the data (the same set test-controller-py.sh builds).
+cargo build -q --release -p pepper-agent -p pepper-sim -p model-export -p pepper-bench-tests --bins
+b=$(date +%s)
+cargo build -q -p pepper-agent --features rerun --bin pepper-agent
+cargo build -q -p model-export --features rerun --bin pepper-train
+say "built with --features rerun in $(($(date +%s) - b)) s"
+mkdir "$work/bin"
+cp "$target/debug/pepper-agent" "$work/bin/pepper-agent-rerun"
+cp "$target/debug/pepper-train" "$work/bin/pepper-train-rerun"
+for p in pepper-train bench-dataset; do cp "$target/release/$p" "$work/bin/"; done
+bin="$work/bin"
+
+# 20 simulated red peppers (10 immature, 10 mature); cheap robot time so
+# that eq. 1 asks for extra views.
+"$bin/bench-dataset" sim "$work/dataset" 7 10
+sed -e 's/^c_robot = .*/c_robot = 1.0e-6/' boards/sim.toml > "$work/learned.toml"
+sed -e 's/^\[link\]/[decision]\npolicy = "paper"\n\n[link]/' "$work/learned.toml" > "$work/paper.toml"
+grep -q '^policy = "paper"' "$work/paper.toml"
+"$bin/pepper-train" train --dataset "$work/dataset" --variety red --trees 50 \
+  --board "$work/learned.toml" --out "$work/model.pcm" > /dev/null
+say "dataset and model made"
+
+for rule in paper learned; do
+  s=$(date +%s)
+  timeout 300 "$bin/pepper-agent-rerun" offline --board "$work/$rule.toml" --model "$work/model.pcm" \
+    --dataset "$work/dataset" --peppers 8 --rerun "$work/$rule.rrd" > "$work/$rule.jsonl"
+  e=$(($(date +%s) - s))
+  grep -q "\"policy\":\"$rule\"" "$work/$rule.jsonl"
+  timeout 300 "$py" -B scripts/check_rerun_recording.py agent "$work/$rule.rrd" "$work/$rule.jsonl"
+  say "offline --rerun ($rule rule): 8 peppers in $e s, $(du -k "$work/$rule.rrd" | cut -f1) KiB"
+done
+
+# The records from the release trainer's feature CSV (the dev build extracts
+# slowly); --rerun shows the views of --dataset.
+"$bin/pepper-train" features --dataset "$work/dataset" --board "$work/learned.toml" --csv "$work/features.csv" > /dev/null
+s=$(date +%s)
+timeout 600 "$bin/pepper-train-rerun" evaluate --features "$work/features.csv" --dataset "$work/dataset" \
+  --variety red --trees 20 --board "$work/learned.toml" --json "$work/eval.json" --rerun "$work/eval.rrd" > /dev/null
+e=$(($(date +%s) - s))
+read -r n methods < <("$py" -c '
+import json, sys
+v = json.load(open(sys.argv[1]))["varieties"][0]
+print(v["n_test_peppers"], ",".join(m["method"] for m in v["methods"]))' "$work/eval.json")
+timeout 300 "$py" -B scripts/check_rerun_recording.py evaluate "$work/eval.rrd" "$n" "$methods"
+say "evaluate --rerun: $n test peppers in $e s, $(du -k "$work/eval.rrd" | cut -f1) KiB"
+
+if [ -n "${KEEP:-}" ]; then
+  mkdir -p "$KEEP"
+  cp "$work"/*.rrd "$work"/*.jsonl "$KEEP/"
+  say "recordings kept in $KEEP"
+fi
+say "passed"
