@@ -59,12 +59,9 @@ for rule in paper learned; do
   say "offline --rerun ($rule rule): 8 peppers in $e s, $(du -k "$work/$rule.rrd" | cut -f1) KiB"
 done
 
-# The records from the release trainer's feature CSV (the dev build extracts
-# slowly); --rerun shows the views of --dataset.
-"$bin/pepper-train" features --dataset "$work/dataset" --board "$work/learned.toml" --csv "$work/features.csv" > /dev/null
 s=$(date +%s)
-timeout 600 "$bin/pepper-train-rerun" evaluate --features "$work/features.csv" --dataset "$work/dataset" \
-  --variety red --trees 20 --board "$work/learned.toml" --json "$work/eval.json" --rerun "$work/eval.rrd" > /dev/null
+timeout 900 "$bin/pepper-train-rerun" evaluate --dataset "$work/dataset" --variety red --trees 20 \
+  --board "$work/learned.toml" --json "$work/eval.json" --rerun "$work/eval.rrd" > /dev/null
 e=$(($(date +%s) - s))
 read -r n methods < <("$py" -c '
 import json, sys

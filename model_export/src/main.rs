@@ -124,8 +124,7 @@ enum Cmd {
         opts: TrainOpts,
         /// Write each test pepper's six views (colour, depth, mask, pose,
         /// cloud) with what each method decided to this Rerun recording
-        /// (.rrd, replaced if it exists). Needs --dataset for the views
-        /// (with --features too, the records come from the CSV).
+        /// (.rrd, replaced if it exists; needs --dataset).
         #[cfg(feature = "rerun")]
         #[arg(long, value_name = "FILE.rrd")]
         rerun: Option<PathBuf>,
