@@ -111,6 +111,8 @@ pub struct RerunLog {
     /// Viewpoints logged for the pepper in progress, and ever.
     taken: [bool; 6],
     logged: [bool; 6],
+    /// A pepper is in progress (begun, not ended).
+    open: bool,
 }
 
 impl RerunLog {
@@ -134,6 +136,7 @@ impl RerunLog {
             failures: 0,
             taken: [false; 6],
             logged: [false; 6],
+            open: false,
         };
         let r = log
             .rec
@@ -190,6 +193,7 @@ impl RerunLog {
     pub fn begin_pepper(&mut self, pepper_id: u32) {
         self.end_pepper();
         self.pepper += 1;
+        self.open = true;
         self.rec.set_time_sequence("pepper", self.pepper);
         self.scalar("pepper/id", f64::from(pepper_id));
     }
@@ -199,10 +203,11 @@ impl RerunLog {
     /// timeline shows that pepper's views only. (Not a clear of everything
     /// at the next pepper's time: the viewer resolves a transform cleared and
     /// logged at the same time as cleared.)
-    fn end_pepper(&mut self) {
-        if self.pepper < 0 {
+    pub fn end_pepper(&mut self) {
+        if !self.open {
             return;
         }
+        self.open = false;
         for j in 0..6 {
             if self.logged[j] && !self.taken[j] {
                 self.log(&format!("world/view/{j}"), &Clear::recursive());
@@ -210,6 +215,10 @@ impl RerunLog {
             }
         }
         self.taken = [false; 6];
+        // Written out now, not at exit: `run` may never drop its classifier.
+        if let Err(e) = self.rec.flush_async() {
+            tracing::debug!("rerun log {}: {e}", self.target);
+        }
     }
 
     /// Moves the `view` timeline on by one view.
@@ -501,6 +510,9 @@ impl VisualLog for RerunLog {
             ),
         };
         self.text(&line);
+        if d.next.is_none() {
+            self.end_pepper();
+        }
     }
 
     fn frame(
