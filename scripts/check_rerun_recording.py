@@ -8,6 +8,8 @@ their entropies and the chosen one, the certainty after each view, both sides
 of eq. 1 and (learned policy) each step's candidate savings.
 
     check_rerun_recording.py agent RUN.rrd OFFLINE.jsonl
+    check_rerun_recording.py run RUN.rrd DECISIONS.jsonl    (pepper-agent run's decision log)
+    check_rerun_recording.py record RECORD.rrd SHOTS        (six views per recorded shot)
     check_rerun_recording.py evaluate EVAL.rrd PEPPERS METHODS
 
 Exits 1 with one line per mismatch.
@@ -92,8 +94,33 @@ def check_view(c, rows, p, j, tag):
         c.true(f"{tag}: view {j} cloud is empty", len(cloud[0]["Points3D:positions"][0]) > 0)
 
 
-def check_agent(path, jsonl):
-    lines = [json.loads(x) for x in open(jsonl) if x.strip()]
+def decision_log_lines(jsonl):
+    """`run`'s decision log lines as `offline` prints them."""
+    out = []
+    for x in open(jsonl):
+        if x.strip():
+            d = json.loads(x)
+            out.append({"pepper_id": d["pepper_id"], "viewpoints": d["views"],
+                        "certainty": d["verdict"]["certainty"], "rule": d["rule"],
+                        "chosen_box": d["chosen_box"], "entropies": d["entropies"],
+                        "steps": d["steps"]})
+    return out
+
+
+def check_record(path, shots):
+    rows, _ = read(path)
+    c = Checker()
+    c.eq("shots on the timeline", sorted({p for (_, p) in rows}), list(range(shots)))
+    for p in range(shots):
+        for j in VIEWPOINTS:
+            check_view(c, rows, p, j, f"shot #{p}")
+        c.eq(f"shot #{p}: log lines", len(rows.get(("/decision/log", p), [])), 6)
+    return c, shots, rows
+
+
+def check_agent(path, jsonl, lines=None):
+    if lines is None:
+        lines = [json.loads(x) for x in open(jsonl) if x.strip()]
     rows, clears = read(path)
     c = Checker()
     peppers = sorted({p for (_, p) in rows})
@@ -179,6 +206,10 @@ def check_evaluate(path, peppers, methods):
 def main(argv):
     if len(argv) == 4 and argv[1] == "agent":
         c, n, rows = check_agent(argv[2], argv[3])
+    elif len(argv) == 4 and argv[1] == "run":
+        c, n, rows = check_agent(argv[2], None, decision_log_lines(argv[3]))
+    elif len(argv) == 4 and argv[1] == "record":
+        c, n, rows = check_record(argv[2], int(argv[3]))
     elif len(argv) == 5 and argv[1] == "evaluate":
         c, n, rows = check_evaluate(argv[2], int(argv[3]), argv[4].split(","))
     else:

@@ -4,7 +4,8 @@
 # tests already build), makes a small simulated dataset and a model with the
 # release programs CI builds anyway, runs `pepper-agent offline --rerun` with
 # the paper's rule and with the learned policy and `pepper-train evaluate
-# --rerun`, and reads each recording back with the Python rerun-sdk of the
+# --rerun`, `run --rerun` and `record --rerun` against the emulated arm over a
+# pty, and reads each recording back with the Python rerun-sdk of the
 # crate's version (scripts/check_rerun_recording.py: entity paths and counts
 # per pepper against the JSON the same runs print). Prints build and run
 # times and the recordings' sizes.
@@ -36,7 +37,7 @@ say "built with --features rerun in $(($(date +%s) - b)) s"
 mkdir "$work/bin"
 cp "$target/debug/pepper-agent" "$work/bin/pepper-agent-rerun"
 cp "$target/debug/pepper-train" "$work/bin/pepper-train-rerun"
-for p in pepper-train bench-dataset; do cp "$target/release/$p" "$work/bin/"; done
+for p in pepper-train pepper-sim bench-dataset; do cp "$target/release/$p" "$work/bin/"; done
 bin="$work/bin"
 
 # 20 simulated red peppers (10 immature, 10 mature); cheap robot time so
@@ -57,6 +58,39 @@ for rule in paper learned; do
   grep -q "\"policy\":\"$rule\"" "$work/$rule.jsonl"
   timeout 300 "$py" -B scripts/check_rerun_recording.py agent "$work/$rule.rrd" "$work/$rule.jsonl"
   say "offline --rerun ($rule rule): 8 peppers in $e s, $(du -k "$work/$rule.rrd" | cut -f1) KiB"
+done
+
+# run and record against the emulated arm over a pty (the simulated board).
+for cmd in run record; do
+  mkdir -p "$work/$cmd/spool"
+  timeout 120 "$bin/pepper-sim" arm --port "$work/$cmd/tty" --create-pty --dataset "$work/dataset" \
+    --spool "$work/$cmd/spool" --board "$work/learned.toml" --time-scale 0.01 > "$work/$cmd/arm.log" 2>&1 &
+  arm=$!
+  for _ in $(seq 50); do [ -e "$work/$cmd/tty" ] && break; sleep 0.1; done
+  s=$(date +%s)
+  if [ "$cmd" = run ]; then
+    # Serves until stopped: TERM once the 20 peppers are answered.
+    "$bin/pepper-agent-rerun" run --board "$work/learned.toml" --model "$work/model.pcm" \
+      --port "$work/run/tty" --spool "$work/run/spool" --log "$work/run/decisions.jsonl" \
+      --rerun "$work/run.rrd" 2> "$work/run/agent.log" &
+    agent=$!
+    for _ in $(seq 900); do
+      [ -f "$work/run/decisions.jsonl" ] && [ "$(wc -l < "$work/run/decisions.jsonl")" -ge 20 ] && break
+      sleep 0.2
+    done
+    kill -TERM "$agent"
+    wait "$agent"
+    timeout 300 "$py" -B scripts/check_rerun_recording.py run "$work/run.rrd" "$work/run/decisions.jsonl"
+  else
+    head -5 "$work/dataset/labels.csv" > "$work/record/labels.csv"
+    timeout 300 "$bin/pepper-agent-rerun" record --board "$work/learned.toml" --out "$work/record/out" \
+      --labels "$work/record/labels.csv" --port "$work/record/tty" --spool "$work/record/spool" \
+      --rerun "$work/record.rrd" 2> "$work/record/agent.log"
+    timeout 300 "$py" -B scripts/check_rerun_recording.py record "$work/record.rrd" 4
+  fi
+  kill "$arm" 2>/dev/null || true
+  wait "$arm" 2>/dev/null || true
+  say "$cmd --rerun: $(($(date +%s) - s)) s, $(du -k "$work/$cmd.rrd" | cut -f1) KiB"
 done
 
 s=$(date +%s)
