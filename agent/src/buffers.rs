@@ -3,6 +3,7 @@
 //! the per-frame path). A microcontroller would hold the same buffers in
 //! `static`s instead.
 
+use pepper_core::camera::{CameraError, Intrinsics, RayTable};
 use pepper_core::perception::{Perception, PerceptionError};
 use pepper_core::pipeline::{AGENT_VOXELS, CloudPipeline};
 use pepper_core::segment::{Scratch, SegmentError, pixel_count};
@@ -37,6 +38,7 @@ pub struct PerceptionBuffers {
     pipeline: Box<CloudPipeline<AGENT_VOXELS>>,
     scratch: ScratchBuffers,
     mask: Vec<u8>,
+    rays: RayTable<Vec<[f32; 2]>>,
 }
 
 impl PerceptionBuffers {
@@ -49,13 +51,25 @@ impl PerceptionBuffers {
         Ok(PerceptionBuffers {
             pipeline: Box::new(CloudPipeline::paper()),
             mask: vec![0; scratch.grad.len()],
+            rays: RayTable::new(vec![[0.0; 2]; scratch.grad.len()]),
             scratch,
         })
     }
 
-    /// A [`Perception`] over these buffers.
+    /// Builds the ray table for `intrinsics` unless it holds them already
+    /// (a comparison, no work, on every later frame of the same camera); later
+    /// [`perception`](Self::perception)s back-project through it. On an error
+    /// (a camera this table cannot serve: another frame size, a model that
+    /// cannot deproject) the table is empty and back-projection inverts the
+    /// distortion per pixel, reporting the error itself if it has to.
+    pub fn prepare_rays(&mut self, intrinsics: &Intrinsics) -> Result<(), CameraError> {
+        self.rays.prepare(intrinsics)
+    }
+
+    /// A [`Perception`] over these buffers, with the ray table if built.
     pub fn perception(&mut self) -> Perception<'_, AGENT_VOXELS> {
         Perception::new(&mut self.pipeline, self.scratch.scratch(), &mut self.mask)
+            .with_rays(self.rays.rays())
     }
 
     /// The filtered cloud of the last [`Perception::describe`].

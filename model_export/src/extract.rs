@@ -105,6 +105,11 @@ pub fn shot_record(
     let views: Vec<View> = source.load_shot(shot)?;
     let params = board.segment.for_variety(shot.variety);
     let err = |view: u8| move |e: PerceptionError| perception_error(source, shot, view, e);
+    // Built once for the dataset's camera, reused by every later shot; a view
+    // of other intrinsics back-projects per pixel (the same points).
+    if let Some(v) = views.first() {
+        let _ = buffers.prepare_rays(&v.camera.intrinsics);
+    }
     let mut p = buffers.perception();
 
     // Segment every view once; keep the masks.

@@ -41,6 +41,14 @@ pub enum CameraError {
         /// Vertical focal length in pixels.
         fy: f32,
     },
+    /// A ray table's buffer is shorter than the frame.
+    #[error("ray table buffer holds {actual} rays, the frame has {expected} pixels")]
+    RayBuffer {
+        /// Pixels in the frame.
+        expected: usize,
+        /// Rays the buffer holds.
+        actual: usize,
+    },
     /// The image has zero width or height.
     #[error("image size {width}x{height} is empty")]
     EmptyImage {
@@ -108,6 +116,15 @@ impl Intrinsics {
     /// Back-projects pixel `(u, v)` at depth `z` (metres along the optical axis)
     /// to a point in the camera frame, as `rs2_deproject_pixel_to_point`.
     pub fn deproject(&self, u: f32, v: f32, z: f32) -> Result<Point3<f32>, CameraError> {
+        let [x, y] = self.normalised_ray(u, v)?;
+        Ok(Point3::new(z * x, z * y, z))
+    }
+
+    /// The normalised ray `(x / z, y / z)` of pixel `(u, v)`: the distortion
+    /// model inverted (10 fixed-point iterations for the Brown-Conrady models,
+    /// as librealsense). [`deproject`](Self::deproject) is this ray scaled by
+    /// `z`; a [`RayTable`] holds it for every pixel.
+    pub fn normalised_ray(&self, u: f32, v: f32) -> Result<[f32; 2], CameraError> {
         let c = &self.coeffs;
         let xo = (u - self.ppx) / self.fx;
         let yo = (v - self.ppy) / self.fy;
@@ -141,7 +158,7 @@ impl Intrinsics {
                 }
             }
         }
-        Ok(Point3::new(z * x, z * y, z))
+        Ok([x, y])
     }
 
     /// Projects a point in the camera frame to pixel coordinates, as
@@ -202,6 +219,93 @@ impl DepthCamera {
         let z = d as f32 * self.depth_scale;
         let p = self.intrinsics.deproject(u as f32, v as f32, z)?;
         Ok(Some(self.pose * p))
+    }
+
+    /// [`back_project`](Self::back_project) from the pixel's normalised ray
+    /// (from a [`RayTable`]) instead of its coordinates: the same point, bit for
+    /// bit, without inverting the distortion again.
+    pub fn back_project_ray(&self, ray: [f32; 2], d: u16) -> Option<Point3<f32>> {
+        if d == 0 {
+            return None;
+        }
+        let z = d as f32 * self.depth_scale;
+        let [x, y] = ray;
+        Some(self.pose * Point3::new(z * x, z * y, z))
+    }
+}
+
+/// A per-pixel table of normalised rays ([`Intrinsics::normalised_ray`]) for
+/// one set of intrinsics, in caller-provided memory `B` (a `Vec`, a boxed
+/// slice, a `&'static mut` slice or an array of `[f32; 2]`, at least
+/// `width x height` long). Built once per intrinsics, it spares
+/// back-projection the distortion inversion on every frame; the points are the
+/// same bit for bit.
+#[derive(Debug, Clone)]
+pub struct RayTable<B> {
+    rays: B,
+    built_for: Option<Intrinsics>,
+}
+
+/// A built [`RayTable`], lent to back-projection: the rays of every pixel of
+/// `intrinsics`, row-major.
+#[derive(Debug, Clone, Copy)]
+pub struct Rays<'a> {
+    intrinsics: &'a Intrinsics,
+    rays: &'a [[f32; 2]],
+}
+
+impl<'a> Rays<'a> {
+    /// The rays, row-major, if they were built for `intrinsics` (exactly equal);
+    /// `None` otherwise (back-projection then inverts the distortion per pixel).
+    pub fn for_intrinsics(&self, intrinsics: &Intrinsics) -> Option<&'a [[f32; 2]]> {
+        (self.intrinsics == intrinsics).then_some(self.rays)
+    }
+}
+
+impl<B: AsRef<[[f32; 2]]> + AsMut<[[f32; 2]]>> RayTable<B> {
+    /// An empty table over `buffer` (nothing built yet).
+    pub fn new(buffer: B) -> Self {
+        RayTable {
+            rays: buffer,
+            built_for: None,
+        }
+    }
+
+    /// Makes the table hold the rays of `intrinsics`: computed only when it
+    /// holds none or another camera's. On an error (intrinsics that fail
+    /// [`Intrinsics::validate`], a model that cannot deproject, or a buffer
+    /// shorter than the frame) the table is left empty.
+    pub fn prepare(&mut self, intrinsics: &Intrinsics) -> Result<(), CameraError> {
+        if self.built_for.as_ref() == Some(intrinsics) {
+            return Ok(());
+        }
+        self.built_for = None;
+        intrinsics.validate()?;
+        let w = intrinsics.width as usize;
+        let n = w.saturating_mul(intrinsics.height as usize);
+        let buf = self.rays.as_mut();
+        let actual = buf.len();
+        let buf = buf.get_mut(..n).ok_or(CameraError::RayBuffer {
+            expected: n,
+            actual,
+        })?;
+        for (v, row) in buf.chunks_exact_mut(w).enumerate() {
+            for (u, ray) in row.iter_mut().enumerate() {
+                *ray = intrinsics.normalised_ray(u as f32, v as f32)?;
+            }
+        }
+        self.built_for = Some(*intrinsics);
+        Ok(())
+    }
+
+    /// The built table, or `None` if nothing is built.
+    pub fn rays(&self) -> Option<Rays<'_>> {
+        let intrinsics = self.built_for.as_ref()?;
+        let n = (intrinsics.width as usize) * (intrinsics.height as usize);
+        Some(Rays {
+            intrinsics,
+            rays: self.rays.as_ref().get(..n)?,
+        })
     }
 }
 
@@ -278,6 +382,77 @@ mod tests {
                 Distortion::ModifiedBrownConrady
             ))
         );
+    }
+
+    #[test]
+    fn ray_table_holds_the_deprojected_rays_bit_for_bit() {
+        let mut k = Intrinsics::pinhole(64, 48, 61.5, 60.0, 31.7, 23.2);
+        for model in [
+            Distortion::None,
+            Distortion::InverseBrownConrady,
+            Distortion::BrownConrady,
+        ] {
+            k.model = model;
+            k.coeffs = [0.12, -0.25, 0.001, -0.0015, 0.1];
+            let mut t = RayTable::new([[0.0f32; 2]; 64 * 48]);
+            assert!(t.rays().is_none());
+            t.prepare(&k).unwrap();
+            let rays = t.rays().unwrap().for_intrinsics(&k).unwrap();
+            assert_eq!(rays.len(), 64 * 48);
+            let cam = DepthCamera {
+                intrinsics: k,
+                depth_scale: 0.001,
+                pose: Isometry3::from_parts(
+                    Translation3::new(0.3, -0.1, 0.9),
+                    UnitQuaternion::from_euler_angles(0.4, -1.1, 2.0),
+                ),
+            };
+            for (i, &r) in rays.iter().enumerate() {
+                let (u, v) = ((i % 64) as u32, (i / 64) as u32);
+                let [x, y] = k.normalised_ray(u as f32, v as f32).unwrap();
+                assert_eq!(r.map(f32::to_bits), [x.to_bits(), y.to_bits()]);
+                for d in [0u16, 1, 287, 65535] {
+                    let old = cam.back_project(u, v, d).unwrap();
+                    let new = cam.back_project_ray(r, d);
+                    assert_eq!(
+                        old.map(|p| p.coords.map(f32::to_bits)),
+                        new.map(|p| p.coords.map(f32::to_bits)),
+                        "{model:?} ({u}, {v}) depth {d}"
+                    );
+                }
+            }
+            // Other intrinsics are not served by this table.
+            let mut other = k;
+            other.ppx += 0.5;
+            assert!(t.rays().unwrap().for_intrinsics(&other).is_none());
+        }
+    }
+
+    #[test]
+    fn ray_table_refuses_what_it_cannot_hold_and_is_left_empty() {
+        let mut t = RayTable::new([[0.0f32; 2]; 12]);
+        t.prepare(&Intrinsics::pinhole(4, 3, 10.0, 10.0, 2.0, 1.5))
+            .unwrap();
+        assert!(t.rays().is_some());
+        assert_eq!(
+            t.prepare(&Intrinsics::pinhole(4, 4, 10.0, 10.0, 2.0, 1.5)),
+            Err(CameraError::RayBuffer {
+                expected: 16,
+                actual: 12
+            })
+        );
+        assert!(t.rays().is_none());
+        let mut k = Intrinsics::pinhole(4, 3, 10.0, 10.0, 2.0, 1.5);
+        k.model = Distortion::ModifiedBrownConrady;
+        assert!(matches!(
+            t.prepare(&k),
+            Err(CameraError::CannotDeproject(_))
+        ));
+        assert!(t.rays().is_none());
+        k.model = Distortion::None;
+        k.fy = 0.0;
+        assert!(t.prepare(&k).is_err());
+        assert!(t.rays().is_none());
     }
 
     #[test]

@@ -6,7 +6,7 @@
 //! datasets), so there is no training/serving skew. [`Perception`] borrows all
 //! of its memory; `pepper_agent::buffers::PerceptionBuffers` (std) owns one set, allocated once.
 
-use crate::camera::DepthCamera;
+use crate::camera::{DepthCamera, Rays};
 use crate::features::Features;
 use crate::pipeline::{CloudPipeline, CloudSummary, PipelineError};
 use crate::segment::{self, RgbdFrame, Scratch, SegmentError, SegmentParams, SegmentStats};
@@ -47,6 +47,7 @@ pub struct Perception<'a, const N: usize> {
     pipeline: &'a mut CloudPipeline<N>,
     scratch: Scratch<'a>,
     mask: &'a mut [u8],
+    rays: Option<Rays<'a>>,
 }
 
 impl<'a, const N: usize> Perception<'a, N> {
@@ -61,7 +62,17 @@ impl<'a, const N: usize> Perception<'a, N> {
             pipeline,
             scratch,
             mask,
+            rays: None,
         }
+    }
+
+    /// Back-projects with the rays of a built
+    /// [`RayTable`](crate::camera::RayTable) (views of other intrinsics, and
+    /// every view with `None`, invert the distortion per pixel; the points are
+    /// the same either way).
+    pub fn with_rays(mut self, rays: Option<Rays<'a>>) -> Self {
+        self.rays = rays;
+        self
     }
 
     /// Forgets every view (the next pepper).
@@ -93,7 +104,9 @@ impl<'a, const N: usize> Perception<'a, N> {
             actual,
         })?;
         let stats = segment::segment(&frame, params, &mut self.scratch, mask)?;
-        let points = self.pipeline.add_view(camera, rgb, depth, mask)?;
+        let points = self
+            .pipeline
+            .add_view_with_rays(camera, self.rays, rgb, depth, mask)?;
         Ok(ViewStats {
             segment: stats,
             points,
@@ -110,7 +123,9 @@ impl<'a, const N: usize> Perception<'a, N> {
         depth: &[u16],
         mask: &[u8],
     ) -> Result<usize, PerceptionError> {
-        Ok(self.pipeline.add_view(camera, rgb, depth, mask)?)
+        Ok(self
+            .pipeline
+            .add_view_with_rays(camera, self.rays, rgb, depth, mask)?)
     }
 
     /// The mask of the last view added.

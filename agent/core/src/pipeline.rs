@@ -5,7 +5,7 @@
 //! so one instance, allocated once, serves every pepper (`clear` between
 //! peppers). It is the one code path for the agent and the trainer.
 
-use crate::camera::DepthCamera;
+use crate::camera::{DepthCamera, Rays};
 use crate::features::{self, FeatureError, Features};
 use crate::outlier::{self, OutlierError, OutlierParams, OutlierScratch, OutlierStats};
 use crate::viewpoint::{self, CANDIDATES};
@@ -95,6 +95,21 @@ impl<const N: usize> CloudPipeline<N> {
         mask: &[u8],
     ) -> Result<usize, PipelineError> {
         Ok(self.grid.add_view(camera, rgb, depth, mask)?)
+    }
+
+    /// Adds the masked pixels of one view with the rays of a
+    /// [`RayTable`](crate::camera::RayTable) (see [`VoxelGrid::add_view_with_rays`]).
+    pub fn add_view_with_rays(
+        &mut self,
+        camera: &DepthCamera,
+        rays: Option<Rays<'_>>,
+        rgb: &[u8],
+        depth: &[u16],
+        mask: &[u8],
+    ) -> Result<usize, PipelineError> {
+        Ok(self
+            .grid
+            .add_view_with_rays(camera, rays, rgb, depth, mask)?)
     }
 
     /// Adds one point (already in the base frame).

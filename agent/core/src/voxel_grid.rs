@@ -14,7 +14,7 @@
 //! Capacity is fixed (`N` cells); a cloud that needs more cells is an error,
 //! never a silent drop.
 
-use crate::camera::{CameraError, DepthCamera};
+use crate::camera::{CameraError, DepthCamera, Rays};
 
 /// Fixed-point scale of accumulated positions: 2^24 units per metre.
 const POS_SCALE: f32 = 16_777_216.0;
@@ -268,6 +268,21 @@ impl<const N: usize> VoxelGrid<N> {
         depth: &[u16],
         mask: &[u8],
     ) -> Result<usize, CloudError> {
+        self.add_view_with_rays(camera, None, rgb, depth, mask)
+    }
+
+    /// [`add_view`](Self::add_view) with the pixels' rays taken from `rays`
+    /// when it was built for the camera's intrinsics (the same points bit for
+    /// bit, without inverting the distortion per pixel); otherwise, or with
+    /// `None`, as `add_view`.
+    pub fn add_view_with_rays(
+        &mut self,
+        camera: &DepthCamera,
+        rays: Option<Rays<'_>>,
+        rgb: &[u8],
+        depth: &[u16],
+        mask: &[u8],
+    ) -> Result<usize, CloudError> {
         let w = camera.intrinsics.width as usize;
         let h = camera.intrinsics.height as usize;
         let n = w * h;
@@ -285,6 +300,9 @@ impl<const N: usize> VoxelGrid<N> {
         check("colour", rgb.len(), n * 3)?;
         check("depth", depth.len(), n)?;
         check("mask", mask.len(), n)?;
+        if let Some(table) = rays.and_then(|r| r.for_intrinsics(&camera.intrinsics)) {
+            return self.add_view_from_table(camera, table, rgb, depth, mask);
+        }
         let mut added = 0;
         for v in 0..h {
             for u in 0..w {
@@ -300,6 +318,33 @@ impl<const N: usize> VoxelGrid<N> {
                     })?;
                     added += 1;
                 }
+            }
+        }
+        Ok(added)
+    }
+
+    /// The table path of [`add_view_with_rays`](Self::add_view_with_rays):
+    /// every slice is `w x h` long (checked by the caller).
+    fn add_view_from_table(
+        &mut self,
+        camera: &DepthCamera,
+        rays: &[[f32; 2]],
+        rgb: &[u8],
+        depth: &[u16],
+        mask: &[u8],
+    ) -> Result<usize, CloudError> {
+        let mut added = 0;
+        let pixels = mask.iter().zip(depth).zip(rays).zip(rgb.chunks_exact(3));
+        for (((&m, &d), &ray), c) in pixels {
+            if m == 0 {
+                continue;
+            }
+            if let Some(p) = camera.back_project_ray(ray, d) {
+                self.add(ColoredPoint {
+                    xyz: p.coords.into(),
+                    rgb: [c[0], c[1], c[2]],
+                })?;
+                added += 1;
             }
         }
         Ok(added)
@@ -523,6 +568,55 @@ mod tests {
         // Pixels 0 and 3 are masked with depth; pixel 2 has no depth.
         assert_eq!(g.add_view(&cam, &rgb, &depth, &mask).unwrap(), 2);
         assert!(g.add_view(&cam, &rgb[..3], &depth, &mask).is_err());
+    }
+
+    #[test]
+    fn a_ray_table_gives_the_same_cloud_and_one_of_other_intrinsics_is_not_used() {
+        use crate::camera::{Distortion, RayTable};
+        let mut k = Intrinsics::pinhole(8, 6, 9.0, 9.5, 3.6, 2.4);
+        k.model = Distortion::InverseBrownConrady;
+        k.coeffs = [0.12, -0.25, 0.001, -0.0015, 0.1];
+        let cam = DepthCamera {
+            intrinsics: k,
+            depth_scale: 0.001,
+            pose: Isometry3::identity(),
+        };
+        let n = 48;
+        let rgb: [u8; 48 * 3] = core::array::from_fn(|i| (i * 7) as u8);
+        let depth: [u16; 48] =
+            core::array::from_fn(|i| if i % 5 == 0 { 0 } else { 200 + 3 * i as u16 });
+        let mask: [u8; 48] = core::array::from_fn(|i| u8::from(i % 3 != 0));
+        let cloud = |g: &VoxelGrid<64>| {
+            g.points()
+                .map(|p| (p.xyz.map(f32::to_bits), p.rgb))
+                .collect::<heapless::Vec<_, 64>>()
+        };
+        let mut plain = VoxelGrid::<64>::new(0.002).unwrap();
+        let added = plain.add_view(&cam, &rgb, &depth, &mask).unwrap();
+        assert!(added > 20, "{added}");
+        let mut t = RayTable::new([[0.0f32; 2]; 48]);
+        t.prepare(&k).unwrap();
+        let mut tabled = VoxelGrid::<64>::new(0.002).unwrap();
+        let r = tabled
+            .add_view_with_rays(&cam, t.rays(), &rgb, &depth, &mask)
+            .unwrap();
+        assert_eq!(r, added);
+        assert_eq!(cloud(&tabled), cloud(&plain));
+        // A table of another camera: ignored, the same cloud again.
+        let mut other = k;
+        other.coeffs[0] = 0.5;
+        t.prepare(&other).unwrap();
+        let mut fallback = VoxelGrid::<64>::new(0.002).unwrap();
+        fallback
+            .add_view_with_rays(&cam, t.rays(), &rgb, &depth, &mask)
+            .unwrap();
+        assert_eq!(cloud(&fallback), cloud(&plain));
+        // Sizes are still checked on the table path.
+        assert!(
+            tabled
+                .add_view_with_rays(&cam, t.rays(), &rgb, &depth[..n - 1], &mask)
+                .is_err()
+        );
     }
 
     #[test]

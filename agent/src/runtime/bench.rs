@@ -24,7 +24,7 @@ use serde::Serialize;
 use crate::buffers::ScratchBuffers;
 use crate::dataset::{DatasetSource, DatasetSpec, FolderDataset, VIEWPOINTS, View};
 use crate::runtime::setup::Setup;
-use pepper_core::camera::DepthCamera;
+use pepper_core::camera::{DepthCamera, RayTable};
 use pepper_core::model::dynamic_decision;
 use pepper_core::pipeline::{AGENT_VOXELS, CloudPipeline};
 use pepper_core::segment::{RgbdFrame, segment};
@@ -215,6 +215,8 @@ struct Work {
     pipeline: Box<CloudPipeline<AGENT_VOXELS>>,
     scratch: ScratchBuffers,
     mask: Vec<u8>,
+    /// The per-pixel rays, built once per intrinsics as the agent does.
+    rays: RayTable<Vec<[f32; 2]>>,
 }
 
 /// Runs the bench.
@@ -268,6 +270,7 @@ pub fn bench(opts: &BenchOptions) -> Result<BenchReport> {
         pipeline: Box::new(CloudPipeline::paper()),
         scratch: ScratchBuffers::new(w, h)?,
         mask: vec![0; (w as usize) * (h as usize)],
+        rays: RayTable::new(vec![[0.0; 2]; (w as usize) * (h as usize)]),
     };
     let model = setup.model.model();
     let cameras: Vec<DepthCamera> = frames.iter().map(|v| v.meta().camera()).collect();
@@ -290,8 +293,15 @@ pub fn bench(opts: &BenchOptions) -> Result<BenchReport> {
             t[0] = ms(s);
             work.pipeline.clear();
             let s = Instant::now();
-            work.pipeline
-                .add_view(camera, &view.rgb, &view.depth, &work.mask)?;
+            // As the agent: built in the warm-up pass, compared afterwards.
+            let _ = work.rays.prepare(&camera.intrinsics);
+            work.pipeline.add_view_with_rays(
+                camera,
+                work.rays.rays(),
+                &view.rgb,
+                &view.depth,
+                &work.mask,
+            )?;
             t[1] = ms(s);
             let s = Instant::now();
             work.pipeline.filter()?;
@@ -344,7 +354,14 @@ pub fn bench(opts: &BenchOptions) -> Result<BenchReport> {
             let s = Instant::now();
             work.pipeline.clear();
             for (v, (camera, mask)) in shot.iter().zip(&masks) {
-                work.pipeline.add_view(camera, &v.rgb, &v.depth, mask)?;
+                let _ = work.rays.prepare(&camera.intrinsics);
+                work.pipeline.add_view_with_rays(
+                    camera,
+                    work.rays.rays(),
+                    &v.rgb,
+                    &v.depth,
+                    mask,
+                )?;
             }
             work.pipeline.filter()?;
             if let Ok(f) = work.pipeline.features() {

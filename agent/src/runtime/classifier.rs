@@ -228,6 +228,9 @@ impl PepperClassifier {
     fn look(&mut self, frame: &CapturedFrame<'_>) -> Result<Look, ClassifyError> {
         let params = self.config.segment;
         let model = self.model.model();
+        // Once per camera: later frames compare the intrinsics and reuse the
+        // table. A camera it cannot serve back-projects per pixel (same points).
+        let _ = self.buffers.prepare_rays(&frame.camera.intrinsics);
         let mut p = self.buffers.perception();
         let t = Instant::now();
         let view = p.add_view(&frame.camera, frame.rgb, frame.depth, &params)?;
