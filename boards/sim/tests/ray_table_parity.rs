@@ -99,7 +99,6 @@ fn parity(lens: Option<[f32; 5]>) {
                 b.box_entropies(&views[0].camera),
             );
             assert_eq!(ea.map(f64::to_bits), eb.map(f64::to_bits));
-            drop((a, b));
             assert_eq!(bits(with.filtered()), bits(without.filtered()));
             voxels += with.filtered().len();
         }
