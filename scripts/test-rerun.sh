@@ -4,7 +4,8 @@
 # tests already build), makes a small simulated dataset and a model with the
 # release programs CI builds anyway, runs `pepper-agent offline --rerun` with
 # the paper's rule and with the learned policy and `pepper-train evaluate
-# --rerun`, `run --rerun` and `record --rerun` against the emulated arm over a
+# --rerun`, `offline --rerun-connect` to a live server (`rerun --save`),
+# `run --rerun` and `record --rerun` against the emulated arm over a
 # pty, and reads each recording back with the Python rerun-sdk of the
 # crate's version (scripts/check_rerun_recording.py: entity paths and counts
 # per pepper against the JSON the same runs print). Prints build and run
@@ -59,6 +60,24 @@ for rule in paper learned; do
   timeout 300 "$py" -B scripts/check_rerun_recording.py agent "$work/$rule.rrd" "$work/$rule.jsonl"
   say "offline --rerun ($rule rule): 8 peppers in $e s, $(du -k "$work/$rule.rrd" | cut -f1) KiB"
 done
+
+# --rerun-connect: stream to a live Rerun server (the SDK's `rerun --save`,
+# which writes what arrives over gRPC to a file), then check what it got.
+port=$("$py" -c 'import socket; s = socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')
+# Its own session, so that one signal reaches the Python launcher and the
+# viewer binary it starts.
+setsid "$work/venv/bin/rerun" --port "$port" --save "$work/live.rrd" > "$work/live-server.log" 2>&1 &
+server=$!
+for _ in $(seq 100); do (exec 3<>"/dev/tcp/127.0.0.1/$port") 2>/dev/null && break; sleep 0.1; done
+timeout 300 "$bin/pepper-agent-rerun" offline --board "$work/paper.toml" --model "$work/model.pcm" \
+  --dataset "$work/dataset" --peppers 4 --rerun-connect "127.0.0.1:$port" > "$work/live.jsonl"
+sleep 2
+kill -INT -- "-$server" 2>/dev/null || true
+for _ in $(seq 50); do kill -0 "$server" 2>/dev/null || break; sleep 0.1; done
+kill -KILL -- "-$server" 2>/dev/null || true
+wait "$server" 2>/dev/null || true
+timeout 300 "$py" -B scripts/check_rerun_recording.py agent "$work/live.rrd" "$work/live.jsonl"
+say "offline --rerun-connect to a live server: $(du -k "$work/live.rrd" | cut -f1) KiB received"
 
 # run and record against the emulated arm over a pty (the simulated board).
 for cmd in run record; do
