@@ -23,7 +23,9 @@ version=$(awk '/^name = "rerun"$/ { getline; gsub(/version = |"/, ""); print; ex
 [ -n "$version" ] || { echo "test-rerun: no rerun crate in Cargo.lock" >&2; exit 1; }
 
 work=$(mktemp -d)
-trap 'rm -rf "$work"' EXIT
+server=
+# A failed step must not leave the live server of the --rerun-connect check running.
+trap '[ -z "$server" ] || kill -KILL -- "-$server" 2>/dev/null; rm -rf "$work"' EXIT
 python3 -m venv "$work/venv"
 py="$work/venv/bin/python"
 timeout 600 "$py" -m pip install -q --disable-pip-version-check "rerun-sdk==$version"
@@ -76,6 +78,7 @@ kill -INT -- "-$server" 2>/dev/null || true
 for _ in $(seq 50); do kill -0 "$server" 2>/dev/null || break; sleep 0.1; done
 kill -KILL -- "-$server" 2>/dev/null || true
 wait "$server" 2>/dev/null || true
+server=
 timeout 300 "$py" -B scripts/check_rerun_recording.py agent "$work/live.rrd" "$work/live.jsonl"
 say "offline --rerun-connect to a live server: $(du -k "$work/live.rrd" | cut -f1) KiB received"
 
