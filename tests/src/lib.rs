@@ -30,6 +30,37 @@ pub fn sim_board() -> PathBuf {
     repo_root().join("boards/sim.toml")
 }
 
+/// A temporary folder that lives as long as this test process. A static
+/// fixture's [`tempfile::TempDir`] is never dropped (statics are not), so
+/// its folder would stay behind after every run; these folders are named
+/// `pepper-bench-<pid>-*` instead, and each new one first removes those of
+/// processes that are gone (on Linux, where `/proc` tells). Only folders of
+/// that name, which this crate made, are ever removed.
+pub fn process_temp_dir() -> tempfile::TempDir {
+    const PREFIX: &str = "pepper-bench-";
+    let tmp = std::env::temp_dir();
+    if Path::new("/proc/self").exists()
+        && let Ok(entries) = std::fs::read_dir(&tmp)
+    {
+        for entry in entries.flatten() {
+            let name = entry.file_name();
+            let Some(rest) = name.to_str().and_then(|n| n.strip_prefix(PREFIX)) else {
+                continue;
+            };
+            let Some(pid) = rest.split('-').next().and_then(|p| p.parse::<u32>().ok()) else {
+                continue;
+            };
+            if pid != std::process::id() && !Path::new(&format!("/proc/{pid}")).exists() {
+                let _ = std::fs::remove_dir_all(entry.path());
+            }
+        }
+    }
+    tempfile::Builder::new()
+        .prefix(&format!("{PREFIX}{}-", std::process::id()))
+        .tempdir()
+        .expect("a temporary folder for the bench fixture")
+}
+
 /// The programs under test, built in release and copied to a private
 /// directory (the shared target directory may be rebuilt meanwhile).
 #[derive(Debug)]
@@ -83,7 +114,7 @@ pub fn binaries() -> &'static Binaries {
         let target = std::env::var_os("CARGO_TARGET_DIR")
             .map(PathBuf::from)
             .unwrap_or_else(|| repo_root().join("target"));
-        let dir = tempfile::tempdir().expect("tempdir");
+        let dir = process_temp_dir();
         let copy = |name: &str| {
             let to = dir.path().join(name);
             std::fs::copy(target.join("release").join(name), &to)
@@ -284,7 +315,7 @@ pub struct Fixture {
 pub fn fixture() -> &'static Fixture {
     static FIXTURE: OnceLock<Fixture> = OnceLock::new();
     FIXTURE.get_or_init(|| {
-        let dir = tempfile::tempdir().expect("tempdir");
+        let dir = process_temp_dir();
         let data = dir.path().join("dataset");
         let n = 36;
         run_ok(
@@ -800,4 +831,40 @@ pub fn run_record(
         recorder_stderr,
         arm_stderr,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn process_temp_dirs_of_gone_processes_are_removed_and_nothing_else() {
+        if !Path::new("/proc/self").exists() {
+            return;
+        }
+        let tmp = std::env::temp_dir();
+        // No process has this number (Linux pids stay below 2^22).
+        let gone = tmp.join("pepper-bench-4294967295-leftover");
+        let mine = tmp.join(format!("pepper-bench-{}-mine", std::process::id()));
+        let other = tmp.join("pepper-benchmark-4294967295");
+        for d in [&gone, &mine, &other] {
+            std::fs::create_dir_all(d.join("inner")).unwrap();
+        }
+        let fresh = process_temp_dir();
+        let fresh_name = fresh
+            .path()
+            .file_name()
+            .unwrap()
+            .to_str()
+            .unwrap()
+            .to_owned();
+        assert!(fresh_name.starts_with(&format!("pepper-bench-{}-", std::process::id())));
+        assert!(!gone.exists(), "a gone process's folder stays");
+        assert!(
+            mine.exists() && other.exists(),
+            "a folder not to remove was removed"
+        );
+        std::fs::remove_dir_all(&mine).unwrap();
+        std::fs::remove_dir_all(&other).unwrap();
+    }
 }
