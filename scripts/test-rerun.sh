@@ -53,6 +53,8 @@ grep -q '^policy = "paper"' "$work/paper.toml"
   --board "$work/learned.toml" --out "$work/model.pcm" > /dev/null
 say "dataset and model made"
 
+# An existing file of the same name is replaced by the finished log.
+echo "an older recording" > "$work/paper.rrd"
 for rule in paper learned; do
   s=$(date +%s)
   timeout 300 "$bin/pepper-agent-rerun" offline --board "$work/$rule.toml" --model "$work/model.pcm" \
@@ -125,6 +127,12 @@ v = json.load(open(sys.argv[1]))["varieties"][0]
 print(v["n_test_peppers"], ",".join(m["method"] for m in v["methods"]))' "$work/eval.json")
 timeout 300 "$py" -B scripts/check_rerun_recording.py evaluate "$work/eval.rrd" "$n" "$methods"
 say "evaluate --rerun: $n test peppers in $e s, $(du -k "$work/eval.rrd" | cut -f1) KiB"
+# Each log was written as .NAME.tmp-PID and renamed at its end: none is left.
+left=$(find "$work" -maxdepth 1 -name '.*.tmp-*')
+if [ -n "$left" ]; then
+  echo "test-rerun: temporary files left: $left" >&2
+  exit 1
+fi
 
 if [ -n "${KEEP:-}" ]; then
   mkdir -p "$KEEP"

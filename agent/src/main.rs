@@ -70,8 +70,9 @@ impl StationArgs {
 struct RerunArgs {
     /// Write a visual log (every frame and depth image used, the
     /// segmentation masks, the clouds, the camera poses, the boxes and the
-    /// decisions, per pepper) to this Rerun recording (.rrd; replaced if it
-    /// exists; open it with `rerun FILE.rrd`).
+    /// decisions, per pepper) to this Rerun recording (.rrd; written beside
+    /// it as .NAME.tmp-PID and renamed when the command ends, replacing an
+    /// existing file; open it with `rerun FILE.rrd`).
     #[arg(long, value_name = "FILE.rrd")]
     rerun: Option<PathBuf>,
     /// Stream the visual log to a running Rerun viewer instead: HOST:PORT of

@@ -141,7 +141,8 @@ enum Cmd {
         opts: TrainOpts,
         /// Write each test pepper's six views (colour, depth, mask, pose,
         /// cloud) with what each method decided to this Rerun recording
-        /// (.rrd, replaced if it exists; needs --dataset).
+        /// (.rrd, written beside it as .NAME.tmp-PID and renamed at the end,
+        /// replacing an existing file; needs --dataset).
         #[cfg(feature = "rerun")]
         #[arg(long, value_name = "FILE.rrd")]
         rerun: Option<PathBuf>,
@@ -886,6 +887,10 @@ fn run(cmd: Cmd) -> Result<()> {
                         varieties: out,
                     },
                 )?;
+            }
+            #[cfg(feature = "rerun")]
+            if let Some(r) = visual {
+                r.log.close()?;
             }
         }
         Cmd::Sensitivity {

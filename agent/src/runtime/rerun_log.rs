@@ -43,7 +43,10 @@ use crate::buffers::PerceptionBuffers;
 /// Where the visual log goes.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum RerunTarget {
-    /// An `.rrd` file, created (an existing file is replaced).
+    /// An `.rrd` file. It is written as `.NAME.tmp-PID` beside it and
+    /// renamed to NAME when the log ends (an existing NAME is replaced
+    /// then); a process killed before that leaves the temporary file, which
+    /// the viewer reads as far as it got.
     File(PathBuf),
     /// A running viewer's gRPC proxy: `HOST:PORT`, or a full
     /// `rerun+http://HOST:PORT/proxy` URL.
@@ -90,6 +93,16 @@ pub enum RerunError {
         /// Why.
         source: rerun::RecordingStreamError,
     },
+    /// The finished recording could not be moved to its name.
+    #[error("rerun log {target}: finishing {tmp}: {source}")]
+    Finish {
+        /// The file.
+        target: String,
+        /// The temporary file written (kept).
+        tmp: String,
+        /// Why.
+        source: std::io::Error,
+    },
 }
 
 /// Class id of pepper pixels in the segmentation mask.
@@ -113,14 +126,22 @@ pub struct RerunLog {
     logged: [bool; 6],
     /// A pepper is in progress (begun, not ended).
     open: bool,
+    /// For a file: the temporary file written and the name it gets at the
+    /// end (taken when finished).
+    rename: Option<(PathBuf, PathBuf)>,
 }
 
 impl RerunLog {
     /// Opens the log for application `app` (`pepper-agent`, `pepper-train`).
     pub fn open(target: &RerunTarget, app: &'static str) -> Result<Self, RerunError> {
         let builder = RecordingStreamBuilder::new(app);
+        let mut rename = None;
         let rec = match target {
-            RerunTarget::File(p) => builder.save(p),
+            RerunTarget::File(p) => {
+                let tmp = crate::safe_write::temp_path(p);
+                rename = Some((tmp.clone(), p.clone()));
+                builder.save(tmp)
+            }
             RerunTarget::Connect(a) => builder.connect_grpc_opts(RerunTarget::url(a)),
         }
         .map_err(|source| RerunError::Open {
@@ -137,6 +158,7 @@ impl RerunLog {
             taken: [false; 6],
             logged: [false; 6],
             open: false,
+            rename,
         };
         let r = log
             .rec
@@ -527,11 +549,39 @@ impl VisualLog for RerunLog {
     }
 }
 
-impl Drop for RerunLog {
-    fn drop(&mut self) {
+impl RerunLog {
+    /// Ends the log: ends the pepper in progress, flushes, and for a file
+    /// closes it (the footer is written) and renames it to its name. Dropping
+    /// the log does the same and reports a failure as a warning.
+    pub fn close(mut self) -> Result<(), RerunError> {
+        self.finish()
+    }
+
+    fn finish(&mut self) -> Result<(), RerunError> {
         self.end_pepper();
         if let Err(e) = self.rec.flush_blocking() {
             tracing::warn!("rerun log {}: {e}", self.target);
+        }
+        let Some((tmp, path)) = self.rename.take() else {
+            return Ok(());
+        };
+        // Dropping the file sink runs its writer to the end.
+        self.rec.disconnect();
+        let done = std::fs::File::open(&tmp)
+            .and_then(|f| f.sync_all())
+            .and_then(|()| std::fs::rename(&tmp, &path));
+        done.map_err(|source| RerunError::Finish {
+            target: self.target.clone(),
+            tmp: tmp.display().to_string(),
+            source,
+        })
+    }
+}
+
+impl Drop for RerunLog {
+    fn drop(&mut self) {
+        if let Err(e) = self.finish() {
+            tracing::warn!("{e}");
         }
     }
 }
