@@ -5,8 +5,8 @@
 //! * **Where**: `--feature-cache DIR`, else `$XDG_CACHE_HOME/pepper-train/features`,
 //!   else `$HOME/.cache/pepper-train/features`; `--no-feature-cache` turns it
 //!   off. Never inside the input dataset (such a directory is refused).
-//! * **Key**: a 128-bit hash (two CRC-64s, ECMA and XZ polynomials, over the
-//!   same bytes) of: a format tag; the running `pepper-train` executable's
+//! * **Key**: a 128-bit hash (XXH3-128, which runs at memory speed; the
+//!   two CRC-64s of format v1 took a second of CPU on a 0.7 GB dataset) of: a format tag; the running `pepper-train` executable's
 //!   bytes (a rebuilt trainer, whose perception may differ, never reads old
 //!   entries); the board profile (camera and segmentation thresholds, as
 //!   JSON); and the shots, in order: each label row and, for a dataset
@@ -38,29 +38,19 @@ use rayon::prelude::*;
 
 use crate::records::{self, PepperFeatures};
 
-/// Bumped when the entry format or the key's inputs change.
-const FORMAT_TAG: &[u8] = b"pepper-train feature cache v1\n";
+/// Bumped when the entry format, the key's inputs or its hash change (v2:
+/// XXH3-128 instead of two CRC-64s).
+const FORMAT_TAG: &[u8] = b"pepper-train feature cache v2\n";
 
-type Crc64 = crc::Crc<u64, crc::Table<16>>;
-const ECMA: Crc64 = Crc64::new(&crc::CRC_64_ECMA_182);
-const XZ: Crc64 = Crc64::new(&crc::CRC_64_XZ);
-
-/// Two CRC-64s over the same bytes: a 128-bit key.
-struct Hasher {
-    a: crc::Digest<'static, u64, crc::Table<16>>,
-    b: crc::Digest<'static, u64, crc::Table<16>>,
-}
+/// XXH3-128 over the key's fields.
+struct Hasher(xxhash_rust::xxh3::Xxh3Default);
 
 impl Hasher {
     fn new() -> Self {
-        Self {
-            a: ECMA.digest(),
-            b: XZ.digest(),
-        }
+        Self(xxhash_rust::xxh3::Xxh3Default::new())
     }
     fn update(&mut self, bytes: &[u8]) {
-        self.a.update(bytes);
-        self.b.update(bytes);
+        self.0.update(bytes);
     }
     /// A length-prefixed field, so that fields cannot run into each other.
     fn field(&mut self, bytes: &[u8]) {
@@ -68,7 +58,7 @@ impl Hasher {
         self.update(bytes);
     }
     fn finish(self) -> u128 {
-        (u128::from(self.a.finalize()) << 64) | u128::from(self.b.finalize())
+        self.0.digest128()
     }
 }
 

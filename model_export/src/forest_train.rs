@@ -155,6 +155,47 @@ impl TrainedForest {
         }
         v
     }
+    /// [`oob_votes`](Self::oob_votes) of many code vectors of every pepper
+    /// at once: `codes[g]` are pepper `g`'s vectors, the result's `[g][k]`
+    /// the out-of-bag votes on `codes[g][k]`. Trees are the outer loop (one
+    /// tree's nodes stay in cache while every out-of-bag pepper goes through
+    /// it) and a pepper's equal vectors go down each tree once; the counts
+    /// are the same as one vector at a time (counting order does not matter).
+    pub fn oob_votes_groups(&self, codes: &[Vec<Codes>]) -> Vec<Vec<[u32; 2]>> {
+        // Per pepper: its distinct vectors and where each input went.
+        let uniq: Vec<(Vec<Codes>, Vec<usize>)> = codes
+            .iter()
+            .map(|cs| {
+                let mut u: Vec<Codes> = Vec::with_capacity(cs.len());
+                let at = cs
+                    .iter()
+                    .map(|c| match u.iter().position(|x| x == c) {
+                        Some(i) => i,
+                        None => {
+                            u.push(*c);
+                            u.len() - 1
+                        }
+                    })
+                    .collect();
+                (u, at)
+            })
+            .collect();
+        let mut votes: Vec<Vec<[u32; 2]>> =
+            uniq.iter().map(|(u, _)| vec![[0; 2]; u.len()]).collect();
+        for (t, bag) in self.trees.iter().zip(&self.in_bag) {
+            for (g, ((u, _), v)) in uniq.iter().zip(votes.iter_mut()).enumerate() {
+                if bag[g] == 0 {
+                    for (v, c) in v.iter_mut().zip(u) {
+                        v[usize::from(t.predict(c))] += 1;
+                    }
+                }
+            }
+        }
+        uniq.iter()
+            .zip(&votes)
+            .map(|((_, at), v)| at.iter().map(|&i| v[i]).collect())
+            .collect()
+    }
     /// Packs the trees into the agent's node table: `(nodes, tree_starts)`.
     pub fn pack(&self) -> Result<(Vec<Node>, Vec<u32>)> {
         let mut nodes = Vec::new();
@@ -239,7 +280,18 @@ mod tests {
             seed: 3,
         };
         let forest = train(&set, &params, None).unwrap();
+        let probes: Vec<Vec<Codes>> = (0..n / 4)
+            .map(|g| (0..9).map(|k| codes[(g * 4 + (k % 6) * 7) % n]).collect())
+            .collect();
+        let grouped = forest.oob_votes_groups(&probes);
         for g in 0..n / 4 {
+            for (k, c) in probes[g].iter().enumerate() {
+                assert_eq!(
+                    grouped[g][k],
+                    forest.oob_votes(g, c),
+                    "grouped: group {g} probe {k}"
+                );
+            }
             let probe: [Codes; 6] = std::array::from_fn(|k| codes[(g * 4 + k * 7) % n]);
             let many = forest.oob_votes_many(g, &probe);
             for (k, c) in probe.iter().enumerate() {

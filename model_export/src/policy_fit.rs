@@ -257,6 +257,91 @@ pub const RIDGE_DEVIATION: f64 = 100.0;
 /// One training sample: inputs, target set `T`, plan length `|D|`, label.
 pub type Sample = ([f64; N_INPUTS], ViewSet, usize, bool);
 
+/// One row of [`fit_logistic`]'s design matrix: entries equal to 1 (the bias,
+/// the target set's deviation, the per-viewpoint terms of `T`, in this order)
+/// and the standardised inputs at `block..block + N_INPUTS`.
+struct DesignRow {
+    ones: [usize; 2 + CANDIDATES],
+    n_ones: usize,
+    block: usize,
+    x: [f64; N_INPUTS],
+    y: f64,
+}
+
+/// One Newton step's gradient `g` (added to) and Hessian `hs` (column-major,
+/// `dim` x `dim`, added to) of the log-loss at `theta` over `rows`.
+///
+/// Every entry receives exactly the terms it would from the dense sparse-row
+/// product `h[(i, k)] += (w v_i) v_k`, row after row, in the same order, so
+/// the sums are bit for bit those of the straightforward loop (a test keeps
+/// that loop as the reference). What is saved is the work: entries with a 1
+/// on either side are symmetric (`(w 1) v = (w v) 1`), so they are summed
+/// once and mirrored at the end; the inputs' 17 x 17 block is a contiguous
+/// column update the compiler vectorises.
+fn accumulate_hessian(
+    rows: &[DesignRow],
+    theta: &DVector<f64>,
+    g: &mut DVector<f64>,
+    hs: &mut [f64],
+    dim: usize,
+) {
+    // The ones' columns against the input blocks, mirrored below.
+    let mut touched = vec![false; dim * dim];
+    for r in rows {
+        let ones = &r.ones[..r.n_ones];
+        let xs = &r.x;
+        let z: f64 = ones
+            .iter()
+            .map(|&i| theta[i] * 1.0)
+            .chain(xs.iter().enumerate().map(|(k, &v)| theta[r.block + k] * v))
+            .sum();
+        let p = sigmoid(z);
+        let w = (p * (1.0 - p)).max(1e-10);
+        let e = p - r.y;
+        for &i in ones {
+            g[i] += e * 1.0;
+        }
+        for (k, &v) in xs.iter().enumerate() {
+            g[r.block + k] += e * v;
+        }
+        let wx: [f64; N_INPUTS] = std::array::from_fn(|k| w * xs[k]);
+        let w1 = w * 1.0;
+        // Ones against ones: (w 1) 1.
+        for &k in ones {
+            let col = &mut hs[k * dim..(k + 1) * dim];
+            for &i in ones {
+                col[i] += w1 * 1.0;
+            }
+        }
+        // Inputs (rows) against ones (columns): (w x_i) 1; the transposed
+        // entries (w 1) x_i are the same numbers.
+        for &k in ones {
+            let col = &mut hs[k * dim + r.block..k * dim + r.block + N_INPUTS];
+            for (c, &a) in col.iter_mut().zip(&wx) {
+                *c += a * 1.0;
+            }
+            touched[k * dim + r.block] = true;
+        }
+        // Inputs against inputs: (w x_i) x_k.
+        for (k, &vk) in xs.iter().enumerate() {
+            let c0 = (r.block + k) * dim + r.block;
+            let col = &mut hs[c0..c0 + N_INPUTS];
+            for (c, &a) in col.iter_mut().zip(&wx) {
+                *c += a * vk;
+            }
+        }
+    }
+    for k in 0..dim {
+        for b in 0..dim {
+            if touched[k * dim + b] {
+                for i in b..b + N_INPUTS {
+                    hs[i * dim + k] = hs[k * dim + i];
+                }
+            }
+        }
+    }
+}
+
 /// The logistic policy model of [`PolicyModel`]:
 /// `z = bias + sum_{d in T} beta_d + dev_T + w_{|D|} . x_std`, penalised
 /// (halved squares) by [`RIDGE_BIAS`], [`RIDGE_VIEW`], [`RIDGE_DEVIATION`] and
@@ -294,47 +379,32 @@ pub fn fit_logistic(samples: &[Sample]) -> Result<PolicyModel> {
             RIDGE_SHARED
         }
     });
-    // Sparse rows: (index, value) of the non-zero design entries.
-    let rows: Vec<(Vec<(usize, f64)>, f64)> = samples
+    let rows: Vec<DesignRow> = samples
         .iter()
         .map(|(x, t, len, y)| {
-            let mut r = vec![(0, 1.0), (sets0 + usize::from(*t), 1.0)];
+            let mut ones = [0usize; 2 + CANDIDATES];
+            ones[0] = 0;
+            ones[1] = sets0 + usize::from(*t);
+            let mut n_ones = 2;
             for d in 0..CANDIDATES {
                 if t & (1 << d) != 0 {
-                    r.push((views0 + d, 1.0));
+                    ones[n_ones] = views0 + d;
+                    n_ones += 1;
                 }
             }
-            let block = w0 + N_INPUTS * (len.clamp(&1, &MAX_PLAN) - 1);
-            for k in 0..N_INPUTS {
-                r.push((block + k, (x[k] - mean[k]) / scale[k]));
+            DesignRow {
+                ones,
+                n_ones,
+                block: w0 + N_INPUTS * (len.clamp(&1, &MAX_PLAN) - 1),
+                x: std::array::from_fn(|k| (x[k] - mean[k]) / scale[k]),
+                y: f64::from(u8::from(*y)),
             }
-            (r, f64::from(u8::from(*y)))
         })
         .collect();
-    // `w * v_i` of the current row.
-    let mut wv: Vec<f64> = Vec::with_capacity(2 + CANDIDATES + N_INPUTS);
     for _ in 0..30 {
         let mut g = penalty.component_mul(&theta);
         let mut h = DMatrix::<f64>::from_diagonal(&penalty);
-        // Column-major: `hs[i + k * dim]` is `h[(i, k)]`. Every entry gets
-        // `(w * v_i) * v_k` once per row, rows in order, as it always did.
-        let hs = h.as_mut_slice();
-        for (r, y) in &rows {
-            let z: f64 = r.iter().map(|&(i, v)| theta[i] * v).sum();
-            let p = sigmoid(z);
-            let w = (p * (1.0 - p)).max(1e-10);
-            wv.clear();
-            for &(i, vi) in r {
-                g[i] += (p - y) * vi;
-                wv.push(w * vi);
-            }
-            for &(k, vk) in r {
-                let col = &mut hs[k * dim..(k + 1) * dim];
-                for (&(i, _), &a) in r.iter().zip(&wv) {
-                    col[i] += a * vk;
-                }
-            }
-        }
+        accumulate_hessian(&rows, &theta, &mut g, h.as_mut_slice(), dim);
         let Some(ch) = h.cholesky() else {
             bail!("the policy model's Hessian is not positive definite");
         };
@@ -526,5 +596,139 @@ mod tests {
         let p4 = m.predict(8, 1, &x);
         assert!(p2 > 0.85 && p2 < 0.93, "{p2}");
         assert!(p4 > 0.26 && p4 < 0.34, "{p4}");
+    }
+
+    /// The straightforward loop [`fit_logistic`] had before its Hessian was
+    /// restructured (issue 13): the results must stay bit for bit the same.
+    fn fit_logistic_reference(samples: &[Sample]) -> Result<PolicyModel> {
+        if samples.is_empty() {
+            bail!("no samples to fit a policy model on");
+        }
+        let n = samples.len() as f64;
+        let mut mean = [0.0; N_INPUTS];
+        let mut scale = [1.0; N_INPUTS];
+        for k in 0..N_INPUTS {
+            mean[k] = samples.iter().map(|s| s.0[k]).sum::<f64>() / n;
+            let var = samples
+                .iter()
+                .map(|s| (s.0[k] - mean[k]).powi(2))
+                .sum::<f64>()
+                / n;
+            if var.sqrt() > 1e-9 {
+                scale[k] = var.sqrt();
+            }
+        }
+        let (views0, sets0, w0) = (1, 1 + CANDIDATES, 1 + CANDIDATES + VIEW_SETS);
+        let dim = w0 + MAX_PLAN * N_INPUTS;
+        let mut theta = DVector::<f64>::zeros(dim);
+        let penalty = DVector::<f64>::from_fn(dim, |i, _| {
+            if i < views0 {
+                RIDGE_BIAS
+            } else if i < sets0 {
+                RIDGE_VIEW
+            } else if i < w0 {
+                RIDGE_DEVIATION
+            } else {
+                RIDGE_SHARED
+            }
+        });
+        // Sparse rows: (index, value) of the non-zero design entries.
+        let rows: Vec<(Vec<(usize, f64)>, f64)> = samples
+            .iter()
+            .map(|(x, t, len, y)| {
+                let mut r = vec![(0, 1.0), (sets0 + usize::from(*t), 1.0)];
+                for d in 0..CANDIDATES {
+                    if t & (1 << d) != 0 {
+                        r.push((views0 + d, 1.0));
+                    }
+                }
+                let block = w0 + N_INPUTS * (len.clamp(&1, &MAX_PLAN) - 1);
+                for k in 0..N_INPUTS {
+                    r.push((block + k, (x[k] - mean[k]) / scale[k]));
+                }
+                (r, f64::from(u8::from(*y)))
+            })
+            .collect();
+        // `w * v_i` of the current row.
+        let mut wv: Vec<f64> = Vec::with_capacity(2 + CANDIDATES + N_INPUTS);
+        for _ in 0..30 {
+            let mut g = penalty.component_mul(&theta);
+            let mut h = DMatrix::<f64>::from_diagonal(&penalty);
+            // Column-major: `hs[i + k * dim]` is `h[(i, k)]`. Every entry gets
+            // `(w * v_i) * v_k` once per row, rows in order, as it always did.
+            let hs = h.as_mut_slice();
+            for (r, y) in &rows {
+                let z: f64 = r.iter().map(|&(i, v)| theta[i] * v).sum();
+                let p = sigmoid(z);
+                let w = (p * (1.0 - p)).max(1e-10);
+                wv.clear();
+                for &(i, vi) in r {
+                    g[i] += (p - y) * vi;
+                    wv.push(w * vi);
+                }
+                for &(k, vk) in r {
+                    let col = &mut hs[k * dim..(k + 1) * dim];
+                    for (&(i, _), &a) in r.iter().zip(&wv) {
+                        col[i] += a * vk;
+                    }
+                }
+            }
+            let Some(ch) = h.cholesky() else {
+                bail!("the policy model's Hessian is not positive definite");
+            };
+            let step = ch.solve(&g);
+            theta -= &step;
+            if step.amax() < 1e-9 {
+                break;
+            }
+        }
+        if theta.iter().any(|v| !v.is_finite()) {
+            bail!("the policy model did not converge");
+        }
+        let intercept = std::array::from_fn(|t| {
+            let views: f64 = (0..CANDIDATES)
+                .filter(|d| t & (1 << d) != 0)
+                .map(|d| theta[views0 + d])
+                .sum();
+            theta[0] + views + theta[sets0 + t]
+        });
+        let weights =
+            std::array::from_fn(|l| std::array::from_fn(|k| theta[w0 + N_INPUTS * l + k]));
+        Ok(PolicyModel {
+            mean,
+            scale,
+            intercept,
+            weights,
+        })
+    }
+
+    #[test]
+    fn logistic_is_bit_identical_to_the_straightforward_loop() {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(13);
+        for case in 0..6 {
+            let n = 200 + 150 * case;
+            let samples: Vec<Sample> = (0..n)
+                .map(|i| {
+                    let x: [f64; N_INPUTS] = std::array::from_fn(|k| {
+                        if k == 6 {
+                            f64::from(rng.random_range(0..5u8))
+                        } else {
+                            rng.random_range(-2.0..2.0) * (1.0 + k as f64)
+                        }
+                    });
+                    let t: ViewSet = rng.random_range(1..VIEW_SETS as u8);
+                    let len = rng.random_range(1..=MAX_PLAN);
+                    let y = rng.random_range(0.0..1.0)
+                        < 0.3 + 0.1 * x[0].tanh() + 0.05 * (i % 3) as f64;
+                    (x, t, len, y)
+                })
+                .collect();
+            let new = fit_logistic(&samples).unwrap();
+            let old = fit_logistic_reference(&samples).unwrap();
+            // Debug prints every f64 exactly (shortest round trip, -0 signed).
+            assert_eq!(format!("{new:?}"), format!("{old:?}"), "case {case}");
+            assert!(new.weights[0].iter().any(|&w| w != 0.0));
+        }
     }
 }

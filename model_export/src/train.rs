@@ -127,20 +127,32 @@ pub fn train_with_policy(
         seed: params.seed,
     };
     let forest = forest_train::train(&set, &fp, progress)?;
+    // Every out-of-bag vote the fit needs, in one pass over the trees: per
+    // pepper, view 0 and each 0+i (the regression), then, for the policy,
+    // every view set.
+    let with_sets = policy.is_some();
+    let probes: Vec<Vec<Codes>> = peppers
+        .iter()
+        .map(|p| {
+            let mut c = Vec::with_capacity(1 + CANDIDATES + VIEW_SETS);
+            c.push(pca.quantised.project(&p.view0));
+            c.extend(p.pairs.iter().map(|f| pca.quantised.project(f)));
+            if let (true, Some(pr)) = (with_sets, &p.policy) {
+                c.extend(pr.features.iter().map(|f| pca.quantised.project(f)));
+            }
+            c
+        })
+        .collect();
+    let oob = forest.oob_votes_groups(&probes);
     // Regression pairs: OOB certainty of view 0 -> OOB certainty of 0+i.
     let mut pairs = Vec::with_capacity(CANDIDATES * peppers.len());
-    for (g, p) in peppers.iter().enumerate() {
-        let codes: [Codes; 1 + CANDIDATES] = std::array::from_fn(|k| match k {
-            0 => pca.quantised.project(&p.view0),
-            _ => pca.quantised.project(&p.pairs[k - 1]),
-        });
-        let votes = forest.oob_votes_many(g, &codes);
+    for votes in &oob {
         let v0 = votes[0];
         if v0[0] + v0[1] == 0 {
             continue;
         }
         let x = Classification::from_votes(v0).certainty;
-        for v in &votes[1..] {
+        for v in &votes[1..1 + CANDIDATES] {
             let y = Classification::from_votes(*v).certainty;
             pairs.push((x, y));
         }
@@ -158,8 +170,10 @@ pub fn train_with_policy(
     };
     if let Some(opts) = policy {
         let mut recs = Vec::with_capacity(peppers.len());
-        for (g, p) in peppers.iter().enumerate() {
-            match trained.record_votes(p, Some(g)) {
+        for ((p, votes), codes) in peppers.iter().zip(&oob).zip(&probes) {
+            let set_votes: Option<[[u32; 2]; VIEW_SETS]> =
+                votes.get(1 + CANDIDATES..).and_then(|v| v.try_into().ok());
+            match trained.record_with(p, set_votes, codes[0]) {
                 Some(r) => recs.push(r),
                 None => bail!(
                     "pepper {} has no records of every view set: the learned policy needs them (extract features from images again)",
@@ -191,10 +205,21 @@ impl Trained {
             Some(g) => self.forest.oob_votes_many(g, &codes),
             None => codes.map(|c| self.forest.votes(&c)),
         };
+        self.record_with(p, Some(votes), self.codes(&p.view0))
+    }
+    /// The policy's record of `p` from its view sets' `votes` (`None`, or no
+    /// view sets: `None`) and view 0's codes.
+    fn record_with(
+        &self,
+        p: &PepperFeatures,
+        votes: Option<[[u32; 2]; VIEW_SETS]>,
+        codes0: Codes,
+    ) -> Option<PolicyRecordVotes> {
+        let pr = p.policy.as_ref()?;
         Some(PolicyRecordVotes {
-            votes,
+            votes: votes?,
             coloured: pr.coloured,
-            codes0: self.codes(&p.view0),
+            codes0,
             entropies: p.entropies,
             colour0: pr.colour0,
             mature: p.mature,
