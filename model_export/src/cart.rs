@@ -86,6 +86,33 @@ pub fn gini(w0: f64, w1: f64) -> f64 {
     1.0 - (w0 / n).powi(2) - (w1 / n).powi(2)
 }
 
+/// A training set's rows sorted by each component's code (ties by row
+/// index), computed once and shared by every tree grown on the set: a node
+/// then finds its rows in code order by partitioning its parent's, instead
+/// of sorting them for every component it tries.
+#[derive(Debug, Clone)]
+pub struct Presorted {
+    by: [Vec<u32>; N_COMPONENTS],
+}
+
+impl Presorted {
+    /// Sorts `rows` (distinct indices into `codes`) by each component.
+    pub fn new(codes: &[Codes], rows: &[u32]) -> Self {
+        Presorted {
+            by: std::array::from_fn(|f| {
+                let mut r = rows.to_vec();
+                r.sort_unstable_by_key(|&i| (codes[i as usize][f], i));
+                r
+            }),
+        }
+    }
+    /// All rows of `codes`.
+    pub fn all(codes: &[Codes]) -> Self {
+        let rows: Vec<u32> = (0..codes.len() as u32).collect();
+        Self::new(codes, &rows)
+    }
+}
+
 struct Grower<'a, R> {
     codes: &'a [Codes],
     labels: &'a [bool],
@@ -93,11 +120,18 @@ struct Grower<'a, R> {
     m_try: usize,
     rng: &'a mut R,
     nodes: Vec<TreeNode>,
-    keys: Vec<u64>,
+    /// The rows with weight > 0 in code order per component; a node owns
+    /// the same range `lo..hi` of all five (the same rows, each in its
+    /// component's order).
+    ord: [Vec<u32>; N_COMPONENTS],
+    /// Per row: goes left at the split being made.
+    left: Vec<bool>,
+    /// Scratch of the stable partition.
+    tmp: Vec<u32>,
 }
 
-/// Grows one tree on the rows `rows` (indices into `codes`, `labels`,
-/// `weights`; rows with weight 0 are ignored).
+/// Grows one tree on the rows `rows` (distinct indices into `codes`,
+/// `labels`, `weights`; rows with weight 0 are ignored).
 pub fn grow<R: rand::Rng>(
     codes: &[Codes],
     labels: &[bool],
@@ -106,11 +140,40 @@ pub fn grow<R: rand::Rng>(
     m_try: usize,
     rng: &mut R,
 ) -> Tree {
-    let mut rows: Vec<u32> = rows
-        .iter()
-        .copied()
-        .filter(|&r| weights[r as usize] > 0)
-        .collect();
+    grow_presorted(
+        codes,
+        labels,
+        weights,
+        &Presorted::new(codes, rows),
+        m_try,
+        rng,
+    )
+}
+
+/// [`grow`] on the rows of `sorted` (a forest sorts its set once for all
+/// its trees). The tree is the one the straightforward per-node sort grows,
+/// node for node, with the same draws from `rng`.
+pub fn grow_presorted<R: rand::Rng>(
+    codes: &[Codes],
+    labels: &[bool],
+    weights: &[u32],
+    sorted: &Presorted,
+    m_try: usize,
+    rng: &mut R,
+) -> Tree {
+    // Branch-free filters and partitions: which rows a bootstrap keeps and
+    // which side of a split a row goes to are coin flips to the predictor.
+    let ord: [Vec<u32>; N_COMPONENTS] = std::array::from_fn(|f| {
+        let mut v = vec![0u32; sorted.by[f].len()];
+        let mut k = 0;
+        for &r in &sorted.by[f] {
+            v[k] = r;
+            k += usize::from(weights[r as usize] > 0);
+        }
+        v.truncate(k);
+        v
+    });
+    let n = ord[0].len();
     let mut g = Grower {
         codes,
         labels,
@@ -118,9 +181,12 @@ pub fn grow<R: rand::Rng>(
         m_try: m_try.clamp(1, N_COMPONENTS),
         rng,
         nodes: Vec::new(),
-        keys: Vec::with_capacity(rows.len()),
+        ord,
+        left: vec![false; codes.len()],
+        tmp: vec![0; n],
     };
-    g.build(&mut rows);
+    let (w0, w1) = g.counts(&g.ord[0][..]);
+    g.build(0, n, w0, w1);
     Tree { nodes: g.nodes }
 }
 
@@ -138,27 +204,20 @@ impl<R: rand::Rng> Grower<'_, R> {
         (w0, w1)
     }
 
-    /// Best split on feature `f`: (score, threshold).
-    fn best_on(&mut self, rows: &[u32], f: usize, w0: u64, w1: u64) -> Option<(f64, i16)> {
-        self.keys.clear();
-        for &r in rows {
-            let c = self.codes[r as usize][f];
-            self.keys
-                .push((((i32::from(c) + 32768) as u64) << 32) | u64::from(r));
-        }
-        self.keys.sort_unstable();
-        let code = |k: u64| ((k >> 32) as i32 - 32768) as i16;
+    /// Best split on feature `f` of the node `lo..hi`: (score, threshold).
+    fn best_on(&self, lo: usize, hi: usize, f: usize, w0: u64, w1: u64) -> Option<(f64, i16)> {
+        let seg = &self.ord[f][lo..hi];
         let (mut l0, mut l1) = (0u64, 0u64);
         let mut best: Option<(f64, i16)> = None;
-        for k in 0..self.keys.len() - 1 {
-            let r = (self.keys[k] & 0xFFFF_FFFF) as usize;
+        for k in 0..seg.len() - 1 {
+            let r = seg[k] as usize;
             let w = u64::from(self.weights[r]);
             if self.labels[r] {
                 l1 += w;
             } else {
                 l0 += w;
             }
-            let (a, b) = (code(self.keys[k]), code(self.keys[k + 1]));
+            let (a, b) = (self.codes[r][f], self.codes[seg[k + 1] as usize][f]);
             if a == b {
                 continue;
             }
@@ -173,9 +232,9 @@ impl<R: rand::Rng> Grower<'_, R> {
         best
     }
 
-    fn build(&mut self, rows: &mut [u32]) -> u32 {
+    /// Grows the node of the rows `lo..hi` (class weights `w0`, `w1`).
+    fn build(&mut self, lo: usize, hi: usize, w0: u64, w1: u64) -> u32 {
         let idx = self.nodes.len() as u32;
-        let (w0, w1) = self.counts(rows);
         if w0 == 0 || w1 == 0 {
             self.nodes.push(TreeNode::Leaf(w1 > w0));
             return idx;
@@ -190,7 +249,7 @@ impl<R: rand::Rng> Grower<'_, R> {
             if k >= self.m_try && best.is_some() {
                 break;
             }
-            if let Some((s, t)) = self.best_on(rows, usize::from(f), w0, w1)
+            if let Some((s, t)) = self.best_on(lo, hi, usize::from(f), w0, w1)
                 && best.is_none_or(|(bs, _, _)| s > bs)
             {
                 best = Some((s, f, t));
@@ -200,19 +259,41 @@ impl<R: rand::Rng> Grower<'_, R> {
             self.nodes.push(TreeNode::Leaf(w1 > w0));
             return idx;
         };
-        // Partition: rows with code <= threshold first.
+        // In the split component's order the left rows (code <= threshold)
+        // are a prefix.
         let f = usize::from(feature);
-        let mut split = 0;
-        for i in 0..rows.len() {
-            if self.codes[rows[i] as usize][f] <= threshold {
-                rows.swap(i, split);
-                split += 1;
+        let seg = &self.ord[f][lo..hi];
+        let nl = seg.partition_point(|&r| self.codes[r as usize][f] <= threshold);
+        let (l0, l1) = self.counts(&seg[..nl]);
+        let (r0, r1) = (w0 - l0, w1 - l1);
+        // Both children pure: they are leaves and never look at the rows.
+        if !((l0 == 0 || l1 == 0) && (r0 == 0 || r1 == 0)) {
+            let Grower { ord, left, tmp, .. } = self;
+            for (k, &r) in ord[f][lo..hi].iter().enumerate() {
+                left[r as usize] = k < nl;
+            }
+            // Stable partitions keep the other components' orders.
+            for (g, o) in ord.iter_mut().enumerate() {
+                if g == f {
+                    continue;
+                }
+                let seg = &mut o[lo..hi];
+                let tmp = &mut tmp[..seg.len()];
+                let (mut w, mut t) = (0, 0);
+                for i in 0..seg.len() {
+                    let r = seg[i];
+                    let l = left[r as usize];
+                    seg[w] = r;
+                    tmp[t] = r;
+                    w += usize::from(l);
+                    t += usize::from(!l);
+                }
+                seg[w..].copy_from_slice(&tmp[..t]);
             }
         }
         self.nodes.push(TreeNode::Leaf(false)); // placeholder
-        let (lo, hi) = rows.split_at_mut(split);
-        let left = self.build(lo);
-        let right = self.build(hi);
+        let left = self.build(lo, lo + nl, l0, l1);
+        let right = self.build(lo + nl, hi, r0, r1);
         self.nodes[idx as usize] = TreeNode::Split {
             feature,
             threshold,
@@ -343,5 +424,176 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(0);
         let t = grow(&codes, &labels, &[1, 0, 3], &[0, 1, 2], 1, &mut rng);
         assert_eq!(t.nodes, vec![TreeNode::Leaf(true)]);
+    }
+    /// The per-node sorting grower [`grow`] replaced (issue 13): the trees
+    /// must stay node for node the same.
+    struct RefGrower<'a, R> {
+        codes: &'a [Codes],
+        labels: &'a [bool],
+        weights: &'a [u32],
+        m_try: usize,
+        rng: &'a mut R,
+        nodes: Vec<TreeNode>,
+        keys: Vec<u64>,
+    }
+
+    /// Grows one tree on the rows `rows` (indices into `codes`, `labels`,
+    /// `weights`; rows with weight 0 are ignored).
+    fn grow_reference<R: rand::Rng>(
+        codes: &[Codes],
+        labels: &[bool],
+        weights: &[u32],
+        rows: &[u32],
+        m_try: usize,
+        rng: &mut R,
+    ) -> Tree {
+        let mut rows: Vec<u32> = rows
+            .iter()
+            .copied()
+            .filter(|&r| weights[r as usize] > 0)
+            .collect();
+        let mut g = RefGrower {
+            codes,
+            labels,
+            weights,
+            m_try: m_try.clamp(1, N_COMPONENTS),
+            rng,
+            nodes: Vec::new(),
+            keys: Vec::with_capacity(rows.len()),
+        };
+        g.build(&mut rows);
+        Tree { nodes: g.nodes }
+    }
+
+    impl<R: rand::Rng> RefGrower<'_, R> {
+        fn counts(&self, rows: &[u32]) -> (u64, u64) {
+            let (mut w0, mut w1) = (0u64, 0u64);
+            for &r in rows {
+                let w = u64::from(self.weights[r as usize]);
+                if self.labels[r as usize] {
+                    w1 += w;
+                } else {
+                    w0 += w;
+                }
+            }
+            (w0, w1)
+        }
+
+        /// Best split on feature `f`: (score, threshold).
+        fn best_on(&mut self, rows: &[u32], f: usize, w0: u64, w1: u64) -> Option<(f64, i16)> {
+            self.keys.clear();
+            for &r in rows {
+                let c = self.codes[r as usize][f];
+                self.keys
+                    .push((((i32::from(c) + 32768) as u64) << 32) | u64::from(r));
+            }
+            self.keys.sort_unstable();
+            let code = |k: u64| ((k >> 32) as i32 - 32768) as i16;
+            let (mut l0, mut l1) = (0u64, 0u64);
+            let mut best: Option<(f64, i16)> = None;
+            for k in 0..self.keys.len() - 1 {
+                let r = (self.keys[k] & 0xFFFF_FFFF) as usize;
+                let w = u64::from(self.weights[r]);
+                if self.labels[r] {
+                    l1 += w;
+                } else {
+                    l0 += w;
+                }
+                let (a, b) = (code(self.keys[k]), code(self.keys[k + 1]));
+                if a == b {
+                    continue;
+                }
+                let (r0, r1) = (w0 - l0, w1 - l1);
+                let nl = (l0 + l1) as f64;
+                let nr = (r0 + r1) as f64;
+                let score = ((l0 * l0 + l1 * l1) as f64) / nl + ((r0 * r0 + r1 * r1) as f64) / nr;
+                if best.is_none_or(|(s, _)| score > s) {
+                    best = Some((score, a));
+                }
+            }
+            best
+        }
+
+        fn build(&mut self, rows: &mut [u32]) -> u32 {
+            let idx = self.nodes.len() as u32;
+            let (w0, w1) = self.counts(rows);
+            if w0 == 0 || w1 == 0 {
+                self.nodes.push(TreeNode::Leaf(w1 > w0));
+                return idx;
+            }
+            let mut perm = [0u8, 1, 2, 3, 4];
+            for i in 0..N_COMPONENTS - 1 {
+                let j = self.rng.random_range(i..N_COMPONENTS);
+                perm.swap(i, j);
+            }
+            let mut best: Option<(f64, u8, i16)> = None;
+            for (k, &f) in perm.iter().enumerate() {
+                if k >= self.m_try && best.is_some() {
+                    break;
+                }
+                if let Some((s, t)) = self.best_on(rows, usize::from(f), w0, w1)
+                    && best.is_none_or(|(bs, _, _)| s > bs)
+                {
+                    best = Some((s, f, t));
+                }
+            }
+            let Some((_, feature, threshold)) = best else {
+                self.nodes.push(TreeNode::Leaf(w1 > w0));
+                return idx;
+            };
+            // Partition: rows with code <= threshold first.
+            let f = usize::from(feature);
+            let mut split = 0;
+            for i in 0..rows.len() {
+                if self.codes[rows[i] as usize][f] <= threshold {
+                    rows.swap(i, split);
+                    split += 1;
+                }
+            }
+            self.nodes.push(TreeNode::Leaf(false)); // placeholder
+            let (lo, hi) = rows.split_at_mut(split);
+            let left = self.build(lo);
+            let right = self.build(hi);
+            self.nodes[idx as usize] = TreeNode::Split {
+                feature,
+                threshold,
+                left,
+                right,
+            };
+            idx
+        }
+    }
+
+    #[test]
+    fn presorted_trees_are_the_per_node_sorted_trees() {
+        use rand::Rng;
+        let mut data = ChaCha8Rng::seed_from_u64(13);
+        for case in 0..60 {
+            let n = data.random_range(2..400usize);
+            // Narrow code ranges on some components: many ties.
+            let span: [i16; N_COMPONENTS] = std::array::from_fn(|f| [3, 40, 2000, 7, 300][f]);
+            let codes: Vec<Codes> = (0..n)
+                .map(|_| std::array::from_fn(|f| data.random_range(-span[f]..=span[f])))
+                .collect();
+            let labels: Vec<bool> = codes
+                .iter()
+                .map(|c| (c[0] + c[1] / 10 + data.random_range(-3..=3)) > 0)
+                .collect();
+            let weights: Vec<u32> = (0..n).map(|_| data.random_range(0..4u32)).collect();
+            let rows: Vec<u32> = (0..n as u32)
+                .filter(|_| data.random_range(0..10) > 0)
+                .collect();
+            let m_try = 1 + case % N_COMPONENTS;
+            let seed = data.next_u64();
+            let mut a = ChaCha8Rng::seed_from_u64(seed);
+            let mut b = ChaCha8Rng::seed_from_u64(seed);
+            let new = grow(&codes, &labels, &weights, &rows, m_try, &mut a);
+            let old = grow_reference(&codes, &labels, &weights, &rows, m_try, &mut b);
+            assert_eq!(new, old, "case {case}: n {n}, m_try {m_try}");
+            assert_eq!(a.next_u64(), b.next_u64(), "case {case}: draws differ");
+            if case == 0 {
+                assert!(new.n_splits() > 5, "{}", new.n_splits());
+            }
+        }
     }
 }

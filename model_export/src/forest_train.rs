@@ -6,7 +6,7 @@
 //! sample, weighted by how often it was drawn, or all out) and then grows the
 //! tree with the same generator.
 
-use crate::cart::{self, Codes, Tree, TreeNode};
+use crate::cart::{self, Codes, Presorted, Tree, TreeNode};
 use anyhow::{Result, bail};
 use indicatif::ProgressBar;
 use pepper_core::model::{Child, Classification, MAX_TREE_NODES, Node};
@@ -63,7 +63,12 @@ pub fn bootstrap_peppers(n: usize, rng: &mut ChaCha8Rng) -> Vec<u16> {
     counts
 }
 
-fn train_tree(set: &TrainSet, params: &ForestParams, t: usize) -> (Tree, Vec<u16>) {
+fn train_tree(
+    set: &TrainSet,
+    sorted: &Presorted,
+    params: &ForestParams,
+    t: usize,
+) -> (Tree, Vec<u16>) {
     let mut rng = tree_rng(params.seed, t);
     let counts = bootstrap_peppers(set.n_groups, &mut rng);
     let weights: Vec<u32> = set
@@ -71,12 +76,11 @@ fn train_tree(set: &TrainSet, params: &ForestParams, t: usize) -> (Tree, Vec<u16
         .iter()
         .map(|&g| u32::from(counts[g as usize]))
         .collect();
-    let rows: Vec<u32> = (0..set.codes.len() as u32).collect();
-    let tree = cart::grow(
+    let tree = cart::grow_presorted(
         set.codes,
         set.labels,
         &weights,
-        &rows,
+        sorted,
         params.m_try,
         &mut rng,
     );
@@ -101,10 +105,12 @@ pub fn train(
     if set.group.iter().any(|&g| g as usize >= set.n_groups) {
         bail!("a row's pepper index is out of range");
     }
+    // Every tree grows on the same rows: sorted by each component once.
+    let sorted = Presorted::all(set.codes);
     let (trees, in_bag) = (0..params.n_trees)
         .into_par_iter()
         .map(|t| {
-            let r = train_tree(set, params, t);
+            let r = train_tree(set, &sorted, params, t);
             if let Some(p) = progress {
                 p.inc(1);
             }
