@@ -120,6 +120,78 @@ pub fn train(
     Ok(TrainedForest { trees, in_bag })
 }
 
+/// A tree node for [`descend`]: `next[0]` if `codes[feature] <= threshold`,
+/// else `next[1]`; a leaf goes to itself (threshold `i16::MAX`).
+#[derive(Debug, Clone, Copy)]
+struct Step {
+    feature: u8,
+    threshold: i16,
+    next: [u32; 2],
+    mature: bool,
+}
+
+/// Code vectors [`descend`] takes through a tree side by side.
+const LANES: usize = 8;
+
+/// `tree` as [`Step`]s into `out`; returns its depth (edges on the longest
+/// path from the root).
+fn flatten(tree: &Tree, out: &mut Vec<Step>) -> usize {
+    out.clear();
+    let mut depth = vec![0usize; tree.nodes.len()];
+    let mut max = 0;
+    for (i, n) in tree.nodes.iter().enumerate() {
+        out.push(match *n {
+            TreeNode::Leaf(mature) => {
+                max = max.max(depth[i]);
+                Step {
+                    feature: 0,
+                    threshold: i16::MAX,
+                    next: [i as u32; 2],
+                    mature,
+                }
+            }
+            TreeNode::Split {
+                feature,
+                threshold,
+                left,
+                right,
+            } => {
+                // Preorder: children come after their parent.
+                depth[left as usize] = depth[i] + 1;
+                depth[right as usize] = depth[i] + 1;
+                Step {
+                    feature,
+                    threshold,
+                    next: [left, right],
+                    mature: false,
+                }
+            }
+        });
+    }
+    max
+}
+
+/// The votes of the tree `steps` (of depth `depth`) on up to [`LANES`] code
+/// vectors at once (lanes past `codes.len()` vote on zeros and are to be
+/// ignored): every lane takes `depth` steps (a leaf steps to itself),
+/// branch-free, the lanes' loads overlapping. The same leaves as
+/// [`Tree::predict`].
+fn descend(steps: &[Step], depth: usize, codes: &[Codes]) -> [bool; LANES] {
+    // Eight codes a lane: `feature & 7` needs no bounds check.
+    let mut lanes = [[0i16; 8]; LANES];
+    for (l, c) in lanes.iter_mut().zip(codes) {
+        l[..c.len()].copy_from_slice(c);
+    }
+    let mut at = [0usize; LANES];
+    for _ in 0..depth {
+        for (a, l) in at.iter_mut().zip(&lanes) {
+            let s = &steps[*a];
+            *a = s.next[usize::from(l[usize::from(s.feature & 7)] > s.threshold)] as usize;
+        }
+    }
+    at.map(|a| steps[a].mature)
+}
+
 impl TrainedForest {
     /// Votes `[immature, mature]` of all trees.
     pub fn votes(&self, codes: &Codes) -> [u32; 2] {
@@ -188,11 +260,15 @@ impl TrainedForest {
             .collect();
         let mut votes: Vec<Vec<[u32; 2]>> =
             uniq.iter().map(|(u, _)| vec![[0; 2]; u.len()]).collect();
+        let mut steps = Vec::new();
         for (t, bag) in self.trees.iter().zip(&self.in_bag) {
+            let depth = flatten(t, &mut steps);
             for (g, ((u, _), v)) in uniq.iter().zip(votes.iter_mut()).enumerate() {
                 if bag[g] == 0 {
-                    for (v, c) in v.iter_mut().zip(u) {
-                        v[usize::from(t.predict(c))] += 1;
+                    for (v, c) in v.chunks_mut(LANES).zip(u.chunks(LANES)) {
+                        for (v, m) in v.iter_mut().zip(descend(&steps, depth, c)) {
+                            v[usize::from(m)] += 1;
+                        }
                     }
                 }
             }
