@@ -204,11 +204,22 @@ impl<R: rand::Rng> Grower<'_, R> {
         (w0, w1)
     }
 
-    /// Best split on feature `f` of the node `lo..hi`: (score, threshold).
-    fn best_on(&self, lo: usize, hi: usize, f: usize, w0: u64, w1: u64) -> Option<(f64, i16)> {
+    /// Best split on feature `f` of the node `lo..hi`: (score, threshold,
+    /// left class weights). Stops at a perfect split (both sides pure):
+    /// its score is exactly `w0 + w1` (sums of integers below 2^53), and
+    /// every other split's is at least `2 / (w0 + w1)` below that, far more
+    /// than the rounding, so nothing after it can score higher and win.
+    fn best_on(
+        &self,
+        lo: usize,
+        hi: usize,
+        f: usize,
+        w0: u64,
+        w1: u64,
+    ) -> Option<(f64, i16, u64, u64)> {
         let seg = &self.ord[f][lo..hi];
         let (mut l0, mut l1) = (0u64, 0u64);
-        let mut best: Option<(f64, i16)> = None;
+        let mut best: Option<(f64, i16, u64, u64)> = None;
         for k in 0..seg.len() - 1 {
             let r = seg[k] as usize;
             let w = u64::from(self.weights[r]);
@@ -225,8 +236,11 @@ impl<R: rand::Rng> Grower<'_, R> {
             let nl = (l0 + l1) as f64;
             let nr = (r0 + r1) as f64;
             let score = ((l0 * l0 + l1 * l1) as f64) / nl + ((r0 * r0 + r1 * r1) as f64) / nr;
-            if best.is_none_or(|(s, _)| score > s) {
-                best = Some((score, a));
+            if best.is_none_or(|(s, ..)| score > s) {
+                best = Some((score, a, l0, l1));
+                if (l0 == 0 || l1 == 0) && (r0 == 0 || r1 == 0) {
+                    break;
+                }
             }
         }
         best
@@ -244,18 +258,23 @@ impl<R: rand::Rng> Grower<'_, R> {
             let j = self.rng.random_range(i..N_COMPONENTS);
             perm.swap(i, j);
         }
-        let mut best: Option<(f64, u8, i16)> = None;
+        let mut best: Option<(f64, u8, i16, u64, u64)> = None;
+        let perfect = (w0 + w1) as f64;
         for (k, &f) in perm.iter().enumerate() {
             if k >= self.m_try && best.is_some() {
                 break;
             }
-            if let Some((s, t)) = self.best_on(lo, hi, usize::from(f), w0, w1)
-                && best.is_none_or(|(bs, _, _)| s > bs)
+            if let Some((s, t, l0, l1)) = self.best_on(lo, hi, usize::from(f), w0, w1)
+                && best.is_none_or(|(bs, ..)| s > bs)
             {
-                best = Some((s, f, t));
+                best = Some((s, f, t, l0, l1));
+                // A perfect split is never beaten (see `best_on`).
+                if s == perfect {
+                    break;
+                }
             }
         }
-        let Some((_, feature, threshold)) = best else {
+        let Some((_, feature, threshold, l0, l1)) = best else {
             self.nodes.push(TreeNode::Leaf(w1 > w0));
             return idx;
         };
@@ -264,7 +283,6 @@ impl<R: rand::Rng> Grower<'_, R> {
         let f = usize::from(feature);
         let seg = &self.ord[f][lo..hi];
         let nl = seg.partition_point(|&r| self.codes[r as usize][f] <= threshold);
-        let (l0, l1) = self.counts(&seg[..nl]);
         let (r0, r1) = (w0 - l0, w1 - l1);
         // Both children pure: they are leaves and never look at the rows.
         if !((l0 == 0 || l1 == 0) && (r0 == 0 || r1 == 0)) {
