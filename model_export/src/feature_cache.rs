@@ -6,7 +6,8 @@
 //!   else `$HOME/.cache/pepper-train/features`; `--no-feature-cache` turns it
 //!   off. Never inside the input dataset (such a directory is refused).
 //! * **Key**: a 128-bit hash (XXH3-128, which runs at memory speed; the
-//!   two CRC-64s of format v1 took a second of CPU on a 0.7 GB dataset) of: a format tag; the running `pepper-train` executable's
+//!   two CRC-64s of format v1 took a second of CPU on a 0.7 GB dataset) of:
+//!   a format tag; the running `pepper-train` executable's
 //!   bytes (a rebuilt trainer, whose perception may differ, never reads old
 //!   entries); the board profile (camera and segmentation thresholds, as
 //!   JSON); and the shots, in order: each label row and, for a dataset
