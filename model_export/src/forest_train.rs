@@ -6,7 +6,7 @@
 //! sample, weighted by how often it was drawn, or all out) and then grows the
 //! tree with the same generator.
 
-use crate::cart::{self, Codes, Tree, TreeNode};
+use crate::cart::{self, Codes, Presorted, Tree, TreeNode};
 use anyhow::{Result, bail};
 use indicatif::ProgressBar;
 use pepper_core::model::{Child, Classification, MAX_TREE_NODES, Node};
@@ -63,7 +63,12 @@ pub fn bootstrap_peppers(n: usize, rng: &mut ChaCha8Rng) -> Vec<u16> {
     counts
 }
 
-fn train_tree(set: &TrainSet, params: &ForestParams, t: usize) -> (Tree, Vec<u16>) {
+fn train_tree(
+    set: &TrainSet,
+    sorted: &Presorted,
+    params: &ForestParams,
+    t: usize,
+) -> (Tree, Vec<u16>) {
     let mut rng = tree_rng(params.seed, t);
     let counts = bootstrap_peppers(set.n_groups, &mut rng);
     let weights: Vec<u32> = set
@@ -71,12 +76,11 @@ fn train_tree(set: &TrainSet, params: &ForestParams, t: usize) -> (Tree, Vec<u16
         .iter()
         .map(|&g| u32::from(counts[g as usize]))
         .collect();
-    let rows: Vec<u32> = (0..set.codes.len() as u32).collect();
-    let tree = cart::grow(
+    let tree = cart::grow_presorted(
         set.codes,
         set.labels,
         &weights,
-        &rows,
+        sorted,
         params.m_try,
         &mut rng,
     );
@@ -101,10 +105,12 @@ pub fn train(
     if set.group.iter().any(|&g| g as usize >= set.n_groups) {
         bail!("a row's pepper index is out of range");
     }
+    // Every tree grows on the same rows: sorted by each component once.
+    let sorted = Presorted::all(set.codes);
     let (trees, in_bag) = (0..params.n_trees)
         .into_par_iter()
         .map(|t| {
-            let r = train_tree(set, params, t);
+            let r = train_tree(set, &sorted, params, t);
             if let Some(p) = progress {
                 p.inc(1);
             }
@@ -112,6 +118,78 @@ pub fn train(
         })
         .unzip();
     Ok(TrainedForest { trees, in_bag })
+}
+
+/// A tree node for [`descend`]: `next[0]` if `codes[feature] <= threshold`,
+/// else `next[1]`; a leaf goes to itself (threshold `i16::MAX`).
+#[derive(Debug, Clone, Copy)]
+struct Step {
+    feature: u8,
+    threshold: i16,
+    next: [u32; 2],
+    mature: bool,
+}
+
+/// Code vectors [`descend`] takes through a tree side by side.
+const LANES: usize = 8;
+
+/// `tree` as [`Step`]s into `out`; returns its depth (edges on the longest
+/// path from the root).
+fn flatten(tree: &Tree, out: &mut Vec<Step>) -> usize {
+    out.clear();
+    let mut depth = vec![0usize; tree.nodes.len()];
+    let mut max = 0;
+    for (i, n) in tree.nodes.iter().enumerate() {
+        out.push(match *n {
+            TreeNode::Leaf(mature) => {
+                max = max.max(depth[i]);
+                Step {
+                    feature: 0,
+                    threshold: i16::MAX,
+                    next: [i as u32; 2],
+                    mature,
+                }
+            }
+            TreeNode::Split {
+                feature,
+                threshold,
+                left,
+                right,
+            } => {
+                // Preorder: children come after their parent.
+                depth[left as usize] = depth[i] + 1;
+                depth[right as usize] = depth[i] + 1;
+                Step {
+                    feature,
+                    threshold,
+                    next: [left, right],
+                    mature: false,
+                }
+            }
+        });
+    }
+    max
+}
+
+/// The votes of the tree `steps` (of depth `depth`) on up to [`LANES`] code
+/// vectors at once (lanes past `codes.len()` vote on zeros and are to be
+/// ignored): every lane takes `depth` steps (a leaf steps to itself),
+/// branch-free, the lanes' loads overlapping. The same leaves as
+/// [`Tree::predict`].
+fn descend(steps: &[Step], depth: usize, codes: &[Codes]) -> [bool; LANES] {
+    // Eight codes a lane: `feature & 7` needs no bounds check.
+    let mut lanes = [[0i16; 8]; LANES];
+    for (l, c) in lanes.iter_mut().zip(codes) {
+        l[..c.len()].copy_from_slice(c);
+    }
+    let mut at = [0usize; LANES];
+    for _ in 0..depth {
+        for (a, l) in at.iter_mut().zip(&lanes) {
+            let s = &steps[*a];
+            *a = s.next[usize::from(l[usize::from(s.feature & 7)] > s.threshold)] as usize;
+        }
+    }
+    at.map(|a| steps[a].mature)
 }
 
 impl TrainedForest {
@@ -154,6 +232,51 @@ impl TrainedForest {
             }
         }
         v
+    }
+    /// [`oob_votes`](Self::oob_votes) of many code vectors of every pepper
+    /// at once: `codes[g]` are pepper `g`'s vectors, the result's `[g][k]`
+    /// the out-of-bag votes on `codes[g][k]`. Trees are the outer loop (one
+    /// tree's nodes stay in cache while every out-of-bag pepper goes through
+    /// it) and a pepper's equal vectors go down each tree once; the counts
+    /// are the same as one vector at a time (counting order does not matter).
+    pub fn oob_votes_groups(&self, codes: &[Vec<Codes>]) -> Vec<Vec<[u32; 2]>> {
+        // Per pepper: its distinct vectors and where each input went.
+        let uniq: Vec<(Vec<Codes>, Vec<usize>)> = codes
+            .iter()
+            .map(|cs| {
+                let mut u: Vec<Codes> = Vec::with_capacity(cs.len());
+                let at = cs
+                    .iter()
+                    .map(|c| match u.iter().position(|x| x == c) {
+                        Some(i) => i,
+                        None => {
+                            u.push(*c);
+                            u.len() - 1
+                        }
+                    })
+                    .collect();
+                (u, at)
+            })
+            .collect();
+        let mut votes: Vec<Vec<[u32; 2]>> =
+            uniq.iter().map(|(u, _)| vec![[0; 2]; u.len()]).collect();
+        let mut steps = Vec::new();
+        for (t, bag) in self.trees.iter().zip(&self.in_bag) {
+            let depth = flatten(t, &mut steps);
+            for (g, ((u, _), v)) in uniq.iter().zip(votes.iter_mut()).enumerate() {
+                if bag[g] == 0 {
+                    for (v, c) in v.chunks_mut(LANES).zip(u.chunks(LANES)) {
+                        for (v, m) in v.iter_mut().zip(descend(&steps, depth, c)) {
+                            v[usize::from(m)] += 1;
+                        }
+                    }
+                }
+            }
+        }
+        uniq.iter()
+            .zip(&votes)
+            .map(|((_, at), v)| at.iter().map(|&i| v[i]).collect())
+            .collect()
     }
     /// Packs the trees into the agent's node table: `(nodes, tree_starts)`.
     pub fn pack(&self) -> Result<(Vec<Node>, Vec<u32>)> {
@@ -239,7 +362,18 @@ mod tests {
             seed: 3,
         };
         let forest = train(&set, &params, None).unwrap();
+        let probes: Vec<Vec<Codes>> = (0..n / 4)
+            .map(|g| (0..9).map(|k| codes[(g * 4 + (k % 6) * 7) % n]).collect())
+            .collect();
+        let grouped = forest.oob_votes_groups(&probes);
         for g in 0..n / 4 {
+            for (k, c) in probes[g].iter().enumerate() {
+                assert_eq!(
+                    grouped[g][k],
+                    forest.oob_votes(g, c),
+                    "grouped: group {g} probe {k}"
+                );
+            }
             let probe: [Codes; 6] = std::array::from_fn(|k| codes[(g * 4 + k * 7) % n]);
             let many = forest.oob_votes_many(g, &probe);
             for (k, c) in probe.iter().enumerate() {
