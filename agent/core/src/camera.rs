@@ -244,6 +244,9 @@ impl DepthCamera {
 pub struct RayTable<B> {
     rays: B,
     built_for: Option<Intrinsics>,
+    /// Every ray is `(x of row 0 in its column, y of column 0 in its row)`,
+    /// bit for bit (see [`Rays::separable`]).
+    separable: bool,
 }
 
 /// A built [`RayTable`], lent to back-projection: the rays of every pixel of
@@ -252,6 +255,7 @@ pub struct RayTable<B> {
 pub struct Rays<'a> {
     intrinsics: &'a Intrinsics,
     rays: &'a [[f32; 2]],
+    separable: bool,
 }
 
 impl<'a> Rays<'a> {
@@ -259,6 +263,16 @@ impl<'a> Rays<'a> {
     /// `None` otherwise (back-projection then inverts the distortion per pixel).
     pub fn for_intrinsics(&self, intrinsics: &Intrinsics) -> Option<&'a [[f32; 2]]> {
         (self.intrinsics == intrinsics).then_some(self.rays)
+    }
+
+    /// Whether the rays factor by pixel row and column: the ray of pixel
+    /// `(u, v)` is `[rays[u][0], rays[v * width][1]]`, bit for bit, for every
+    /// pixel (checked when the table was built; true for a distortion-free
+    /// camera, whose ray is `((u - ppx) / fx, (v - ppy) / fy)`). Then
+    /// back-projection reads one row and one column of the table instead of
+    /// all of it.
+    pub fn separable(&self) -> bool {
+        self.separable
     }
 }
 
@@ -268,6 +282,7 @@ impl<B: AsRef<[[f32; 2]]> + AsMut<[[f32; 2]]>> RayTable<B> {
         RayTable {
             rays: buffer,
             built_for: None,
+            separable: false,
         }
     }
 
@@ -280,6 +295,7 @@ impl<B: AsRef<[[f32; 2]]> + AsMut<[[f32; 2]]>> RayTable<B> {
             return Ok(());
         }
         self.built_for = None;
+        self.separable = false;
         intrinsics.validate()?;
         let w = intrinsics.width as usize;
         let n = w.saturating_mul(intrinsics.height as usize);
@@ -294,6 +310,14 @@ impl<B: AsRef<[[f32; 2]]> + AsMut<[[f32; 2]]>> RayTable<B> {
                 *ray = intrinsics.normalised_ray(u as f32, v as f32)?;
             }
         }
+        let (first, _) = buf.split_at(w.min(buf.len()));
+        let bits = |r: [f32; 2]| [r[0].to_bits(), r[1].to_bits()];
+        self.separable = buf.chunks_exact(w).all(|row| {
+            let y = row[0][1];
+            row.iter()
+                .zip(first)
+                .all(|(&r, f)| bits(r) == bits([f[0], y]))
+        });
         self.built_for = Some(*intrinsics);
         Ok(())
     }
@@ -305,6 +329,7 @@ impl<B: AsRef<[[f32; 2]]> + AsMut<[[f32; 2]]>> RayTable<B> {
         Some(Rays {
             intrinsics,
             rays: self.rays.as_ref().get(..n)?,
+            separable: self.separable,
         })
     }
 }
@@ -399,6 +424,8 @@ mod tests {
             t.prepare(&k).unwrap();
             let rays = t.rays().unwrap().for_intrinsics(&k).unwrap();
             assert_eq!(rays.len(), 64 * 48);
+            // Only the distortion-free rays factor by row and column.
+            assert_eq!(t.rays().unwrap().separable(), model == Distortion::None);
             let cam = DepthCamera {
                 intrinsics: k,
                 depth_scale: 0.001,

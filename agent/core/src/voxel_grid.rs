@@ -16,6 +16,10 @@
 
 use crate::camera::{CameraError, DepthCamera, Rays};
 
+/// Mask bytes tested at once by back-projection: a run of unmasked pixels
+/// this long costs one wide OR.
+const MASK_SCAN: usize = 32;
+
 /// Fixed-point scale of accumulated positions: 2^24 units per metre.
 const POS_SCALE: f32 = 16_777_216.0;
 
@@ -300,8 +304,10 @@ impl<const N: usize> VoxelGrid<N> {
         check("colour", rgb.len(), n * 3)?;
         check("depth", depth.len(), n)?;
         check("mask", mask.len(), n)?;
-        if let Some(table) = rays.and_then(|r| r.for_intrinsics(&camera.intrinsics)) {
-            return self.add_view_from_table(camera, table, rgb, depth, mask);
+        if let Some(r) = rays
+            && let Some(table) = r.for_intrinsics(&camera.intrinsics)
+        {
+            return self.add_view_from_table(camera, table, r.separable(), rgb, depth, mask);
         }
         let mut added = 0;
         for v in 0..h {
@@ -324,27 +330,51 @@ impl<const N: usize> VoxelGrid<N> {
     }
 
     /// The table path of [`add_view_with_rays`](Self::add_view_with_rays):
-    /// every slice is `w x h` long (checked by the caller).
+    /// every slice is `w x h` long (checked by the caller). Pixels are visited
+    /// in row-major order as by the per-pixel path (the cells' order depends
+    /// on it), skipping runs of [`MASK_SCAN`] unmasked pixels at once; with
+    /// `separable` rays (see [`Rays::separable`]) only the table's first row
+    /// and first column are read.
     fn add_view_from_table(
         &mut self,
         camera: &DepthCamera,
         rays: &[[f32; 2]],
+        separable: bool,
         rgb: &[u8],
         depth: &[u16],
         mask: &[u8],
     ) -> Result<usize, CloudError> {
+        let w = camera.intrinsics.width as usize;
         let mut added = 0;
-        let pixels = mask.iter().zip(depth).zip(rays).zip(rgb.chunks_exact(3));
-        for (((&m, &d), &ray), c) in pixels {
-            if m == 0 {
-                continue;
-            }
-            if let Some(p) = camera.back_project_ray(ray, d) {
-                self.add(ColoredPoint {
-                    xyz: p.coords.into(),
-                    rgb: [c[0], c[1], c[2]],
-                })?;
-                added += 1;
+        let first_row = &rays[..w];
+        for (v, row) in mask.chunks_exact(w).enumerate() {
+            let start = v * w;
+            let y = rays[start][1];
+            let mut u0 = 0;
+            for chunk in row.chunks(MASK_SCAN) {
+                if chunk.iter().fold(0u8, |a, &m| a | m) != 0 {
+                    for (k, &m) in chunk.iter().enumerate() {
+                        if m == 0 {
+                            continue;
+                        }
+                        let u = u0 + k;
+                        let i = start + u;
+                        let ray = if separable {
+                            [first_row[u][0], y]
+                        } else {
+                            rays[i]
+                        };
+                        if let Some(p) = camera.back_project_ray(ray, depth[i]) {
+                            let c = &rgb[3 * i..3 * i + 3];
+                            self.add(ColoredPoint {
+                                xyz: p.coords.into(),
+                                rgb: [c[0], c[1], c[2]],
+                            })?;
+                            added += 1;
+                        }
+                    }
+                }
+                u0 += chunk.len();
             }
         }
         Ok(added)

@@ -236,6 +236,9 @@ pub fn segment(
     Ok(stats)
 }
 
+/// Pixels per depth pre-test of [`threshold`].
+const DEPTH_CHUNK: usize = 16;
+
 /// Writes `CAND` / 0 for every pixel; returns the candidates' bounding box.
 fn threshold(
     frame: &RgbdFrame<'_>,
@@ -254,20 +257,37 @@ fn threshold(
         .zip(frame.depth.chunks_exact(w))
         .zip(mask.chunks_exact_mut(w));
     for (v, ((rgb, depth), out)) in rows.enumerate() {
-        let px = rgb.chunks_exact(3).zip(depth).zip(out.iter_mut());
-        if let Some(t) = &table {
-            // Every hue passes: branch-free, value and saturation by table.
-            for ((p, &d), m) in px {
-                let (r, g, b) = (p[0], p[1], p[2]);
-                let max = r.max(g).max(b);
-                let diff = max - r.min(g).min(b);
-                let on = (d.wrapping_sub(lo_d) <= span) & (u16::from(diff) >= t[usize::from(max)]);
-                *m = u8::from(on) * CAND;
+        // Most of a frame is beyond the depth range (background) or has no
+        // depth: chunks whose depths all fail skip the colour test, which
+        // would decide nothing there.
+        let chunks = rgb
+            .chunks(3 * DEPTH_CHUNK)
+            .zip(depth.chunks(DEPTH_CHUNK))
+            .zip(out.chunks_mut(DEPTH_CHUNK));
+        for ((rgb, depth), out) in chunks {
+            let any = depth
+                .iter()
+                .fold(false, |a, &d| a | (d.wrapping_sub(lo_d) <= span));
+            if !any {
+                out.fill(0);
+                continue;
             }
-        } else {
-            for ((p, &d), m) in px {
-                let on = range.contains(d) && gate.passes(p[0], p[1], p[2]);
-                *m = u8::from(on) * CAND;
+            let px = rgb.chunks_exact(3).zip(depth).zip(out.iter_mut());
+            if let Some(t) = &table {
+                // Every hue passes: branch-free, value and saturation by table.
+                for ((p, &d), m) in px {
+                    let (r, g, b) = (p[0], p[1], p[2]);
+                    let max = r.max(g).max(b);
+                    let diff = max - r.min(g).min(b);
+                    let on =
+                        (d.wrapping_sub(lo_d) <= span) & (u16::from(diff) >= t[usize::from(max)]);
+                    *m = u8::from(on) * CAND;
+                }
+            } else {
+                for ((p, &d), m) in px {
+                    let on = range.contains(d) && gate.passes(p[0], p[1], p[2]);
+                    *m = u8::from(on) * CAND;
+                }
             }
         }
         let Some(lo) = components::find(out, |m| m != 0) else {
