@@ -15,10 +15,79 @@
 //! never a silent drop.
 
 use crate::camera::{CameraError, DepthCamera, Rays};
+use nalgebra::Isometry3;
 
 /// Mask bytes tested at once by back-projection: a run of unmasked pixels
 /// this long costs one wide OR.
 const MASK_SCAN: usize = 32;
+
+/// Points transformed and keyed at once by back-projection.
+const BATCH: usize = 64;
+
+/// Camera-frame points of one back-projection batch (structure of arrays),
+/// then their base-frame coordinates, cell keys and validity.
+struct Batch {
+    x: [f32; BATCH],
+    y: [f32; BATCH],
+    z: [f32; BATCH],
+    key: [u64; BATCH],
+    ok: [bool; BATCH],
+    /// Row-major index of each point's pixel (its colour).
+    pixel: [u32; BATCH],
+    len: usize,
+}
+
+impl Default for Batch {
+    fn default() -> Self {
+        Self {
+            x: [0.0; BATCH],
+            y: [0.0; BATCH],
+            z: [0.0; BATCH],
+            key: [0; BATCH],
+            ok: [false; BATCH],
+            pixel: [0; BATCH],
+            len: 0,
+        }
+    }
+}
+
+/// A camera pose's terms for transforming many points with nalgebra's own
+/// operations, bit for bit: `Isometry3 * Point3` rotates by the unit
+/// quaternion `(v, w)` as `t = 2 (v x p)`, `(w t + v x t) + p`, then adds
+/// the translation.
+struct PoseTerms {
+    v: [f32; 3],
+    w: f32,
+    t: [f32; 3],
+}
+
+impl PoseTerms {
+    fn new(pose: &Isometry3<f32>) -> Self {
+        let q = pose.rotation.quaternion();
+        let t = &pose.translation.vector;
+        Self {
+            v: [q.i, q.j, q.k],
+            w: q.w,
+            t: [t.x, t.y, t.z],
+        }
+    }
+
+    /// `pose * p`.
+    #[inline(always)]
+    fn apply(&self, p: [f32; 3]) -> [f32; 3] {
+        let cross = |a: [f32; 3], b: [f32; 3]| {
+            [
+                a[1] * b[2] - a[2] * b[1],
+                a[2] * b[0] - a[0] * b[2],
+                a[0] * b[1] - a[1] * b[0],
+            ]
+        };
+        let t = cross(self.v, p).map(|c| c * 2.0);
+        let c = cross(self.v, t);
+        let r = [0, 1, 2].map(|k| t[k] * self.w + c[k] + p[k]);
+        [0, 1, 2].map(|k| r[k] + self.t[k])
+    }
+}
 
 /// Fixed-point scale of accumulated positions: 2^24 units per metre.
 const POS_SCALE: f32 = 16_777_216.0;
@@ -238,7 +307,12 @@ impl<const N: usize> VoxelGrid<N> {
         if !(ok(x) && ok(y) && ok(z)) {
             return Err(CloudError::BadPoint { x, y, z });
         }
-        let key = self.key(p.xyz);
+        self.add_keyed(self.key(p.xyz), p.xyz, p.rgb)
+    }
+
+    /// Adds one checked point whose cell key is `key`.
+    #[inline(always)]
+    fn add_keyed(&mut self, key: u64, xyz: [f32; 3], rgb: [u8; 3]) -> Result<(), CloudError> {
         let i = match self.cells.get(self.last) {
             Some(c) if c.key == key => self.last,
             _ => self.cell_index(key)?,
@@ -250,10 +324,10 @@ impl<const N: usize> VoxelGrid<N> {
         if cell.count == MAX_POINTS_PER_CELL {
             return Err(CloudError::CellFull);
         }
-        cell.pos[0] += fixed(x);
-        cell.pos[1] += fixed(y);
-        cell.pos[2] += fixed(z);
-        for (acc, &c) in cell.rgb.iter_mut().zip(&p.rgb) {
+        cell.pos[0] += fixed(xyz[0]);
+        cell.pos[1] += fixed(xyz[1]);
+        cell.pos[2] += fixed(xyz[2]);
+        for (acc, &c) in cell.rgb.iter_mut().zip(&rgb) {
             *acc += c as u32;
         }
         cell.count += 1;
@@ -334,7 +408,8 @@ impl<const N: usize> VoxelGrid<N> {
     /// in row-major order as by the per-pixel path (the cells' order depends
     /// on it), skipping runs of [`MASK_SCAN`] unmasked pixels at once; with
     /// `separable` rays (see [`Rays::separable`]) only the table's first row
-    /// and first column are read.
+    /// and first column are read. Up to [`BATCH`] points are transformed and
+    /// keyed at once (loops the compiler vectorises), then added in order.
     fn add_view_from_table(
         &mut self,
         camera: &DepthCamera,
@@ -345,6 +420,8 @@ impl<const N: usize> VoxelGrid<N> {
         mask: &[u8],
     ) -> Result<usize, CloudError> {
         let w = camera.intrinsics.width as usize;
+        let pose = PoseTerms::new(&camera.pose);
+        let mut batch = Batch::default();
         let mut added = 0;
         let first_row = &rays[..w];
         for (v, row) in mask.chunks_exact(w).enumerate() {
@@ -354,30 +431,74 @@ impl<const N: usize> VoxelGrid<N> {
             for chunk in row.chunks(MASK_SCAN) {
                 if chunk.iter().fold(0u8, |a, &m| a | m) != 0 {
                     for (k, &m) in chunk.iter().enumerate() {
-                        if m == 0 {
-                            continue;
-                        }
                         let u = u0 + k;
                         let i = start + u;
+                        let d = depth[i];
+                        if m == 0 || d == 0 {
+                            continue;
+                        }
                         let ray = if separable {
                             [first_row[u][0], y]
                         } else {
                             rays[i]
                         };
-                        if let Some(p) = camera.back_project_ray(ray, depth[i]) {
-                            let c = &rgb[3 * i..3 * i + 3];
-                            self.add(ColoredPoint {
-                                xyz: p.coords.into(),
-                                rgb: [c[0], c[1], c[2]],
-                            })?;
-                            added += 1;
+                        // As `DepthCamera::back_project_ray`.
+                        let z = d as f32 * camera.depth_scale;
+                        let n = batch.len;
+                        (batch.x[n], batch.y[n], batch.z[n]) = (z * ray[0], z * ray[1], z);
+                        batch.pixel[n] = i as u32;
+                        batch.len += 1;
+                        if batch.len == BATCH {
+                            added += self.add_batch(&mut batch, &pose, rgb)?;
                         }
                     }
                 }
                 u0 += chunk.len();
             }
         }
+        added += self.add_batch(&mut batch, &pose, rgb)?;
         Ok(added)
+    }
+
+    /// Transforms the camera-frame points of `batch` to the base frame, keys
+    /// them and adds them in order (the first bad point is the error, after
+    /// the points before it were added, as one [`add`](Self::add) at a time);
+    /// empties the batch and returns how many it held.
+    fn add_batch(
+        &mut self,
+        batch: &mut Batch,
+        pose: &PoseTerms,
+        rgb: &[u8],
+    ) -> Result<usize, CloudError> {
+        let n = batch.len;
+        batch.len = 0;
+        let (x, y, z) = (&mut batch.x[..n], &mut batch.y[..n], &mut batch.z[..n]);
+        let keys = &mut batch.key[..n];
+        let ok = &mut batch.ok[..n];
+        for k in 0..n {
+            let [px, py, pz] = pose.apply([x[k], y[k], z[k]]);
+            let good = |v: f32| v.abs() < MAX_COORD; // false for NaN
+            let g = good(px) & good(py) & good(pz);
+            ok[k] = g;
+            // A bad point is keyed as the origin (never used).
+            let pick = |v: f32| if g { v } else { 0.0 };
+            keys[k] = self.key([pick(px), pick(py), pick(pz)]);
+            (x[k], y[k], z[k]) = (px, py, pz);
+        }
+        for k in 0..n {
+            let (px, py, pz) = (x[k], y[k], z[k]);
+            if !ok[k] {
+                return Err(CloudError::BadPoint {
+                    x: px,
+                    y: py,
+                    z: pz,
+                });
+            }
+            let i = batch.pixel[k] as usize;
+            let c = &rgb[3 * i..3 * i + 3];
+            self.add_keyed(keys[k], [px, py, pz], [c[0], c[1], c[2]])?;
+        }
+        Ok(n)
     }
 
     /// The filtered cloud: one point per occupied cell, the mean of its points'
@@ -402,7 +523,26 @@ impl<const N: usize> VoxelGrid<N> {
 mod tests {
     use super::*;
     use crate::camera::Intrinsics;
-    use nalgebra::Isometry3;
+    use nalgebra::{Point3, Translation3, UnitQuaternion};
+    use proptest::prelude::*;
+
+    proptest! {
+        /// The batched transform is nalgebra's `Isometry3 * Point3`, bit for bit.
+        #[test]
+        fn pose_terms_apply_equals_nalgebra(
+            angles in proptest::array::uniform3(-3.2f32..3.2),
+            shift in proptest::array::uniform3(-2.0f32..2.0),
+            p in proptest::array::uniform3(-1.5f32..1.5),
+        ) {
+            let pose = Isometry3::from_parts(
+                Translation3::new(shift[0], shift[1], shift[2]),
+                UnitQuaternion::from_euler_angles(angles[0], angles[1], angles[2]),
+            );
+            let want = pose * Point3::new(p[0], p[1], p[2]);
+            let got = PoseTerms::new(&pose).apply(p);
+            prop_assert_eq!(got.map(f32::to_bits), [want.x, want.y, want.z].map(f32::to_bits));
+        }
+    }
 
     fn pt(x: f32, y: f32, z: f32, rgb: [u8; 3]) -> ColoredPoint {
         ColoredPoint {

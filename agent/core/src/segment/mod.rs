@@ -250,7 +250,6 @@ fn threshold(
     let w = frame.width as usize;
     let (mut bb, mut count) = (None::<BoundingBox>, 0u32);
     let table = gate.diff_table();
-    let (lo_d, span) = (range.min, range.max.wrapping_sub(range.min));
     let rows = frame
         .rgb
         .chunks_exact(3 * w)
@@ -259,37 +258,16 @@ fn threshold(
     for (v, ((rgb, depth), out)) in rows.enumerate() {
         // Most of a frame is beyond the depth range (background) or has no
         // depth: chunks whose depths all fail skip the colour test, which
-        // would decide nothing there.
-        let chunks = rgb
-            .chunks(3 * DEPTH_CHUNK)
-            .zip(depth.chunks(DEPTH_CHUNK))
-            .zip(out.chunks_mut(DEPTH_CHUNK));
-        for ((rgb, depth), out) in chunks {
-            let any = depth
-                .iter()
-                .fold(false, |a, &d| a | (d.wrapping_sub(lo_d) <= span));
-            if !any {
-                out.fill(0);
-                continue;
-            }
-            let px = rgb.chunks_exact(3).zip(depth).zip(out.iter_mut());
-            if let Some(t) = &table {
-                // Every hue passes: branch-free, value and saturation by table.
-                for ((p, &d), m) in px {
-                    let (r, g, b) = (p[0], p[1], p[2]);
-                    let max = r.max(g).max(b);
-                    let diff = max - r.min(g).min(b);
-                    let on =
-                        (d.wrapping_sub(lo_d) <= span) & (u16::from(diff) >= t[usize::from(max)]);
-                    *m = u8::from(on) * CAND;
-                }
-            } else {
-                for ((p, &d), m) in px {
-                    let on = range.contains(d) && gate.passes(p[0], p[1], p[2]);
-                    *m = u8::from(on) * CAND;
-                }
-            }
+        // would decide nothing there. Full chunks are fixed-size arrays, so
+        // the compiler unrolls them.
+        let (rgb, _) = rgb.as_chunks::<3>();
+        let (rgb_c, rgb_r) = rgb.as_chunks::<DEPTH_CHUNK>();
+        let (depth_c, depth_r) = depth.as_chunks::<DEPTH_CHUNK>();
+        let (out_c, out_r) = out.as_chunks_mut::<DEPTH_CHUNK>();
+        for ((p, d), o) in rgb_c.iter().zip(depth_c).zip(out_c.iter_mut()) {
+            gate_run(p, d, o, range, gate, table.as_ref());
         }
+        gate_run(rgb_r, depth_r, out_r, range, gate, table.as_ref());
         let Some(lo) = components::find(out, |m| m != 0) else {
             continue;
         };
@@ -299,6 +277,42 @@ fn threshold(
     }
     stats.candidate_count = count;
     bb
+}
+
+/// The thresholds of [`threshold`] on one run of pixels: `CAND` or 0 into
+/// `out`, all 0 without a test of colour when no depth is in range.
+#[inline(always)]
+fn gate_run(
+    rgb: &[[u8; 3]],
+    depth: &[u16],
+    out: &mut [u8],
+    range: DepthRange,
+    gate: &ColourGate,
+    table: Option<&[u16; 256]>,
+) {
+    let (lo_d, span) = (range.min, range.max.wrapping_sub(range.min));
+    let any = depth
+        .iter()
+        .fold(false, |a, &d| a | (d.wrapping_sub(lo_d) <= span));
+    if !any {
+        out.fill(0);
+        return;
+    }
+    let px = rgb.iter().zip(depth).zip(out.iter_mut());
+    if let Some(t) = table {
+        // Every hue passes: branch-free, value and saturation by table.
+        for ((&[r, g, b], &d), m) in px {
+            let max = r.max(g).max(b);
+            let diff = max - r.min(g).min(b);
+            let on = (d.wrapping_sub(lo_d) <= span) & (u16::from(diff) >= t[usize::from(max)]);
+            *m = u8::from(on) * CAND;
+        }
+    } else {
+        for ((&[r, g, b], &d), m) in px {
+            let on = range.contains(d) && gate.passes(r, g, b);
+            *m = u8::from(on) * CAND;
+        }
+    }
 }
 
 /// Marks candidates on an edge (`edge_list`) `EDGE` and candidates within
