@@ -325,18 +325,22 @@ pub(crate) fn fill_holes(
         for x in (x0..=x1).step_by(step) {
             let i = y * w + x;
             if not_kept(mask[i]) {
-                flood::<true>(mask, w, r, i, not_kept, OUTSIDE, queue, |_, _| {});
+                span_fill8(mask, w, r, i, not_kept, OUTSIDE, queue);
             }
         }
     }
     let mut filled = 0;
     let hole = |c: u8| c != KEEP && c != OUTSIDE && c != TMP;
     for y in y0..=y1 {
-        for x in x0..=x1 {
+        let mut x = x0;
+        while x <= x1 {
+            // Skip to the next hole pixel of the row.
+            let Some(k) = find(&mask[y * w + x..=y * w + x1], hole) else {
+                break;
+            };
+            x += k;
             let seed = y * w + x;
-            if !hole(mask[seed]) {
-                continue;
-            }
+            x += 1;
             let mut foreign = false;
             let n = flood::<true>(mask, w, r, seed, hole, TMP, queue, |_, c| {
                 foreign |= c == OTHER || c == CUT;
@@ -352,6 +356,66 @@ pub(crate) fn fill_holes(
         }
     }
     filled
+}
+
+/// Scanline flood from `seed` (a pixel passing `member`) over the
+/// 8-connected pixels of `region` passing `member`: labels them `label`
+/// (which fails `member`) a maximal row run at a time, as [`span_fill`] does
+/// for 4-connected ones; a run's neighbours are the pixels of the rows above
+/// and below from one column before it to one after. The same pixels as a
+/// pixel-by-pixel flood, in fewer steps. `queue` is a stack of run starts
+/// (see [`span_fill`]: a run's end is found again by scanning its label,
+/// also when earlier floods used the same label, since a pixel beside a run
+/// would have joined that flood).
+#[inline(always)]
+fn span_fill8(
+    mask: &mut [u8],
+    w: usize,
+    region: BoundingBox,
+    seed: usize,
+    member: impl Fn(u8) -> bool + Copy,
+    label: u8,
+    queue: &mut [u32],
+) {
+    let (x0, x1) = (region.u_min as usize, region.u_max as usize);
+    let (y0, y1) = (region.v_min as usize, region.v_max as usize);
+    let mut top = 0usize;
+    let fill_run = |mask: &mut [u8], queue: &mut [u32], top: &mut usize, x: usize, y: usize| {
+        let row = y * w;
+        let mut l = x;
+        while l > x0 && member(mask[row + l - 1]) {
+            l -= 1;
+        }
+        let r = x + find(&mask[row + x + 1..=row + x1], |m| !member(m)).unwrap_or(x1 - x);
+        mask[row + l..=row + r].fill(label);
+        queue[*top] = (row + l) as u32;
+        *top += 1;
+        r
+    };
+    let rc = RowCol::new(w);
+    let (sx, sy) = rc.split(seed);
+    fill_run(mask, queue, &mut top, sx, sy);
+    while top > 0 {
+        top -= 1;
+        let start = queue[top] as usize;
+        let (l, y) = rc.split(start);
+        let row = y * w;
+        let r = l + run_len(&mask[row + l + 1..=row + x1], label);
+        let (a, b) = (l.saturating_sub(1).max(x0), (r + 1).min(x1));
+        for yy in [y.wrapping_sub(1), y + 1] {
+            if yy < y0 || yy > y1 {
+                continue;
+            }
+            let mut x = a;
+            while x <= b {
+                let over = &mask[yy * w + x..=yy * w + b];
+                let Some(k) = find(over, member) else {
+                    break;
+                };
+                x = fill_run(mask, queue, &mut top, x + k, yy) + 1;
+            }
+        }
+    }
 }
 
 /// Scanline flood from `seed` (a `member` pixel) over the 4-connected
@@ -530,7 +594,56 @@ fn flood<const EIGHT: bool>(
 
 #[cfg(test)]
 mod tests {
-    use super::{RowCol, find, rfind};
+    use super::super::codes::{BG, CUT, OTHER};
+    use super::*;
+    use proptest::prelude::*;
+    use std::vec::Vec;
+
+    proptest! {
+        /// The 8-connected scanline flood labels the pixels the pixel-by-pixel
+        /// flood does, also for several floods with one label (the outside of
+        /// `fill_holes`, seeded from a region's border).
+        #[test]
+        fn span_fill8_equals_the_pixel_flood(
+            w in 3usize..40,
+            h in 3usize..30,
+            density in 0u32..100,
+            bits in proptest::collection::vec(any::<u32>(), 1200),
+            region in (0u32..6, 0u32..6, 0u32..6, 0u32..6),
+        ) {
+            // Codes: kept about `density`% of pixels, else a mix of others.
+            let codes = [BG, CUT, OTHER, CAND];
+            let mask: Vec<u8> = (0..w * h)
+                .map(|i| {
+                    let b = bits[i % bits.len()].rotate_left(i as u32 / 1200);
+                    if b % 100 < density { KEEP } else { codes[(b >> 8) as usize % 4] }
+                })
+                .collect();
+            let r = BoundingBox {
+                u_min: region.0.min(w as u32 - 1),
+                v_min: region.1.min(h as u32 - 1),
+                u_max: (w as u32 - 1).saturating_sub(region.2).max(region.0.min(w as u32 - 1)),
+                v_max: (h as u32 - 1).saturating_sub(region.3).max(region.1.min(h as u32 - 1)),
+            };
+            let not_kept = |c: u8| c != KEEP && c != OUTSIDE;
+            let (mut a, mut b) = (mask.clone(), mask);
+            let mut queue = std::vec![0u32; w * h];
+            for y in r.v_min as usize..=r.v_max as usize {
+                for x in r.u_min as usize..=r.u_max as usize {
+                    let border = y == r.v_min as usize || y == r.v_max as usize
+                        || x == r.u_min as usize || x == r.u_max as usize;
+                    let i = y * w + x;
+                    if border && not_kept(a[i]) {
+                        flood::<true>(&mut a, w, r, i, not_kept, OUTSIDE, &mut queue, |_, _| {});
+                    }
+                    if border && not_kept(b[i]) {
+                        span_fill8(&mut b, w, r, i, not_kept, OUTSIDE, &mut queue);
+                    }
+                }
+            }
+            prop_assert_eq!(a, b);
+        }
+    }
 
     #[test]
     fn find_and_rfind_equal_position_and_rposition() {

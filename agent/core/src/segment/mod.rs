@@ -298,16 +298,30 @@ fn gate_run(
         out.fill(0);
         return;
     }
-    let px = rgb.iter().zip(depth).zip(out.iter_mut());
     if let Some(t) = table {
-        // Every hue passes: branch-free, value and saturation by table.
-        for ((&[r, g, b], &d), m) in px {
-            let max = r.max(g).max(b);
-            let diff = max - r.min(g).min(b);
-            let on = (d.wrapping_sub(lo_d) <= span) & (u16::from(diff) >= t[usize::from(max)]);
+        // Every hue passes: branch-free, value and saturation by table. Three
+        // loops, so that only the table look-up is one pixel at a time.
+        let n = out.len().min(DEPTH_CHUNK);
+        let (mut max, mut diff, mut least) =
+            ([0u8; DEPTH_CHUNK], [0u8; DEPTH_CHUNK], [0u16; DEPTH_CHUNK]);
+        for ((&[r, g, b], v), dv) in rgb.iter().zip(&mut max[..n]).zip(&mut diff[..n]) {
+            *v = r.max(g).max(b);
+            *dv = *v - r.min(g).min(b);
+        }
+        for (l, &v) in least[..n].iter_mut().zip(&max[..n]) {
+            *l = t[usize::from(v)];
+        }
+        let px = depth
+            .iter()
+            .zip(&diff[..n])
+            .zip(&least[..n])
+            .zip(out.iter_mut());
+        for (((&d, &dv), &l), m) in px {
+            let on = (d.wrapping_sub(lo_d) <= span) & (u16::from(dv) >= l);
             *m = u8::from(on) * CAND;
         }
     } else {
+        let px = rgb.iter().zip(depth).zip(out.iter_mut());
         for ((&[r, g, b], &d), m) in px {
             let on = range.contains(d) && gate.passes(r, g, b);
             *m = u8::from(on) * CAND;
@@ -345,16 +359,25 @@ fn summarise(
 ) {
     let w = frame.width as usize;
     let (mut count, mut with_depth, mut su, mut sv) = (0u32, 0u32, 0u64, 0u64);
+    let (lo, span) = (range.min, range.max.wrapping_sub(range.min));
+    let (u0, u1) = (kept.u_min as usize, kept.u_max as usize);
     for v in kept.v_min as usize..=kept.v_max as usize {
-        for u in kept.u_min as usize..=kept.u_max as usize {
-            let i = v * w + u;
-            if mask[i] == MASK_ON {
-                count += 1;
-                with_depth += u32::from(range.contains(frame.depth[i]));
-                su += u as u64;
-                sv += v as u64;
-            }
+        // Branch-free per row; column sums relative to the box.
+        let (m, d) = (
+            &mask[v * w + u0..=v * w + u1],
+            &frame.depth[v * w + u0..=v * w + u1],
+        );
+        let (mut n, mut nd, mut s) = (0u32, 0u32, 0u64);
+        for (k, (&m, &d)) in m.iter().zip(d).enumerate() {
+            let on = u32::from(m == MASK_ON);
+            n += on;
+            nd += on & u32::from(d.wrapping_sub(lo) <= span);
+            s += u64::from(on) * k as u64;
         }
+        count += n;
+        with_depth += nd;
+        su += s + u0 as u64 * u64::from(n);
+        sv += v as u64 * u64::from(n);
     }
     stats.pixel_count = count;
     stats.depth_pixel_count = with_depth;
