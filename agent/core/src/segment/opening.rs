@@ -235,7 +235,7 @@ pub(crate) fn open_component(
 
 /// Chamfer 3-4 distance (saturated at `cap + 1`) from the cells of `codes`
 /// equal to `source`, over the box `b` of a grid `stride` cells wide, into
-/// `dist`. Beyond the box, a side in `sources` is all sources, the others
+/// `dist` (whose entries past the box's last row are scratch). Beyond the box, a side in `sources` is all sources, the others
 /// are infinitely far.
 #[allow(clippy::too_many_arguments)]
 fn chamfer(
@@ -254,6 +254,15 @@ fn chamfer(
     let out = |s: bool| if s { 0 } else { far };
     let (left_out, right_out) = (out(sources.left), out(sources.right));
     let (top_out, bottom_out) = (out(sources.top), out(sources.bottom));
+    // Rows past the box's last are free: a row of them is the doubling
+    // scan's scratch (else the scan runs one cell at a time).
+    let end = (y1 + 1) * stride;
+    let (dist, mut tmp) = if dist.len() >= end + n {
+        let (d, t) = dist.split_at_mut(end);
+        (d, Some(&mut t[..n]))
+    } else {
+        (dist, None)
+    };
     // Forward pass: up-left, up, up-right (vectorisable), then left.
     for y in y0..=y1 {
         let row = y * stride + x0;
@@ -265,15 +274,18 @@ fn chamfer(
         } else {
             cur.fill(top_out.saturating_add(AXIAL).min(far));
         }
-        let mut left = left_out;
         for (d, &m) in cur.iter_mut().zip(&codes[row..row + n]) {
-            let v = if m == source {
-                0
-            } else {
-                (*d).min(left + AXIAL).min(far)
-            };
-            *d = v;
-            left = v;
+            *d = if m == source { 0 } else { (*d).min(far) };
+        }
+        if let Some(tmp) = tmp.as_deref_mut() {
+            scan_doubling(cur, tmp, left_out, far, false);
+        } else {
+            let mut left = left_out;
+            for d in cur.iter_mut() {
+                let v = (*d).min(left + AXIAL);
+                *d = v;
+                left = v;
+            }
         }
     }
     // Backward pass: down-left, down, down-right (vectorisable), then right.
@@ -288,12 +300,68 @@ fn chamfer(
             let v = bottom_out.saturating_add(AXIAL);
             cur.iter_mut().for_each(|d| *d = (*d).min(v));
         }
-        let mut right = right_out;
-        for d in cur.iter_mut().rev() {
-            let v = (*d).min(right + AXIAL);
-            *d = v;
-            right = v;
+        if let Some(tmp) = tmp.as_deref_mut() {
+            scan_doubling(cur, tmp, right_out, far, true);
+        } else {
+            let mut right = right_out;
+            for d in cur.iter_mut().rev() {
+                let v = (*d).min(right + AXIAL);
+                *d = v;
+                right = v;
+            }
         }
+    }
+}
+
+/// The row scan of [`chamfer`]: `v[x] = min(a[x], v[x - 1] + AXIAL)` from
+/// the left with `v[-1] = beyond` (from the right when `reverse`), over
+/// `a = row` with every `a[x] <= far`, in place. Unrolled, `v[x]` is the
+/// least `a[x - k] + AXIAL k` (and `beyond + AXIAL (x + 1)`); terms with
+/// `AXIAL k >= far` never win (`v[x] <= a[x] <= far`), so doubling steps
+/// (`v = min(v, v shifted by s + AXIAL s)`, `s = 1, 2, 4, ...`, covering
+/// `k < 2 s`) until `2 s AXIAL >= far` give it exactly, each step a
+/// vectorisable pass ping-ponged through `tmp` (at least as long as `row`).
+fn scan_doubling(row: &mut [u16], tmp: &mut [u16], beyond: u16, far: u16, reverse: bool) {
+    let n = row.len();
+    let tmp = &mut tmp[..n];
+    if reverse {
+        row.reverse();
+    }
+    // The term from beyond the end, where it can win.
+    if beyond < far {
+        let mut t = beyond;
+        for v in row.iter_mut() {
+            t = t.saturating_add(AXIAL);
+            if t >= far {
+                break;
+            }
+            *v = (*v).min(t);
+        }
+    }
+    let (mut src, mut dst) = (row, tmp);
+    let mut s = 1usize;
+    let mut in_row = true;
+    loop {
+        let add = AXIAL * s as u16;
+        let k = s.min(n);
+        dst[..k].copy_from_slice(&src[..k]);
+        for ((d, &a), &b) in dst[k..].iter_mut().zip(&src[k..]).zip(&src[..n - k]) {
+            *d = a.min(b.saturating_add(add));
+        }
+        core::mem::swap(&mut src, &mut dst);
+        in_row = !in_row;
+        if 2 * u32::from(add) >= u32::from(far) || s >= n {
+            break;
+        }
+        s *= 2;
+    }
+    // `src` holds the result: back into the row if it ended in `tmp`.
+    if !in_row {
+        dst.copy_from_slice(src);
+    }
+    let row = if in_row { src } else { dst };
+    if reverse {
+        row.reverse();
     }
 }
 
@@ -376,19 +444,33 @@ pub(crate) fn close_kept(
     for (out, src) in rows.chunks_exact_mut(bw).zip(flags.chunks_exact(bw)) {
         window(src, out, c, u16::min, Some(0));
     }
+    // A pixel may be added when its whole column window is in the eroded
+    // rows: AND the rows into `flags` (free again), one vectorisable pass
+    // per offset, then add the `BG` pixels there without a branch.
     let mut added = 0;
+    let (u0, u1) = (kept.u_min as usize, kept.u_max as usize);
     for y in kept.v_min as usize..=kept.v_max as usize {
         let gy = y - y0;
         if gy < c || gy + c >= bh {
             continue;
         }
-        for x in kept.u_min as usize..=kept.u_max as usize {
-            let i = y * w + x;
-            if mask[i] == BG && (gy - c..=gy + c).all(|yy| rows[yy * bw + x - x0] == 1) {
-                mask[i] = KEEP;
-                added += 1;
+        let all = &mut flags[gy * bw + u0 - x0..=gy * bw + u1 - x0];
+        for (o, &r) in all.iter_mut().zip(&rows[(gy - c) * bw + u0 - x0..]) {
+            *o = r as u8;
+        }
+        for yy in gy - c + 1..=gy + c {
+            for (o, &r) in all.iter_mut().zip(&rows[yy * bw + u0 - x0..]) {
+                *o &= r as u8;
             }
         }
+        let row = &mut mask[y * w + u0..=y * w + u1];
+        let mut n = 0u32;
+        for (m, &a) in row.iter_mut().zip(all.iter()) {
+            let add = (*m == BG) & (a == 1);
+            n += u32::from(add);
+            *m = if add { KEEP } else { *m };
+        }
+        added += n;
     }
     added
 }
@@ -478,8 +560,17 @@ mod tests {
             top: true,
             bottom: true,
         };
-        for (sides, cap) in [(Sides::NONE, 1000u16), (Sides::NONE, 20), (all, 1000)] {
-            let mut dist = vec![0u16; gw * gh];
+        // Without room past the grid the row scans run one cell at a time,
+        // with a row of room by doubling steps: both are checked.
+        let cases = [
+            (Sides::NONE, 1000u16),
+            (Sides::NONE, 20),
+            (all, 1000),
+            (Sides::NONE, 3),
+            (all, 27),
+        ];
+        for ((sides, cap), room) in cases.into_iter().flat_map(|c| [(c, 0), (c, gw)]) {
+            let mut dist = vec![0u16; gw * gh + room];
             chamfer(&codes, gw, grid, &mut dist, cap, 1, sides);
             for y in 0..gh as i64 {
                 for x in 0..gw as i64 {
@@ -500,7 +591,7 @@ mod tests {
                             .min(3 * (gh as i64 - y));
                     }
                     let got = i64::from(dist[y as usize * gw + x as usize]);
-                    assert_eq!(got, best, "cell {x},{y} cap {cap}");
+                    assert_eq!(got, best, "cell {x},{y} cap {cap} room {room}");
                 }
             }
         }
