@@ -150,7 +150,18 @@ fn gradient(
         for x in (x0..xa).chain(xb + 1..=x1) {
             grad[row + x] = 0;
         }
-        let n = xb + 1 - xa;
+        // Only a valid centre has a magnitude: the row's run from its first
+        // to its last valid depth is computed, the rest is 0.
+        let valid = |d: u16| d.wrapping_sub(lo) <= span;
+        let centres = &depth[row + xa..=row + xb];
+        let Some(first) = find_u16(centres, valid) else {
+            grad[row + xa..=row + xb].fill(0);
+            continue;
+        };
+        let last = rfind_u16(centres, valid).unwrap_or(first);
+        grad[row + xa..row + xa + first].fill(0);
+        grad[row + xa + last + 1..=row + xb].fill(0);
+        let (xa, n) = (xa + first, last + 1 - first);
         let at = |r: usize, k: usize| &depth[r + xa - 1 + k..r + xa - 1 + k + n];
         let (tl, tc, tr) = (at(row - w, 0), at(row - w, 1), at(row - w, 2));
         let (ml, mc, mr) = (at(row, 0), at(row, 1), at(row, 2));
@@ -192,6 +203,44 @@ fn gradient(
             out[k] = if valid(c) { m } else { 0 };
         }
     }
+}
+
+/// Depths tested at once by [`find_u16`] and [`rfind_u16`].
+const SCAN16: usize = 16;
+
+/// The index of the first depth of `s` for which `hit` holds, [`SCAN16`] at
+/// a time (the test of a whole chunk vectorises).
+#[inline(always)]
+fn find_u16(s: &[u16], hit: impl Fn(u16) -> bool + Copy) -> Option<usize> {
+    let mut chunks = s.chunks_exact(SCAN16);
+    let mut base = 0;
+    for c in &mut chunks {
+        if c.iter().fold(false, |a, &d| a | hit(d)) {
+            return c.iter().position(|&d| hit(d)).map(|k| base + k);
+        }
+        base += SCAN16;
+    }
+    chunks
+        .remainder()
+        .iter()
+        .position(|&d| hit(d))
+        .map(|k| base + k)
+}
+
+/// The index of the last depth of `s` for which `hit` holds (see
+/// [`find_u16`]).
+#[inline(always)]
+fn rfind_u16(s: &[u16], hit: impl Fn(u16) -> bool + Copy) -> Option<usize> {
+    let mut chunks = s.rchunks_exact(SCAN16);
+    let mut end = s.len();
+    for c in &mut chunks {
+        let start = end - SCAN16;
+        if c.iter().fold(false, |a, &d| a | hit(d)) {
+            return c.iter().rposition(|&d| hit(d)).map(|k| start + k);
+        }
+        end = start;
+    }
+    chunks.remainder().iter().rposition(|&d| hit(d))
 }
 
 /// Widest depth range (raw units) whose Sobel sums [`gradient`] takes in
@@ -314,4 +363,47 @@ fn suppress_and_link(
         }
     }
     tail as u32
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{find_u16, rfind_u16};
+
+    #[test]
+    fn find_u16_and_rfind_u16_equal_position_and_rposition() {
+        let mut s = [0u16; 100];
+        for len in [0usize, 1, 15, 16, 17, 32, 47, 100] {
+            for at in [
+                None,
+                Some(0),
+                Some(7),
+                Some(15),
+                Some(16),
+                Some(40),
+                Some(99),
+            ] {
+                s.fill(0);
+                for k in [Some(3usize), at, Some(len.saturating_sub(2))]
+                    .into_iter()
+                    .flatten()
+                {
+                    if k < len {
+                        s[k] = 300;
+                    }
+                }
+                let v = &s[..len];
+                let hit = |d: u16| d.wrapping_sub(120) <= 380;
+                assert_eq!(
+                    find_u16(v, hit),
+                    v.iter().position(|&d| hit(d)),
+                    "{len} {at:?}"
+                );
+                assert_eq!(
+                    rfind_u16(v, hit),
+                    v.iter().rposition(|&d| hit(d)),
+                    "{len} {at:?}"
+                );
+            }
+        }
+    }
 }
