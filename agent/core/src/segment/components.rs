@@ -221,9 +221,15 @@ pub(crate) fn list_kept(mask: &[u8], w: usize, b: BoundingBox, queue: &mut [u32]
     n
 }
 
-/// Grows the `KEEP` pixels listed in `queue[..n]` (bounding box `kept`) by
-/// up to `steps` 4-connected pixels into `CUT` pixels. Returns the new
-/// bounding box.
+/// Grows the `KEEP` pixels listed in `queue[..n]` (all of them; bounding box
+/// `kept`) by up to `steps` 4-connected pixels into `CUT` pixels, one
+/// breadth-first layer a step. Returns the new bounding box.
+///
+/// The first layer is the `CUT` pixels 4-adjacent to a `KEEP` one: they are
+/// found by scanning the box grown by a pixel for `CUT` pixels (the few of
+/// the cut band, 32 bytes at a time) rather than by visiting every kept
+/// pixel's neighbours, and marked `TMP` until the layer is complete; the
+/// later layers grow from the pixels added.
 pub(crate) fn regrow(
     mask: &mut [u8],
     w: usize,
@@ -233,9 +239,42 @@ pub(crate) fn regrow(
     steps: u8,
     queue: &mut [u32],
 ) -> BoundingBox {
-    let (mut start, mut end) = (0, n);
+    if steps == 0 {
+        return kept;
+    }
+    let b = kept.grow(1, w as u32, h as u32);
+    let (x0, x1) = (b.u_min as usize, b.u_max as usize);
+    let mut next = n;
+    for y in b.v_min as usize..=b.v_max as usize {
+        let row = y * w;
+        let mut x = x0;
+        while x <= x1 {
+            let Some(k) = find(&mask[row + x..=row + x1], |m| m == CUT) else {
+                break;
+            };
+            x += k;
+            let i = row + x;
+            let touches = (x > 0 && mask[i - 1] == KEEP)
+                || (x + 1 < w && mask[i + 1] == KEEP)
+                || (y > 0 && mask[i - w] == KEEP)
+                || (y + 1 < h && mask[i + w] == KEEP);
+            if touches {
+                mask[i] = TMP;
+                queue[next] = i as u32;
+                next += 1;
+            }
+            x += 1;
+        }
+    }
+    for &i in &queue[n..next] {
+        mask[i as usize] = KEEP;
+    }
+    let (mut start, mut end) = (n, next);
     let rc = RowCol::new(w);
-    for _ in 0..steps {
+    for _ in 1..steps {
+        if start == end {
+            break;
+        }
         let mut next = end;
         for k in start..end {
             let i = queue[k] as usize;
@@ -259,9 +298,6 @@ pub(crate) fn regrow(
             if y + 1 < h {
                 visit(i + w);
             }
-        }
-        if next == end {
-            break;
         }
         (start, end) = (end, next);
     }
