@@ -186,7 +186,7 @@ fn choose_among(
 }
 
 /// Marks the component of `seed` (`OTHER`) as `KEEP`; returns its bounding
-/// box (`queue` is overwritten; [`list_kept`] lists the pixels).
+/// box (`queue` is overwritten).
 pub(crate) fn keep(
     mask: &mut [u8],
     w: usize,
@@ -207,23 +207,9 @@ pub(crate) fn keep(
     bb.unwrap_or(image)
 }
 
-/// Lists the `KEEP` pixels inside `b` in `queue`; returns their count.
-pub(crate) fn list_kept(mask: &[u8], w: usize, b: BoundingBox, queue: &mut [u32]) -> usize {
-    let mut n = 0;
-    for y in b.v_min as usize..=b.v_max as usize {
-        let start = y * w + b.u_min as usize;
-        let row = &mask[start..=y * w + b.u_max as usize];
-        for (k, _) in row.iter().enumerate().filter(|&(_, &m)| m == KEEP) {
-            queue[n] = (start + k) as u32;
-            n += 1;
-        }
-    }
-    n
-}
-
-/// Grows the `KEEP` pixels listed in `queue[..n]` (all of them; bounding box
-/// `kept`) by up to `steps` 4-connected pixels into `CUT` pixels, one
-/// breadth-first layer a step. Returns the new bounding box.
+/// Grows the `KEEP` pixels (bounding box `kept`) by up to `steps`
+/// 4-connected pixels into `CUT` pixels, one breadth-first layer a step
+/// (`queue` is overwritten). Returns the new bounding box.
 ///
 /// The first layer is the `CUT` pixels 4-adjacent to a `KEEP` one: they are
 /// found by scanning the box grown by a pixel for `CUT` pixels (the few of
@@ -234,7 +220,6 @@ pub(crate) fn regrow(
     mask: &mut [u8],
     w: usize,
     h: usize,
-    n: usize,
     kept: BoundingBox,
     steps: u8,
     queue: &mut [u32],
@@ -242,6 +227,7 @@ pub(crate) fn regrow(
     if steps == 0 {
         return kept;
     }
+    let n = 0;
     let b = kept.grow(1, w as u32, h as u32);
     let (x0, x1) = (b.u_min as usize, b.u_max as usize);
     let mut next = n;

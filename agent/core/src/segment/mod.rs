@@ -181,7 +181,6 @@ pub fn segment(
     let mut kept = components::keep(mask, w, h, seed, scratch.queue);
 
     // 5. Open: cut thin parts (stem, peduncle) off the pepper.
-    let n_kept;
     if params.open_radius_px > 0 {
         let core_rule = components::Chooser {
             min_area: 1,
@@ -201,16 +200,11 @@ pub fn segment(
             scratch.edges,
             scratch.queue,
         ) {
-            (kept, n_kept) = b;
-        } else {
-            // The opening used the queue: list the component again.
-            n_kept = components::list_kept(mask, w, kept, scratch.queue);
+            kept = b;
         }
-    } else {
-        n_kept = components::list_kept(mask, w, kept, scratch.queue);
     }
     // 6. Regrow into the cut band and close.
-    let kept = components::regrow(mask, w, h, n_kept, kept, params.regrow_px, scratch.queue);
+    let kept = components::regrow(mask, w, h, kept, params.regrow_px, scratch.queue);
     if params.close_radius_px > 0 {
         stats.filled_count += opening::close_kept(
             mask,

@@ -38,7 +38,7 @@
 use super::BoundingBox;
 use super::canny::DepthRange;
 use super::codes::{BG, CUT, EDGE, KEEP, OTHER};
-use super::components::{Chooser, RowCol, choose_flags};
+use super::components::{Chooser, RowCol, choose_flags, find, rfind};
 
 /// Chamfer 3-4 step along a row or column (3 units per pixel). (The
 /// closing's squares are separable and need no distance transform.)
@@ -80,9 +80,8 @@ impl Sides {
 
 /// Opens the `KEEP` component (bounding box `kept`) as the module docs
 /// describe. Pixels the opening removes become `OTHER`. Returns the new
-/// bounding box of `KEEP` and its pixel count `n`, the pixels listed in
-/// `queue[..n]`; or `None` when no core blob holds a `KEEP` pixel, the mask
-/// unchanged but `queue` overwritten.
+/// bounding box of `KEEP`; `None` when no core blob holds a `KEEP` pixel
+/// (the mask unchanged) or no `KEEP` pixel is left. `queue` is overwritten.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn open_component(
     mask: &mut [u8],
@@ -97,7 +96,7 @@ pub(crate) fn open_component(
     dist: &mut [u16],
     flags: &mut [u8],
     queue: &mut [u32],
-) -> Option<(BoundingBox, usize)> {
+) -> Option<BoundingBox> {
     let (r2, c2) = (u16::from(radius).div_ceil(2), u16::from(close).div_ceil(2));
     // Far enough out that the box border, taken as outside, erodes no pixel
     // of the component.
@@ -208,29 +207,21 @@ pub(crate) fn open_component(
     let reach = r + c + AXIAL;
     chamfer(flags, gw, grid, dist, reach, flag::CHOSEN, Sides::NONE);
     let mut bb: Option<BoundingBox> = None;
-    let mut n = 0;
+    let (u0, u1) = (kept.u_min as usize, kept.u_max as usize);
     for y in kept.v_min as usize..=kept.v_max as usize {
         let grow_row = &dist[((y - y0) / 2) * gw..((y - y0) / 2 + 1) * gw];
-        let (mut lo, mut hi) = (usize::MAX, 0);
-        for x in kept.u_min as usize..=kept.u_max as usize {
-            let i = y * w + x;
-            if mask[i] != KEEP {
-                continue;
-            }
-            if grow_row[(x - x0) / 2] > reach {
-                mask[i] = OTHER;
-                continue;
-            }
-            queue[n] = i as u32;
-            n += 1;
-            lo = lo.min(x);
-            hi = x;
+        let row = &mut mask[y * w + u0..=y * w + u1];
+        for (k, m) in row.iter_mut().enumerate() {
+            let cut = grow_row[(u0 + k - x0) / 2] > reach;
+            *m = if (*m == KEEP) & cut { OTHER } else { *m };
         }
-        if lo <= hi {
-            bb = Some(BoundingBox::with_row(bb, y as u32, lo as u32, hi as u32));
+        if let Some(lo) = find(row, |m| m == KEEP) {
+            let hi = rfind(row, |m| m == KEEP).unwrap_or(lo);
+            let (lo, hi) = ((u0 + lo) as u32, (u0 + hi) as u32);
+            bb = Some(BoundingBox::with_row(bb, y as u32, lo, hi));
         }
     }
-    bb.map(|b| (b, n))
+    bb
 }
 
 /// Chamfer 3-4 distance (saturated at `cap + 1`) from the cells of `codes`
