@@ -181,7 +181,6 @@ pub fn segment(
     let mut kept = components::keep(mask, w, h, seed, scratch.queue);
 
     // 5. Open: cut thin parts (stem, peduncle) off the pepper.
-    let n_kept;
     if params.open_radius_px > 0 {
         let core_rule = components::Chooser {
             min_area: 1,
@@ -201,16 +200,11 @@ pub fn segment(
             scratch.edges,
             scratch.queue,
         ) {
-            (kept, n_kept) = b;
-        } else {
-            // The opening used the queue: list the component again.
-            n_kept = components::list_kept(mask, w, kept, scratch.queue);
+            kept = b;
         }
-    } else {
-        n_kept = components::list_kept(mask, w, kept, scratch.queue);
     }
     // 6. Regrow into the cut band and close.
-    let kept = components::regrow(mask, w, h, n_kept, kept, params.regrow_px, scratch.queue);
+    let kept = components::regrow(mask, w, h, kept, params.regrow_px, scratch.queue);
     if params.close_radius_px > 0 {
         stats.filled_count += opening::close_kept(
             mask,
@@ -236,6 +230,9 @@ pub fn segment(
     Ok(stats)
 }
 
+/// Pixels per depth pre-test of [`threshold`].
+const DEPTH_CHUNK: usize = 16;
+
 /// Writes `CAND` / 0 for every pixel; returns the candidates' bounding box.
 fn threshold(
     frame: &RgbdFrame<'_>,
@@ -247,29 +244,24 @@ fn threshold(
     let w = frame.width as usize;
     let (mut bb, mut count) = (None::<BoundingBox>, 0u32);
     let table = gate.diff_table();
-    let (lo_d, span) = (range.min, range.max.wrapping_sub(range.min));
     let rows = frame
         .rgb
         .chunks_exact(3 * w)
         .zip(frame.depth.chunks_exact(w))
         .zip(mask.chunks_exact_mut(w));
     for (v, ((rgb, depth), out)) in rows.enumerate() {
-        let px = rgb.chunks_exact(3).zip(depth).zip(out.iter_mut());
-        if let Some(t) = &table {
-            // Every hue passes: branch-free, value and saturation by table.
-            for ((p, &d), m) in px {
-                let (r, g, b) = (p[0], p[1], p[2]);
-                let max = r.max(g).max(b);
-                let diff = max - r.min(g).min(b);
-                let on = (d.wrapping_sub(lo_d) <= span) & (u16::from(diff) >= t[usize::from(max)]);
-                *m = u8::from(on) * CAND;
-            }
-        } else {
-            for ((p, &d), m) in px {
-                let on = range.contains(d) && gate.passes(p[0], p[1], p[2]);
-                *m = u8::from(on) * CAND;
-            }
+        // Most of a frame is beyond the depth range (background) or has no
+        // depth: chunks whose depths all fail skip the colour test, which
+        // would decide nothing there. Full chunks are fixed-size arrays, so
+        // the compiler unrolls them.
+        let (rgb, _) = rgb.as_chunks::<3>();
+        let (rgb_c, rgb_r) = rgb.as_chunks::<DEPTH_CHUNK>();
+        let (depth_c, depth_r) = depth.as_chunks::<DEPTH_CHUNK>();
+        let (out_c, out_r) = out.as_chunks_mut::<DEPTH_CHUNK>();
+        for ((p, d), o) in rgb_c.iter().zip(depth_c).zip(out_c.iter_mut()) {
+            gate_run(p, d, o, range, gate, table.as_ref());
         }
+        gate_run(rgb_r, depth_r, out_r, range, gate, table.as_ref());
         let Some(lo) = components::find(out, |m| m != 0) else {
             continue;
         };
@@ -279,6 +271,56 @@ fn threshold(
     }
     stats.candidate_count = count;
     bb
+}
+
+/// The thresholds of [`threshold`] on one run of pixels: `CAND` or 0 into
+/// `out`, all 0 without a test of colour when no depth is in range.
+#[inline(always)]
+fn gate_run(
+    rgb: &[[u8; 3]],
+    depth: &[u16],
+    out: &mut [u8],
+    range: DepthRange,
+    gate: &ColourGate,
+    table: Option<&[u16; 256]>,
+) {
+    let (lo_d, span) = (range.min, range.max.wrapping_sub(range.min));
+    let any = depth
+        .iter()
+        .fold(false, |a, &d| a | (d.wrapping_sub(lo_d) <= span));
+    if !any {
+        out.fill(0);
+        return;
+    }
+    if let Some(t) = table {
+        // Every hue passes: branch-free, value and saturation by table. Three
+        // loops, so that only the table look-up is one pixel at a time.
+        let n = out.len().min(DEPTH_CHUNK);
+        let (mut max, mut diff, mut least) =
+            ([0u8; DEPTH_CHUNK], [0u8; DEPTH_CHUNK], [0u16; DEPTH_CHUNK]);
+        for ((&[r, g, b], v), dv) in rgb.iter().zip(&mut max[..n]).zip(&mut diff[..n]) {
+            *v = r.max(g).max(b);
+            *dv = *v - r.min(g).min(b);
+        }
+        for (l, &v) in least[..n].iter_mut().zip(&max[..n]) {
+            *l = t[usize::from(v)];
+        }
+        let px = depth
+            .iter()
+            .zip(&diff[..n])
+            .zip(&least[..n])
+            .zip(out.iter_mut());
+        for (((&d, &dv), &l), m) in px {
+            let on = (d.wrapping_sub(lo_d) <= span) & (u16::from(dv) >= l);
+            *m = u8::from(on) * CAND;
+        }
+    } else {
+        let px = rgb.iter().zip(depth).zip(out.iter_mut());
+        for ((&[r, g, b], &d), m) in px {
+            let on = range.contains(d) && gate.passes(r, g, b);
+            *m = u8::from(on) * CAND;
+        }
+    }
 }
 
 /// Marks candidates on an edge (`edge_list`) `EDGE` and candidates within
@@ -311,16 +353,25 @@ fn summarise(
 ) {
     let w = frame.width as usize;
     let (mut count, mut with_depth, mut su, mut sv) = (0u32, 0u32, 0u64, 0u64);
+    let (lo, span) = (range.min, range.max.wrapping_sub(range.min));
+    let (u0, u1) = (kept.u_min as usize, kept.u_max as usize);
     for v in kept.v_min as usize..=kept.v_max as usize {
-        for u in kept.u_min as usize..=kept.u_max as usize {
-            let i = v * w + u;
-            if mask[i] == MASK_ON {
-                count += 1;
-                with_depth += u32::from(range.contains(frame.depth[i]));
-                su += u as u64;
-                sv += v as u64;
-            }
+        // Branch-free per row; column sums relative to the box.
+        let (m, d) = (
+            &mask[v * w + u0..=v * w + u1],
+            &frame.depth[v * w + u0..=v * w + u1],
+        );
+        let (mut n, mut nd, mut s) = (0u32, 0u32, 0u64);
+        for (k, (&m, &d)) in m.iter().zip(d).enumerate() {
+            let on = u32::from(m == MASK_ON);
+            n += on;
+            nd += on & u32::from(d.wrapping_sub(lo) <= span);
+            s += u64::from(on) * k as u64;
         }
+        count += n;
+        with_depth += nd;
+        su += s + u0 as u64 * u64::from(n);
+        sv += v as u64 * u64::from(n);
     }
     stats.pixel_count = count;
     stats.depth_pixel_count = with_depth;
