@@ -33,7 +33,7 @@ pub fn sim_board() -> PathBuf {
 /// A temporary folder that lives as long as this test process. A static
 /// fixture's [`tempfile::TempDir`] is never dropped (statics are not), so
 /// its folder would stay behind after every run; these folders are named
-/// `pepper-bench-<pid>-*` instead, and each new one first removes those of
+/// `pepper-bench-<pid>-XXXXXX` instead, and each new one first removes those of
 /// processes that are gone (on Linux, where `/proc` tells). Only folders of
 /// that name, which this crate made, are ever removed.
 pub fn process_temp_dir() -> tempfile::TempDir {
@@ -47,9 +47,16 @@ pub fn process_temp_dir() -> tempfile::TempDir {
             let Some(rest) = name.to_str().and_then(|n| n.strip_prefix(PREFIX)) else {
                 continue;
             };
-            let Some(pid) = rest.split('-').next().and_then(|p| p.parse::<u32>().ok()) else {
+            // `<pid>-<tempfile's 6 random characters>`, nothing else.
+            let Some((pid, random)) = rest.split_once('-') else {
                 continue;
             };
+            let Ok(pid) = pid.parse::<u32>() else {
+                continue;
+            };
+            if random.len() != 6 || !random.bytes().all(|b| b.is_ascii_alphanumeric()) {
+                continue;
+            }
             if pid != std::process::id() && !Path::new(&format!("/proc/{pid}")).exists() {
                 let _ = std::fs::remove_dir_all(entry.path());
             }
@@ -844,10 +851,12 @@ mod tests {
         }
         let tmp = std::env::temp_dir();
         // No process has this number (Linux pids stay below 2^22).
-        let gone = tmp.join("pepper-bench-4294967295-leftover");
+        let gone = tmp.join("pepper-bench-4294967295-AbC123");
+        // Not the shape this crate names its folders: kept.
+        let odd = tmp.join("pepper-bench-4294967295-leftover");
         let mine = tmp.join(format!("pepper-bench-{}-mine", std::process::id()));
         let other = tmp.join("pepper-benchmark-4294967295");
-        for d in [&gone, &mine, &other] {
+        for d in [&gone, &odd, &mine, &other] {
             std::fs::create_dir_all(d.join("inner")).unwrap();
         }
         let fresh = process_temp_dir();
@@ -861,9 +870,10 @@ mod tests {
         assert!(fresh_name.starts_with(&format!("pepper-bench-{}-", std::process::id())));
         assert!(!gone.exists(), "a gone process's folder stays");
         assert!(
-            mine.exists() && other.exists(),
+            odd.exists() && mine.exists() && other.exists(),
             "a folder not to remove was removed"
         );
+        std::fs::remove_dir_all(&odd).unwrap();
         std::fs::remove_dir_all(&mine).unwrap();
         std::fs::remove_dir_all(&other).unwrap();
     }

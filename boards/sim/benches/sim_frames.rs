@@ -37,8 +37,10 @@ fn bench(c: &mut Criterion) {
     let (w, h) = (views[0].0.width, views[0].0.height);
     let mut scratch = ScratchBuffers::new(w, h).expect("scratch");
     let mut mask = vec![0u8; (w * h) as usize];
-    let mut segment_all = || {
-        for (v, params) in &views {
+    // The frames as segmentation sees them, with their parameters.
+    let frames: Vec<_> = views
+        .iter()
+        .map(|(v, params)| {
             let f = RgbdFrame {
                 width: w,
                 height: h,
@@ -46,8 +48,13 @@ fn bench(c: &mut Criterion) {
                 depth: &v.depth,
                 depth_scale: v.camera.depth_scale,
             };
+            (f, params)
+        })
+        .collect();
+    let mut segment_all = || {
+        for (f, params) in &frames {
             black_box(
-                segment(black_box(&f), params, &mut scratch.scratch(), &mut mask).expect("segment"),
+                segment(black_box(f), params, &mut scratch.scratch(), &mut mask).expect("segment"),
             );
         }
     };
@@ -56,17 +63,10 @@ fn bench(c: &mut Criterion) {
     let mut ref_scratch = ScratchBuffers::new(w, h).expect("scratch");
     let mut ref_mask = vec![0u8; (w * h) as usize];
     let mut reference_all = || {
-        for (v, params) in &views {
-            let f = RgbdFrame {
-                width: w,
-                height: h,
-                rgb: &v.rgb,
-                depth: &v.depth,
-                depth_scale: v.camera.depth_scale,
-            };
+        for (f, params) in &frames {
             black_box(
                 reference::segment(
-                    black_box(&f),
+                    black_box(f),
                     params,
                     &mut ref_scratch.scratch(),
                     &mut ref_mask,

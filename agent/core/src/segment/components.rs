@@ -53,6 +53,27 @@ impl Chooser {
         let dv = sum_v as f32 / a - self.aim.1;
         a / (1.0 + (du * du + dv * dv) * self.inv_sigma2)
     }
+
+    /// Makes the component of `seed` (its area and centroid sums) the
+    /// `best` so far if it is eligible and scores higher (the first of equal
+    /// scores stays).
+    #[inline]
+    pub(crate) fn consider(
+        &self,
+        best: &mut Option<(usize, f32)>,
+        seed: usize,
+        area: u32,
+        sum_u: u64,
+        sum_v: u64,
+    ) {
+        if area < self.min_area.max(1) {
+            return;
+        }
+        let s = self.score(area, sum_u, sum_v);
+        if best.is_none_or(|(_, b)| s > b) {
+            *best = Some((seed, s));
+        }
+    }
 }
 
 /// Labels every 4-connected component of `CAND` pixels inside `region` as
@@ -88,13 +109,7 @@ pub(crate) fn choose(
                 area += len as u32;
             });
             x += 1;
-            if area < rule.min_area.max(1) {
-                continue;
-            }
-            let s = rule.score(area, su, sv);
-            if best.is_none_or(|(_, b)| s > b) {
-                best = Some((seed, s));
-            }
+            rule.consider(&mut best, seed, area, su, sv);
         }
     }
     (best.map(|(seed, _)| seed), count)
@@ -173,13 +188,7 @@ fn choose_among(
                     }
                 },
             );
-            if area < rule.min_area.max(1) {
-                continue;
-            }
-            let s = rule.score(area, su, sv);
-            if best.is_none_or(|(_, b)| s > b) {
-                best = Some((seed, s));
-            }
+            rule.consider(&mut best, seed, area, su, sv);
         }
     }
     (best.map(|(seed, _)| seed), count)
