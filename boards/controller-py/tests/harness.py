@@ -385,6 +385,7 @@ def run_bench(
     agents = [AgentProcess(fx, d, modem.agent_port)]
     arm = SimulatedArm(time_scale=time_scale, seed=seed)
     state = {"attempt": None, "ctl": None, "armed": None}
+    timers = []  # armed per-pepper faults; joined before the counters are read
     # Held while a fault is performed: the session waits for a reboot to
     # finish before it presents the pepper again.
     lock = threading.RLock()
@@ -407,10 +408,18 @@ def run_bench(
         elif kind == "disconnect":
             modem.unplug(disconnect_s)
         elif kind == "agent-restart":
+            ctl = state["ctl"]
+            old = ctl.agent_nonce
             agents[-1].kill()
             modem.clear_agent_exclusive()
             agents.append(AgentProcess(fx, d, modem.agent_port))
             bench.agent_restarts += 1
+            # One crash at a time: the next may strike only once the
+            # controller has heard the new boot (its hello), else two
+            # restarts would look like one. Bounded; the test then fails.
+            until = time.monotonic() + 10.0
+            while ctl.agent_nonce == old and time.monotonic() < until:
+                time.sleep(0.01)
 
     def move_to(viewpoint, target):
         att = state["attempt"]
@@ -454,7 +463,9 @@ def run_bench(
                     # that it has acknowledged), or at once when a move comes.
                     # A pepper answered sooner escapes it.
                     delay = 0.01 if state["armed"] == "agent-restart" else rng.uniform(0.001, 0.01)
-                    threading.Timer(delay, session_fault).start()
+                    timer = threading.Timer(delay, session_fault)
+                    timers.append(timer)
+                    timer.start()
                 try:
                     v = ctl.classify(pepper.pepper_id, pepper.camera_pose)
                     att.outcome, att.verdict = "verdict", v
@@ -474,6 +485,8 @@ def run_bench(
             state["attempt"] = None
             state["armed"] = None
             bench.peppers.append((pepper.pepper_id, accepted))
+        for timer in timers:  # a fault may strike just after the last verdict
+            timer.join()
         with lock:
             bench.stats.append(state["ctl"].stats())
             state["ctl"].close()
