@@ -8,8 +8,8 @@
 # `run --rerun` and `record --rerun` against the emulated arm over a
 # pty, and reads each recording back with the Python rerun-sdk of the
 # crate's version (scripts/check_rerun_recording.py: entity paths and counts
-# per pepper against the JSON the same runs print). Prints build and run
-# times and the recordings' sizes.
+# per pepper against the JSON the same runs print); and the log's unit
+# tests. Prints build and run times and the recordings' sizes.
 #   scripts/test-rerun.sh            (KEEP=DIR keeps the recordings in DIR)
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -37,6 +37,9 @@ b=$(date +%s)
 cargo build -q -p pepper-agent --features rerun --bin pepper-agent
 cargo build -q -p model-export --features rerun --bin pepper-train
 say "built with --features rerun in $(($(date +%s) - b)) s"
+# The log's unit tests (times on any thread: `run` logs from tokio's threads).
+cargo test -q -p pepper-agent --features rerun --lib rerun_log
+say "unit tests of the log passed"
 mkdir "$work/bin"
 cp "$target/debug/pepper-agent" "$work/bin/pepper-agent-rerun"
 cp "$target/debug/pepper-train" "$work/bin/pepper-train-rerun"

@@ -22,6 +22,10 @@
 //! At the end of each pepper the viewpoints it did not take are cleared, so
 //! the viewer shows one pepper's views at a time on the `pepper` timeline.
 //!
+//! Rerun keeps a stream's current time per thread, and `run` calls the log
+//! from whichever of tokio's threads its task is on: every log call sets
+//! both timelines on the calling thread first ([`RerunLog`] owns the times).
+//!
 //! Nothing here is on the per-frame path unless a [`RerunLog`] was made:
 //! the classifier and the recorder call it through [`VisualLog`].
 
@@ -148,9 +152,14 @@ impl RerunLog {
             target: target.describe(),
             source,
         })?;
+        Ok(Self::on_stream(rec, target.describe(), rename))
+    }
+
+    /// The log on an open stream (`rename`: see the field).
+    fn on_stream(rec: RecordingStream, target: String, rename: Option<(PathBuf, PathBuf)>) -> Self {
         let mut log = RerunLog {
             rec,
-            target: target.describe(),
+            target,
             pepper: -1,
             view: -1,
             buffers: None,
@@ -176,7 +185,7 @@ impl RerunLog {
             ]),
         );
         log.check(r);
-        Ok(log)
+        log
     }
 
     /// The file or URL.
@@ -202,6 +211,14 @@ impl RerunLog {
     }
 
     fn log<A: ?Sized + rerun::AsComponents>(&mut self, path: &str, what: &A) {
+        // The stream's time is per thread (module docs): this thread's may
+        // be an older pepper's.
+        if self.pepper >= 0 {
+            self.rec.set_time_sequence("pepper", self.pepper);
+        }
+        if self.view >= 0 {
+            self.rec.set_time_sequence("view", self.view);
+        }
         let r = self.rec.log(path, what);
         self.check(r);
     }
@@ -216,7 +233,6 @@ impl RerunLog {
         self.end_pepper();
         self.pepper += 1;
         self.open = true;
-        self.rec.set_time_sequence("pepper", self.pepper);
         self.scalar("pepper/id", f64::from(pepper_id));
     }
 
@@ -246,7 +262,6 @@ impl RerunLog {
     /// Moves the `view` timeline on by one view.
     pub fn next_view(&mut self) {
         self.view += 1;
-        self.rec.set_time_sequence("view", self.view);
     }
 
     /// A text line on `decision/log`.
@@ -583,5 +598,67 @@ impl Drop for RerunLog {
         if let Err(e) = self.finish() {
             tracing::warn!("{e}");
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use rerun::log::{Chunk, LogMsg};
+    use rerun::time::TimelineName;
+
+    use super::*;
+
+    /// The `(pepper, view)` times of the rows logged at `path`.
+    fn times_at(msgs: &[LogMsg], path: &str) -> Vec<(Option<i64>, Option<i64>)> {
+        let (pepper, view) = (TimelineName::from("pepper"), TimelineName::from("view"));
+        let mut out = Vec::new();
+        for m in msgs {
+            let LogMsg::ArrowMsg(_, arrow) = m else {
+                continue;
+            };
+            let chunk = Chunk::from_arrow_msg(arrow).expect("a chunk");
+            if chunk.entity_path() != &path.into() {
+                continue;
+            }
+            let at =
+                |t: &TimelineName, row: usize| chunk.timelines().get(t).map(|c| c.times_raw()[row]);
+            for row in 0..chunk.num_rows() {
+                out.push((at(&pepper, row), at(&view, row)));
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn every_call_is_logged_at_the_log_s_times_on_any_thread() {
+        let (rec, storage) = RecordingStreamBuilder::new("pepper-agent-test")
+            .memory()
+            .expect("a memory sink");
+        let mut log = RerunLog::on_stream(rec, "memory".into(), None);
+        // Two peppers whose calls move between two threads, as a tokio
+        // task's do: this thread, then another, then this one again.
+        log.begin_pepper(10);
+        log.next_view();
+        log.value("t/a0", 1.0);
+        std::thread::scope(|s| {
+            s.spawn(|| {
+                log.value("t/b0", 2.0);
+                log.begin_pepper(11);
+                log.next_view();
+                log.value("t/b1", 3.0);
+            });
+        });
+        log.value("t/a1", 4.0);
+        drop(log);
+        let msgs = storage.take();
+        assert_eq!(times_at(&msgs, "t/a0"), [(Some(0), Some(0))]);
+        assert_eq!(times_at(&msgs, "t/b0"), [(Some(0), Some(0))]);
+        assert_eq!(times_at(&msgs, "t/b1"), [(Some(1), Some(1))]);
+        // Without setting the times per call: (0, 0), this thread's last.
+        assert_eq!(times_at(&msgs, "t/a1"), [(Some(1), Some(1))]);
+        assert_eq!(
+            times_at(&msgs, "pepper/id"),
+            [(Some(0), None), (Some(1), Some(0))]
+        );
     }
 }
