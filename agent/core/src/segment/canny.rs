@@ -24,6 +24,7 @@
 //! * Work is restricted to a region of interest; pixels on the image border are
 //!   never edges.
 
+use super::components::{find_chunked, rfind_chunked};
 use super::{BoundingBox, SegmentError};
 
 // Direction sectors (computed where the magnitude passes the low threshold)
@@ -205,42 +206,20 @@ fn gradient(
     }
 }
 
-/// Depths tested at once by [`find_u16`] and [`rfind_u16`].
+/// Depths tested at once when [`gradient`] looks for a row's first and last
+/// valid depth.
 const SCAN16: usize = 16;
 
-/// The index of the first depth of `s` for which `hit` holds, [`SCAN16`] at
-/// a time (the test of a whole chunk vectorises).
+/// The index of the first depth of `s` for which `hit` holds.
 #[inline(always)]
 fn find_u16(s: &[u16], hit: impl Fn(u16) -> bool + Copy) -> Option<usize> {
-    let mut chunks = s.chunks_exact(SCAN16);
-    let mut base = 0;
-    for c in &mut chunks {
-        if c.iter().fold(false, |a, &d| a | hit(d)) {
-            return c.iter().position(|&d| hit(d)).map(|k| base + k);
-        }
-        base += SCAN16;
-    }
-    chunks
-        .remainder()
-        .iter()
-        .position(|&d| hit(d))
-        .map(|k| base + k)
+    find_chunked::<u16, SCAN16>(s, hit)
 }
 
-/// The index of the last depth of `s` for which `hit` holds (see
-/// [`find_u16`]).
+/// The index of the last depth of `s` for which `hit` holds.
 #[inline(always)]
 fn rfind_u16(s: &[u16], hit: impl Fn(u16) -> bool + Copy) -> Option<usize> {
-    let mut chunks = s.rchunks_exact(SCAN16);
-    let mut end = s.len();
-    for c in &mut chunks {
-        let start = end - SCAN16;
-        if c.iter().fold(false, |a, &d| a | hit(d)) {
-            return c.iter().rposition(|&d| hit(d)).map(|k| start + k);
-        }
-        end = start;
-    }
-    chunks.remainder().iter().rposition(|&d| hit(d))
+    rfind_chunked::<u16, SCAN16>(s, hit)
 }
 
 /// Widest depth range (raw units) whose Sobel sums [`gradient`] takes in

@@ -102,12 +102,21 @@ pub(crate) fn choose(
             let seed = row + x;
             count += 1;
             let (mut su, mut sv, mut area) = (0u64, 0u64, 0u32);
-            span_fill(mask, w, region, seed, CAND, OTHER, queue, |y, l, r| {
-                let len = (r - l + 1) as u64;
-                su += (l + r) as u64 * len / 2;
-                sv += y as u64 * len;
-                area += len as u32;
-            });
+            span_fill::<false>(
+                mask,
+                w,
+                region,
+                seed,
+                |m| m == CAND,
+                OTHER,
+                queue,
+                |y, l, r| {
+                    let len = (r - l + 1) as u64;
+                    su += (l + r) as u64 * len / 2;
+                    sv += y as u64 * len;
+                    area += len as u32;
+                },
+            );
             x += 1;
             rule.consider(&mut best, seed, area, su, sv);
         }
@@ -210,9 +219,18 @@ pub(crate) fn keep(
         v_max: h as u32 - 1,
     };
     let mut bb: Option<BoundingBox> = None;
-    span_fill(mask, w, image, seed, OTHER, KEEP, queue, |y, l, r| {
-        bb = Some(BoundingBox::with_row(bb, y as u32, l as u32, r as u32));
-    });
+    span_fill::<false>(
+        mask,
+        w,
+        image,
+        seed,
+        |m| m == OTHER,
+        KEEP,
+        queue,
+        |y, l, r| {
+            bb = Some(BoundingBox::with_row(bb, y as u32, l as u32, r as u32));
+        },
+    );
     bb.unwrap_or(image)
 }
 
@@ -356,7 +374,7 @@ pub(crate) fn fill_holes(
         for x in (x0..=x1).step_by(step) {
             let i = y * w + x;
             if not_kept(mask[i]) {
-                span_fill8(mask, w, r, i, not_kept, OUTSIDE, queue);
+                span_fill::<true>(mask, w, r, i, not_kept, OUTSIDE, queue, |_, _, _| {});
             }
         }
     }
@@ -389,82 +407,26 @@ pub(crate) fn fill_holes(
     filled
 }
 
-/// Scanline flood from `seed` (a pixel passing `member`) over the
-/// 8-connected pixels of `region` passing `member`: labels them `label`
-/// (which fails `member`) a maximal row run at a time, as [`span_fill`] does
-/// for 4-connected ones; a run's neighbours are the pixels of the rows above
-/// and below from one column before it to one after. The same pixels as a
-/// pixel-by-pixel flood, in fewer steps. `queue` is a stack of run starts
-/// (see [`span_fill`]: a run's end is found again by scanning its label,
-/// also when earlier floods used the same label, since a pixel beside a run
-/// would have joined that flood).
+/// Scanline flood from `seed` (a pixel passing `member`) over the 4- or
+/// 8-connected (`EIGHT`) pixels of `region` passing `member`: labels them
+/// `label` (which fails `member`) a maximal row run at a time and calls
+/// `on_run(y, x_first, x_last)` once per run. A run's neighbours are the
+/// pixels of the rows above and below over its columns, 8-connected from one
+/// column before it to one after. The same pixels as a pixel-by-pixel flood
+/// ([`flood`]), in fewer steps. `queue` is a stack of run starts: a run is
+/// pushed once, so `width * height` entries suffice. A popped run's end is
+/// found again by scanning its label: the pixel after a maximal run failed
+/// `member` when the run was labelled, so it never takes `label` in this
+/// flood, and it cannot hold `label` from an earlier flood (it would have
+/// been connected to the run).
+#[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn span_fill8(
+fn span_fill<const EIGHT: bool>(
     mask: &mut [u8],
     w: usize,
     region: BoundingBox,
     seed: usize,
     member: impl Fn(u8) -> bool + Copy,
-    label: u8,
-    queue: &mut [u32],
-) {
-    let (x0, x1) = (region.u_min as usize, region.u_max as usize);
-    let (y0, y1) = (region.v_min as usize, region.v_max as usize);
-    let mut top = 0usize;
-    let fill_run = |mask: &mut [u8], queue: &mut [u32], top: &mut usize, x: usize, y: usize| {
-        let row = y * w;
-        let mut l = x;
-        while l > x0 && member(mask[row + l - 1]) {
-            l -= 1;
-        }
-        let r = x + find(&mask[row + x + 1..=row + x1], |m| !member(m)).unwrap_or(x1 - x);
-        mask[row + l..=row + r].fill(label);
-        queue[*top] = (row + l) as u32;
-        *top += 1;
-        r
-    };
-    let rc = RowCol::new(w);
-    let (sx, sy) = rc.split(seed);
-    fill_run(mask, queue, &mut top, sx, sy);
-    while top > 0 {
-        top -= 1;
-        let start = queue[top] as usize;
-        let (l, y) = rc.split(start);
-        let row = y * w;
-        let r = l + run_len(&mask[row + l + 1..=row + x1], label);
-        let (a, b) = (l.saturating_sub(1).max(x0), (r + 1).min(x1));
-        for yy in [y.wrapping_sub(1), y + 1] {
-            if yy < y0 || yy > y1 {
-                continue;
-            }
-            let mut x = a;
-            while x <= b {
-                let over = &mask[yy * w + x..=yy * w + b];
-                let Some(k) = find(over, member) else {
-                    break;
-                };
-                x = fill_run(mask, queue, &mut top, x + k, yy) + 1;
-            }
-        }
-    }
-}
-
-/// Scanline flood from `seed` (a `member` pixel) over the 4-connected
-/// `member` pixels of `region`: labels them `label` (not `member`) a maximal
-/// row run at a time and calls `on_run(y, x_first, x_last)` once per run.
-/// `queue` is a stack of run starts: a run is pushed once, so `width *
-/// height` entries suffice. A popped run's end is found again by scanning its
-/// label: the pixel after a maximal run was not `member` when the run was
-/// labelled, so it never takes `label` in this flood, and it cannot hold
-/// `label` from before (it would have been 4-connected to the run).
-#[allow(clippy::too_many_arguments)]
-#[inline(always)]
-fn span_fill(
-    mask: &mut [u8],
-    w: usize,
-    region: BoundingBox,
-    seed: usize,
-    member: u8,
     label: u8,
     queue: &mut [u32],
     mut on_run: impl FnMut(usize, usize, usize),
@@ -477,10 +439,10 @@ fn span_fill(
     let mut fill_run = |mask: &mut [u8], queue: &mut [u32], top: &mut usize, x: usize, y: usize| {
         let row = y * w;
         let mut l = x;
-        while l > x0 && mask[row + l - 1] == member {
+        while l > x0 && member(mask[row + l - 1]) {
             l -= 1;
         }
-        let r = x + run_len(&mask[row + x + 1..=row + x1], member);
+        let r = x + find(&mask[row + x + 1..=row + x1], |m| !member(m)).unwrap_or(x1 - x);
         mask[row + l..=row + r].fill(label);
         on_run(y, l, r);
         queue[*top] = (row + l) as u32;
@@ -496,15 +458,20 @@ fn span_fill(
         let (l, y) = rc.split(start);
         let row = y * w;
         let r = l + run_len(&mask[row + l + 1..=row + x1], label);
+        let (a, b) = if EIGHT {
+            (l.saturating_sub(1).max(x0), (r + 1).min(x1))
+        } else {
+            (l, r)
+        };
         for yy in [y.wrapping_sub(1), y + 1] {
             if yy < y0 || yy > y1 {
                 continue;
             }
-            let mut x = l;
-            while x <= r {
+            let mut x = a;
+            while x <= b {
                 // The next member pixel over the run, if any.
-                let over = &mask[yy * w + x..=yy * w + r];
-                let Some(k) = find(over, |m| m == member) else {
+                let over = &mask[yy * w + x..=yy * w + b];
+                let Some(k) = find(over, member) else {
                     break;
                 };
                 x = fill_run(mask, queue, &mut top, x + k, yy) + 1;
@@ -522,17 +489,33 @@ fn run_len(row: &[u8], code: u8) -> usize {
 /// Bytes tested at once by [`find`] and [`rfind`].
 const SCAN: usize = 32;
 
-/// The index of the first byte of `s` for which `hit` holds: 32 bytes at a
-/// time (the test of a whole chunk vectorises), then within the chunk.
+/// The index of the first byte of `s` for which `hit` holds, [`SCAN`] at a
+/// time ([`find_chunked`]).
 #[inline(always)]
 pub(crate) fn find(s: &[u8], hit: impl Fn(u8) -> bool + Copy) -> Option<usize> {
-    let mut chunks = s.chunks_exact(SCAN);
+    find_chunked::<u8, SCAN>(s, hit)
+}
+
+/// The index of the last byte of `s` for which `hit` holds (see [`find`]).
+#[inline(always)]
+pub(crate) fn rfind(s: &[u8], hit: impl Fn(u8) -> bool + Copy) -> Option<usize> {
+    rfind_chunked::<u8, SCAN>(s, hit)
+}
+
+/// The index of the first element of `s` for which `hit` holds: `N` at a
+/// time (the test of a whole chunk vectorises), then within the chunk.
+#[inline(always)]
+pub(crate) fn find_chunked<T: Copy, const N: usize>(
+    s: &[T],
+    hit: impl Fn(T) -> bool + Copy,
+) -> Option<usize> {
+    let mut chunks = s.chunks_exact(N);
     let mut base = 0;
     for c in &mut chunks {
         if c.iter().fold(false, |a, &m| a | hit(m)) {
             return c.iter().position(|&m| hit(m)).map(|k| base + k);
         }
-        base += SCAN;
+        base += N;
     }
     chunks
         .remainder()
@@ -541,13 +524,17 @@ pub(crate) fn find(s: &[u8], hit: impl Fn(u8) -> bool + Copy) -> Option<usize> {
         .map(|k| base + k)
 }
 
-/// The index of the last byte of `s` for which `hit` holds (see [`find`]).
+/// The index of the last element of `s` for which `hit` holds (see
+/// [`find_chunked`]).
 #[inline(always)]
-pub(crate) fn rfind(s: &[u8], hit: impl Fn(u8) -> bool + Copy) -> Option<usize> {
-    let mut chunks = s.rchunks_exact(SCAN);
+pub(crate) fn rfind_chunked<T: Copy, const N: usize>(
+    s: &[T],
+    hit: impl Fn(T) -> bool + Copy,
+) -> Option<usize> {
+    let mut chunks = s.rchunks_exact(N);
     let mut end = s.len();
     for c in &mut chunks {
-        let start = end - SCAN;
+        let start = end - N;
         if c.iter().fold(false, |a, &m| a | hit(m)) {
             return c.iter().rposition(|&m| hit(m)).map(|k| start + k);
         }
@@ -631,11 +618,13 @@ mod tests {
     use std::vec::Vec;
 
     proptest! {
-        /// The 8-connected scanline flood labels the pixels the pixel-by-pixel
-        /// flood does, also for several floods with one label (the outside of
-        /// `fill_holes`, seeded from a region's border).
+        /// The scanline flood, 8- and 4-connected, labels the pixels the
+        /// pixel-by-pixel flood does, also for several floods with one label
+        /// (the outside of `fill_holes`, seeded from a region's border), and
+        /// its runs cover exactly those pixels.
         #[test]
-        fn span_fill8_equals_the_pixel_flood(
+        fn span_fill_equals_the_pixel_flood(
+            eight in any::<bool>(),
             w in 3usize..40,
             h in 3usize..30,
             density in 0u32..100,
@@ -659,20 +648,31 @@ mod tests {
             let not_kept = |c: u8| c != KEEP && c != OUTSIDE;
             let (mut a, mut b) = (mask.clone(), mask);
             let mut queue = std::vec![0u32; w * h];
+            let (mut flooded, mut in_runs) = (0usize, 0usize);
             for y in r.v_min as usize..=r.v_max as usize {
                 for x in r.u_min as usize..=r.u_max as usize {
                     let border = y == r.v_min as usize || y == r.v_max as usize
                         || x == r.u_min as usize || x == r.u_max as usize;
                     let i = y * w + x;
                     if border && not_kept(a[i]) {
-                        flood::<true>(&mut a, w, r, i, not_kept, OUTSIDE, &mut queue, |_, _| {});
+                        flooded += if eight {
+                            flood::<true>(&mut a, w, r, i, not_kept, OUTSIDE, &mut queue, |_, _| {})
+                        } else {
+                            flood::<false>(&mut a, w, r, i, not_kept, OUTSIDE, &mut queue, |_, _| {})
+                        };
                     }
                     if border && not_kept(b[i]) {
-                        span_fill8(&mut b, w, r, i, not_kept, OUTSIDE, &mut queue);
+                        let on_run = |_, l, r| in_runs += r - l + 1;
+                        if eight {
+                            span_fill::<true>(&mut b, w, r, i, not_kept, OUTSIDE, &mut queue, on_run);
+                        } else {
+                            span_fill::<false>(&mut b, w, r, i, not_kept, OUTSIDE, &mut queue, on_run);
+                        }
                     }
                 }
             }
             prop_assert_eq!(a, b);
+            prop_assert_eq!(flooded, in_runs);
         }
     }
 
