@@ -59,8 +59,8 @@ pub struct PackedNode {
 
 impl PackedNode {
     /// Where the sides of node `index` go.
-    pub fn sides(&self, index: u32) -> (Side, Side) {
-        let l = u32::from(self.link);
+    pub const fn sides(&self, index: u32) -> (Side, Side) {
+        let l = self.link as u32;
         match l {
             0..=3 => (Side::Leaf(l & 1 != 0), Side::Leaf(l & 2 != 0)),
             4 | 5 => (Side::Leaf(l & 1 != 0), Side::Node(index + 1)),
@@ -231,21 +231,47 @@ impl<'a> Forest<'a> {
         self.tree_bytes(t).map(|tree| walk(tree, &pad(codes)))
     }
     /// Votes `[immature, mature]` of all trees.
+    ///
+    /// [`LANES`] walks run side by side (lane `k` walks trees `k`, `k +
+    /// LANES`, ...), each step without a branch on the data, so that the
+    /// walks' node loads overlap instead of each waiting on the one before
+    /// and on a mispredicted branch. The votes are those of
+    /// [`Forest::tree_vote`] for every tree of a validated forest.
     pub fn votes(&self, codes: &[i16; N_COMPONENTS]) -> [u32; 2] {
         let c = pad(codes);
-        let n = self.n_nodes();
+        let (words, _) = self.nodes.as_chunks::<NODE_BYTES>();
+        let (starts, _) = self.starts.as_chunks::<4>();
+        let n_trees = starts.len();
+        // Past the last tree a lane is parked past the nodes, where every
+        // step is an immature leaf.
+        let start = |t: usize| {
+            starts
+                .get(t)
+                .map_or(usize::MAX, |s| u32::from_le_bytes(*s) as usize)
+        };
+        touch_lines(self.nodes);
+        let mut tree: [usize; LANES] = core::array::from_fn(|k| k);
+        let mut pos: [usize; LANES] = core::array::from_fn(start);
         let mut mature = 0u32;
-        let mut starts = self.starts.chunks_exact(4).peekable();
-        while let Some(s) = starts.next() {
-            let lo = u32::from_le_bytes([s[0], s[1], s[2], s[3]]) as usize;
-            let hi = starts
-                .peek()
-                .map_or(n, |s| u32::from_le_bytes([s[0], s[1], s[2], s[3]]) as usize);
-            if let Some(tree) = self.nodes.get(lo * NODE_BYTES..hi * NODE_BYTES) {
-                mature += u32::from(walk(tree, &c));
+        loop {
+            let mut live = false;
+            for k in 0..LANES {
+                let w = words.get(pos[k]).map_or(0, |b| u32::from_le_bytes(*b));
+                let (e, advance) = step(w, &c);
+                let leaf = (e & step_bits::LEAF) as usize;
+                mature += (e & step_bits::MATURE) >> 1;
+                tree[k] += LANES * leaf;
+                // pos = leaf ? start of the lane's next tree : pos + advance
+                // (a parked lane's sum wraps and is masked off).
+                let m = leaf.wrapping_neg();
+                pos[k] = (start(tree[k]) & m) | (pos[k].wrapping_add(advance) & !m);
+                live |= tree[k] < n_trees;
+            }
+            if !live {
+                break;
             }
         }
-        [self.n_trees() as u32 - mature, mature]
+        [n_trees as u32 - mature, mature]
     }
     /// The forest's classification of one code vector.
     pub fn classify(&self, codes: &[i16; N_COMPONENTS]) -> Classification {
@@ -261,6 +287,78 @@ fn pad(codes: &[i16; N_COMPONENTS]) -> [i16; 8] {
     c
 }
 
+/// Reads one byte of every 64-byte line of `bytes`, in order: on a machine
+/// with caches the lines stream in ahead of the walks' scattered loads (the
+/// frame's data evicts the forest between classifications: 1000 trees took
+/// 0.87 x the time with this pass in `pepper-agent bench`). Bare-metal targets
+/// (no cache on a Cortex-M4) skip it.
+#[inline]
+fn touch_lines(bytes: &[u8]) {
+    if cfg!(target_os = "none") {
+        return;
+    }
+    let mut x = 0u8;
+    for b in bytes.iter().step_by(64) {
+        x ^= *b;
+    }
+    core::hint::black_box(x);
+}
+
+/// Walks [`Forest::votes`] runs side by side.
+pub const LANES: usize = 4;
+
+/// The bits of a [`STEP`] entry.
+mod step_bits {
+    /// The side taken is a leaf.
+    pub const LEAF: u32 = 1;
+    /// That leaf is mature (set on leaves only).
+    pub const MATURE: u32 = 2;
+    /// The side taken is node `i + link - LINK_BIAS` (else the next node).
+    pub const FAR: u32 = 4;
+}
+
+/// [`step_bits`] per `2 min(link, 8) + (side is left)`, from
+/// [`PackedNode::sides`] (links from 8 on all read as 8).
+const STEP: [u8; 18] = {
+    let mut table = [0u8; 18];
+    let mut link = 0;
+    while link <= 8 {
+        let node = PackedNode {
+            feature: 0,
+            threshold: 0,
+            link,
+        };
+        let (l, r) = node.sides(0);
+        let mut side = 0;
+        while side < 2 {
+            let s = if side == 1 { l } else { r };
+            table[2 * link as usize + side] = match s {
+                Side::Leaf(true) => (step_bits::LEAF | step_bits::MATURE) as u8,
+                Side::Leaf(false) => step_bits::LEAF as u8,
+                Side::Node(1) => 0,
+                Side::Node(_) => step_bits::FAR as u8,
+            };
+            side += 1;
+        }
+        link += 1;
+    }
+    table
+};
+
+/// One step of a walk at node word `w`: the [`STEP`] entry of the side
+/// taken, and how far ahead the next node is when it is not a leaf (at
+/// least 1, so every walk moves forward). No branch on the data.
+#[inline(always)]
+fn step(w: u32, codes: &[i16; 8]) -> (u32, usize) {
+    let threshold = w as u16 as i16;
+    let left = u32::from(codes[((w >> 16) & 7) as usize] <= threshold);
+    let link = w >> 19;
+    let e = u32::from(STEP[(2 * link.min(8) + left) as usize]);
+    let far = (e & step_bits::FAR) >> 2;
+    let advance = 1 + (link.wrapping_sub(LINK_BIAS + 1) & far.wrapping_neg());
+    (e, advance as usize)
+}
+
 /// Walks a validated tree from its root (a node outside the bytes, which
 /// validation rules out, ends the walk as immature).
 #[inline]
@@ -270,27 +368,11 @@ fn walk(tree: &[u8], codes: &[i16; 8]) -> bool {
         let Some(w) = word(tree, i) else {
             return false;
         };
-        let threshold = w as u16 as i16;
-        let left = codes[((w >> 16) & 7) as usize] <= threshold;
-        let link = w >> 19;
-        match link {
-            0..=3 => return (if left { link } else { link >> 1 }) & 1 != 0,
-            4 | 5 => {
-                if left {
-                    return link & 1 != 0;
-                }
-                i += 1;
-            }
-            6 | 7 => {
-                if !left {
-                    return link & 1 != 0;
-                }
-                i += 1;
-            }
-            _ => {
-                i += if left { 1 } else { (link - LINK_BIAS) as usize };
-            }
+        let (e, advance) = step(w, codes);
+        if e & step_bits::LEAF != 0 {
+            return e & step_bits::MATURE != 0;
         }
+        i += advance;
     }
 }
 
@@ -371,6 +453,39 @@ mod tests {
         assert_eq!(f.votes(&[11, -5, 1, 0, 0]), [0, 1]);
         assert_eq!(f.tree_len(0), Some(3));
         assert_eq!(f.tree_vote(1, &[0; 5]), None);
+    }
+
+    #[test]
+    fn votes_count_every_tree_for_any_number_of_lanes_used() {
+        // Forests of 1..=2 LANES + 1 trees: full and partial lane rounds.
+        for n_trees in 1..=2 * LANES + 1 {
+            let mut nodes = Vec::new();
+            let mut starts = Vec::new();
+            for t in 0..n_trees {
+                starts.extend((nodes.len() as u32 / 4).to_le_bytes());
+                let k = t as i16;
+                if t % 3 == 2 {
+                    // A one-node tree, leaves on both sides.
+                    nodes.extend(n(3, k, 0b10));
+                } else {
+                    nodes.extend(n(0, 10 - k, 6 + 2));
+                    nodes.extend(n(1, -5 + k, 0b01));
+                    nodes.extend(n(2, k, 0b10));
+                }
+            }
+            let f = Forest::new(&nodes, &starts).unwrap();
+            for c0 in -2..14 {
+                for c1 in -7..5 {
+                    for c2 in [-1, 0, 3, 9] {
+                        let c = [c0, c1, c2, c0 - c1, 0];
+                        let mature = (0..n_trees)
+                            .filter(|&t| f.tree_vote(t, &c).unwrap())
+                            .count() as u32;
+                        assert_eq!(f.votes(&c), [n_trees as u32 - mature, mature], "{c:?}");
+                    }
+                }
+            }
+        }
     }
 
     #[test]
