@@ -258,14 +258,38 @@ fn threshold(
         let (rgb_c, rgb_r) = rgb.as_chunks::<DEPTH_CHUNK>();
         let (depth_c, depth_r) = depth.as_chunks::<DEPTH_CHUNK>();
         let (out_c, out_r) = out.as_chunks_mut::<DEPTH_CHUNK>();
-        for ((p, d), o) in rgb_c.iter().zip(depth_c).zip(out_c.iter_mut()) {
-            gate_run(p, d, o, range, gate, table.as_ref());
+        // The columns of the chunks that were tested (any depth in range).
+        let (mut first, mut last) = (usize::MAX, 0);
+        for (k, ((p, d), o)) in rgb_c.iter().zip(depth_c).zip(out_c.iter_mut()).enumerate() {
+            if gate_chunk(p, d, o, range, gate, table.as_ref()) {
+                first = first.min(k * DEPTH_CHUNK);
+                last = k * DEPTH_CHUNK + DEPTH_CHUNK - 1;
+            }
         }
-        gate_run(rgb_r, depth_r, out_r, range, gate, table.as_ref());
-        let Some(lo) = components::find(out, |m| m != 0) else {
+        if !out_r.is_empty() {
+            // The last, partial chunk, padded (the padding's result unused).
+            let n = out_r.len();
+            let (mut p, mut d, mut o) = (
+                [[0u8; 3]; DEPTH_CHUNK],
+                [0u16; DEPTH_CHUNK],
+                [0u8; DEPTH_CHUNK],
+            );
+            p[..n].copy_from_slice(rgb_r);
+            d[..n].copy_from_slice(depth_r);
+            if gate_chunk(&p, &d, &mut o, range, gate, table.as_ref()) {
+                first = first.min(w - n);
+                last = w - 1;
+            }
+            out_r.copy_from_slice(&o[..n]);
+        }
+        if first > last {
+            continue;
+        }
+        let Some(lo) = components::find(&out[first..=last], |m| m != 0) else {
             continue;
         };
-        let hi = components::rfind(out, |m| m != 0).unwrap_or(lo);
+        let lo = first + lo;
+        let hi = first + components::rfind(&out[first..=last], |m| m != 0).unwrap_or(0);
         count += out[lo..=hi].iter().map(|&m| u32::from(m != 0)).sum::<u32>();
         bb = Some(BoundingBox::with_row(bb, v as u32, lo as u32, hi as u32));
     }
@@ -273,45 +297,32 @@ fn threshold(
     bb
 }
 
-/// The thresholds of [`threshold`] on one run of pixels: `CAND` or 0 into
-/// `out`, all 0 without a test of colour when no depth is in range.
+/// The thresholds of [`threshold`] on one chunk of pixels: `CAND` or 0 into
+/// `out`, all 0 without a test of colour when no depth is in range (then
+/// returns false). Fixed sizes, so the compiler unrolls every loop.
 #[inline(always)]
-fn gate_run(
-    rgb: &[[u8; 3]],
-    depth: &[u16],
-    out: &mut [u8],
+fn gate_chunk(
+    rgb: &[[u8; 3]; DEPTH_CHUNK],
+    depth: &[u16; DEPTH_CHUNK],
+    out: &mut [u8; DEPTH_CHUNK],
     range: DepthRange,
     gate: &ColourGate,
     table: Option<&[u16; 256]>,
-) {
+) -> bool {
     let (lo_d, span) = (range.min, range.max.wrapping_sub(range.min));
     let any = depth
         .iter()
         .fold(false, |a, &d| a | (d.wrapping_sub(lo_d) <= span));
     if !any {
-        out.fill(0);
-        return;
+        *out = [0; DEPTH_CHUNK];
+        return false;
     }
     if let Some(t) = table {
-        // Every hue passes: branch-free, value and saturation by table. Three
-        // loops, so that only the table look-up is one pixel at a time.
-        let n = out.len().min(DEPTH_CHUNK);
-        let (mut max, mut diff, mut least) =
-            ([0u8; DEPTH_CHUNK], [0u8; DEPTH_CHUNK], [0u16; DEPTH_CHUNK]);
-        for ((&[r, g, b], v), dv) in rgb.iter().zip(&mut max[..n]).zip(&mut diff[..n]) {
-            *v = r.max(g).max(b);
-            *dv = *v - r.min(g).min(b);
-        }
-        for (l, &v) in least[..n].iter_mut().zip(&max[..n]) {
-            *l = t[usize::from(v)];
-        }
-        let px = depth
-            .iter()
-            .zip(&diff[..n])
-            .zip(&least[..n])
-            .zip(out.iter_mut());
-        for (((&d, &dv), &l), m) in px {
-            let on = (d.wrapping_sub(lo_d) <= span) & (u16::from(dv) >= l);
+        // Every hue passes: branch-free, value and saturation by table.
+        for ((&[r, g, b], &d), m) in rgb.iter().zip(depth).zip(out.iter_mut()) {
+            let v = r.max(g).max(b);
+            let dv = v - r.min(g).min(b);
+            let on = (d.wrapping_sub(lo_d) <= span) & (u16::from(dv) >= t[usize::from(v)]);
             *m = u8::from(on) * CAND;
         }
     } else {
@@ -321,6 +332,7 @@ fn gate_run(
             *m = u8::from(on) * CAND;
         }
     }
+    true
 }
 
 /// Marks candidates on an edge (`edge_list`) `EDGE` and candidates within
