@@ -87,6 +87,70 @@ pub(crate) fn choose(
     rule: &Chooser,
     queue: &mut [u32],
 ) -> (Option<usize>, u32) {
+    choose_among(mask, w, region, CAND, OTHER, rule, queue, |y, l, r| {
+        let len = (r - l + 1) as u64;
+        ((l + r) as u64 * len / 2, y as u64 * len, len as u32)
+    })
+}
+
+/// Labels every 4-connected component of `member` codes in `codes` inside
+/// `region` as `other`, then relabels the best-scoring eligible one `chosen`;
+/// returns its seed pixel (`None`, with every component `other`, if none is
+/// eligible). A component's area and centroid count only its pixels `(x,
+/// y)` with `counts(x, y)`.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn choose_flags(
+    codes: &mut [u8],
+    w: usize,
+    region: BoundingBox,
+    member: u8,
+    other: u8,
+    chosen: u8,
+    rule: &Chooser,
+    queue: &mut [u32],
+    counts: impl Fn(usize, usize) -> bool,
+) -> Option<usize> {
+    let (seed, _) = choose_among(codes, w, region, member, other, rule, queue, |y, l, r| {
+        let (mut su, mut area) = (0u64, 0u32);
+        for x in l..=r {
+            if counts(x, y) {
+                su += x as u64;
+                area += 1;
+            }
+        }
+        (su, y as u64 * u64::from(area), area)
+    });
+    let seed = seed?;
+    span_fill::<false>(
+        codes,
+        w,
+        region,
+        seed,
+        |c| c == other,
+        chosen,
+        queue,
+        |_, _, _| {},
+    );
+    Some(seed)
+}
+
+/// Labels every 4-connected component of `member` codes inside `region` as
+/// `label`, run by run ([`span_fill`]), and returns the seed pixel (its first
+/// in raster order) of the best-scoring eligible one by the [`Chooser`],
+/// plus the number of components. `run_sums(y, x_first, x_last)` gives a
+/// run's column sum, row sum and area as the component counts them.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn choose_among(
+    mask: &mut [u8],
+    w: usize,
+    region: BoundingBox,
+    member: u8,
+    label: u8,
+    rule: &Chooser,
+    queue: &mut [u32],
+    mut run_sums: impl FnMut(usize, usize, usize) -> (u64, u64, u32),
+) -> (Option<usize>, u32) {
     let mut best: Option<(usize, f32)> = None;
     let mut count = 0;
     for y in region.v_min as usize..=region.v_max as usize {
@@ -94,8 +158,8 @@ pub(crate) fn choose(
         let mut x = region.u_min as usize;
         let x1 = region.u_max as usize;
         while x <= x1 {
-            // Skip to the next candidate of the row.
-            let Some(k) = find(&mask[row + x..=row + x1], |m| m == CAND) else {
+            // Skip to the next member of the row.
+            let Some(k) = find(&mask[row + x..=row + x1], |m| m == member) else {
                 break;
             };
             x += k;
@@ -107,96 +171,17 @@ pub(crate) fn choose(
                 w,
                 region,
                 seed,
-                |m| m == CAND,
-                OTHER,
+                |m| m == member,
+                label,
                 queue,
                 |y, l, r| {
-                    let len = (r - l + 1) as u64;
-                    su += (l + r) as u64 * len / 2;
-                    sv += y as u64 * len;
-                    area += len as u32;
+                    let (u, v, a) = run_sums(y, l, r);
+                    su += u;
+                    sv += v;
+                    area += a;
                 },
             );
             x += 1;
-            rule.consider(&mut best, seed, area, su, sv);
-        }
-    }
-    (best.map(|(seed, _)| seed), count)
-}
-
-/// Labels every 4-connected component of `member` codes in `codes` inside
-/// `region` as `other`, then relabels the best-scoring eligible one `chosen`;
-/// returns its seed pixel (`None`, with every component `other`, if none is
-/// eligible). A component's area and centroid count only its pixels `i`
-/// with `counts(i)`.
-#[allow(clippy::too_many_arguments)]
-pub(crate) fn choose_flags(
-    codes: &mut [u8],
-    w: usize,
-    region: BoundingBox,
-    member: u8,
-    other: u8,
-    chosen: u8,
-    rule: &Chooser,
-    queue: &mut [u32],
-    counts: impl Fn(usize) -> bool,
-) -> Option<usize> {
-    let (seed, _) = choose_among(codes, w, region, member, other, rule, queue, counts);
-    let seed = seed?;
-    flood::<false>(
-        codes,
-        w,
-        region,
-        seed,
-        |c| c == other,
-        chosen,
-        queue,
-        |_, _| {},
-    );
-    Some(seed)
-}
-
-/// [`choose`] with the member and label codes and the counted pixels as
-/// parameters.
-#[allow(clippy::too_many_arguments)]
-fn choose_among(
-    mask: &mut [u8],
-    w: usize,
-    region: BoundingBox,
-    member: u8,
-    label: u8,
-    rule: &Chooser,
-    queue: &mut [u32],
-    counts: impl Fn(usize) -> bool,
-) -> (Option<usize>, u32) {
-    let mut best: Option<(usize, f32)> = None;
-    let mut count = 0;
-    let rc = RowCol::new(w);
-    for y in region.v_min as usize..=region.v_max as usize {
-        for x in region.u_min as usize..=region.u_max as usize {
-            let seed = y * w + x;
-            if mask[seed] != member {
-                continue;
-            }
-            count += 1;
-            let (mut su, mut sv, mut area) = (0u64, 0u64, 0u32);
-            flood::<false>(
-                mask,
-                w,
-                region,
-                seed,
-                |c| c == member,
-                label,
-                queue,
-                |i, _| {
-                    if counts(i) {
-                        let (x, y) = rc.split(i);
-                        su += x as u64;
-                        sv += y as u64;
-                        area += 1;
-                    }
-                },
-            );
             rule.consider(&mut best, seed, area, su, sv);
         }
     }

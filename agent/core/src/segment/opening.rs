@@ -38,7 +38,7 @@
 use super::BoundingBox;
 use super::canny::DepthRange;
 use super::codes::{BG, CUT, EDGE, KEEP, OTHER};
-use super::components::{Chooser, RowCol, choose_flags, find, rfind};
+use super::components::{Chooser, choose_flags, find, rfind};
 
 /// Chamfer 3-4 step along a row or column (3 units per pixel). (The
 /// closing's squares are separable and need no distance transform.)
@@ -168,14 +168,10 @@ pub(crate) fn open_component(
     };
     chamfer(flags, gw, grid, dist, r + c, flag::OUT, beyond);
     for (f, &d) in flags[..gw * gh].iter_mut().zip(&dist[..gw * gh]) {
-        if d > r + c {
-            *f = flag::CORE;
-        }
+        *f = if d > r + c { flag::CORE } else { *f };
     }
     // 3. Choose a core blob by its cells holding component pixels.
-    let rc = RowCol::new(gw.max(2));
-    let holds_kept = |i: usize| {
-        let (gx, gy) = if gw >= 2 { rc.split(i) } else { (0, i) };
+    let holds_kept = |gx: usize, gy: usize| {
         let p = (y0 + 2 * gy) * w + x0 + 2 * gx;
         let right = 2 * gx + 1 < bw;
         let down = 2 * gy + 1 < bh;
@@ -208,13 +204,34 @@ pub(crate) fn open_component(
     chamfer(flags, gw, grid, dist, reach, flag::CHOSEN, Sides::NONE);
     let mut bb: Option<BoundingBox> = None;
     let (u0, u1) = (kept.u_min as usize, kept.u_max as usize);
-    for y in kept.v_min as usize..=kept.v_max as usize {
-        let grow_row = &dist[((y - y0) / 2) * gw..((y - y0) / 2 + 1) * gw];
-        let row = &mut mask[y * w + u0..=y * w + u1];
-        for (k, m) in row.iter_mut().enumerate() {
-            let cut = grow_row[(u0 + k - x0) / 2] > reach;
-            *m = if (*m == KEEP) & cut { OTHER } else { *m };
+    let drop = |m: &mut u8, d: u16| {
+        *m = if (*m == KEEP) & (d > reach) {
+            OTHER
+        } else {
+            *m
         }
+    };
+    for y in kept.v_min as usize..=kept.v_max as usize {
+        // Pixel u0 + k lies in cell (u0 + k - x0) / 2: a pixel alone first
+        // when u0 - x0 is odd, then pairs.
+        let cells = &dist[((y - y0) / 2) * gw + (u0 - x0) / 2..((y - y0) / 2 + 1) * gw];
+        let row = &mut mask[y * w + u0..=y * w + u1];
+        let odd = (u0 - x0) % 2;
+        let (lone, pairs) = row.split_at_mut(odd);
+        if let Some(m) = lone.first_mut() {
+            drop(m, cells[0]);
+        }
+        let cells = &cells[odd..];
+        let mut pairs = pairs.chunks_exact_mut(2);
+        for (pair, &d) in (&mut pairs).zip(cells) {
+            drop(&mut pair[0], d);
+            drop(&mut pair[1], d);
+        }
+        let n_pairs = (u1 - u0 + 1 - odd) / 2;
+        if let Some(m) = pairs.into_remainder().first_mut() {
+            drop(m, cells[n_pairs]);
+        }
+        let row = &mut mask[y * w + u0..=y * w + u1];
         if let Some(lo) = find(row, |m| m == KEEP) {
             let hi = rfind(row, |m| m == KEEP).unwrap_or(lo);
             let (lo, hi) = ((u0 + lo) as u32, (u0 + hi) as u32);
