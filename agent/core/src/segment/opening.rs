@@ -332,18 +332,18 @@ fn chamfer(
 fn scan_doubling(row: &mut [u16], tmp: &mut [u16], beyond: u16, far: u16, reverse: bool) {
     let n = row.len();
     let tmp = &mut tmp[..n];
-    if reverse {
-        row.reverse();
-    }
     // The term from beyond the end, where it can win.
     if beyond < far {
         let mut t = beyond;
-        for v in row.iter_mut() {
+        let mut near = |v: &mut u16| {
             t = t.saturating_add(AXIAL);
-            if t >= far {
-                break;
-            }
             *v = (*v).min(t);
+            t < far
+        };
+        if reverse {
+            let _ = row.iter_mut().rev().all(&mut near);
+        } else {
+            let _ = row.iter_mut().all(&mut near);
         }
     }
     let (mut src, mut dst) = (row, tmp);
@@ -352,8 +352,14 @@ fn scan_doubling(row: &mut [u16], tmp: &mut [u16], beyond: u16, far: u16, revers
     loop {
         let add = AXIAL * s as u16;
         let k = s.min(n);
-        dst[..k].copy_from_slice(&src[..k]);
-        for ((d, &a), &b) in dst[k..].iter_mut().zip(&src[k..]).zip(&src[..n - k]) {
+        // From the left, v[x] takes v[x - s]; from the right, v[x + s].
+        let (kept, near, from) = if reverse {
+            (n - k..n, 0..n - k, k..n)
+        } else {
+            (0..k, k..n, 0..n - k)
+        };
+        dst[kept.clone()].copy_from_slice(&src[kept]);
+        for ((d, &a), &b) in dst[near.clone()].iter_mut().zip(&src[near]).zip(&src[from]) {
             *d = a.min(b.saturating_add(add));
         }
         core::mem::swap(&mut src, &mut dst);
@@ -366,10 +372,6 @@ fn scan_doubling(row: &mut [u16], tmp: &mut [u16], beyond: u16, far: u16, revers
     // `src` holds the result: back into the row if it ended in `tmp`.
     if !in_row {
         dst.copy_from_slice(src);
-    }
-    let row = if in_row { src } else { dst };
-    if reverse {
-        row.reverse();
     }
 }
 
