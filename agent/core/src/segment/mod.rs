@@ -355,6 +355,10 @@ fn cut_edges(mask: &mut [u8], edge_list: &[u32], w: usize, h: usize, r: usize) {
     }
 }
 
+/// Pixels per block of [`summarise`]'s column sums (a block's sum of
+/// in-block columns, under `SUM_BLOCK^2 / 2`, fits in 32 bits).
+const SUM_BLOCK: usize = 256;
+
 /// Pixel count, depth count and centroid of the final mask inside `kept`.
 fn summarise(
     frame: &RgbdFrame<'_>,
@@ -374,11 +378,17 @@ fn summarise(
             &frame.depth[v * w + u0..=v * w + u1],
         );
         let (mut n, mut nd, mut s) = (0u32, 0u32, 0u64);
-        for (k, (&m, &d)) in m.iter().zip(d).enumerate() {
-            let on = u32::from(m == MASK_ON);
-            n += on;
-            nd += on & u32::from(d.wrapping_sub(lo) <= span);
-            s += u64::from(on) * k as u64;
+        // Column sums in 32-bit lanes within blocks, relative to the block.
+        for (b, (m, d)) in m.chunks(SUM_BLOCK).zip(d.chunks(SUM_BLOCK)).enumerate() {
+            let (mut bn, mut bs) = (0u32, 0u32);
+            for (k, (&m, &d)) in m.iter().zip(d).enumerate() {
+                let on = u32::from(m == MASK_ON);
+                bn += on;
+                nd += on & u32::from(d.wrapping_sub(lo) <= span);
+                bs += on * k as u32;
+            }
+            n += bn;
+            s += u64::from(bs) + (b * SUM_BLOCK) as u64 * u64::from(bn);
         }
         count += n;
         with_depth += nd;
