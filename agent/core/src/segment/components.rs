@@ -78,9 +78,47 @@ impl Chooser {
 
 /// Labels every 4-connected component of `CAND` pixels inside `region` as
 /// `OTHER` and returns the seed pixel (its first in raster order) of the
-/// best-scoring eligible one, plus the number of components. Components are
-/// flooded run by run ([`span_fill`]): area and centroid sums per run.
+/// best-scoring eligible one, plus the number of components.
+///
+/// The components are found by union-find over the rows' runs of
+/// candidates ([`label_runs`]), each pixel read once; when a frame has more
+/// runs than `queue` holds records for, by flooding each run by run
+/// ([`choose_by_flooding`]). Both give the same seed, count and labels.
 pub(crate) fn choose(
+    mask: &mut [u8],
+    w: usize,
+    region: BoundingBox,
+    rule: &Chooser,
+    queue: &mut [u32],
+) -> (Option<usize>, u32) {
+    let Some(runs) = label_runs(mask, w, region, queue) else {
+        return choose_by_flooding(mask, w, region, rule, queue);
+    };
+    // Runs are in raster order and a component's root is its first run, so
+    // the roots come in the order of their seeds, as the flood finds them.
+    let mut best: Option<(usize, f32)> = None;
+    let mut count = 0;
+    for r in 0..runs {
+        let rec = &queue[RUN * r..RUN * (r + 1)];
+        if rec[PARENT] as usize == r {
+            count += 1;
+            let su = u64::from(rec[SU_LO]) | (u64::from(rec[SU_HI]) << 32);
+            let sv = u64::from(rec[SV_LO]) | (u64::from(rec[SV_HI]) << 32);
+            rule.consider(&mut best, rec[START] as usize, rec[AREA], su, sv);
+        }
+    }
+    for y in region.v_min as usize..=region.v_max as usize {
+        let row = &mut mask[y * w + region.u_min as usize..=y * w + region.u_max as usize];
+        for m in row {
+            *m = if *m == CAND { OTHER } else { *m };
+        }
+    }
+    (best.map(|(seed, _)| seed), count)
+}
+
+/// [`choose`] by flooding each component run by run ([`span_fill`]): area
+/// and centroid sums per run.
+fn choose_by_flooding(
     mask: &mut [u8],
     w: usize,
     region: BoundingBox,
@@ -91,6 +129,117 @@ pub(crate) fn choose(
         let len = (r - l + 1) as u64;
         ((l + r) as u64 * len / 2, y as u64 * len, len as u32)
     })
+}
+
+/// `u32`s per run record of [`label_runs`].
+const RUN: usize = 8;
+/// Record fields: first pixel, length, parent run (a root is its own), and
+/// for a root its component's area and column and row sums (`u64`s in two
+/// halves).
+const START: usize = 0;
+const LEN: usize = 1;
+const PARENT: usize = 2;
+const AREA: usize = 3;
+const SU_LO: usize = 4;
+const SU_HI: usize = 5;
+const SV_LO: usize = 6;
+const SV_HI: usize = 7;
+
+/// The root of run `r`, halving the path on the way.
+#[inline(always)]
+fn root(queue: &mut [u32], mut r: usize) -> usize {
+    loop {
+        let p = queue[RUN * r + PARENT] as usize;
+        if p == r {
+            return r;
+        }
+        let gp = queue[RUN * p + PARENT];
+        queue[RUN * r + PARENT] = gp;
+        r = p;
+    }
+}
+
+/// Finds the row runs of `CAND` pixels in `region`, in raster order, as
+/// records in `queue`, and joins runs of adjacent rows that share a column
+/// (4-connected) by union-find, a root always the lower (earlier) run, so a
+/// component's root is its first run and holds its first pixel. Then every
+/// root holds its component's area and sums, and its parent is itself.
+/// Returns the number of runs, or `None` (nothing done with the mask) when
+/// `queue` has no room for their records.
+fn label_runs(mask: &[u8], w: usize, region: BoundingBox, queue: &mut [u32]) -> Option<usize> {
+    let cap = queue.len() / RUN;
+    let (x0, x1) = (region.u_min as usize, region.u_max as usize);
+    let mut n = 0usize;
+    let mut prev = 0..0;
+    for y in region.v_min as usize..=region.v_max as usize {
+        let row = y * w;
+        let first = n;
+        let mut x = x0;
+        let mut p = prev.start;
+        while x <= x1 {
+            let Some(k) = find(&mask[row + x..=row + x1], |m| m == CAND) else {
+                break;
+            };
+            let l = x + k;
+            let r = l + run_len(&mask[row + l + 1..=row + x1], CAND);
+            if n == cap {
+                return None;
+            }
+            let rec = &mut queue[RUN * n..RUN * (n + 1)];
+            rec[START] = (row + l) as u32;
+            rec[LEN] = (r - l + 1) as u32;
+            rec[PARENT] = n as u32;
+            // Join the runs of the row above that share a column with l..=r
+            // (they are in column order: skip those ending before l).
+            while p < prev.end {
+                let (ps, pl) = (
+                    queue[RUN * p + START] as usize,
+                    queue[RUN * p + LEN] as usize,
+                );
+                let (pa, pb) = (ps - (row - w), ps - (row - w) + pl - 1);
+                if pb < l {
+                    p += 1;
+                    continue;
+                }
+                if pa > r {
+                    break;
+                }
+                let (a, b) = (root(queue, p), root(queue, n));
+                let (lo, hi) = if a < b { (a, b) } else { (b, a) };
+                queue[RUN * hi + PARENT] = lo as u32;
+                // The next run of this row may share the run above too.
+                if pb > r {
+                    break;
+                }
+                p += 1;
+            }
+            n += 1;
+            x = r + 2;
+        }
+        prev = first..n;
+    }
+    // Sums into the roots, in order (a run's parent is earlier, so its root
+    // is final once the run is reached).
+    for r in 0..n {
+        let rt = root(queue, r);
+        queue[RUN * r + PARENT] = rt as u32;
+        let rec = &queue[RUN * r..RUN * (r + 1)];
+        let (start, len) = (rec[START] as usize, u64::from(rec[LEN]));
+        let (l, y) = (start % w, start / w);
+        let (su, sv) = ((2 * l as u64 + len - 1) * len / 2, y as u64 * len);
+        let acc = &mut queue[RUN * rt..RUN * (rt + 1)];
+        if rt == r {
+            acc[AREA] = 0;
+            acc[SU_LO..=SV_HI].fill(0);
+        }
+        let area = acc[AREA] + len as u32;
+        let su = (u64::from(acc[SU_LO]) | (u64::from(acc[SU_HI]) << 32)) + su;
+        let sv = (u64::from(acc[SV_LO]) | (u64::from(acc[SV_HI]) << 32)) + sv;
+        acc[AREA] = area;
+        (acc[SU_LO], acc[SU_HI]) = (su as u32, (su >> 32) as u32);
+        (acc[SV_LO], acc[SV_HI]) = (sv as u32, (sv >> 32) as u32);
+    }
+    Some(n)
 }
 
 /// Labels every 4-connected component of `member` codes in `codes` inside
@@ -659,6 +808,73 @@ mod tests {
             prop_assert_eq!(a, b);
             prop_assert_eq!(flooded, in_runs);
         }
+    }
+
+    proptest! {
+        /// Choosing by union-find over runs gives the seed, component count
+        /// and labels of flooding every component.
+        #[test]
+        fn run_labelling_chooses_as_flooding(
+            w in 3usize..60,
+            h in 3usize..40,
+            density in 0u32..100,
+            bits in proptest::collection::vec(any::<u32>(), 1500),
+            region in (0u32..6, 0u32..6, 0u32..6, 0u32..6),
+            min_area in 1u32..20,
+            aim in (0f32..1.0, 0f32..1.0),
+        ) {
+            let codes = [BG, CUT, BG, CUT];
+            let mask: Vec<u8> = (0..w * h)
+                .map(|i| {
+                    let b = bits[i % bits.len()].rotate_left(i as u32 / 1500);
+                    if b % 100 < density { CAND } else { codes[(b >> 8) as usize % 4] }
+                })
+                .collect();
+            let r = BoundingBox {
+                u_min: region.0.min(w as u32 - 1),
+                v_min: region.1.min(h as u32 - 1),
+                u_max: (w as u32 - 1).saturating_sub(region.2).max(region.0.min(w as u32 - 1)),
+                v_max: (h as u32 - 1).saturating_sub(region.3).max(region.1.min(h as u32 - 1)),
+            };
+            let rule = Chooser {
+                min_area,
+                aim: (aim.0 * w as f32, aim.1 * h as f32),
+                inv_sigma2: 1.0 / (0.2 * h as f32).powi(2),
+            };
+            let (mut a, mut b) = (mask.clone(), mask);
+            // Room for a record per pixel: the runs are always labelled.
+            let mut queue = std::vec![0u32; RUN * w * h];
+            prop_assert!(label_runs(&a, w, r, &mut queue).is_some());
+            let runs = choose(&mut a, w, r, &rule, &mut queue);
+            let floods = choose_by_flooding(&mut b, w, r, &rule, &mut queue);
+            prop_assert_eq!(runs, floods);
+            prop_assert_eq!(a, b);
+        }
+    }
+
+    #[test]
+    fn too_many_runs_for_the_records_fall_back_to_flooding() {
+        // Columns 0, 2, ..., 14 of a 16 x 16 frame: 128 runs, room for 32.
+        let (w, h) = (16usize, 16usize);
+        let mut mask: Vec<u8> = (0..w * h)
+            .map(|i| if i % 2 == 0 { CAND } else { BG })
+            .collect();
+        let mut queue = std::vec![0u32; w * h];
+        let all = BoundingBox {
+            u_min: 0,
+            v_min: 0,
+            u_max: 15,
+            v_max: 15,
+        };
+        assert_eq!(label_runs(&mask, w, all, &mut queue), None);
+        let rule = Chooser {
+            min_area: 1,
+            aim: (7.5, 7.5),
+            inv_sigma2: 0.01,
+        };
+        // Eight columns of 16 pixels; column 8 is nearest the aim (0.5 px).
+        assert_eq!(choose(&mut mask, w, all, &rule, &mut queue), (Some(8), 8));
+        assert!(mask.iter().all(|&m| m == OTHER || m == BG));
     }
 
     #[test]
