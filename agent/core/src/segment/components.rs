@@ -76,26 +76,31 @@ impl Chooser {
     }
 }
 
-/// Labels every 4-connected component of `CAND` pixels inside `region` as
-/// `OTHER` and returns the seed pixel (its first in raster order) of the
-/// best-scoring eligible one, plus the number of components.
+/// Labels the best-scoring eligible 4-connected component of `CAND` pixels
+/// inside `region` `KEEP` and every other `OTHER`; returns the kept one's
+/// bounding box (`None` if none is eligible) and the number of components.
 ///
 /// The components are found by union-find over the rows' runs of
-/// candidates ([`label_runs`]), each pixel read once; when a frame has more
-/// runs than `queue` holds records for, by flooding each run by run
-/// ([`choose_by_flooding`]). Both give the same seed, count and labels.
+/// candidates ([`label_runs`]), each pixel read once and written once; when
+/// a frame has more runs than `queue` holds records for, by flooding each
+/// ([`choose_by_flooding`], then [`keep`]). Both choose the same component
+/// (the first of equal scores in the raster order of their first pixels)
+/// and label the same pixels.
 pub(crate) fn choose(
     mask: &mut [u8],
     w: usize,
+    h: usize,
     region: BoundingBox,
     rule: &Chooser,
     queue: &mut [u32],
-) -> (Option<usize>, u32) {
+) -> (Option<BoundingBox>, u32) {
     let Some(runs) = label_runs(mask, w, region, queue) else {
-        return choose_by_flooding(mask, w, region, rule, queue);
+        let (seed, count) = choose_by_flooding(mask, w, region, rule, queue);
+        return (seed.map(|s| keep(mask, w, h, s, queue)), count);
     };
     // Runs are in raster order and a component's root is its first run, so
-    // the roots come in the order of their seeds, as the flood finds them.
+    // the roots come in the order of their first pixels, as the flood finds
+    // them (`best` holds a root's run index).
     let mut best: Option<(usize, f32)> = None;
     let mut count = 0;
     for r in 0..runs {
@@ -104,16 +109,21 @@ pub(crate) fn choose(
             count += 1;
             let su = u64::from(rec[SU_LO]) | (u64::from(rec[SU_HI]) << 32);
             let sv = u64::from(rec[SV_LO]) | (u64::from(rec[SV_HI]) << 32);
-            rule.consider(&mut best, rec[START] as usize, rec[AREA], su, sv);
+            rule.consider(&mut best, r, rec[AREA], su, sv);
         }
     }
-    for y in region.v_min as usize..=region.v_max as usize {
-        let row = &mut mask[y * w + region.u_min as usize..=y * w + region.u_max as usize];
-        for m in row {
-            *m = if *m == CAND { OTHER } else { *m };
+    let best = best.map(|(r, _)| r);
+    let mut bb: Option<BoundingBox> = None;
+    for rec in queue[..RUN * runs].chunks_exact(RUN) {
+        let (start, len) = (rec[START] as usize, rec[LEN] as usize);
+        let chosen = Some(rec[PARENT] as usize) == best;
+        mask[start..start + len].fill(if chosen { KEEP } else { OTHER });
+        if chosen {
+            let (l, y) = ((start % w) as u32, (start / w) as u32);
+            bb = Some(BoundingBox::with_row(bb, y, l, l + len as u32 - 1));
         }
     }
-    (best.map(|(seed, _)| seed), count)
+    (bb, count)
 }
 
 /// [`choose`] by flooding each component run by run ([`span_fill`]): area
@@ -338,7 +348,7 @@ fn choose_among(
 }
 
 /// Marks the component of `seed` (`OTHER`) as `KEEP`; returns its bounding
-/// box (`queue` is overwritten).
+/// box (`queue` is overwritten). [`choose`]'s fallback.
 pub(crate) fn keep(
     mask: &mut [u8],
     w: usize,
@@ -845,9 +855,11 @@ mod tests {
             // Room for a record per pixel: the runs are always labelled.
             let mut queue = std::vec![0u32; RUN * w * h];
             prop_assert!(label_runs(&a, w, r, &mut queue).is_some());
-            let runs = choose(&mut a, w, r, &rule, &mut queue);
-            let floods = choose_by_flooding(&mut b, w, r, &rule, &mut queue);
-            prop_assert_eq!(runs, floods);
+            let (kept, count) = choose(&mut a, w, h, r, &rule, &mut queue);
+            let (seed, floods) = choose_by_flooding(&mut b, w, r, &rule, &mut queue);
+            let flooded = seed.map(|s| keep(&mut b, w, h, s, &mut queue));
+            prop_assert_eq!(count, floods);
+            prop_assert_eq!(kept, flooded);
             prop_assert_eq!(a, b);
         }
     }
@@ -873,8 +885,24 @@ mod tests {
             inv_sigma2: 0.01,
         };
         // Eight columns of 16 pixels; column 8 is nearest the aim (0.5 px).
-        assert_eq!(choose(&mut mask, w, all, &rule, &mut queue), (Some(8), 8));
-        assert!(mask.iter().all(|&m| m == OTHER || m == BG));
+        let column_8 = BoundingBox {
+            u_min: 8,
+            v_min: 0,
+            u_max: 8,
+            v_max: 15,
+        };
+        assert_eq!(
+            choose(&mut mask, w, h, all, &rule, &mut queue),
+            (Some(column_8), 8)
+        );
+        for (i, &m) in mask.iter().enumerate() {
+            let want = match i % w {
+                8 => KEEP,
+                x if x % 2 == 0 => OTHER,
+                _ => BG,
+            };
+            assert_eq!(m, want, "pixel {i}");
+        }
     }
 
     #[test]

@@ -172,13 +172,12 @@ pub fn segment(
         aim: (params.aim_u * (w - 1) as f32, params.aim_v * (h - 1) as f32),
         inv_sigma2: 1.0 / (sigma * sigma),
     };
-    let (seed, count) = components::choose(mask, w, cand_box, &rule, scratch.queue);
+    let (kept, count) = components::choose(mask, w, h, cand_box, &rule, scratch.queue);
     stats.component_count = count;
-    let Some(seed) = seed else {
+    let Some(mut kept) = kept else {
         mask.fill(0);
         return Ok(stats);
     };
-    let mut kept = components::keep(mask, w, h, seed, scratch.queue);
 
     // 5. Open: cut thin parts (stem, peduncle) off the pepper.
     if params.open_radius_px > 0 {
