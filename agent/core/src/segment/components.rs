@@ -1,10 +1,14 @@
 //! Connected components of the cut mask: choosing the pepper, regrowing it
 //! into its edge band and filling its holes.
 //!
-//! All floods are breadth-first over an explicit queue in the caller's
-//! scratch: a pixel is marked when it is queued, so it is queued at most once
-//! and `width * height` entries always suffice. After a flood, `queue[..n]`
-//! lists exactly the pixels of the component.
+//! The pepper's component is found by union-find over the rows' runs of
+//! candidates ([`choose`]); the other components (the opening's core blobs,
+//! holes, the outside) by floods. Pixel floods ([`flood`]) are breadth-first
+//! over an explicit queue in the caller's scratch: a pixel is marked when it
+//! is queued, so it is queued at most once and `width * height` entries
+//! always suffice; after a flood, `queue[..n]` lists exactly the pixels of
+//! the component. Run floods ([`span_fill`]) keep a stack of run starts
+//! there.
 
 use super::BoundingBox;
 
