@@ -765,6 +765,33 @@ mod tests {
     use proptest::prelude::*;
     use std::vec::Vec;
 
+    /// `n` pixels: `on` for about `density` % of them, else one of `others`,
+    /// from the random `bits`.
+    fn random_mask(n: usize, bits: &[u32], density: u32, on: u8, others: [u8; 4]) -> Vec<u8> {
+        (0..n)
+            .map(|i| {
+                let b = bits[i % bits.len()].rotate_left((i / bits.len()) as u32);
+                if b % 100 < density {
+                    on
+                } else {
+                    others[(b >> 8) as usize % 4]
+                }
+            })
+            .collect()
+    }
+
+    /// The `w x h` image's box inset by `(left, top, right, bottom)`, at
+    /// least one pixel.
+    fn inset(w: usize, h: usize, (l, t, r, b): (u32, u32, u32, u32)) -> BoundingBox {
+        let (u_min, v_min) = (l.min(w as u32 - 1), t.min(h as u32 - 1));
+        BoundingBox {
+            u_min,
+            v_min,
+            u_max: (w as u32 - 1).saturating_sub(r).max(u_min),
+            v_max: (h as u32 - 1).saturating_sub(b).max(v_min),
+        }
+    }
+
     proptest! {
         /// The scanline flood, 8- and 4-connected, labels the pixels the
         /// pixel-by-pixel flood does, also for several floods with one label
@@ -780,19 +807,8 @@ mod tests {
             region in (0u32..6, 0u32..6, 0u32..6, 0u32..6),
         ) {
             // Codes: kept about `density`% of pixels, else a mix of others.
-            let codes = [BG, CUT, OTHER, CAND];
-            let mask: Vec<u8> = (0..w * h)
-                .map(|i| {
-                    let b = bits[i % bits.len()].rotate_left(i as u32 / 1200);
-                    if b % 100 < density { KEEP } else { codes[(b >> 8) as usize % 4] }
-                })
-                .collect();
-            let r = BoundingBox {
-                u_min: region.0.min(w as u32 - 1),
-                v_min: region.1.min(h as u32 - 1),
-                u_max: (w as u32 - 1).saturating_sub(region.2).max(region.0.min(w as u32 - 1)),
-                v_max: (h as u32 - 1).saturating_sub(region.3).max(region.1.min(h as u32 - 1)),
-            };
+            let mask = random_mask(w * h, &bits, density, KEEP, [BG, CUT, OTHER, CAND]);
+            let r = inset(w, h, region);
             let not_kept = |c: u8| c != KEEP && c != OUTSIDE;
             let (mut a, mut b) = (mask.clone(), mask);
             let mut queue = std::vec![0u32; w * h];
@@ -837,19 +853,8 @@ mod tests {
             min_area in 1u32..20,
             aim in (0f32..1.0, 0f32..1.0),
         ) {
-            let codes = [BG, CUT, BG, CUT];
-            let mask: Vec<u8> = (0..w * h)
-                .map(|i| {
-                    let b = bits[i % bits.len()].rotate_left(i as u32 / 1500);
-                    if b % 100 < density { CAND } else { codes[(b >> 8) as usize % 4] }
-                })
-                .collect();
-            let r = BoundingBox {
-                u_min: region.0.min(w as u32 - 1),
-                v_min: region.1.min(h as u32 - 1),
-                u_max: (w as u32 - 1).saturating_sub(region.2).max(region.0.min(w as u32 - 1)),
-                v_max: (h as u32 - 1).saturating_sub(region.3).max(region.1.min(h as u32 - 1)),
-            };
+            let mask = random_mask(w * h, &bits, density, CAND, [BG, CUT, BG, CUT]);
+            let r = inset(w, h, region);
             let rule = Chooser {
                 min_area,
                 aim: (aim.0 * w as f32, aim.1 * h as f32),
