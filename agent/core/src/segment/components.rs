@@ -111,9 +111,7 @@ pub(crate) fn choose(
         let rec = &queue[RUN * r..RUN * (r + 1)];
         if rec[PARENT] as usize == r {
             count += 1;
-            let su = u64::from(rec[SU_LO]) | (u64::from(rec[SU_HI]) << 32);
-            let sv = u64::from(rec[SV_LO]) | (u64::from(rec[SV_HI]) << 32);
-            rule.consider(&mut best, r, rec[AREA], su, sv);
+            rule.consider(&mut best, r, rec[AREA], wide(rec, SU), wide(rec, SV));
         }
     }
     let best = best.map(|(r, _)| r);
@@ -149,15 +147,25 @@ fn choose_by_flooding(
 const RUN: usize = 8;
 /// Record fields: first pixel, length, parent run (a root is its own), and
 /// for a root its component's area and column and row sums (`u64`s in two
-/// halves).
+/// words, low first: [`wide`]).
 const START: usize = 0;
 const LEN: usize = 1;
 const PARENT: usize = 2;
 const AREA: usize = 3;
-const SU_LO: usize = 4;
-const SU_HI: usize = 5;
-const SV_LO: usize = 6;
-const SV_HI: usize = 7;
+const SU: usize = 4;
+const SV: usize = 6;
+
+/// The `u64` in words `at`, `at + 1` of a record (low word first).
+#[inline(always)]
+fn wide(rec: &[u32], at: usize) -> u64 {
+    u64::from(rec[at]) | (u64::from(rec[at + 1]) << 32)
+}
+
+/// Stores `v` as [`wide`] reads it.
+#[inline(always)]
+fn set_wide(rec: &mut [u32], at: usize, v: u64) {
+    (rec[at], rec[at + 1]) = (v as u32, (v >> 32) as u32);
+}
 
 /// The root of run `r`, halving the path on the way.
 #[inline(always)]
@@ -243,15 +251,11 @@ fn label_runs(mask: &[u8], w: usize, region: BoundingBox, queue: &mut [u32]) -> 
         let (su, sv) = ((2 * l as u64 + len - 1) * len / 2, y as u64 * len);
         let acc = &mut queue[RUN * rt..RUN * (rt + 1)];
         if rt == r {
-            acc[AREA] = 0;
-            acc[SU_LO..=SV_HI].fill(0);
+            acc[AREA..].fill(0);
         }
-        let area = acc[AREA] + len as u32;
-        let su = (u64::from(acc[SU_LO]) | (u64::from(acc[SU_HI]) << 32)) + su;
-        let sv = (u64::from(acc[SV_LO]) | (u64::from(acc[SV_HI]) << 32)) + sv;
-        acc[AREA] = area;
-        (acc[SU_LO], acc[SU_HI]) = (su as u32, (su >> 32) as u32);
-        (acc[SV_LO], acc[SV_HI]) = (sv as u32, (sv >> 32) as u32);
+        acc[AREA] += len as u32;
+        set_wide(acc, SU, wide(acc, SU) + su);
+        set_wide(acc, SV, wide(acc, SV) + sv);
     }
     Some(n)
 }

@@ -204,7 +204,7 @@ pub(crate) fn open_component(
     chamfer(flags, gw, grid, dist, reach, flag::CHOSEN, Sides::NONE);
     let mut bb: Option<BoundingBox> = None;
     let (u0, u1) = (kept.u_min as usize, kept.u_max as usize);
-    let drop = |m: &mut u8, d: u16| {
+    let cut_off = |m: &mut u8, d: u16| {
         *m = if (*m == KEEP) & (d > reach) {
             OTHER
         } else {
@@ -219,17 +219,17 @@ pub(crate) fn open_component(
         let odd = (u0 - x0) % 2;
         let (lone, pairs) = row.split_at_mut(odd);
         if let Some(m) = lone.first_mut() {
-            drop(m, cells[0]);
+            cut_off(m, cells[0]);
         }
         let cells = &cells[odd..];
         let mut pairs = pairs.chunks_exact_mut(2);
         for (pair, &d) in (&mut pairs).zip(cells) {
-            drop(&mut pair[0], d);
-            drop(&mut pair[1], d);
+            cut_off(&mut pair[0], d);
+            cut_off(&mut pair[1], d);
         }
         let n_pairs = (u1 - u0 + 1 - odd) / 2;
         if let Some(m) = pairs.into_remainder().first_mut() {
-            drop(m, cells[n_pairs]);
+            cut_off(m, cells[n_pairs]);
         }
         let row = &mut mask[y * w + u0..=y * w + u1];
         if let Some(lo) = find(row, |m| m == KEEP) {
