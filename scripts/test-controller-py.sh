@@ -15,7 +15,7 @@ target="${CARGO_TARGET_DIR:-$root/target}"
 
 # The same set as the bench tests build (tests/src/lib.rs), so that after
 # `cargo test --workspace` this builds nothing.
-cargo build -q --release -p pepper-agent -p pepper-sim -p model-export -p pepper-bench-tests --bins
+cargo build -q --release -p pepper-agent -p pepper-sim-cli -p model-export -p pepper-bench-tests --bins
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
 # Private copies: the shared target directory may be rebuilt meanwhile.

@@ -95,7 +95,7 @@ echo "systemd-analyze verify: clean"
 echo "== the installed check against the simulated board"
 # The same package set as the bench tests build (tests/src/lib.rs), so the
 # features unify alike and nothing is rebuilt after them.
-cargo build -q --release -p pepper-agent -p pepper-sim -p model-export -p pepper-bench-tests --bins
+cargo build -q --release -p pepper-agent -p pepper-sim-cli -p model-export -p pepper-bench-tests --bins
 board=/usr/share/pepper-agent/boards/sim.toml
 "$target_dir/release/bench-dataset" "$tmp/data" 12 3 >/dev/null
 "$target_dir/release/pepper-train" train --dataset "$tmp/data" --variety red --trees 20 \

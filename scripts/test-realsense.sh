@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Runs the RealSense backend tests from a fresh machine: provides librealsense2
 # (scripts/realsense-sdk.sh), the recording venv (scripts/make-recording.sh), then
+#   cargo test -p pepper-formats --features realsense realsense
 #   cargo test -p pepper-agent --features realsense realsense
 #   cargo test -p pepper-bench-tests --features realsense --test realsense_run
 # (the second builds the programs in release with the feature and checks that
@@ -20,6 +21,9 @@ stamp "SDK ready"
 # Installs numpy and pypng into the venv now rather than inside the first test.
 timeout 600 scripts/make-recording.sh --help >/dev/null
 stamp "recording venv ready"
+timeout "${REALSENSE_TEST_TIMEOUT:-2400}" \
+    cargo test -p pepper-formats --features realsense realsense -- "$@"
+stamp "format tests passed"
 timeout "${REALSENSE_TEST_TIMEOUT:-2400}" \
     cargo test -p pepper-agent --features realsense realsense -- "$@"
 stamp "agent tests passed"

@@ -32,7 +32,7 @@ timeout 600 "$py" -m pip install -q --disable-pip-version-check "rerun-sdk==$ver
 say "rerun-sdk $version installed"
 
 # Release programs for the data (the same set test-controller-py.sh builds).
-cargo build -q --release -p pepper-agent -p pepper-sim -p model-export -p pepper-bench-tests --bins
+cargo build -q --release -p pepper-agent -p pepper-sim-cli -p model-export -p pepper-bench-tests --bins
 b=$(date +%s)
 cargo build -q -p pepper-agent --features rerun --bin pepper-agent
 cargo build -q -p model-export --features rerun --bin pepper-train

@@ -9,12 +9,9 @@
 //! run, is segmentation alone; the report prints both medians and their ratio.
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use pepper_agent::buffers::ScratchBuffers;
-use pepper_agent::forest_table::ForestTable;
-use pepper_agent::model_file::{ModelFile, ModelParts, TrainingInfo};
-use pepper_agent::runtime::capture::CapturedFrame;
-use pepper_agent::runtime::classifier::{ClassifierConfig, PepperClassifier};
-use pepper_agent::runtime::setup::DecisionRule;
+use pepper_agent::capture::CapturedFrame;
+use pepper_agent::classifier::{ClassifierConfig, PepperClassifier};
+use pepper_agent::setup::DecisionRule;
 use pepper_core::Variety;
 use pepper_core::camera::{DepthCamera, Intrinsics};
 use pepper_core::decision::Costs;
@@ -23,6 +20,9 @@ use pepper_core::model::{
 };
 use pepper_core::segment::{RgbdFrame, SegmentParams, segment};
 use pepper_core::viewpoint::camera_pose;
+use pepper_formats::buffers::ScratchBuffers;
+use pepper_formats::forest_table::ForestTable;
+use pepper_formats::model_file::{ModelFile, ModelParts, TrainingInfo};
 use rand::{RngExt, SeedableRng};
 use std::hint::black_box;
 use std::sync::Arc;

@@ -6,8 +6,8 @@
 //! and closing).
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use pepper_agent::buffers::ScratchBuffers;
 use pepper_core::segment::{RgbdFrame, SegmentParams, segment};
+use pepper_formats::buffers::ScratchBuffers;
 use std::hint::black_box;
 
 #[allow(dead_code)]

@@ -1,41 +1,55 @@
-//! The `std` side of the sweet-pepper perception agent: everything that
-//! needs an operating system around the `no_std` core ([`pepper_core`]).
+//! The sweet-pepper perception agent on the robot (std), around the `no_std`
+//! core ([`pepper_core`]) and the file formats ([`pepper_formats`]): load the
+//! model and the board profile, take frames from a [`capture::Camera`],
+//! classify peppers with [`classifier::PepperClassifier`], talk to the arm
+//! controller through a [`link::endpoint::Endpoint`] ([`conversation`]), and
+//! append one JSON line per pepper to the [`log::DecisionLog`].
 //!
-//! * Files: board profiles ([`board`]), the dataset format and loader
-//!   ([`dataset`]), the `.pcm` model file ([`model_file`]), PLY clouds
-//!   ([`ply`]), RealSense recordings (`realsense`, feature `realsense`),
-//!   and owned buffers for the core's borrowed-memory APIs ([`buffers`]).
-//!   Every program writes its outputs through [`safe_write`] (never over an
-//!   input, never half a file).
-//!   These are what the trainer and the simulator use.
-//! * The runtime (feature `runtime`, on by default): the serial and CAN links
-//!   with the reliability layer ([`link`]), cameras, the conversation with
-//!   the arm controller, the decision log and the `pepper-agent` program
-//!   ([`runtime`]).
+//! `docs/runtime.md` describes the session state machine, the timeouts, the
+//! decision log schema and the frame spool of the simulated board.
+//!
+//! * [`setup`]: model and board loading with errors naming file, key and why;
+//! * [`capture`]: one [`capture::Camera`] trait for the spool, a recording folder
+//!   and (feature `realsense`) the D435;
+//! * [`classifier`]: perception + model + eq. 1 over buffers allocated once,
+//!   and [`classifier::classify_offline`], the same decision without a link;
+//! * [`log`]: the decision log;
+//! * [`link`]: the serial and CAN links with the reliability layer;
+//! * [`conversation`]: the conversation with the controller, one driver for
+//!   `run` and `record` (queue, moves, replies, reboots, reconnects);
+//! * [`agent`]: what `run` does with each pepper (classify, verdict, log);
+//! * [`backoff`]: opening and reopening links with backoff;
+//! * [`station`]: the link to the controller a board profile names (serial,
+//!   or CAN with the `can` feature);
+//! * [`run`]: `pepper-agent run`;
+//! * [`bench`](mod@bench): `pepper-agent bench`, per-stage timing on dataset views;
+//! * [`notify`]: READY, WATCHDOG and STOPPING for systemd (`Type=notify`);
+//! * [`check`]: `pepper-agent check`, the installer's self-check;
+//! * [`demo`]: the simulated board end to end (`pepper-agent demo`);
+//! * [`record`]: `pepper-agent record`, a labelled dataset from camera and arm;
+//! * [`visual`]: the hook of a visual log (`--rerun`), a no-op unless asked
+//!   for; `rerun_log` (feature `rerun`) writes it for the Rerun viewer.
 //!
 //! The method is the paper "Dynamic Viewpoint Selection for Sweet Pepper
 //! Maturity Classification Using Online Economic Decisions" (`shared/paper.md`).
 #![warn(missing_docs)]
-#![cfg_attr(not(feature = "realsense"), forbid(unsafe_code))]
-#![cfg_attr(feature = "realsense", deny(unsafe_code))]
+#![forbid(unsafe_code)]
 
-pub mod board;
-pub mod buffers;
-pub mod dataset;
-pub mod error_report;
-pub mod forest_table;
-#[cfg(feature = "runtime")]
+pub mod agent;
+pub mod backoff;
+pub mod bench;
+pub mod capture;
+pub mod check;
+pub mod classifier;
+pub mod conversation;
+pub mod demo;
 pub mod link;
-pub mod model_file;
-pub mod owned_dir;
-pub mod ply;
-pub mod policy_section;
-pub mod ranges;
-#[cfg(feature = "realsense")]
-pub mod realsense;
-#[cfg(feature = "runtime")]
-pub mod runtime;
-pub mod safe_write;
-pub mod variety_choice;
-
-pub use variety_choice::VarietyChoice;
+pub mod log;
+pub mod notify;
+pub mod record;
+#[cfg(feature = "rerun")]
+pub mod rerun_log;
+pub mod run;
+pub mod setup;
+pub mod station;
+pub mod visual;

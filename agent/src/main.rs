@@ -2,14 +2,14 @@
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
-use pepper_agent::ply;
-use pepper_agent::runtime::demo::{DemoOptions, demo};
-use pepper_agent::runtime::record::{RecordOptions, record};
-use pepper_agent::runtime::run::{RunOptions, run as run_agent};
+use pepper_agent::demo::{DemoOptions, demo};
+use pepper_agent::record::{RecordOptions, record};
+use pepper_agent::run::{RunOptions, run as run_agent};
 use pepper_core::features::{self, FEATURE_NAMES};
 use pepper_core::outlier::OutlierParams;
 use pepper_core::pipeline::{AGENT_VOXELS, CloudPipeline, VOXEL_SIZE_M};
 use pepper_core::viewpoint;
+use pepper_formats::ply;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
@@ -48,7 +48,7 @@ struct StationArgs {
     spool: Option<PathBuf>,
     /// Seconds to wait for Arrived after a move, 0.001..=3600 (default:
     /// twice the viewpoint's move time plus 5 s).
-    #[arg(long, value_parser = pepper_agent::ranges::arrival_timeout_s)]
+    #[arg(long, value_parser = pepper_formats::ranges::arrival_timeout_s)]
     arrival_timeout_s: Option<f64>,
 }
 
@@ -87,12 +87,12 @@ impl RerunArgs {
     /// The target, with `--rerun FILE` checked against the command's inputs.
     fn target(
         self,
-        inputs: &pepper_agent::safe_write::Guard,
-    ) -> Result<Option<pepper_agent::runtime::rerun_log::RerunTarget>> {
+        inputs: &pepper_formats::safe_write::Guard,
+    ) -> Result<Option<pepper_agent::rerun_log::RerunTarget>> {
         if let Some(f) = &self.rerun {
             inputs.check(f).context("--rerun")?;
         }
-        Ok(pepper_agent::runtime::rerun_log::RerunTarget::from_flags(
+        Ok(pepper_agent::rerun_log::RerunTarget::from_flags(
             self.rerun,
             self.rerun_connect,
         ))
@@ -188,7 +188,7 @@ enum Command {
         #[arg(long)]
         dataset: PathBuf,
         /// Only the first N main-dataset shots of the model's variety (N >= 1).
-        #[arg(long, value_parser = pepper_agent::ranges::at_least_one)]
+        #[arg(long, value_parser = pepper_formats::ranges::at_least_one)]
         peppers: Option<usize>,
         #[cfg(feature = "rerun")]
         #[command(flatten)]
@@ -287,7 +287,7 @@ fn init_tracing(default: &str) {
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(default));
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)
-        .with_ansi(pepper_agent::error_report::use_colour())
+        .with_ansi(pepper_formats::error_report::use_colour())
         .with_writer(std::io::stderr)
         .try_init();
 }
@@ -317,7 +317,7 @@ fn run(cli: Cli) -> Result<()> {
             filter,
             ascii,
         } => {
-            pepper_agent::safe_write::Guard::new()
+            pepper_formats::safe_write::Guard::new()
                 .input(&input)
                 .check(&out)?;
             let p = pipeline(&input, &filter)?;
@@ -371,7 +371,7 @@ fn run(cli: Cli) -> Result<()> {
             init_tracing("info");
             #[cfg(feature = "rerun")]
             let rerun = visual.target(
-                &pepper_agent::safe_write::Guard::new()
+                &pepper_formats::safe_write::Guard::new()
                     .input(&board)
                     .input(&model)
                     .input(&log),
@@ -410,7 +410,7 @@ fn run(cli: Cli) -> Result<()> {
             init_tracing("info");
             #[cfg(feature = "rerun")]
             let rerun = visual.target(
-                &pepper_agent::safe_write::Guard::new()
+                &pepper_formats::safe_write::Guard::new()
                     .input(&board)
                     .input(&labels)
                     .input(&out)
@@ -454,7 +454,7 @@ fn run(cli: Cli) -> Result<()> {
             let visual = {
                 init_tracing("warn");
                 visual.target(
-                    &pepper_agent::safe_write::Guard::new()
+                    &pepper_formats::safe_write::Guard::new()
                         .input(&board)
                         .input(&model)
                         .input(&dataset),
@@ -473,11 +473,11 @@ fn run(cli: Cli) -> Result<()> {
             rounds,
             json,
         } => {
-            use pepper_agent::runtime::bench::{BenchOptions, bench, write_json};
+            use pepper_agent::bench::{BenchOptions, bench, write_json};
             let opts = BenchOptions {
                 board,
                 model,
-                dataset: pepper_agent::dataset::DatasetSpec::parse(&dataset)?,
+                dataset: pepper_formats::dataset::DatasetSpec::parse(&dataset)?,
                 views,
                 rounds: usize::from(rounds),
             };
@@ -495,11 +495,11 @@ fn run(cli: Cli) -> Result<()> {
             station,
         } => {
             init_tracing("warn");
-            let (lo, hi) = pepper_agent::runtime::check::LINK_WAIT_RANGE_S;
+            let (lo, hi) = pepper_agent::check::LINK_WAIT_RANGE_S;
             if !(lo..=hi).contains(&link_wait_s) {
                 anyhow::bail!("--link-wait-s {link_wait_s}: must be {lo}..={hi} s");
             }
-            let opts = pepper_agent::runtime::check::CheckOptions {
+            let opts = pepper_agent::check::CheckOptions {
                 board,
                 model,
                 port: station.port,
@@ -508,7 +508,7 @@ fn run(cli: Cli) -> Result<()> {
                 link_wait: Duration::from_secs_f64(link_wait_s),
             };
             let report = runtime()?.block_on(async {
-                pepper_agent::runtime::check::check(&opts, &mut std::io::stdout()).await
+                pepper_agent::check::check(&opts, &mut std::io::stdout()).await
             });
             if report.failed() > 0 {
                 anyhow::bail!("check: {} of the checks failed", report.failed());
@@ -526,9 +526,9 @@ fn run(cli: Cli) -> Result<()> {
 fn offline_classifier(
     board: &Path,
     model: &Path,
-) -> Result<pepper_agent::runtime::classifier::PepperClassifier> {
-    use pepper_agent::runtime::classifier::{ClassifierConfig, PepperClassifier};
-    use pepper_agent::runtime::setup::Setup;
+) -> Result<pepper_agent::classifier::PepperClassifier> {
+    use pepper_agent::classifier::{ClassifierConfig, PepperClassifier};
+    use pepper_agent::setup::Setup;
     let setup = Setup::load(board, model)?;
     let c = &setup.board.camera;
     let config = ClassifierConfig::from_setup(&setup);
@@ -543,25 +543,25 @@ fn offline_classifier(
 /// `classifier` with the visual log `target` names, if any.
 #[cfg(feature = "rerun")]
 fn with_visual_log(
-    mut classifier: pepper_agent::runtime::classifier::PepperClassifier,
-    target: Option<&pepper_agent::runtime::rerun_log::RerunTarget>,
-) -> Result<pepper_agent::runtime::classifier::PepperClassifier> {
+    mut classifier: pepper_agent::classifier::PepperClassifier,
+    target: Option<&pepper_agent::rerun_log::RerunTarget>,
+) -> Result<pepper_agent::classifier::PepperClassifier> {
     if let Some(t) = target {
-        let visual = pepper_agent::runtime::rerun_log::RerunLog::open(t, "pepper-agent")?;
+        let visual = pepper_agent::rerun_log::RerunLog::open(t, "pepper-agent")?;
         classifier.set_visual_log(Box::new(visual));
     }
     Ok(classifier)
 }
 
 fn offline(
-    mut classifier: pepper_agent::runtime::classifier::PepperClassifier,
+    mut classifier: pepper_agent::classifier::PepperClassifier,
     model: &Path,
     dataset: &Path,
     peppers: Option<usize>,
 ) -> Result<()> {
-    use pepper_agent::dataset::{DatasetSource, FolderDataset};
-    use pepper_agent::runtime::classifier::classify_offline;
-    use pepper_agent::runtime::log::LoggedStep;
+    use pepper_agent::classifier::classify_offline;
+    use pepper_agent::log::LoggedStep;
+    use pepper_formats::dataset::{DatasetSource, FolderDataset};
     let source = FolderDataset::open(dataset)?;
     let variety = classifier.model().parts().variety;
     let config = *classifier.config();
@@ -626,7 +626,7 @@ fn main() -> std::process::ExitCode {
         Err(e) => {
             eprintln!(
                 "pepper-agent: {}",
-                pepper_agent::error_report::one_line(e.chain())
+                pepper_formats::error_report::one_line(e.chain())
             );
             std::process::ExitCode::FAILURE
         }

@@ -1,7 +1,7 @@
 //! The `cloud` and `features` subcommands on PLY files made here.
 
-use pepper_agent::ply;
 use pepper_core::voxel_grid::ColoredPoint;
+use pepper_formats::ply;
 use std::path::Path;
 use std::process::Command;
 
@@ -123,11 +123,11 @@ fn s(p: &Path) -> &str {
 /// A small valid model file (three one-split trees, the sim board's move
 /// times): enough for `check` to run the whole pipeline.
 fn write_small_model(path: &Path) {
-    use pepper_agent::model_file::{ModelFile, ModelParts, TrainingInfo};
     use pepper_core::Variety;
     use pepper_core::model::{
         Child, DEFAULT_CONVENTIONS, N_COMPONENTS, N_FEATURES, Node, Pca, Regression, ViewpointTime,
     };
+    use pepper_formats::model_file::{ModelFile, ModelParts, TrainingInfo};
     let mut weights = [[0i32; N_FEATURES]; N_COMPONENTS];
     for (i, row) in weights.iter_mut().enumerate() {
         row[i] = 1024;
@@ -145,7 +145,7 @@ fn write_small_model(path: &Path) {
         variety: Variety::Red,
         conventions: DEFAULT_CONVENTIONS.to_string(),
         pca: Pca::new([0; N_FEATURES], weights, [10; N_COMPONENTS]).unwrap(),
-        forest: pepper_agent::forest_table::ForestTable::from_nodes(&nodes, &[0, 1, 2]).unwrap(),
+        forest: pepper_formats::forest_table::ForestTable::from_nodes(&nodes, &[0, 1, 2]).unwrap(),
         regression: Regression {
             intercept: 0.47,
             slope: 0.46,

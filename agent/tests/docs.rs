@@ -1,8 +1,8 @@
 //! The mechanical parts of the docs are held to the code: a header, string or
 //! byte block quoted in a doc must be what the code writes.
 
-use pepper_agent::dataset::LABELS_HEADER;
 use pepper_core::model::{DEFAULT_CONVENTIONS, FEATURE_NAMES};
+use pepper_formats::dataset::LABELS_HEADER;
 
 fn doc(name: &str) -> String {
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../docs/").to_string() + name;

@@ -4,11 +4,11 @@
 #![cfg(feature = "realsense")]
 
 mod realsense {
-    use pepper_agent::realsense::{
+    use pepper_core::camera::Distortion;
+    use pepper_formats::realsense::{
         RealsenseCamera, RealsenseError, RealsenseSettings, StreamSettings, connected_serials,
         read_recording,
     };
-    use pepper_core::camera::Distortion;
     use std::path::{Path, PathBuf};
     use std::process::Command;
     use std::time::Duration;
@@ -136,7 +136,7 @@ mod realsense {
     /// Reads every frame set until the end of the recording, checking each with `f`.
     fn read_all(
         cam: &mut RealsenseCamera,
-        mut f: impl FnMut(&pepper_agent::realsense::RealsenseFrame),
+        mut f: impl FnMut(&pepper_formats::realsense::RealsenseFrame),
     ) -> Vec<u64> {
         let mut numbers = Vec::new();
         loop {
@@ -302,8 +302,8 @@ mod realsense {
     #[test]
     fn the_runtime_camera_reopens_a_camera_that_stopped() {
         use nalgebra::{Isometry3, Translation3, UnitQuaternion};
-        use pepper_agent::runtime::capture::{Camera, CaptureRequest, RealsenseFrames};
-        use pepper_agent::runtime::spool::{FrameKey, FrameRequest};
+        use pepper_agent::capture::{Camera, CaptureRequest, RealsenseFrames};
+        use pepper_formats::spool::{FrameKey, FrameRequest};
         let v = synthetic(64, 48);
         let (_dir, bag) = one_recording(&v, &["--frames", "3"]);
         let cam = RealsenseCamera::open(RealsenseSettings::recording(&bag)).unwrap();
@@ -361,7 +361,7 @@ mod realsense {
     /// colour and depth separately (`None`: neither of the first `n`).
     fn which_frame(
         v: &View,
-        f: &pepper_agent::realsense::RealsenseFrame,
+        f: &pepper_formats::realsense::RealsenseFrame,
         n: u64,
     ) -> (Option<u64>, Option<u64>) {
         let frames: Vec<_> = (0..n).map(|k| varied(v, k)).collect();

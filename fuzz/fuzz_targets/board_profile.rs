@@ -5,8 +5,8 @@
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
-use pepper_agent::board::BoardProfile;
-use pepper_agent::ranges;
+use pepper_formats::board::BoardProfile;
+use pepper_formats::ranges;
 use std::path::Path;
 
 fuzz_target!(|data: &[u8]| {

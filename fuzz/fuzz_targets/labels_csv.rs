@@ -4,7 +4,7 @@
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
-use pepper_agent::dataset::{format_labels, parse_labels};
+use pepper_formats::dataset::{format_labels, parse_labels};
 use std::path::Path;
 
 fuzz_target!(|data: &[u8]| {

@@ -4,7 +4,7 @@
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
-use pepper_agent::model_file::ModelFile;
+use pepper_formats::model_file::ModelFile;
 
 fuzz_target!(|data: &[u8]| {
     let Ok(file) = ModelFile::from_bytes(data) else {

@@ -5,7 +5,7 @@
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
-use pepper_agent::ply;
+use pepper_formats::ply;
 use std::path::Path;
 
 fuzz_target!(|data: &[u8]| {

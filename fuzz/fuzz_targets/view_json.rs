@@ -4,7 +4,7 @@
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
-use pepper_agent::dataset::ViewMeta;
+use pepper_formats::dataset::ViewMeta;
 use std::path::Path;
 
 fuzz_target!(|data: &[u8]| {

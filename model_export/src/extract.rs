@@ -8,14 +8,14 @@
 //! masked views.
 
 use crate::records::{PepperFeatures, PolicyRecord};
-use pepper_agent::board::BoardProfile;
-use pepper_agent::buffers::PerceptionBuffers;
-use pepper_agent::dataset::{DatasetError, DatasetSource, ShotLabel, Split, View};
 use pepper_core::features::FEATURE_COUNT;
 use pepper_core::perception::{Perception, PerceptionError};
 use pepper_core::pipeline::AGENT_VOXELS;
 use pepper_core::policy::{VIEW_SETS, ViewColour, colour};
 use pepper_core::viewpoint::CANDIDATES;
+use pepper_formats::board::BoardProfile;
+use pepper_formats::buffers::PerceptionBuffers;
+use pepper_formats::dataset::{DatasetError, DatasetSource, ShotLabel, Split, View};
 use rayon::prelude::*;
 
 /// Stack of the extraction threads: the perception buffers are built on it

@@ -32,9 +32,9 @@ use std::io::Read;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
-use pepper_agent::board::BoardProfile;
-use pepper_agent::dataset::{DatasetSpec, ShotLabel, format_labels};
 use pepper_core::Variety;
+use pepper_formats::board::BoardProfile;
+use pepper_formats::dataset::{DatasetSpec, ShotLabel, format_labels};
 use rayon::prelude::*;
 
 use crate::records::{self, PepperFeatures};

@@ -10,17 +10,17 @@ use model_export::report::{self, Settings};
 use model_export::sensitivity::{self, Sweep};
 use model_export::train::{self, TrainParams, Trained};
 use model_export::{extract, feature_cache, pool, repeatability, synth};
-use pepper_agent::VarietyChoice;
-use pepper_agent::board::BoardProfile;
-use pepper_agent::dataset::{DatasetSource, DatasetSpec, ShotLabel, Subset};
-use pepper_agent::model_file::ModelFile;
-use pepper_agent::policy_section::CostSemantics;
-use pepper_agent::ranges;
-use pepper_agent::safe_write::{self, Guard};
 use pepper_core::Variety;
 use pepper_core::decision::{C_PEPPER_RED_EUR, C_PEPPER_YELLOW_EUR, C_ROBOT_EUR_PER_S, Costs};
 use pepper_core::model::DEFAULT_CONVENTIONS;
 use pepper_core::viewpoint::CANDIDATES;
+use pepper_formats::VarietyChoice;
+use pepper_formats::board::BoardProfile;
+use pepper_formats::dataset::{DatasetSource, DatasetSpec, ShotLabel, Subset};
+use pepper_formats::model_file::ModelFile;
+use pepper_formats::policy_section::CostSemantics;
+use pepper_formats::ranges;
+use pepper_formats::safe_write::{self, Guard};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -342,7 +342,7 @@ fn load(
 /// board that segments them.
 #[cfg(feature = "rerun")]
 struct EvalRerun {
-    log: pepper_agent::runtime::rerun_log::RerunLog,
+    log: pepper_agent::rerun_log::RerunLog,
     source: Box<dyn DatasetSource>,
     board: BoardProfile,
 }
@@ -350,7 +350,7 @@ struct EvalRerun {
 #[cfg(feature = "rerun")]
 impl EvalRerun {
     fn open(path: &Path, source: &Source, board_path: Option<&Path>) -> Result<Self> {
-        use pepper_agent::runtime::rerun_log::{RerunLog, RerunTarget};
+        use pepper_agent::rerun_log::{RerunLog, RerunTarget};
         let Some(spec) = &source.dataset else {
             bail!("--rerun shows the views of a dataset: give --dataset, not --features");
         };
@@ -1043,7 +1043,7 @@ fn main() -> std::process::ExitCode {
         Err(e) => {
             eprintln!(
                 "pepper-train: {}",
-                pepper_agent::error_report::one_line(e.chain())
+                pepper_formats::error_report::one_line(e.chain())
             );
             std::process::ExitCode::FAILURE
         }

@@ -21,7 +21,6 @@
 
 use anyhow::{Result, bail};
 use nalgebra::{DMatrix, DVector};
-use pepper_agent::policy_section::{CalibrationMap, CostSemantics, PolicySection};
 use pepper_core::model::N_COMPONENTS;
 use pepper_core::policy::calibration::{MAX_KNOTS, logit, sigmoid, smoothed_share};
 use pepper_core::policy::model::{MAX_PLAN, N_INPUTS, Standing, inputs};
@@ -30,6 +29,7 @@ use pepper_core::policy::{
     MAX_VIEWS, PolicyModel, VIEW_SETS, ViewColour, ViewSet, ViewZero, view_count,
 };
 use pepper_core::viewpoint::CANDIDATES;
+use pepper_formats::policy_section::{CalibrationMap, CostSemantics, PolicySection};
 
 /// Which calibration map to fit.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]

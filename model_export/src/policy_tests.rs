@@ -10,12 +10,12 @@ use crate::policy_fit::{CalibrationKind, PolicyOptions};
 use crate::records;
 use crate::synth::{self, SynthSpec};
 use crate::train::{self, TrainParams};
-use pepper_agent::model_file::ModelFile;
-use pepper_agent::policy_section::CostSemantics;
 use pepper_core::Variety;
 use pepper_core::decision::Costs;
 use pepper_core::model::DEFAULT_CONVENTIONS;
 use pepper_core::policy::{DecisionCosts, Episode, VIEW_SETS};
+use pepper_formats::model_file::ModelFile;
+use pepper_formats::policy_section::CostSemantics;
 
 const COSTS: Costs = Costs {
     c_pepper: 0.196,

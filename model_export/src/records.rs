@@ -231,7 +231,7 @@ pub fn write_csv<W: std::io::Write>(out: W, records: &[PepperFeatures]) -> Resul
 pub fn write_csv_file(path: &Path, records: &[PepperFeatures]) -> Result<()> {
     let mut bytes = Vec::new();
     write_csv(&mut bytes, records).with_context(|| format!("writing {}", path.display()))?;
-    pepper_agent::safe_write::write_atomic(path, &bytes)?;
+    pepper_formats::safe_write::write_atomic(path, &bytes)?;
     Ok(())
 }
 

@@ -2,7 +2,7 @@
 //! pepper's six views (colour, depth, mask, pose, the cloud of each view) on
 //! the `pepper` timeline, with what each compared method decided, so that a
 //! misclassified pepper can be looked at. The entities are the agent's
-//! (`pepper_agent::runtime::rerun_log`), plus per method `m` (the
+//! (`pepper_agent::rerun_log`), plus per method `m` (the
 //! [`Method`] names in snake case):
 //!
 //! * `evaluate/{m}/mature`, `evaluate/{m}/correct`, `evaluate/{m}/views`
@@ -10,11 +10,11 @@
 //! * `decision/log` (TextLog): one line per method.
 
 use anyhow::{Context, Result, bail};
-use pepper_agent::board::BoardProfile;
-use pepper_agent::dataset::{DatasetSource, VIEWPOINTS};
-use pepper_agent::runtime::capture::CapturedFrame;
-use pepper_agent::runtime::rerun_log::RerunLog;
+use pepper_agent::capture::CapturedFrame;
+use pepper_agent::rerun_log::RerunLog;
 use pepper_core::Variety;
+use pepper_formats::board::BoardProfile;
+use pepper_formats::dataset::{DatasetSource, VIEWPOINTS};
 
 use crate::evaluate::{Method, Outcome, PepperPrediction, outcomes};
 use crate::report::Settings;

@@ -5,10 +5,10 @@
 use crate::evaluate::{Method, PepperPrediction, outcomes};
 use crate::metrics::Confusion;
 use anyhow::{Context, Result};
-use pepper_agent::dataset::write_rgb8;
 use pepper_core::Variety;
 use pepper_core::decision::Costs;
 use pepper_core::viewpoint::CANDIDATES;
+use pepper_formats::dataset::write_rgb8;
 use plotters::prelude::*;
 use serde::Serialize;
 use std::path::Path;
@@ -186,7 +186,7 @@ pub fn write_csv(path: &Path, variety: Variety, which: Sweep, points: &[SweepPoi
     let bytes = w
         .into_inner()
         .map_err(|e| anyhow::anyhow!("writing {}: {}", path.display(), e.error()))?;
-    pepper_agent::safe_write::write_atomic(path, &bytes)?;
+    pepper_formats::safe_write::write_atomic(path, &bytes)?;
     Ok(())
 }
 
@@ -344,6 +344,6 @@ pub fn plot(stem: &Path, variety: Variety, which: Sweep, points: &[SweepPoint]) 
         points,
     )
     .with_context(|| format!("drawing {}", svg.display()))?;
-    pepper_agent::safe_write::write_atomic(&svg, text.as_bytes())?;
+    pepper_formats::safe_write::write_atomic(&svg, text.as_bytes())?;
     Ok(())
 }

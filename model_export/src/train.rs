@@ -8,13 +8,13 @@ use crate::policy_fit::{self, PolicyOptions, PolicyRecordVotes};
 use crate::records::{Combination, Features, PepperFeatures};
 use anyhow::{Result, bail};
 use indicatif::ProgressBar;
-use pepper_agent::forest_table::ForestTable;
-use pepper_agent::model_file::{ModelFile, ModelParts, TrainingInfo};
-use pepper_agent::policy_section::PolicySection;
 use pepper_core::Variety;
 use pepper_core::model::{Classification, Regression, ViewpointTime};
 use pepper_core::policy::VIEW_SETS;
 use pepper_core::viewpoint::CANDIDATES;
+use pepper_formats::forest_table::ForestTable;
+use pepper_formats::model_file::{ModelFile, ModelParts, TrainingInfo};
+use pepper_formats::policy_section::PolicySection;
 use std::sync::Arc;
 
 /// Training hyper-parameters.

@@ -3,9 +3,9 @@
 //! the records separate the classes the way colour should.
 
 use model_export::extract;
-use pepper_agent::board::BoardProfile;
-use pepper_agent::dataset::{DatasetSource, FolderDataset, Split, Subset};
 use pepper_core::Variety;
+use pepper_formats::board::BoardProfile;
+use pepper_formats::dataset::{DatasetSource, FolderDataset, Split, Subset};
 use pepper_sim::{Rig, SimDataset, SimParams, write_shots};
 use std::path::Path;
 

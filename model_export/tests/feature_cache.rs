@@ -3,9 +3,9 @@
 //! board profile.
 
 use model_export::{extract, feature_cache};
-use pepper_agent::board::BoardProfile;
-use pepper_agent::dataset::{DatasetSource, DatasetSpec, FolderDataset, Subset};
 use pepper_core::Variety;
+use pepper_formats::board::BoardProfile;
+use pepper_formats::dataset::{DatasetSource, DatasetSpec, FolderDataset, Subset};
 use pepper_sim::{Rig, SimDataset, SimParams, write_shots};
 use std::path::Path;
 

@@ -9,11 +9,11 @@ use std::sync::OnceLock;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
-use pepper_agent::board::BoardProfile;
-use pepper_agent::dataset::{ShotLabel, Split, View, write_labels, write_view};
 use pepper_core::Variety;
 use pepper_core::camera::{DepthCamera, Intrinsics};
 use pepper_core::viewpoint::{PAPER_VIEWPOINTS, camera_pose};
+use pepper_formats::board::BoardProfile;
+use pepper_formats::dataset::{ShotLabel, Split, View, write_labels, write_view};
 use serde_json::Value;
 
 #[allow(dead_code, missing_docs)]
@@ -100,7 +100,7 @@ pub fn binaries() -> &'static Binaries {
             "-p",
             "pepper-agent",
             "-p",
-            "pepper-sim",
+            "pepper-sim-cli",
             "-p",
             "model-export",
             "-p",
@@ -207,7 +207,7 @@ pub fn write_dataset(dir: &Path, peppers: u32, seed: u64) -> Result<Vec<ShotLabe
 /// with seed `seed`, default parameters, the built-in `boards/sim.toml`
 /// rig: 640x480), interleaved; returns their labels.
 pub fn write_sim_dataset(dir: &Path, seed: u64, per_class: usize) -> Result<Vec<ShotLabel>> {
-    use pepper_agent::dataset::DatasetSource;
+    use pepper_formats::dataset::DatasetSource;
     let ds = pepper_sim::SimDataset::new(
         seed,
         Some(Variety::Red),

@@ -9,19 +9,19 @@
 use std::sync::Arc;
 use std::time::Duration;
 
-use pepper_agent::dataset::{DatasetSource, FolderDataset};
+use pepper_agent::agent::{Agent, Worker};
+use pepper_agent::capture::FolderCamera;
+use pepper_agent::classifier::{ClassifierConfig, PepperClassifier};
+use pepper_agent::conversation::SessionConfig;
 use pepper_agent::link::can::{CanLink, ChannelCan, Role};
 use pepper_agent::link::endpoint::Endpoint;
 use pepper_agent::link::{Link, LinkError, LinkStats, Reconnect};
-use pepper_agent::runtime::agent::{Agent, Worker};
-use pepper_agent::runtime::capture::FolderCamera;
-use pepper_agent::runtime::classifier::{ClassifierConfig, PepperClassifier};
-use pepper_agent::runtime::conversation::SessionConfig;
-use pepper_agent::runtime::log::DecisionLog;
-use pepper_agent::runtime::setup::Setup;
+use pepper_agent::log::DecisionLog;
+use pepper_agent::setup::Setup;
 use pepper_bench_tests::{fixture, offline_verdicts};
 use pepper_core::protocol::{Arrived, CanIds, Message, Pose};
 use pepper_core::reliable::{Event, NodeConfig, Request};
+use pepper_formats::dataset::{DatasetSource, FolderDataset};
 use tokio::time::timeout;
 
 /// The agent's end of the in-process bus. It cannot be reopened: a reopen

@@ -18,12 +18,12 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::Instant;
 
-use pepper_agent::dataset::{
-    DatasetSource, FolderDataset, ShotLabel, View, read_labels, write_labels,
-};
 use pepper_bench_tests::{
     RunResult, RunSpec, binaries, check_invariants, offline_verdicts_of, repo_root, run_bench,
     run_ok, run_record, sim_board, train_model,
+};
+use pepper_formats::dataset::{
+    DatasetSource, FolderDataset, ShotLabel, View, read_labels, write_labels,
 };
 use serde_json::Value;
 
@@ -124,7 +124,7 @@ fn board(dir: &Path, name: &str, folder: Option<&Path>) -> PathBuf {
     }
     let path = dir.join(name);
     std::fs::write(&path, text).unwrap();
-    pepper_agent::board::BoardProfile::load(&path).unwrap();
+    pepper_formats::board::BoardProfile::load(&path).unwrap();
     path
 }
 

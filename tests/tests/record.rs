@@ -6,8 +6,8 @@
 use std::path::Path;
 use std::process::Command;
 
-use pepper_agent::dataset::{DatasetSource, FolderDataset, read_labels};
 use pepper_bench_tests::{RecordRun, RunSpec, binaries, run_record};
+use pepper_formats::dataset::{DatasetSource, FolderDataset, read_labels};
 use serde_json::Value;
 
 /// A dataset of `n` synthetic peppers written by the release `bench-dataset`.

@@ -5,13 +5,13 @@
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-use pepper_agent::dataset::{DatasetSource, FolderDataset, view_files};
 use pepper_agent::link::StreamLink;
 use pepper_agent::link::endpoint::{Endpoint, fresh_nonce};
-use pepper_agent::runtime::spool::{FrameKey, FrameRequest};
 use pepper_bench_tests::{AgentProcess, fixture};
 use pepper_core::protocol::{Message, Pose};
 use pepper_core::reliable::{Event, NodeConfig, Request};
+use pepper_formats::dataset::{DatasetSource, FolderDataset, view_files};
+use pepper_formats::spool::{FrameKey, FrameRequest};
 use rand::{RngExt, SeedableRng};
 use tokio::io::AsyncWriteExt;
 use tokio_serial::{SerialPort, SerialStream};
@@ -115,7 +115,7 @@ fn random_bytes_do_not_crash_the_agent() {
                 } => break v,
                 Event::Request(Message::MoveTo(m)) => {
                     // Answer moves with the dataset's view, as the arm would.
-                    let meta = pepper_agent::dataset::ViewMeta::read(
+                    let meta = pepper_formats::dataset::ViewMeta::read(
                         &view_files(&shot_dir, m.viewpoint).json,
                     )
                     .unwrap();

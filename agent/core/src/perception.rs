@@ -4,7 +4,7 @@
 //!
 //! This is the single code path of the agent (on the arm) and the trainer (on
 //! datasets), so there is no training/serving skew. [`Perception`] borrows all
-//! of its memory; `pepper_agent::buffers::PerceptionBuffers` (std) owns one set, allocated once.
+//! of its memory; `pepper_formats::buffers::PerceptionBuffers` (std) owns one set, allocated once.
 
 use crate::camera::{DepthCamera, Rays};
 use crate::features::Features;

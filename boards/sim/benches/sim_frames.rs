@@ -5,10 +5,10 @@
 //! ratio to segmentation alone, measured in the same run.
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use pepper_agent::buffers::{PerceptionBuffers, ScratchBuffers};
-use pepper_agent::dataset::DatasetSource;
 use pepper_core::Variety;
 use pepper_core::segment::{RgbdFrame, reference, segment};
+use pepper_formats::buffers::{PerceptionBuffers, ScratchBuffers};
+use pepper_formats::dataset::DatasetSource;
 use pepper_sim::rig::profile_or_default;
 use pepper_sim::{Rig, SimDataset, SimParams};
 use std::hint::black_box;

@@ -6,12 +6,12 @@ use std::collections::HashMap;
 use std::path::Path;
 
 use indicatif::{ProgressBar, ProgressStyle};
-use pepper_agent::dataset::{
+use pepper_core::Variety;
+use pepper_formats::dataset::{
     DatasetError, DatasetSource, ShotLabel, Split, VIEWPOINTS, View, format_labels, write_labels,
     write_view,
 };
-use pepper_agent::owned_dir::OwnedDir;
-use pepper_core::Variety;
+use pepper_formats::owned_dir::OwnedDir;
 use rand::RngExt;
 use rayon::prelude::*;
 

@@ -4,14 +4,12 @@
 //! they read real recordings (`docs/simulation.md`, `docs/dataset-format.md`).
 //!
 //! * [`SimDataset`] is the paper's dataset (Table 1) as an in-memory
-//!   [`pepper_agent::dataset::DatasetSource`]; [`write_dataset`] writes it.
+//!   [`pepper_formats::dataset::DatasetSource`]; [`write_dataset`] writes it.
 //! * [`open_dataset`] turns a `--dataset` argument (`sim:SEED` or a folder)
 //!   into a source.
 //! * [`SimParams`] holds the difficulty knobs and the physical parameters.
 #![warn(missing_docs)]
 
-#[cfg(feature = "arm")]
-pub mod arm;
 pub mod colour;
 pub mod dataset;
 pub mod mesh;
@@ -29,7 +27,7 @@ pub use dataset::{SimDataset, plan, write_dataset, write_shots};
 pub use params::{Difficulty, Physical, SimParams};
 pub use rig::Rig;
 
-use pepper_agent::dataset::{DatasetError, DatasetSource, DatasetSpec, FolderDataset};
+use pepper_formats::dataset::{DatasetError, DatasetSource, DatasetSpec, FolderDataset};
 
 /// Opens a `--dataset` argument: `sim:SEED` (the simulated paper dataset with
 /// default parameters and the built-in `boards/sim.toml` rig) or a folder.

@@ -1,8 +1,8 @@
 //! Pictures for people: depth as false colour, masks as overlays, and a
 //! contact sheet of the dataset's peppers.
 
-use pepper_agent::dataset::{DatasetError, DatasetSource, Split, View};
 use pepper_core::Variety;
+use pepper_formats::dataset::{DatasetError, DatasetSource, Split, View};
 
 use crate::colour::hsv_to_linear;
 use crate::dataset::SimDataset;

@@ -1,10 +1,10 @@
 //! How well the agent's segmentation finds the pepper: intersection over union
 //! of its mask with the renderer's ground-truth mask, per view.
 
-use pepper_agent::board::BoardProfile;
-use pepper_agent::buffers::ScratchBuffers;
-use pepper_agent::dataset::{DatasetError, DatasetSource, ShotLabel};
 use pepper_core::segment::{self, RgbdFrame, SegmentError};
+use pepper_formats::board::BoardProfile;
+use pepper_formats::buffers::ScratchBuffers;
+use pepper_formats::dataset::{DatasetError, DatasetSource, ShotLabel};
 use rayon::prelude::*;
 
 /// The IoU of one view.

@@ -3,9 +3,9 @@
 //! the stereo depth's noise and artefacts.
 
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
-use pepper_agent::dataset::{View, ViewMeta};
 use pepper_core::camera::{DepthCamera, Distortion};
 use pepper_core::viewpoint::camera_pose;
+use pepper_formats::dataset::{View, ViewMeta};
 
 use crate::colour::SrgbLut;
 use crate::mesh::Material;

@@ -4,8 +4,8 @@
 
 use std::path::Path;
 
-use pepper_agent::board::{BoardError, BoardProfile};
 use pepper_core::camera::Intrinsics;
+use pepper_formats::board::{BoardError, BoardProfile};
 
 /// Default profile path, relative to the workspace root.
 pub const DEFAULT_PROFILE: &str = "boards/sim.toml";

@@ -8,14 +8,14 @@
 //! to a neighbouring voxel's value), which flips the votes of trees whose
 //! thresholds lie in between. This test holds the sensitivity to that level.
 
-use pepper_agent::buffers::PerceptionBuffers;
-use pepper_agent::dataset::DatasetSource;
 use pepper_core::segment::SegmentParams;
 use pepper_core::voxel_grid::ColoredPoint;
+use pepper_formats::buffers::PerceptionBuffers;
+use pepper_formats::dataset::DatasetSource;
 use pepper_sim::SimDataset;
 use std::collections::HashMap;
 
-fn cloud(views: &[pepper_agent::dataset::View], scale: f32) -> (Vec<u8>, Vec<ColoredPoint>) {
+fn cloud(views: &[pepper_formats::dataset::View], scale: f32) -> (Vec<u8>, Vec<ColoredPoint>) {
     let params = SegmentParams::default();
     let mut b = PerceptionBuffers::new(views[0].width, views[0].height).unwrap();
     let mut p = b.perception();

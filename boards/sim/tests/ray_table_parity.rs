@@ -3,11 +3,11 @@
 //! box entropies, bit for bit, as inverting the distortion per pixel: rendered
 //! shots of both varieties, every viewpoint, the thresholds of `boards/sim.toml`.
 
-use pepper_agent::buffers::PerceptionBuffers;
-use pepper_agent::dataset::{DatasetSource, VIEWPOINTS};
 use pepper_core::Variety;
 use pepper_core::camera::{Distortion, RayTable};
 use pepper_core::voxel_grid::ColoredPoint;
+use pepper_formats::buffers::PerceptionBuffers;
+use pepper_formats::dataset::{DatasetSource, VIEWPOINTS};
 use pepper_sim::rig::builtin_profile;
 use pepper_sim::{Rig, SimDataset, SimParams};
 

@@ -3,10 +3,10 @@
 //! the old code kept for this test) on rendered shots: both varieties, every
 //! viewpoint, the thresholds of `boards/sim.toml`.
 
-use pepper_agent::buffers::ScratchBuffers;
-use pepper_agent::dataset::{DatasetSource, VIEWPOINTS};
 use pepper_core::Variety;
 use pepper_core::segment::{RgbdFrame, reference, segment};
+use pepper_formats::buffers::ScratchBuffers;
+use pepper_formats::dataset::{DatasetSource, VIEWPOINTS};
 use pepper_sim::rig::builtin_profile;
 use pepper_sim::{Rig, SimDataset, SimParams};
 

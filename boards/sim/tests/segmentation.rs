@@ -3,7 +3,7 @@
 //! Tilted viewpoints (camera above, looking down 45 degrees) used to fail
 //! systematically, the peduncle and stem joining the pepper to the plant.
 
-use pepper_agent::dataset::{DatasetSource, Subset};
+use pepper_formats::dataset::{DatasetSource, Subset};
 use pepper_sim::quality::{ViewIou, quantile, segmentation_iou};
 use pepper_sim::rig::builtin_profile;
 use pepper_sim::{Rig, SimDataset, SimParams};

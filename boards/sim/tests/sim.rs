@@ -5,8 +5,8 @@ use std::collections::{HashMap, HashSet};
 use std::path::Path;
 
 use nalgebra::{Point3, Vector3};
-use pepper_agent::dataset::{DatasetSource, FolderDataset, ShotLabel, Split};
 use pepper_core::Variety;
+use pepper_formats::dataset::{DatasetSource, FolderDataset, ShotLabel, Split};
 use pepper_sim::colour::hue_deg;
 use pepper_sim::dataset::{REPEATABILITY, TABLE1, TWIST_DEG, VALIDATION_PER_CLASS};
 use pepper_sim::pepper::class_fraction_range;
@@ -118,7 +118,7 @@ fn class_fractions_hold_on_the_rendered_surface() {
 }
 
 /// Share of pepper pixels (truth mask) with a ripe hue in viewpoint 0.
-fn ripe_pixel_share(view: &pepper_agent::dataset::View, variety: Variety) -> f64 {
+fn ripe_pixel_share(view: &pepper_formats::dataset::View, variety: Variety) -> f64 {
     let mask = view.truth_mask.as_ref().unwrap();
     let (mut ripe, mut all) = (0usize, 0usize);
     for (i, &m) in mask.iter().enumerate() {

@@ -1,7 +1,7 @@
 //! The `.pcm` model file read in place (format version 3): a borrowed,
 //! zero-copy, allocation-free reader over `&[u8]` (a model in flash via
 //! `include_bytes!`, or a file's bytes in memory), with every check the
-//! `std` reader makes. The `std` reader (`pepper_agent::model_file`) reads
+//! `std` reader makes. The `std` reader (`pepper_formats::model_file`) reads
 //! version 3 through [`ModelView::parse`] and converts versions 1 and 2
 //! (whose forest is a postcard node table, see `docs/model-format.md`).
 //!

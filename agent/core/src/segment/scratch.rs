@@ -4,7 +4,7 @@ use super::SegmentError;
 
 /// Working memory for [`segment`](super::segment): three buffers of at least
 /// `width * height` elements each, allocated once by the caller (statics on a
-/// microcontroller, `pepper_agent::buffers::ScratchBuffers` on std) and reused for every frame.
+/// microcontroller, `pepper_formats::buffers::ScratchBuffers` on std) and reused for every frame.
 ///
 /// For 640x480 this is 2.1 MB: `grad` 600 kB, `edges` 300 kB, `queue` 1.2 MB.
 #[derive(Debug)]

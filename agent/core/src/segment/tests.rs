@@ -10,7 +10,7 @@ use super::test_scene::{Scene, SceneConfig, render};
 use super::*;
 
 /// Heap scratch for one frame size (the std crate's owned twin is
-/// `pepper_agent::buffers::ScratchBuffers`).
+/// `pepper_formats::buffers::ScratchBuffers`).
 struct ScratchBuffers {
     grad: Vec<u16>,
     edges: Vec<u8>,

@@ -11,9 +11,6 @@ use serde::Serialize;
 use super::capture::CapturedFrame;
 use super::setup::{DecisionRule, Setup};
 use super::visual::{ViewSeen, VisualLog};
-use crate::buffers::PerceptionBuffers;
-use crate::dataset::{DatasetError, DatasetSource, ShotLabel};
-use crate::model_file::ModelFile;
 use pepper_core::decision::Costs;
 use pepper_core::features::FeatureError;
 use pepper_core::features::Features;
@@ -26,6 +23,9 @@ use pepper_core::policy::{
 };
 use pepper_core::segment::SegmentParams;
 use pepper_core::viewpoint::CANDIDATES;
+use pepper_formats::buffers::PerceptionBuffers;
+use pepper_formats::dataset::{DatasetError, DatasetSource, ShotLabel};
+use pepper_formats::model_file::ModelFile;
 
 /// Why a view could not be classified.
 #[derive(Debug, thiserror::Error)]

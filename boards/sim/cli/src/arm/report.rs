@@ -9,8 +9,8 @@ use std::io::Write;
 use std::path::Path;
 
 use anyhow::{Context, Result};
-use pepper_agent::dataset::ShotLabel;
 use pepper_core::protocol::Verdict;
+use pepper_formats::dataset::ShotLabel;
 use serde::{Deserialize, Serialize};
 
 /// How a pepper ended for the controller.

@@ -6,11 +6,11 @@ use std::path::Path;
 use nalgebra::{Isometry3, Point3};
 
 use super::*;
-use crate::dataset::{Split, View, write_labels, write_view};
-use crate::runtime::spool::FrameRequest;
 use pepper_core::Variety;
 use pepper_core::camera::Intrinsics;
 use pepper_core::viewpoint::camera_pose;
+use pepper_formats::dataset::{Split, View, write_labels, write_view};
+use pepper_formats::spool::FrameRequest;
 
 const W: u32 = 8;
 const H: u32 = 6;
@@ -199,7 +199,7 @@ fn folder_camera_reads_realsense_bag_views_or_says_why_not() {
             &e,
             CaptureError::View(DatasetError::Realsense {
                 path,
-                source: crate::realsense::RealsenseError::BadRecording { .. },
+                source: pepper_formats::realsense::RealsenseError::BadRecording { .. },
             }) if *path == bag
         ),
         "{e:?}"

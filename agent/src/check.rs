@@ -34,12 +34,12 @@ use pepper_core::viewpoint::camera_pose;
 use super::capture::{self, CaptureRequest, CapturedFrame};
 use super::classifier::{ClassifierConfig, PepperClassifier};
 use super::setup::{Setup, load_model};
-use super::spool::{FrameKey, FrameRequest};
 use super::station::StationTarget;
-use crate::board::{BoardProfile, CameraKind};
-use crate::dataset::read_labels;
 use crate::link::{Link, SerialLink};
-use crate::model_file::ModelFile;
+use pepper_formats::board::{BoardProfile, CameraKind};
+use pepper_formats::dataset::read_labels;
+use pepper_formats::model_file::ModelFile;
+use pepper_formats::spool::{FrameKey, FrameRequest};
 
 /// Shortest and longest `--link-wait-s`, seconds.
 pub const LINK_WAIT_RANGE_S: (f64, f64) = (0.1, 60.0);

@@ -5,7 +5,7 @@
 //! For each pepper it places the camera at viewpoint 0, takes that view from
 //! its [`DatasetSource`] (the simulator renders it on demand; a folder of
 //! recordings works too), sends `Classify` and spools the frame (see
-//! `pepper_agent::runtime::spool`). On `MoveTo` it waits the board's move time
+//! `pepper_formats::spool`). On `MoveTo` it waits the board's move time
 //! for that viewpoint (scaled by `--time-scale`), spools that viewpoint's view
 //! and answers `Arrived` with the pose reached: the view's own pose, which
 //! includes the arm's repeatability error. It counts how often each move
@@ -24,14 +24,14 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
-use pepper_agent::board::BoardProfile;
-use pepper_agent::dataset::{DatasetSource, DatasetSpec, FolderDataset, ShotLabel, View};
 use pepper_agent::link::endpoint::{Endpoint, fresh_nonce};
 use pepper_agent::link::{FaultyLink, StreamLink};
-use pepper_agent::runtime::spool::{self, FrameKey, FrameRequest};
 use pepper_core::Variety;
 use pepper_core::protocol::{Arrived, ErrorCode, ErrorReport, Message, Pose};
 use pepper_core::reliable::{Event, FailReason, NodeConfig, Request};
+use pepper_formats::board::BoardProfile;
+use pepper_formats::dataset::{DatasetSource, DatasetSpec, FolderDataset, ShotLabel, View};
+use pepper_formats::spool::{self, FrameKey, FrameRequest};
 use tokio::time::{Instant, sleep, sleep_until};
 use tokio_serial::SerialStream;
 
@@ -90,11 +90,11 @@ pub fn open_source(spec: &str, board: &BoardProfile) -> Result<Box<dyn DatasetSo
         DatasetSpec::Folder(dir) => Ok(Box::new(
             FolderDataset::open(&dir).with_context(|| format!("dataset {}", dir.display()))?,
         )),
-        DatasetSpec::Sim { seed } => Ok(Box::new(crate::SimDataset::new(
+        DatasetSpec::Sim { seed } => Ok(Box::new(pepper_sim::SimDataset::new(
             seed,
             None,
-            crate::SimParams::default(),
-            crate::Rig::from_profile(board),
+            pepper_sim::SimParams::default(),
+            pepper_sim::Rig::from_profile(board),
         ))),
     }
 }

@@ -45,7 +45,7 @@ fn bad_flags_and_params_are_refused() {
     assert!(!d.path().join("x.png").exists());
     // A profile the agent refuses is refused here too.
     let board = d.path().join("b.toml");
-    let text = include_str!("../../sim.toml").replace("height = 480", "height = 2");
+    let text = include_str!("../../../sim.toml").replace("height = 480", "height = 2");
     std::fs::write(&board, text).unwrap();
     let o = sim(&[
         "preview",
@@ -60,7 +60,7 @@ fn bad_flags_and_params_are_refused() {
         "{err}"
     );
     // An output over an input is refused.
-    std::fs::write(&board, include_str!("../../sim.toml")).unwrap();
+    std::fs::write(&board, include_str!("../../../sim.toml")).unwrap();
     let o = sim(&[
         "preview",
         "--board",
@@ -75,6 +75,6 @@ fn bad_flags_and_params_are_refused() {
     );
     assert_eq!(
         std::fs::read_to_string(&board).unwrap(),
-        include_str!("../../sim.toml")
+        include_str!("../../../sim.toml")
     );
 }

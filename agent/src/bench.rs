@@ -21,13 +21,13 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail};
 use serde::Serialize;
 
-use crate::buffers::ScratchBuffers;
-use crate::dataset::{DatasetSource, DatasetSpec, FolderDataset, VIEWPOINTS, View};
-use crate::runtime::setup::Setup;
+use crate::setup::Setup;
 use pepper_core::camera::{DepthCamera, RayTable};
 use pepper_core::model::dynamic_decision;
 use pepper_core::pipeline::{AGENT_VOXELS, CloudPipeline};
 use pepper_core::segment::{RgbdFrame, segment};
+use pepper_formats::buffers::ScratchBuffers;
+use pepper_formats::dataset::{DatasetSource, DatasetSpec, FolderDataset, VIEWPOINTS, View};
 
 /// Stage names, in the order they run and are reported.
 pub const STAGES: [&str; 9] = [
@@ -177,7 +177,7 @@ fn open(spec: &DatasetSpec, variety: pepper_core::Variety) -> Result<Opened> {
             _temp: None,
         }),
         DatasetSpec::Sim { seed } => {
-            let sim = crate::runtime::demo::sibling("pepper-sim")?;
+            let sim = crate::demo::sibling("pepper-sim")?;
             let dir =
                 std::env::temp_dir().join(format!("pepper-bench-{}-{seed}", std::process::id()));
             if dir.exists() {

@@ -10,7 +10,7 @@
 use std::collections::HashSet;
 use std::path::{Path, PathBuf};
 
-use crate::dataset::{DatasetError, ShotLabel, read_labels, write_labels};
+use pepper_formats::dataset::{DatasetError, ShotLabel, read_labels, write_labels};
 
 /// The journal in `.partial/` naming the shot being renamed into place.
 const COMMITTING: &str = ".committing";
@@ -58,7 +58,7 @@ impl ShotBook {
                 .filter_map(Result::ok)
                 .any(|e| e.file_name() != "record-log.jsonl");
             if foreign {
-                return Err(crate::owned_dir::OwnedDirError::NotOurs {
+                return Err(pepper_formats::owned_dir::OwnedDirError::NotOurs {
                     dir: out.to_path_buf(),
                     program: "pepper-agent record",
                     marker: "labels.csv",
@@ -177,7 +177,7 @@ impl ShotBook {
         }
         let journal = self.out.join(".partial").join(COMMITTING);
         let rel = shot.shot_dir();
-        crate::safe_write::write_atomic(&journal, rel.to_string_lossy().as_bytes())
+        pepper_formats::safe_write::write_atomic(&journal, rel.to_string_lossy().as_bytes())
             .map_err(|e| DatasetError::io(&journal, std::io::Error::other(e.to_string())))?;
         std::fs::rename(staged, &dir).map_err(|e| DatasetError::io(&dir, e))?;
         let mut labels = self.recorded.clone();
@@ -214,8 +214,8 @@ impl ShotBook {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::dataset::Split;
     use pepper_core::Variety;
+    use pepper_formats::dataset::Split;
 
     fn label(pepper_id: u32, repetition: Option<u8>) -> ShotLabel {
         ShotLabel {

@@ -42,7 +42,7 @@ use rerun::{
 
 use super::capture::CapturedFrame;
 use super::visual::{ViewSeen, VisualLog};
-use crate::buffers::PerceptionBuffers;
+use pepper_formats::buffers::PerceptionBuffers;
 
 /// Where the visual log goes.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -142,7 +142,7 @@ impl RerunLog {
         let mut rename = None;
         let rec = match target {
             RerunTarget::File(p) => {
-                let tmp = crate::safe_write::temp_path(p);
+                let tmp = pepper_formats::safe_write::temp_path(p);
                 rename = Some((tmp.clone(), p.clone()));
                 builder.save(tmp)
             }

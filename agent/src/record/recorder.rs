@@ -3,7 +3,7 @@
 //! The controller presents a pepper as in a classification run (`Classify`
 //! with the camera at viewpoint 0). The recorder takes that frame, then sends
 //! `MoveTo` for viewpoints 1..=5 in turn (targets from
-//! [`crate::runtime::conversation::move_target`], the same geometry as `run`), takes
+//! [`crate::conversation::move_target`], the same geometry as `run`), takes
 //! the frame after each `Arrived` with the pose the controller reports, and
 //! writes every view into the shot's staging folder. With all six views the
 //! shot is committed to the dataset ([`ShotBook::commit`]) and the `Classify`
@@ -26,11 +26,11 @@ use super::super::conversation::{
 use super::super::log::DecisionLog;
 use super::super::visual::VisualLog;
 use super::book::ShotBook;
-use crate::board::{BoardProfile, SegmentProfile};
-use crate::dataset::{DatasetError, ShotLabel, VIEWPOINTS, View, write_view};
 use crate::link::Reconnect;
 use pepper_core::protocol::{Classify, ErrorCode, ErrorReport, Message};
 use pepper_core::segment::SegmentParams;
+use pepper_formats::board::{BoardProfile, SegmentProfile};
+use pepper_formats::dataset::{DatasetError, ShotLabel, VIEWPOINTS, View, write_view};
 
 /// Settings of a recording session.
 #[derive(Debug, Clone, Copy, PartialEq)]

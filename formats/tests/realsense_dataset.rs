@@ -8,16 +8,16 @@
 #![cfg(feature = "realsense")]
 
 use nalgebra::{Point3, Vector3};
-use pepper_agent::buffers::PerceptionBuffers;
-use pepper_agent::dataset::{
-    DatasetError, DatasetSource, FolderDataset, ShotLabel, Split, View, write_labels, write_view,
-};
-use pepper_agent::realsense::RealsenseError;
 use pepper_core::Variety;
 use pepper_core::camera::{DepthCamera, Intrinsics};
 use pepper_core::features::Features;
 use pepper_core::segment::SegmentParams;
 use pepper_core::viewpoint::{PAPER_VIEWPOINTS, camera_pose};
+use pepper_formats::buffers::PerceptionBuffers;
+use pepper_formats::dataset::{
+    DatasetError, DatasetSource, FolderDataset, ShotLabel, Split, View, write_labels, write_view,
+};
+use pepper_formats::realsense::RealsenseError;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 

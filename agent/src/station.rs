@@ -8,9 +8,9 @@ use anyhow::Result;
 use tokio::sync::watch;
 
 use super::backoff::{Backoff, open_with_backoff};
-use crate::board::LinkProfile;
 use crate::link::{Link, LinkError, LinkStats, Reconnect, SerialLink};
 use pepper_core::protocol::Message;
+use pepper_formats::board::LinkProfile;
 
 /// The agent's link to the arm controller.
 pub enum StationLink {

@@ -21,9 +21,9 @@ use super::backoff::Backoff;
 use super::capture;
 use super::log::DecisionLog;
 use super::station::{StationTarget, open_station};
-use crate::board::BoardProfile;
 use crate::link::endpoint::fresh_nonce;
 pub use book::{ShotBook, Unwanted};
+use pepper_formats::board::BoardProfile;
 pub use recorder::{RecordConfig, RecordLine, RecordOutcome, RecordStats, Recorder};
 
 /// What `pepper-agent record` is told.

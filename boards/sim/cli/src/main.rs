@@ -5,9 +5,9 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
-use pepper_agent::VarietyChoice;
-use pepper_agent::dataset::Subset;
-use pepper_agent::dataset::{DatasetSource, write_rgb8};
+use pepper_formats::VarietyChoice;
+use pepper_formats::dataset::Subset;
+use pepper_formats::dataset::{DatasetSource, write_rgb8};
 use pepper_sim::preview::{contact_sheet, depth_false_colour, mask_overlay};
 use pepper_sim::rig::profile_or_default;
 use pepper_sim::{Rig, SimDataset, SimParams, quality, write_dataset};
@@ -43,7 +43,7 @@ struct Common {
 #[derive(Subcommand)]
 enum Command {
     /// Emulate the arm controller on a serial port (or a pty it creates).
-    Arm(pepper_sim::arm::cli::ArmArgs),
+    Arm(pepper_sim_cli::arm::cli::ArmArgs),
     /// Write the paper's dataset (139 peppers plus the repeatability set).
     Dataset {
         /// Output folder.
@@ -77,7 +77,7 @@ enum Command {
     /// Measure the agent's segmentation against the ground-truth masks (IoU).
     Iou {
         /// At most this many shots of each variety, class and split (at least 1).
-        #[arg(long, default_value_t = 4, value_parser = pepper_agent::ranges::at_least_one)]
+        #[arg(long, default_value_t = 4, value_parser = pepper_formats::ranges::at_least_one)]
         per_class: usize,
         #[command(flatten)]
         common: Common,
@@ -86,8 +86,8 @@ enum Command {
 
 impl Common {
     /// The inputs that outputs must not overwrite.
-    fn guard(&self) -> pepper_agent::safe_write::Guard {
-        pepper_agent::safe_write::Guard::new()
+    fn guard(&self) -> pepper_formats::safe_write::Guard {
+        pepper_formats::safe_write::Guard::new()
             .input_opt(self.board.as_deref())
             .input_opt(self.params.as_deref())
     }
@@ -113,7 +113,7 @@ fn main() -> std::process::ExitCode {
         Err(e) => {
             eprintln!(
                 "pepper-sim: {}",
-                pepper_agent::error_report::one_line(e.chain())
+                pepper_formats::error_report::one_line(e.chain())
             );
             std::process::ExitCode::FAILURE
         }
@@ -122,7 +122,7 @@ fn main() -> std::process::ExitCode {
 
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
-        Command::Arm(args) => pepper_sim::arm::cli::run(args)?,
+        Command::Arm(args) => pepper_sim_cli::arm::cli::run(args)?,
         Command::Iou { per_class, common } => {
             let ds = open(&common)?;
             let board = profile_or_default(common.board.as_deref())?;

@@ -1,7 +1,7 @@
 //! `pepper-sim` never replaces a user's files: dataset outputs go only into
 //! new, empty or its own unfinished folders, and labels are written last.
 
-use pepper_agent::dataset::{DatasetSource, ShotLabel, Split};
+use pepper_formats::dataset::{DatasetSource, ShotLabel, Split};
 use pepper_sim::dataset::DATASET_MARKER;
 use pepper_sim::{SimDataset, write_shots};
 use std::process::Command;
@@ -104,7 +104,7 @@ fn a_complete_output_is_the_users() {
     assert!(out.join("labels.csv").is_file() && !out.join(DATASET_MARKER).exists());
     assert!(!out.join(".staging").exists());
     assert_eq!(
-        pepper_agent::dataset::FolderDataset::open(&out)
+        pepper_formats::dataset::FolderDataset::open(&out)
             .unwrap()
             .labels(),
         &shots[..]

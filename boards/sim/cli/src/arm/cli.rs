@@ -5,8 +5,8 @@ use std::time::Duration;
 
 use anyhow::{Context, Result};
 use clap::Args;
-use pepper_agent::VarietyChoice;
-use pepper_agent::board::LinkProfile;
+use pepper_formats::VarietyChoice;
+use pepper_formats::board::LinkProfile;
 
 use super::faults::FaultSpec;
 use super::{Arm, ArmConfig};
@@ -32,7 +32,7 @@ pub struct ArmArgs {
     #[arg(long)]
     board: Option<PathBuf>,
     /// Move times are multiplied by this (0.01: a 6.5 s move takes 65 ms), 0..=100.
-    #[arg(long, default_value_t = 1.0, value_parser = pepper_agent::ranges::time_scale)]
+    #[arg(long, default_value_t = 1.0, value_parser = pepper_formats::ranges::time_scale)]
     time_scale: f64,
     /// A fault to inject, `KIND[=RATE]`: drop, corrupt, duplicate, garbage
     /// (per frame), delay, no-arrival (per move), reboot, disconnect (per
@@ -78,9 +78,9 @@ pub fn run(a: ArmArgs) -> Result<()> {
                 .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
         )
         .with_writer(std::io::stderr)
-        .with_ansi(pepper_agent::error_report::use_colour())
+        .with_ansi(pepper_formats::error_report::use_colour())
         .init();
-    let board = crate::rig::profile_or_default(a.board.as_deref())?;
+    let board = pepper_sim::rig::profile_or_default(a.board.as_deref())?;
     let baud = match &board.link {
         LinkProfile::Serial { baud, .. } => *baud,
         LinkProfile::Can { .. } => 115_200,

@@ -19,23 +19,23 @@ use serde::Deserialize;
 use tokio::sync::watch;
 
 use super::run::{RunOptions, run};
-use crate::board::BoardProfile;
 use pepper_core::Variety;
+use pepper_formats::board::BoardProfile;
 
 /// The simulated board's profile, built in so the demo runs from anywhere.
-pub const SIM_BOARD: &str = include_str!("../../../boards/sim.toml");
+pub const SIM_BOARD: &str = include_str!("../../boards/sim.toml");
 
 /// What `pepper-agent demo` is told (also its command-line arguments).
 #[derive(Debug, Clone, clap::Args)]
 pub struct DemoOptions {
     /// Peppers to classify, at least 1.
-    #[arg(long, default_value_t = 30, value_parser = crate::ranges::at_least_one)]
+    #[arg(long, default_value_t = 30, value_parser = pepper_formats::ranges::at_least_one)]
     pub peppers: usize,
     /// Seed: the model trains on sim:SEED, the arm shows sim:SEED+1.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// Variety.
-    #[arg(long, value_parser = crate::variety_choice::variety_parser(), default_value = "red")]
+    #[arg(long, value_parser = pepper_formats::variety_choice::variety_parser(), default_value = "red")]
     pub variety: Variety,
     /// Decision log, appended [default: pepper-demo-decisions.jsonl].
     #[arg(long)]
@@ -47,7 +47,7 @@ pub struct DemoOptions {
     #[arg(long)]
     pub board: Option<PathBuf>,
     /// Arm move times are multiplied by this, 0..=100.
-    #[arg(long, default_value_t = 0.02, value_parser = crate::ranges::time_scale)]
+    #[arg(long, default_value_t = 0.02, value_parser = pepper_formats::ranges::time_scale)]
     pub time_scale: f64,
     /// Trees of the trained model.
     #[arg(long, default_value_t = 300)]
@@ -312,7 +312,12 @@ pub async fn demo(opts: DemoOptions, shutdown: watch::Receiver<bool>) -> Result<
     });
     // A work folder given by the user must be new, empty or an earlier
     // demo's: the demo replaces its board copy, report, pty link and spool.
-    crate::owned_dir::OwnedDir::claim(&work, "pepper-agent demo", WORK_MARKER, "demo work folder")?;
+    pepper_formats::owned_dir::OwnedDir::claim(
+        &work,
+        "pepper-agent demo",
+        WORK_MARKER,
+        "demo work folder",
+    )?;
     let result = demo_in(&opts, &work, shutdown).await;
     if fresh_work {
         let _ = std::fs::remove_dir_all(&work);

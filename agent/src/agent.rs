@@ -16,11 +16,11 @@ use super::conversation::{
 use super::log::{
     DecisionLog, LaterView, LogRecord, LoggedStep, LoggedVerdict, Outcome, PepperTimings,
 };
-use crate::board::BoardProfile;
 use crate::link::Reconnect;
 use crate::link::endpoint::Endpoint;
 use nalgebra::Isometry3;
 use pepper_core::protocol::{Classify, ErrorCode, ErrorReport, Message, Verdict, Viewpoints};
+use pepper_formats::board::BoardProfile;
 
 /// What a session did.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]

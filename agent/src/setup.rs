@@ -4,13 +4,13 @@
 
 use std::path::{Path, PathBuf};
 
-use crate::board::{BoardError, BoardProfile, PolicyChoice};
-use crate::model_file::{ModelFile, ModelFileError};
 use pepper_core::decision::Costs;
 use pepper_core::features::CONVENTIONS;
 use pepper_core::policy::DecisionCosts;
 use pepper_core::segment::SegmentParams;
 use pepper_core::viewpoint::CANDIDATES;
+use pepper_formats::board::{BoardError, BoardProfile, PolicyChoice};
+use pepper_formats::model_file::{ModelFile, ModelFileError};
 
 /// Why the agent cannot start.
 #[derive(Debug, thiserror::Error)]

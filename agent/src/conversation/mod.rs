@@ -36,13 +36,13 @@ use tokio::time::{Instant, sleep_until};
 
 use super::backoff::{Backoff, reopen_endpoint};
 use super::capture::CaptureRequest;
-use super::spool::{FrameKey, FrameRequest};
-use crate::board::BoardProfile;
 use crate::link::endpoint::Endpoint;
 use crate::link::{LinkError, Reconnect};
 use pepper_core::protocol::{Classify, ErrorCode, ErrorReport, Message, Pose};
 use pepper_core::reliable::{Event, FailReason, NodeConfig, Request};
 use pepper_core::viewpoint::camera_pose;
+use pepper_formats::board::BoardProfile;
+use pepper_formats::spool::{FrameKey, FrameRequest};
 
 /// How long a complete handler keeps answering before the session stops: a
 /// controller that lost the last reply asks again and gets it from the

@@ -1,12 +1,12 @@
 //! One [`Camera`] trait for every frame source of the agent:
 //!
 //! * [`SpoolCamera`] (`[camera] kind = "sim"`): frames the emulated arm puts
-//!   into the spool directory (see [`super::spool`]);
+//!   into the spool directory (see [`pepper_formats::spool`]);
 //! * [`FolderCamera`] (`kind = "folder"`): a folder in the dataset format,
 //!   looked up by pepper id and viewpoint, whose views are PNGs or RealSense
 //!   recordings (`view<i>.bag`, feature `realsense`);
 //! * the D435 (`kind = "realsense"`, feature `realsense`): the live camera,
-//!   through `crate::realsense::RealsenseCamera`.
+//!   through `pepper_formats::realsense::RealsenseCamera`.
 //!
 //! A camera fills buffers allocated once at the board's frame size and lends
 //! them out as a [`CapturedFrame`]; a frame of another size is refused.
@@ -16,13 +16,13 @@ use std::time::{Duration, Instant};
 
 use nalgebra::Isometry3;
 
-use super::spool::FrameKey;
-use crate::board::{BoardProfile, CameraKind};
-use crate::dataset::{
+use pepper_core::camera::DepthCamera;
+use pepper_formats::board::{BoardProfile, CameraKind};
+use pepper_formats::dataset::{
     DatasetError, ExpectedSize, GRAY16, RGB8, ShotLabel, ViewImages, ViewMeta, decode_into,
     gray16_samples, read_labels, read_recorded_view, view_files,
 };
-use pepper_core::camera::DepthCamera;
+use pepper_formats::spool::FrameKey;
 
 /// What the agent asks a camera for.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -135,10 +135,10 @@ impl FrameBuffers {
     /// into the buffers: `view<i>.json` with `view<i>_color.png` and
     /// `view<i>_depth.png`, or with a RealSense recording `view<i>.bag` in
     /// their place (the PNGs win when both exist; see
-    /// [`crate::dataset::ViewFiles::images`]). Returns the camera of the
+    /// [`pepper_formats::dataset::ViewFiles::images`]). Returns the camera of the
     /// view: for PNGs that of its JSON; for a recording the recording's
     /// intrinsics and depth scale with the JSON's pose, as
-    /// [`crate::dataset::FolderDataset`] reads it.
+    /// [`pepper_formats::dataset::FolderDataset`] reads it.
     pub fn read_view(&mut self, dir: &Path, viewpoint: u8) -> Result<DepthCamera, CaptureError> {
         let files = view_files(dir, viewpoint);
         let meta = ViewMeta::read(&files.json).map_err(|e| CaptureError::File {
@@ -270,7 +270,7 @@ impl Camera for SpoolCamera {
 /// The `folder` camera: a recording in the dataset format, looked up by
 /// pepper id (its main shot) and viewpoint. Each view is PNGs or a RealSense
 /// recording (`view<i>.bag`, feature `realsense`), as in
-/// [`crate::dataset::FolderDataset`]; the pose is the view JSON's.
+/// [`pepper_formats::dataset::FolderDataset`]; the pose is the view JSON's.
 #[derive(Debug)]
 pub struct FolderCamera {
     name: String,
@@ -324,7 +324,7 @@ impl Camera for FolderCamera {
 /// the pose the arm reported.
 #[cfg(feature = "realsense")]
 pub struct RealsenseFrames {
-    camera: crate::realsense::RealsenseCamera,
+    camera: pepper_formats::realsense::RealsenseCamera,
     settle: Duration,
     name: String,
     width: u32,
@@ -336,7 +336,7 @@ pub struct RealsenseFrames {
 impl RealsenseFrames {
     /// Wraps an open camera; frames must be `width x height`.
     pub fn new(
-        camera: crate::realsense::RealsenseCamera,
+        camera: pepper_formats::realsense::RealsenseCamera,
         settle: Duration,
         width: u32,
         height: u32,
@@ -369,7 +369,7 @@ impl Camera for RealsenseFrames {
     /// taken again; if the camera is still away the error says both, and
     /// the next capture tries to reopen it again.
     fn capture(&mut self, request: &CaptureRequest) -> Result<CapturedFrame<'_>, CaptureError> {
-        use crate::realsense::RealsenseError as E;
+        use pepper_formats::realsense::RealsenseError as E;
         let (want_width, want_height) = (self.width, self.height);
         if let Err(e) = self.camera.settle(self.settle).map(|_| ()) {
             let recoverable = matches!(
@@ -436,7 +436,7 @@ pub fn open(board: &BoardProfile, spool: Option<&Path>) -> Result<Box<dyn Camera
         }
         #[cfg(feature = "realsense")]
         CameraKind::Realsense => {
-            use crate::realsense::{RealsenseCamera, RealsenseSettings, StreamSettings};
+            use pepper_formats::realsense::{RealsenseCamera, RealsenseSettings, StreamSettings};
             let streams = StreamSettings {
                 width: c.width,
                 height: c.height,
