@@ -38,7 +38,7 @@ cargo build -q -p pepper-agent --features rerun --bin pepper-agent
 cargo build -q -p model-export --features rerun --bin pepper-train
 say "built with --features rerun in $(($(date +%s) - b)) s"
 # The log's unit tests (times on any thread: `run` logs from tokio's threads).
-cargo test -q -p pepper-agent --features rerun --lib rerun_log
+cargo test -q -p pepper-visual
 say "unit tests of the log passed"
 mkdir "$work/bin"
 cp "$target/debug/pepper-agent" "$work/bin/pepper-agent-rerun"

@@ -9,15 +9,15 @@
 //! run, is segmentation alone; the report prints both medians and their ratio.
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use pepper_agent::capture::CapturedFrame;
 use pepper_agent::classifier::{ClassifierConfig, PepperClassifier};
 use pepper_agent::setup::DecisionRule;
 use pepper_core::Variety;
+use pepper_core::camera::RgbdView;
 use pepper_core::camera::{DepthCamera, Intrinsics};
-use pepper_core::decision::Costs;
 use pepper_core::model::{
     Child, DEFAULT_CONVENTIONS, N_COMPONENTS, N_FEATURES, Node, Pca, Regression, ViewpointTime,
 };
+use pepper_core::policy::paper::Costs;
 use pepper_core::segment::{RgbdFrame, SegmentParams, segment};
 use pepper_core::viewpoint::camera_pose;
 use pepper_formats::buffers::ScratchBuffers;
@@ -110,7 +110,7 @@ fn bench(c: &mut Criterion) {
         depth_scale: 0.001,
         pose: camera_pose(nalgebra::Point3::new(0.6, 0.0, 1.0), 0.0, 0.0, 0.285),
     };
-    let frame = CapturedFrame {
+    let frame = RgbdView {
         camera,
         rgb: &scene.rgb,
         depth: &scene.depth,

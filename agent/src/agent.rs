@@ -8,7 +8,7 @@ use tokio::sync::watch;
 use tokio::time::Instant;
 
 use super::capture::{Camera, CaptureError, CaptureRequest};
-use super::classifier::{ClassifyError, Decided, FirstLook, LaterLook, PepperClassifier};
+use super::classifier::{ClassifyError, PepperClassifier};
 use super::conversation::{
     Abandon, Conversation, Handler, MoveFailure, Next, SessionConfig, SessionError, ms_since,
     unix_ms,
@@ -16,9 +16,12 @@ use super::conversation::{
 use super::log::{
     DecisionLog, LaterView, LogRecord, LoggedStep, LoggedVerdict, Outcome, PepperTimings,
 };
+use super::results::{Classified, FirstLook, LaterLook};
+use super::visual::{self, VisualLog};
 use crate::link::Reconnect;
 use crate::link::endpoint::Endpoint;
 use nalgebra::Isometry3;
+use pepper_core::policy::Decided;
 use pepper_core::protocol::{Classify, ErrorCode, ErrorReport, Message, Verdict, Viewpoints};
 use pepper_formats::board::BoardProfile;
 
@@ -46,6 +49,8 @@ pub struct Worker {
     pub camera: Box<dyn Camera>,
     /// Perception and model.
     pub classifier: PepperClassifier,
+    /// The visual log (`--rerun`), told of every view classified.
+    pub visual: Option<Box<dyn VisualLog>>,
 }
 
 /// Why a view gave no classification.
@@ -111,10 +116,6 @@ pub struct Classifying {
     variety: String,
     /// `paper` or `learned`.
     policy: &'static str,
-    /// Move times of viewpoints 1..=5, s.
-    move_times: [f64; 5],
-    /// Cost of robot time, EUR/s.
-    c_robot: f64,
     stats: SessionStats,
 }
 
@@ -146,15 +147,14 @@ impl Classifying {
             // One view per viewpoint at most: cannot overflow six.
             let _ = viewpoints.push(v);
         }
-        let (gain, cost) = self.rule_sides(job, decided.learned.is_some());
         let verdict = Verdict {
             seq: job.classify.seq,
             pepper_id: job.classify.pepper_id,
             mature: decided.mature,
             certainty: decided.certainty as f32,
             viewpoints,
-            expected_gain_eur: gain as f32,
-            cost_eur: cost as f32,
+            expected_gain_eur: decided.prices.expected_gain as f32,
+            cost_eur: decided.prices.cost as f32,
             degraded,
         };
         let logged = LoggedVerdict {
@@ -190,32 +190,6 @@ impl Classifying {
         }
     }
 
-    /// The verdict's `expected_gain_eur` and `cost_eur`: eq. 1's two sides
-    /// (paper), or the first step's largest expected saving and the robot
-    /// time of the views taken, `sum t_j c_robot` (learned).
-    fn rule_sides(&self, job: &Job, learned: bool) -> (f64, f64) {
-        let Some(first) = &job.first else {
-            return (0.0, 0.0);
-        };
-        if !learned {
-            return (first.rule.expected_gain, first.rule.move_cost);
-        }
-        let best = first
-            .decided
-            .learned
-            .iter()
-            .flat_map(|l| l.step.candidates.iter().flatten())
-            .map(|c| c.saving)
-            .fold(f64::NEG_INFINITY, f64::max);
-        let taken = job.views.iter().skip(1).map(|&j| self.move_cost(j)).sum();
-        (if best.is_finite() { best } else { 0.0 }, taken)
-    }
-
-    /// `t_j * c_robot` of viewpoint `j` on this board.
-    fn move_cost(&self, j: u8) -> f64 {
-        self.move_times[usize::from(j) - 1] * self.c_robot
-    }
-
     /// The reply to a pepper that gave no classification.
     fn error(&mut self, job: &Job, code: ErrorCode, why: String) -> Next {
         self.log_job(job, Outcome::Error, None, false, Some(why.clone()));
@@ -247,8 +221,8 @@ impl Classifying {
             outcome,
             views: job.views.clone(),
             certainties: job.certainties.clone(),
-            rule: job.first.map(|f| f.rule),
-            chosen_box: job.first.map(|f| f.viewpoint),
+            rule: job.first.map(|f| f.paper.eq1),
+            chosen_box: job.first.map(|f| f.paper.viewpoint),
             entropies: job.first.map(|f| f.entropies),
             steps: job.steps.clone(),
             verdict,
@@ -296,25 +270,35 @@ impl Handler for Classifying {
 
     fn step(worker: &mut Worker, viewpoint: u8, request: &CaptureRequest) -> StepOutcome {
         let first = viewpoint == 0;
-        worker.classifier.visual_pepper(request.key.pepper_id);
         let t = StdInstant::now();
         let frame = worker.camera.capture(request);
         let capture_ms = t.elapsed().as_secs_f64() * 1e3;
         let result = match frame {
             Err(e) if first => StepResult::First(Err(StepError::Capture(e))),
             Err(e) => StepResult::Extra(Err(StepError::Capture(e))),
-            Ok(frame) if first => StepResult::First(
-                worker
-                    .classifier
-                    .first_view(&frame)
-                    .map_err(StepError::Classify),
-            ),
-            Ok(frame) => StepResult::Extra(
-                worker
-                    .classifier
-                    .add_view(&frame, viewpoint)
-                    .map_err(StepError::Classify),
-            ),
+            Ok(frame) if first => {
+                let look = worker.classifier.first_view(&frame);
+                if let (Ok(l), Some(v)) = (&look, worker.visual.as_deref_mut()) {
+                    let pepper = request.key.pepper_id;
+                    visual::show(
+                        v,
+                        &worker.classifier,
+                        pepper,
+                        0,
+                        &frame,
+                        Classified::First(l),
+                    );
+                }
+                StepResult::First(look.map_err(StepError::Classify))
+            }
+            Ok(frame) => {
+                let look = worker.classifier.add_view(&frame, viewpoint);
+                if let (Ok(l), Some(v)) = (&look, worker.visual.as_deref_mut()) {
+                    let (pepper, result) = (request.key.pepper_id, Classified::Later(l));
+                    visual::show(v, &worker.classifier, pepper, viewpoint, &frame, result);
+                }
+                StepResult::Extra(look.map_err(StepError::Classify))
+            }
         };
         StepOutcome { capture_ms, result }
     }
@@ -434,8 +418,6 @@ impl<L: Reconnect> Agent<L> {
             log,
             variety: worker.classifier.model().parts().variety.to_string(),
             policy: config.rule.name(),
-            move_times: config.move_times,
-            c_robot: config.costs.c_robot,
             stats: SessionStats::default(),
         };
         Agent {

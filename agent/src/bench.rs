@@ -9,7 +9,9 @@
 //!
 //! Stages, in the agent's order for viewpoint 0 ([`STAGES`]):
 //! segmentation; back-projection into the voxel grid; outlier removal; the
-//! 12 features; PCA + forest vote; the five box entropies; eq. 1; and their
+//! 12 features; PCA + forest vote; the five box entropies; the decision
+//! (the board's rule: eq. 1, or the learned policy with its colour
+//! statistics); and their
 //! sum, frame to verdict. `merged_six_views` is the cost of a pepper's merged
 //! cloud of all six views from their masks (back-projection of six views,
 //! outlier removal, features and vote), measured on the first
@@ -23,8 +25,9 @@ use serde::Serialize;
 
 use crate::setup::Setup;
 use pepper_core::camera::{DepthCamera, RayTable};
-use pepper_core::model::dynamic_decision;
 use pepper_core::pipeline::{AGENT_VOXELS, CloudPipeline};
+use pepper_core::policy::learned::colour;
+use pepper_core::policy::{Observation, ViewZeroSeen};
 use pepper_core::segment::{RgbdFrame, segment};
 use pepper_formats::buffers::ScratchBuffers;
 use pepper_formats::dataset::{DatasetSource, DatasetSpec, FolderDataset, VIEWPOINTS, View};
@@ -230,8 +233,9 @@ pub fn bench(opts: &BenchOptions) -> Result<BenchReport> {
     let setup = Setup::load(&opts.board, &opts.model)?;
     let variety = setup.model.parts().variety;
     let params = setup.segment_params();
-    let costs = setup.costs();
-    let move_times = setup.move_times();
+    let config = crate::classifier::ClassifierConfig::from_setup(&setup);
+    let policy = setup.model.policy();
+    let rule = config.decision(&setup.model, &policy)?;
     let opened = open(&opts.dataset, variety)?;
     let source = &opened.source;
     let shots: Vec<_> = source
@@ -319,13 +323,17 @@ pub fn bench(opts: &BenchOptions) -> Result<BenchReport> {
             let entropies = work.pipeline.box_entropies(&camera.pose);
             t[5] = ms(s);
             let s = Instant::now();
-            let d = dynamic_decision(
-                c.certainty,
-                model.regression(),
-                &entropies,
-                &move_times,
-                costs,
-            );
+            let colour = colour::view_colour(work.pipeline.filtered(), &camera.pose, variety);
+            let seen = Observation {
+                votes: c.votes,
+                coloured_share: colour.coloured_share,
+            };
+            let view0 = ViewZeroSeen {
+                codes: model.codes(&features),
+                entropies,
+                colour,
+            };
+            let d = rule.first(&seen, &view0);
             t[6] = ms(s);
             std::hint::black_box(d);
             if timed {

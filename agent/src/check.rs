@@ -31,11 +31,12 @@ use pepper_core::camera::DepthCamera;
 use pepper_core::protocol::Message;
 use pepper_core::viewpoint::camera_pose;
 
-use super::capture::{self, CaptureRequest, CapturedFrame};
+use super::capture::{self, CaptureRequest};
 use super::classifier::{ClassifierConfig, PepperClassifier};
 use super::setup::{Setup, load_model};
 use super::station::StationTarget;
 use crate::link::{Link, SerialLink};
+use pepper_core::camera::RgbdView;
 use pepper_formats::board::{BoardProfile, CameraKind};
 use pepper_formats::dataset::read_labels;
 use pepper_formats::model_file::ModelFile;
@@ -433,10 +434,10 @@ fn camera_and_pipeline(p: &mut Printer<'_>, opts: &CheckOptions, setup: &Setup) 
             } else {
                 "immature"
             };
-            let decision = if first.rule.add_view {
-                format!("eq. 1 takes viewpoint {}", first.viewpoint)
+            let decision = if first.paper.eq1.add_view {
+                format!("eq. 1 takes viewpoint {}", first.paper.viewpoint)
             } else {
-                format!("eq. 1 stays (best extra view {})", first.viewpoint)
+                format!("eq. 1 stays (best extra view {})", first.paper.viewpoint)
             };
             p.line(
                 Status::Pass,
@@ -614,7 +615,7 @@ struct SyntheticFrame {
 }
 
 impl SyntheticFrame {
-    fn copy_of(f: &CapturedFrame<'_>) -> Self {
+    fn copy_of(f: &RgbdView<'_>) -> Self {
         SyntheticFrame {
             camera: f.camera,
             rgb: f.rgb.to_vec(),
@@ -685,8 +686,8 @@ impl SyntheticFrame {
         }
     }
 
-    fn frame(&self) -> CapturedFrame<'_> {
-        CapturedFrame {
+    fn frame(&self) -> RgbdView<'_> {
+        RgbdView {
             camera: self.camera,
             rgb: &self.rgb,
             depth: &self.depth,

@@ -11,8 +11,9 @@
 //! * [`setup`]: model and board loading with errors naming file, key and why;
 //! * [`capture`]: one [`capture::Camera`] trait for the spool, a recording folder
 //!   and (feature `realsense`) the D435;
-//! * [`classifier`]: perception + model + eq. 1 over buffers allocated once,
-//!   and [`classifier::classify_offline`], the same decision without a link;
+//! * [`classifier`]: perception, model and the core's decision rule over
+//!   buffers allocated once, and [`classifier::classify_offline`], the same
+//!   decisions without a link; what it concludes is in [`results`];
 //! * [`log`]: the decision log;
 //! * [`link`]: the serial and CAN links with the reliability layer;
 //! * [`conversation`]: the conversation with the controller, one driver for
@@ -28,7 +29,8 @@
 //! * [`demo`]: the simulated board end to end (`pepper-agent demo`);
 //! * [`record`]: `pepper-agent record`, a labelled dataset from camera and arm;
 //! * [`visual`]: the hook of a visual log (`--rerun`), a no-op unless asked
-//!   for; `rerun_log` (feature `rerun`) writes it for the Rerun viewer.
+//!   for; with the feature `rerun`, the `pepper-visual` crate writes it for
+//!   the Rerun viewer.
 //!
 //! The method is the paper "Dynamic Viewpoint Selection for Sweet Pepper
 //! Maturity Classification Using Online Economic Decisions" (`shared/paper.md`).
@@ -47,8 +49,7 @@ pub mod link;
 pub mod log;
 pub mod notify;
 pub mod record;
-#[cfg(feature = "rerun")]
-pub mod rerun_log;
+pub mod results;
 pub mod run;
 pub mod setup;
 pub mod station;

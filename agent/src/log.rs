@@ -8,8 +8,9 @@ use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 
-use super::classifier::{LearnedStep, RuleInputs, ViewTimings};
-use pepper_core::policy::{CandidateSaving, Verdict as PolicyVerdict, has_view};
+use super::results::ViewTimings;
+use pepper_core::policy::learned::{CandidateSaving, Verdict as PolicyVerdict};
+use pepper_core::policy::{Eq1, LearnedStep, has_view};
 
 /// How a pepper request ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -139,7 +140,7 @@ pub struct LogRecord {
     /// The certainty after each of those views.
     pub certainties: Vec<f64>,
     /// The eq. 1 inputs and outcome, once viewpoint 0 was classified.
-    pub rule: Option<RuleInputs>,
+    pub rule: Option<Eq1>,
     /// The next-best viewpoint (eq. 3), once viewpoint 0 was classified.
     pub chosen_box: Option<u8>,
     /// Hue entropies of boxes 1..=5 of viewpoint 0.

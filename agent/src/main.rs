@@ -88,11 +88,11 @@ impl RerunArgs {
     fn target(
         self,
         inputs: &pepper_formats::safe_write::Guard,
-    ) -> Result<Option<pepper_agent::rerun_log::RerunTarget>> {
+    ) -> Result<Option<pepper_visual::RerunTarget>> {
         if let Some(f) = &self.rerun {
             inputs.check(f).context("--rerun")?;
         }
-        Ok(pepper_agent::rerun_log::RerunTarget::from_flags(
+        Ok(pepper_visual::RerunTarget::from_flags(
             self.rerun,
             self.rerun_connect,
         ))
@@ -353,7 +353,7 @@ fn run(cli: Cli) -> Result<()> {
             obj.insert("box_entropies".into(), serde_json::json!(e));
             obj.insert(
                 "next_viewpoint".into(),
-                serde_json::json!(viewpoint::next_best(&e)),
+                serde_json::json!(pepper_core::policy::paper::next_best(&e)),
             );
             println!(
                 "{}",
@@ -462,8 +462,10 @@ fn run(cli: Cli) -> Result<()> {
             };
             let classifier = offline_classifier(&board, &model)?;
             #[cfg(feature = "rerun")]
-            let classifier = with_visual_log(classifier, visual.as_ref())?;
-            offline(classifier, &model, &dataset, peppers)?
+            let visual = visual_log(visual.as_ref())?;
+            #[cfg(not(feature = "rerun"))]
+            let visual = None;
+            offline(classifier, visual, &model, &dataset, peppers)?
         }
         Command::Bench {
             board,
@@ -540,21 +542,20 @@ fn offline_classifier(
     )?)
 }
 
-/// `classifier` with the visual log `target` names, if any.
+/// The visual log `target` names, if any.
 #[cfg(feature = "rerun")]
-fn with_visual_log(
-    mut classifier: pepper_agent::classifier::PepperClassifier,
-    target: Option<&pepper_agent::rerun_log::RerunTarget>,
-) -> Result<pepper_agent::classifier::PepperClassifier> {
-    if let Some(t) = target {
-        let visual = pepper_agent::rerun_log::RerunLog::open(t, "pepper-agent")?;
-        classifier.set_visual_log(Box::new(visual));
-    }
-    Ok(classifier)
+fn visual_log(
+    target: Option<&pepper_visual::RerunTarget>,
+) -> Result<Option<Box<dyn pepper_agent::visual::VisualLog>>> {
+    Ok(match target {
+        Some(t) => Some(Box::new(pepper_visual::RerunLog::open(t, "pepper-agent")?)),
+        None => None,
+    })
 }
 
 fn offline(
     mut classifier: pepper_agent::classifier::PepperClassifier,
+    mut visual: Option<Box<dyn pepper_agent::visual::VisualLog>>,
     model: &Path,
     dataset: &Path,
     peppers: Option<usize>,
@@ -573,15 +574,15 @@ fn offline(
     let mut printed = 0;
     for shot in shots {
         printed += 1;
-        let v = classify_offline(&mut classifier, &source, shot)?;
+        let v = classify_offline(&mut classifier, &source, shot, visual.as_deref_mut())?;
         let line = serde_json::json!({
             "pepper_id": v.pepper_id,
             "truth_mature": shot.mature,
             "mature": v.mature,
             "certainty": v.certainty,
             "viewpoints": v.viewpoints,
-            "rule": v.first.rule,
-            "chosen_box": v.first.viewpoint,
+            "rule": v.first.paper.eq1,
+            "chosen_box": v.first.paper.viewpoint,
             "entropies": v.first.entropies,
             "policy": config.rule.name(),
             "steps": v

@@ -34,7 +34,7 @@ pub struct RunOptions {
     pub arrival_timeout: Option<Duration>,
     /// The visual log (`--rerun`, `--rerun-connect`), if any.
     #[cfg(feature = "rerun")]
-    pub rerun: Option<super::rerun_log::RerunTarget>,
+    pub rerun: Option<pepper_visual::RerunTarget>,
 }
 
 /// Loads the model and board, opens camera, log and link, and serves until
@@ -45,19 +45,20 @@ pub async fn run(opts: RunOptions, mut shutdown: watch::Receiver<bool>) -> Resul
     let camera = capture::open(&setup.board, opts.spool.as_deref())?;
     let model = Arc::new(setup.model.clone());
     let c = &setup.board.camera;
-    #[cfg_attr(not(feature = "rerun"), allow(unused_mut))]
-    let mut classifier = PepperClassifier::new(
+    let classifier = PepperClassifier::new(
         model,
         ClassifierConfig::from_setup(&setup),
         c.width,
         c.height,
     )
     .context("perception buffers")?;
+    #[cfg_attr(not(feature = "rerun"), allow(unused_mut))]
+    let mut visual: Option<Box<dyn super::visual::VisualLog>> = None;
     #[cfg(feature = "rerun")]
     if let Some(t) = &opts.rerun {
-        let visual = super::rerun_log::RerunLog::open(t, "pepper-agent")?;
-        tracing::info!("visual log to {}", visual.target());
-        classifier.set_visual_log(Box::new(visual));
+        let log = pepper_visual::RerunLog::open(t, "pepper-agent")?;
+        tracing::info!("visual log to {}", log.target());
+        visual = Some(Box::new(log));
     }
     let log = DecisionLog::open(&opts.log)
         .with_context(|| format!("decision log {}", opts.log.display()))?;
@@ -78,7 +79,11 @@ pub async fn run(opts: RunOptions, mut shutdown: watch::Receiver<bool>) -> Resul
     cfg.arrival_timeout = opts.arrival_timeout;
     let agent = Agent::new(
         link,
-        Worker { camera, classifier },
+        Worker {
+            camera,
+            classifier,
+            visual,
+        },
         log,
         setup.board.clone(),
         cfg,

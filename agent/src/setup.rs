@@ -4,9 +4,9 @@
 
 use std::path::{Path, PathBuf};
 
-use pepper_core::decision::Costs;
 use pepper_core::features::CONVENTIONS;
-use pepper_core::policy::DecisionCosts;
+use pepper_core::policy::learned::DecisionCosts;
+use pepper_core::policy::paper::Costs;
 use pepper_core::segment::SegmentParams;
 use pepper_core::viewpoint::CANDIDATES;
 use pepper_formats::board::{BoardError, BoardProfile, PolicyChoice};

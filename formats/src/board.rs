@@ -7,7 +7,7 @@
 
 use crate::ranges::{FPS, FRAME_SIDE, FRAME_TIMEOUT_S, MOVE_TIME_S, SETTLE_TIME_S};
 use pepper_core::camera::{Distortion, Intrinsics};
-use pepper_core::decision::Costs;
+use pepper_core::policy::paper::Costs;
 use pepper_core::protocol::CanIds;
 use pepper_core::segment::SegmentParams;
 use pepper_core::variety::Variety;
@@ -78,7 +78,7 @@ impl PolicyChoice {
 }
 
 fn default_max_extra_views() -> u8 {
-    pepper_core::policy::select::DEFAULT_MAX_EXTRA_VIEWS
+    pepper_core::policy::learned::select::DEFAULT_MAX_EXTRA_VIEWS
 }
 
 impl Default for DecisionProfile {
@@ -237,9 +237,9 @@ pub struct CostProfile {
 impl CostProfile {
     /// The learned policy's costs for one variety (absent error costs are the
     /// variety's `c_pepper`).
-    pub fn decision_costs(&self, variety: Variety) -> pepper_core::policy::DecisionCosts {
+    pub fn decision_costs(&self, variety: Variety) -> pepper_core::policy::learned::DecisionCosts {
         let c = self.for_variety(variety);
-        pepper_core::policy::DecisionCosts {
+        pepper_core::policy::learned::DecisionCosts {
             c_false_mature: self.c_false_mature.unwrap_or(c.c_pepper),
             c_false_immature: self.c_false_immature.unwrap_or(c.c_pepper),
             c_robot: c.c_robot,
@@ -480,7 +480,7 @@ impl BoardProfile {
             }
         }
         let m = self.decision.max_extra_views;
-        if m > pepper_core::policy::select::MAX_EXTRA_VIEWS {
+        if m > pepper_core::policy::learned::select::MAX_EXTRA_VIEWS {
             return bad(
                 "decision.max_extra_views".into(),
                 format!("{m} is not in 0..=5"),

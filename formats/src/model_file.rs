@@ -26,7 +26,7 @@ use pepper_core::model::{
     FEATURE_FRAC_BITS, ForestError, MAX_TREE_NODES, Model, ModelError, N_COMPONENTS, N_FEATURES,
     Node, Pca, PcaError, Regression, ViewpointTime,
 };
-use pepper_core::policy::Policy;
+use pepper_core::policy::learned::Policy;
 use pepper_core::viewpoint::CANDIDATES;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -462,8 +462,8 @@ mod tests {
 
     pub(crate) fn small_policy() -> PolicySection {
         use crate::policy_section::{CalibrationMap, CostSemantics};
-        use pepper_core::policy::model::{MAX_PLAN, N_INPUTS};
-        use pepper_core::policy::{DecisionCosts, PolicyModel};
+        use pepper_core::policy::learned::model::{MAX_PLAN, N_INPUTS};
+        use pepper_core::policy::learned::{DecisionCosts, PolicyModel};
         let model = |k: f64| PolicyModel {
             mean: [0.5; N_INPUTS],
             scale: [2.0; N_INPUTS],
@@ -562,7 +562,7 @@ mod tests {
         let p = back.policy().unwrap();
         assert_eq!(
             p.calibrations[0],
-            pepper_core::policy::Calibration::Platt { a: 0.8, b: 0.1 }
+            pepper_core::policy::learned::Calibration::Platt { a: 0.8, b: 0.1 }
         );
         // A version 1 header on a version 2 body: trailing bytes.
         let mut b = b2.clone();

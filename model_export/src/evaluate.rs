@@ -6,7 +6,8 @@
 //! once ([`PepperPrediction`]). The methods and cost sweeps are then cheap
 //! functions of those predictions ([`outcomes`], [`summarise`]).
 //!
-//! Methods (all decide with the same rule, [`dynamic_decision`]):
+//! Methods (the core's decision layer, [`pepper_core::policy::Rule`], decides
+//! for `dynamic` and `learned`; the others fire where `dynamic`'s eq. 1 does):
 //! * single: view 0;
 //! * dynamic: if eq. 1 fires for `j = next_best(entropies)`, classify 0+j;
 //! * random: for exactly the peppers where dynamic fired, add a uniformly
@@ -23,9 +24,11 @@ use crate::records::PepperFeatures;
 use crate::train::{self, TrainParams, Trained};
 use anyhow::{Result, bail};
 use indicatif::ProgressBar;
-use pepper_core::decision::Costs;
-use pepper_core::model::{Classification, Regression, dynamic_decision};
-use pepper_core::policy::{DecisionCosts, Episode};
+use pepper_core::model::{Classification, Regression};
+use pepper_core::policy::learned::{DecisionCosts, Policy};
+use pepper_core::policy::{
+    Costs, Episode, LearnedRule, Observation, PaperRule, Rule, ViewSet, ViewZeroSeen,
+};
 use pepper_core::viewpoint::CANDIDATES;
 use pepper_formats::policy_section::PolicySection;
 use rand::{RngExt, SeedableRng};
@@ -96,20 +99,34 @@ pub struct LearnedInput {
 }
 
 impl LearnedInput {
-    /// Runs the core policy on the record (the agent's code).
-    pub fn episode(&self, costs: Costs, move_times: &[f64; CANDIDATES]) -> Episode {
+    /// The fold's policy as the decision rule, beside the paper's rule
+    /// `paper` at the evaluation's costs.
+    pub fn rule<'a>(&self, policy: &'a Policy<'a>, paper: PaperRule) -> Rule<'a> {
+        Rule::Learned(LearnedRule {
+            policy,
+            costs: self.settings.resolve(paper.costs),
+            max_extra_views: self.settings.max_extra_views,
+            paper,
+        })
+    }
+
+    /// Runs the core's rule on the record (the agent's code), `paper` at the
+    /// evaluation's costs and move times.
+    pub fn episode(&self, paper: PaperRule) -> Episode {
         let policy = self.fitted.policy();
         let r = &self.record;
-        let v0 = policy.view_zero(r.codes0, r.entropies, r.colour0, r.votes[0]);
-        let run: Result<Episode, core::convert::Infallible> = policy.run(
-            &v0,
-            r.votes[0],
-            r.coloured[0],
-            &self.settings.resolve(costs),
-            move_times,
-            self.settings.max_extra_views,
-            |m| Ok((r.votes[usize::from(m)], r.coloured[usize::from(m)])),
-        );
+        let seen = |m: ViewSet| Observation {
+            votes: r.votes[usize::from(m)],
+            coloured_share: r.coloured[usize::from(m)],
+        };
+        let view0 = ViewZeroSeen {
+            codes: r.codes0,
+            entropies: r.entropies,
+            colour: r.colour0,
+        };
+        let run: Result<Episode, core::convert::Infallible> =
+            self.rule(&policy, paper)
+                .run(&seen(0), &view0, |m| Ok(seen(m)));
         match run {
             Ok(e) => e,
             Err(never) => match never {},
@@ -303,13 +320,33 @@ pub fn outcomes(
     preds
         .iter()
         .map(|p| {
-            let (j, d) = dynamic_decision(
-                p.view0.certainty,
-                p.regression,
-                &p.entropies,
-                move_times,
+            let paper = PaperRule {
+                regression: p.regression,
                 costs,
+                move_times: *move_times,
+            };
+            // The paper's rule on the pepper's table: view 0, then the pair
+            // 0 + j it asks for (the learned method's record has more sets).
+            let dynamic = Rule::Paper(paper).run(
+                &Observation {
+                    votes: p.view0.votes,
+                    coloured_share: 0.0,
+                },
+                &ViewZeroSeen {
+                    entropies: p.entropies,
+                    ..ViewZeroSeen::default()
+                },
+                |m: ViewSet| -> Result<Observation, core::convert::Infallible> {
+                    Ok(Observation {
+                        votes: p.pairs[m.trailing_zeros() as usize].votes,
+                        coloured_share: 0.0,
+                    })
+                },
             );
+            let dynamic = match dynamic {
+                Ok(e) => e,
+                Err(never) => match never {},
+            };
             let single = Outcome {
                 predicted_mature: p.view0.mature,
                 added: None,
@@ -333,20 +370,26 @@ pub fn outcomes(
                 },
                 Method::Learned => match &p.policy {
                     Some(l) => {
-                        let e = l.episode(costs, move_times);
+                        let e = l.episode(paper);
                         let mut learned = [0; CANDIDATES];
                         learned[..e.added.len()].copy_from_slice(&e.added);
                         Outcome {
-                            predicted_mature: e.verdict.mature,
+                            predicted_mature: e.last.mature,
                             learned,
-                            p_mature: Some(e.verdict.p_mature),
+                            p_mature: e.last.learned.map(|s| s.p_mature),
                             ..single
                         }
                     }
                     None => single,
                 },
-                _ if !d.add_view => single,
-                Method::Dynamic => with(j),
+                Method::Dynamic => match dynamic.added.first() {
+                    Some(&j) => Outcome {
+                        predicted_mature: dynamic.last.mature,
+                        ..with(j)
+                    },
+                    None => single,
+                },
+                _ if dynamic.added.is_empty() => single,
                 Method::Random => {
                     let k = (u64::from(p.pepper_id) << 8) | u64::from(p.repetition.unwrap_or(0));
                     let mut rng = ChaCha8Rng::seed_from_u64(mix_seed(seed, k));

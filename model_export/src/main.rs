@@ -11,8 +11,8 @@ use model_export::sensitivity::{self, Sweep};
 use model_export::train::{self, TrainParams, Trained};
 use model_export::{extract, feature_cache, pool, repeatability, synth};
 use pepper_core::Variety;
-use pepper_core::decision::{C_PEPPER_RED_EUR, C_PEPPER_YELLOW_EUR, C_ROBOT_EUR_PER_S, Costs};
 use pepper_core::model::DEFAULT_CONVENTIONS;
+use pepper_core::policy::paper::{C_PEPPER_RED_EUR, C_PEPPER_YELLOW_EUR, C_ROBOT_EUR_PER_S, Costs};
 use pepper_core::viewpoint::CANDIDATES;
 use pepper_formats::VarietyChoice;
 use pepper_formats::board::BoardProfile;
@@ -342,7 +342,7 @@ fn load(
 /// board that segments them.
 #[cfg(feature = "rerun")]
 struct EvalRerun {
-    log: pepper_agent::rerun_log::RerunLog,
+    log: pepper_visual::RerunLog,
     source: Box<dyn DatasetSource>,
     board: BoardProfile,
 }
@@ -350,7 +350,7 @@ struct EvalRerun {
 #[cfg(feature = "rerun")]
 impl EvalRerun {
     fn open(path: &Path, source: &Source, board_path: Option<&Path>) -> Result<Self> {
-        use pepper_agent::rerun_log::{RerunLog, RerunTarget};
+        use pepper_visual::{RerunLog, RerunTarget};
         let Some(spec) = &source.dataset else {
             bail!("--rerun shows the views of a dataset: give --dataset, not --features");
         };
@@ -761,7 +761,7 @@ fn run(cmd: Cmd) -> Result<()> {
                         c.c_false_mature, c.c_false_immature, c.c_robot
                     );
                     for (k, m) in pol.calibrations.iter().enumerate() {
-                        println!("calibration  {} view(s): {}", k + 1, m.describe());
+                        println!("calibration  {} view(s): {}", k + 1, m);
                     }
                     for (name, m) in [("first", &pol.first), ("further", &pol.further)] {
                         println!(
@@ -772,11 +772,12 @@ fn run(cmd: Cmd) -> Result<()> {
                                 .join(" ")
                         );
                         for (l, w) in m.weights.iter().enumerate() {
-                            let ws: Vec<String> = pepper_core::policy::model::INPUT_NAMES
-                                .iter()
-                                .zip(w)
-                                .map(|(n, w)| format!("{n} {w:.3}"))
-                                .collect();
+                            let ws: Vec<String> =
+                                pepper_core::policy::learned::model::Inputs::NAMES
+                                    .iter()
+                                    .zip(w)
+                                    .map(|(n, w)| format!("{n} {w:.3}"))
+                                    .collect();
                             println!(
                                 "model        {name}, {}-view plans: {}",
                                 l + 1,

@@ -78,7 +78,7 @@ pub fn sensing_time(n: &[u32; 5], t: &[f64; 5]) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use pepper_core::decision::{C_PEPPER_RED_EUR, C_ROBOT_EUR_PER_S};
+    use pepper_core::policy::paper::{C_PEPPER_RED_EUR, C_ROBOT_EUR_PER_S};
 
     #[test]
     fn paper_red_single_viewpoint_numbers() {

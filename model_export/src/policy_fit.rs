@@ -22,12 +22,11 @@
 use anyhow::{Result, bail};
 use nalgebra::{DMatrix, DVector};
 use pepper_core::model::N_COMPONENTS;
-use pepper_core::policy::calibration::{MAX_KNOTS, logit, sigmoid, smoothed_share};
-use pepper_core::policy::model::{MAX_PLAN, N_INPUTS, Standing, inputs};
-use pepper_core::policy::verdict::bayes;
-use pepper_core::policy::{
-    MAX_VIEWS, PolicyModel, VIEW_SETS, ViewColour, ViewSet, ViewZero, view_count,
-};
+use pepper_core::policy::learned::calibration::{MAX_KNOTS, logit, sigmoid, smoothed_share};
+use pepper_core::policy::learned::model::{MAX_PLAN, N_INPUTS, Standing, inputs};
+use pepper_core::policy::learned::verdict::bayes;
+use pepper_core::policy::learned::{PolicyModel, ViewColour, ViewZero};
+use pepper_core::policy::{MAX_VIEWS, VIEW_SETS, ViewSet, view_count};
 use pepper_core::viewpoint::CANDIDATES;
 use pepper_formats::policy_section::{CalibrationMap, CostSemantics, PolicySection};
 
@@ -463,7 +462,7 @@ pub fn fit_policy(recs: &[PolicyRecordVotes], opts: &PolicyOptions) -> Result<Po
         {
             for m in 0..VIEW_SETS {
                 q[i][m] = maps[view_count(m as ViewSet) - 1]
-                    .borrow()
+                    .borrowed()
                     .p_mature(r.votes[m], r.coloured[m]);
             }
         }
@@ -486,7 +485,12 @@ pub fn fit_policy(recs: &[PolicyRecordVotes], opts: &PolicyOptions) -> Result<Po
                     continue;
                 }
                 let t = s | d;
-                let sample = (inputs(&v0, &now, d), t, len, right(r, q[i][usize::from(t)]));
+                let sample = (
+                    inputs(&v0, &now, d).to_array(),
+                    t,
+                    len,
+                    right(r, q[i][usize::from(t)]),
+                );
                 if s == 0 {
                     first.push(sample);
                 } else {

@@ -11,9 +11,10 @@ use crate::records;
 use crate::synth::{self, SynthSpec};
 use crate::train::{self, TrainParams};
 use pepper_core::Variety;
-use pepper_core::decision::Costs;
 use pepper_core::model::DEFAULT_CONVENTIONS;
-use pepper_core::policy::{DecisionCosts, Episode, VIEW_SETS};
+use pepper_core::policy::learned::DecisionCosts;
+use pepper_core::policy::paper::Costs;
+use pepper_core::policy::{Observation, PaperRule, ViewZeroSeen};
 use pepper_formats::model_file::ModelFile;
 use pepper_formats::policy_section::CostSemantics;
 
@@ -22,6 +23,15 @@ const COSTS: Costs = Costs {
     c_robot: 4.76e-4,
 };
 const TIMES: [f64; 5] = [6.5, 11.29, 8.5, 11.29, 6.5];
+
+/// The paper's rule at the tests' costs and move times.
+fn paper(regression: pepper_core::model::Regression) -> PaperRule {
+    PaperRule {
+        regression,
+        costs: COSTS,
+        move_times: TIMES,
+    }
+}
 
 fn recs(seed: u64) -> Vec<records::PepperFeatures> {
     synth::with_view_sets(synth::dataset(Variety::Red, &SynthSpec::small(), seed))
@@ -74,23 +84,28 @@ fn core_inference_from_the_model_file_matches_the_trainer() {
         );
         let policy = back.policy().unwrap();
         let model = back.model();
-        let costs = DecisionCosts::symmetric(COSTS);
         let mut extra = 0;
         for r in &rs {
             // Trainer side.
-            let want = predict_with(&trained, r, Some(settings()))
-                .policy
-                .unwrap()
-                .episode(COSTS, &TIMES);
+            let prediction = predict_with(&trained, r, Some(settings()));
+            let paper = paper(prediction.regression);
+            let learned = prediction.policy.unwrap();
+            let want = learned.episode(paper);
             // Core side: only the model file and the pepper's clouds.
+            assert_eq!(model.regression(), prediction.regression);
             let pr = r.policy.as_ref().unwrap();
-            let votes: [[u32; 2]; VIEW_SETS] =
-                std::array::from_fn(|m| model.classify(&pr.features[m]).votes);
-            let v0 = policy.view_zero(model.codes(&r.view0), r.entropies, pr.colour0, votes[0]);
-            let got: Result<Episode, ()> =
-                policy.run(&v0, votes[0], pr.coloured[0], &costs, &TIMES, 2, |m| {
-                    Ok((votes[usize::from(m)], pr.coloured[usize::from(m)]))
-                });
+            let seen = |m: usize| Observation {
+                votes: model.classify(&pr.features[m]).votes,
+                coloured_share: pr.coloured[m],
+            };
+            let view0 = ViewZeroSeen {
+                codes: model.codes(&r.view0),
+                entropies: r.entropies,
+                colour: pr.colour0,
+            };
+            let got: Result<_, ()> = learned
+                .rule(&policy, paper)
+                .run(&seen(0), &view0, |m| Ok(seen(usize::from(m))));
             assert_eq!(got.unwrap(), want, "pepper {}", r.pepper_id);
             extra += want.added.len();
         }
@@ -124,7 +139,7 @@ fn paper_methods_are_unchanged_by_the_learned_method() {
             p.policy
                 .as_ref()
                 .unwrap()
-                .episode(COSTS, &TIMES)
+                .episode(paper(p.regression))
                 .added
                 .len()
         })

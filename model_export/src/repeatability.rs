@@ -7,7 +7,7 @@
 
 use crate::evaluate::{Method, PepperPrediction, outcomes};
 use crate::metrics::ratio;
-use pepper_core::decision::Costs;
+use pepper_core::policy::paper::Costs;
 use pepper_core::viewpoint::CANDIDATES;
 use serde::Serialize;
 use std::collections::BTreeMap;

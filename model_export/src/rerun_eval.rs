@@ -2,7 +2,7 @@
 //! pepper's six views (colour, depth, mask, pose, the cloud of each view) on
 //! the `pepper` timeline, with what each compared method decided, so that a
 //! misclassified pepper can be looked at. The entities are the agent's
-//! (`pepper_agent::rerun_log`), plus per method `m` (the
+//! (`pepper_visual`), plus per method `m` (the
 //! [`Method`] names in snake case):
 //!
 //! * `evaluate/{m}/mature`, `evaluate/{m}/correct`, `evaluate/{m}/views`
@@ -10,9 +10,9 @@
 //! * `decision/log` (TextLog): one line per method.
 
 use anyhow::{Context, Result, bail};
-use pepper_agent::capture::CapturedFrame;
-use pepper_agent::rerun_log::RerunLog;
+use pepper_visual::RerunLog;
 use pepper_core::Variety;
+use pepper_core::camera::RgbdView;
 use pepper_formats::board::BoardProfile;
 use pepper_formats::dataset::{DatasetSource, VIEWPOINTS};
 
@@ -80,7 +80,7 @@ pub fn log_predictions(
             let v = source
                 .load_view(shot, j)
                 .with_context(|| format!("pepper {} view {j}", p.pepper_id))?;
-            let frame = CapturedFrame {
+            let frame = RgbdView {
                 camera: v.meta().camera(),
                 rgb: &v.rgb,
                 depth: &v.depth,
@@ -88,7 +88,7 @@ pub fn log_predictions(
             log.shot_view(p.pepper_id, j, &frame, Some(&segment));
         }
         let truth = if p.mature { "mature" } else { "immature" };
-        log.value("evaluate/truth/mature", f64::from(u8::from(p.mature)));
+        log.scalar("evaluate/truth/mature", f64::from(u8::from(p.mature)));
         log.text(&format!(
             "{variety} pepper {} (class {}): truth {truth}",
             p.pepper_id, p.class
@@ -98,15 +98,15 @@ pub fn log_predictions(
             let views = views_used(o, *m);
             let correct = o.predicted_mature == p.mature;
             let n = name(*m);
-            log.value(
+            log.scalar(
                 &format!("evaluate/{n}/mature"),
                 f64::from(u8::from(o.predicted_mature)),
             );
-            log.value(
+            log.scalar(
                 &format!("evaluate/{n}/correct"),
                 f64::from(u8::from(correct)),
             );
-            log.value(&format!("evaluate/{n}/views"), views.len() as f64);
+            log.scalar(&format!("evaluate/{n}/views"), views.len() as f64);
             log.text(&format!(
                 "{}: {} with views {views:?}{}",
                 m.title(),

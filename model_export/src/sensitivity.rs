@@ -6,7 +6,7 @@ use crate::evaluate::{Method, PepperPrediction, outcomes};
 use crate::metrics::Confusion;
 use anyhow::{Context, Result};
 use pepper_core::Variety;
-use pepper_core::decision::Costs;
+use pepper_core::policy::paper::Costs;
 use pepper_core::viewpoint::CANDIDATES;
 use pepper_formats::dataset::write_rgb8;
 use plotters::prelude::*;

@@ -178,7 +178,8 @@ pub fn dataset(variety: Variety, spec: &SynthSpec, seed: u64) -> Vec<PepperFeatu
 /// with the hue mean, view 0's boxes follow the box entropies.
 pub fn with_view_sets(mut recs: Vec<PepperFeatures>) -> Vec<PepperFeatures> {
     use crate::records::PolicyRecord;
-    use pepper_core::policy::{VIEW_SETS, ViewColour};
+    use pepper_core::policy::VIEW_SETS;
+    use pepper_core::policy::learned::ViewColour;
     for r in &mut recs {
         let features: [[f64; 12]; VIEW_SETS] = std::array::from_fn(|m| match m {
             0 => r.view0,

@@ -10,8 +10,8 @@ use crate::synth::{self, SynthSpec};
 use crate::train::{self, TrainParams, fit_regression};
 use crate::{repeatability, report};
 use pepper_core::Variety;
-use pepper_core::decision::Costs;
 use pepper_core::model::{Classification, DEFAULT_CONVENTIONS, Regression};
+use pepper_core::policy::paper::Costs;
 use pepper_formats::model_file::ModelFile;
 
 fn pool(n: usize) -> rayon::ThreadPool {

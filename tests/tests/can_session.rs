@@ -82,6 +82,7 @@ fn the_session_over_can_gives_the_offline_verdicts() {
                 c.height,
             )
             .unwrap(),
+            visual: None,
         };
         let log = DecisionLog::open(&log_dir.path().join("decisions.jsonl")).unwrap();
         let agent = Agent::new(

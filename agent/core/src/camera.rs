@@ -6,6 +6,8 @@
 //! from a device are used as the SDK uses them: the camera frame has x to the
 //! right, y down and z forward (along the optical axis), and pixel `(u, v)` is
 //! deprojected at the coordinates `(u, v)` themselves.
+//!
+//! [`RgbdView`] is the one type of an RGB-D view with its camera.
 
 use nalgebra::{Isometry3, Point3};
 use serde::{Deserialize, Serialize};
@@ -232,6 +234,21 @@ impl DepthCamera {
         let [x, y] = ray;
         Some(self.pose * Point3::new(z * x, z * y, z))
     }
+}
+
+/// One RGB-D view: a colour image and the depth image aligned to it, with the
+/// camera that took them (intrinsics, depth unit, pose). Every frame source
+/// lends its frames as one: the agent's cameras, a RealSense device or
+/// recording, a dataset's view, a rendered frame.
+#[derive(Debug, Clone, Copy)]
+pub struct RgbdView<'a> {
+    /// Intrinsics, depth scale and camera-to-base pose of this view.
+    pub camera: DepthCamera,
+    /// Colour, RGB8, row-major: `3 * width * height` bytes.
+    pub rgb: &'a [u8],
+    /// Depth in depth units, aligned to colour, row-major: `width * height`;
+    /// 0 = no data.
+    pub depth: &'a [u16],
 }
 
 /// A per-pixel table of normalised rays ([`Intrinsics::normalised_ray`]) for

@@ -10,7 +10,9 @@
 //! [`outlier`] over [`kdtree`] (statistical outlier removal) ->
 //! [`hue`] and [`features`] (the 12 colour features) ->
 //! [`model`] (fixed-point PCA, random forest, `p_adv` regression) ->
-//! [`decision`] (paper eq. 1) and [`viewpoint`] (box entropies, next-best view) ->
+//! [`viewpoint`] (the six viewpoints, box entropies: eq. 2) ->
+//! [`policy`] (the decision layer: one [`policy::Rule`], the paper's eq. 1 with
+//! the hue-entropy view, or the learned value-of-information policy) ->
 //! [`protocol`] (messages, COBS framing, CRC, CAN fragmentation) ->
 //! [`reliable`] (sequence numbers, resends, duplicates, heartbeats).
 //!
@@ -29,7 +31,6 @@
 extern crate std;
 
 pub mod camera;
-pub mod decision;
 pub mod features;
 pub mod hue;
 pub mod kdtree;

@@ -1,4 +1,7 @@
-//! Viewpoints and next-best-viewpoint selection (paper section 2.2.3.3).
+//! Viewpoints and the boxes of the initial view (paper section 2.2.3.3): the
+//! geometry of the six viewpoints and the hue entropy of each candidate box
+//! (eq. 2). The paper's choice among them (eq. 3) is
+//! [`crate::policy::paper::next_best`].
 //!
 //! # Viewpoint geometry (one place for it)
 //! The robot base frame has z up. A viewpoint is an azimuth `a` and a tilt `t`
@@ -159,18 +162,6 @@ pub fn box_entropies(points: &[ColoredPoint], initial_pose: &Isometry3<f32>) -> 
     out
 }
 
-/// The viewpoint id (1..=5) with the highest entropy; ties go to the lowest id
-/// (eq. 3). `entropies[i]` belongs to viewpoint `i + 1`.
-pub fn next_best(entropies: &[f64; CANDIDATES]) -> u8 {
-    let mut best = 0;
-    for i in 1..CANDIDATES {
-        if entropies[i] > entropies[best] {
-            best = i;
-        }
-    }
-    best as u8 + 1
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -277,14 +268,7 @@ mod tests {
         for i in [0, 2, 3, 4] {
             assert_eq!(e[i], 0.0, "box {} {e:?}", i + 1);
         }
-        assert_eq!(next_best(&e), 2);
+        assert_eq!(crate::policy::paper::next_best(&e), 2);
         assert_eq!(box_entropies(&[], &pose), [0.0; 5]);
-    }
-
-    #[test]
-    fn argmax_prefers_the_lowest_id_on_ties() {
-        assert_eq!(next_best(&[0.1, 0.5, 0.5, 0.2, 0.0]), 2);
-        assert_eq!(next_best(&[0.0; 5]), 1);
-        assert_eq!(next_best(&[0.0, 0.0, 0.0, 0.0, 3.0]), 5);
     }
 }

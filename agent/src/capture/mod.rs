@@ -9,14 +9,14 @@
 //!   through `pepper_formats::realsense::RealsenseCamera`.
 //!
 //! A camera fills buffers allocated once at the board's frame size and lends
-//! them out as a [`CapturedFrame`]; a frame of another size is refused.
+//! them out as a [`RgbdView`]; a frame of another size is refused.
 
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use nalgebra::Isometry3;
 
-use pepper_core::camera::DepthCamera;
+use pepper_core::camera::{DepthCamera, RgbdView};
 use pepper_formats::board::{BoardProfile, CameraKind};
 use pepper_formats::dataset::{
     DatasetError, ExpectedSize, GRAY16, RGB8, ShotLabel, ViewImages, ViewMeta, decode_into,
@@ -31,17 +31,6 @@ pub struct CaptureRequest {
     pub key: FrameKey,
     /// The camera pose the arm controller reported (camera to base).
     pub reported_pose: Isometry3<f32>,
-}
-
-/// One RGB-D frame, borrowed from the camera's buffers.
-#[derive(Debug, Clone, Copy)]
-pub struct CapturedFrame<'a> {
-    /// Intrinsics, depth scale and pose of this frame.
-    pub camera: DepthCamera,
-    /// RGB8, row-major.
-    pub rgb: &'a [u8],
-    /// Depth in depth units, aligned to colour; 0 = no data.
-    pub depth: &'a [u16],
 }
 
 /// Why a frame could not be taken.
@@ -105,7 +94,7 @@ pub trait Camera: Send {
 
     /// The frame answering `request`. Blocks until the frame is there (at
     /// most the camera's frame timeout), so call it off the async executor.
-    fn capture(&mut self, request: &CaptureRequest) -> Result<CapturedFrame<'_>, CaptureError>;
+    fn capture(&mut self, request: &CaptureRequest) -> Result<RgbdView<'_>, CaptureError>;
 }
 
 /// Frame memory at a fixed size, allocated once.
@@ -199,8 +188,8 @@ impl FrameBuffers {
     }
 
     /// The frame in the buffers, seen by `camera`.
-    pub fn frame(&self, camera: DepthCamera) -> CapturedFrame<'_> {
-        CapturedFrame {
+    pub fn frame(&self, camera: DepthCamera) -> RgbdView<'_> {
+        RgbdView {
             camera,
             rgb: &self.rgb,
             depth: &self.depth,
@@ -244,7 +233,7 @@ impl Camera for SpoolCamera {
         &self.name
     }
 
-    fn capture(&mut self, request: &CaptureRequest) -> Result<CapturedFrame<'_>, CaptureError> {
+    fn capture(&mut self, request: &CaptureRequest) -> Result<RgbdView<'_>, CaptureError> {
         let dir = request.key.dir(&self.spool);
         let start = Instant::now();
         while !dir.is_dir() {
@@ -302,7 +291,7 @@ impl Camera for FolderCamera {
         &self.name
     }
 
-    fn capture(&mut self, request: &CaptureRequest) -> Result<CapturedFrame<'_>, CaptureError> {
+    fn capture(&mut self, request: &CaptureRequest) -> Result<RgbdView<'_>, CaptureError> {
         let id = request.key.pepper_id;
         let label = self
             .labels
@@ -368,7 +357,7 @@ impl Camera for RealsenseFrames {
     /// or a recording ended) the camera is reopened once and the frame
     /// taken again; if the camera is still away the error says both, and
     /// the next capture tries to reopen it again.
-    fn capture(&mut self, request: &CaptureRequest) -> Result<CapturedFrame<'_>, CaptureError> {
+    fn capture(&mut self, request: &CaptureRequest) -> Result<RgbdView<'_>, CaptureError> {
         use pepper_formats::realsense::RealsenseError as E;
         let (want_width, want_height) = (self.width, self.height);
         if let Err(e) = self.camera.settle(self.settle).map(|_| ()) {
@@ -402,7 +391,7 @@ impl Camera for RealsenseFrames {
                 want_height,
             });
         }
-        Ok(CapturedFrame {
+        Ok(RgbdView {
             camera: f.depth_camera(request.reported_pose),
             rgb: &f.rgb,
             depth: &f.depth,

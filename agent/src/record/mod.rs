@@ -47,7 +47,7 @@ pub struct RecordOptions {
     pub keep_serving: bool,
     /// The visual log (`--rerun`, `--rerun-connect`), if any.
     #[cfg(feature = "rerun")]
-    pub rerun: Option<super::rerun_log::RerunTarget>,
+    pub rerun: Option<pepper_visual::RerunTarget>,
 }
 
 /// What a recording did, and the dataset it left.
@@ -82,7 +82,7 @@ pub async fn record(
     let visual = opts
         .rerun
         .as_ref()
-        .map(|t| super::rerun_log::RerunLog::open(t, "pepper-agent"))
+        .map(|t| pepper_visual::RerunLog::open(t, "pepper-agent"))
         .transpose()?;
     let log_path = opts
         .log

@@ -9,9 +9,8 @@ use core::fmt::{self, Write};
 
 use crate::inputs::{GOLDEN_FRAMES, GOLDEN_VARIETY, GoldenFrame, VECTORS};
 use pepper_core::Variety;
-use pepper_core::decision::{
-    C_PEPPER_RED_EUR, C_PEPPER_YELLOW_EUR, C_ROBOT_EUR_PER_S, Costs, Decision,
-};
+use pepper_core::policy::paper::{C_PEPPER_RED_EUR, C_PEPPER_YELLOW_EUR, C_ROBOT_EUR_PER_S};
+use pepper_core::policy::{Costs, Eq1, Episode, Observation, PaperRule, Rule, ViewZeroSeen};
 use pepper_core::model::file::ModelView;
 use pepper_core::model::{Classification, Model, N_COMPONENTS, N_FEATURES};
 
@@ -42,7 +41,7 @@ pub struct FrameOutcome {
     /// The next-best viewpoint, 1..=5.
     pub next: u8,
     /// Eq. 1 for it.
-    pub decision: Decision,
+    pub decision: Eq1,
     /// The vote on viewpoint 0 merged with `next`, when eq. 1 took it.
     pub second: Option<Vote>,
 }
@@ -104,20 +103,42 @@ pub fn open(model_file: &[u8]) -> Result<ModelView<'_>, RunError> {
     Ok(view)
 }
 
-/// The paper's rule on one golden frame, as the agent applies it: vote on
-/// viewpoint 0, pick the next-best viewpoint from the box entropies, and if
-/// eq. 1 says it pays, vote on viewpoint 0 merged with it.
+/// The paper's rule on one golden frame, called as the agent and the
+/// trainer call it ([`Rule::run`]): vote on viewpoint 0, pick the next-best
+/// viewpoint from the box entropies, and if eq. 1 says it pays, vote on
+/// viewpoint 0 merged with it.
 pub fn decide(model: &Model, frame: &GoldenFrame) -> FrameOutcome {
     let first = Vote::of(model, &frame.view0);
-    let (next, decision) =
-        model.decide(&first.class, &frame.entropies, paper_costs(model.variety()));
-    let second = decision
-        .add_view
-        .then(|| Vote::of(model, &frame.pairs[usize::from(next) - 1]));
+    let rule = Rule::Paper(PaperRule {
+        regression: model.regression(),
+        costs: paper_costs(model.variety()),
+        move_times: model.move_times(),
+    });
+    // The paper's rule reads the votes only.
+    let seen = |v: &Vote| Observation {
+        votes: v.class.votes,
+        coloured_share: 0.0,
+    };
+    let view0 = ViewZeroSeen {
+        codes: first.codes,
+        entropies: frame.entropies,
+        ..ViewZeroSeen::default()
+    };
+    let mut second = None;
+    let run: Result<Episode, core::convert::Infallible> = rule.run(&seen(&first), &view0, |views| {
+        // One extra view at most: the set holds just it.
+        let vote = Vote::of(model, &frame.pairs[views.trailing_zeros() as usize]);
+        second = Some(vote);
+        Ok(seen(&vote))
+    });
+    let episode = match run {
+        Ok(e) => e,
+        Err(never) => match never {},
+    };
     FrameOutcome {
         first,
-        next,
-        decision,
+        next: episode.first.paper.viewpoint,
+        decision: episode.first.paper.eq1,
         second,
     }
 }

@@ -1,6 +1,7 @@
 //! Model inference (paper section 2.2.3.1): the fixed-point PCA projection of the
 //! 12 colour features to 5 `i16` codes, the random forest vote over those codes,
-//! and the linear regression that predicts `p_adv` from `p_class`.
+//! and the linear regression that predicts `p_adv` from `p_class` (which the
+//! paper's rule, [`crate::policy::paper`], uses).
 //!
 //! Everything here is `no_std` and allocation-free. The forest borrows its
 //! 4-byte nodes ([`packed`]) straight from a `.pcm` file's bytes ([`file`](mod@file)):
@@ -26,8 +27,7 @@ pub use pca::{
 pub use regression::Regression;
 
 use crate::Variety;
-use crate::decision::{Costs, Decision};
-use crate::viewpoint::{CANDIDATES, next_best};
+use crate::viewpoint::CANDIDATES;
 use serde::{Deserialize, Serialize};
 
 /// The conventions string written by the trainer by default: the feature order
@@ -192,41 +192,6 @@ impl<'a> Model<'a> {
     pub fn classify(&self, features: &[f64; N_FEATURES]) -> Classification {
         self.forest.classify(&self.codes(features))
     }
-
-    /// The economic decision after the first classification: the next-best
-    /// viewpoint from the box entropies and eq. 1 for it.
-    pub fn decide(
-        &self,
-        first: &Classification,
-        entropies: &[f64; CANDIDATES],
-        costs: Costs,
-    ) -> (u8, Decision) {
-        dynamic_decision(
-            first.certainty,
-            self.regression,
-            entropies,
-            &self.move_times(),
-            costs,
-        )
-    }
-}
-
-/// The dynamic viewpoint rule in one place (used by the agent and the
-/// evaluator): `j = next_best(entropies)`, then eq. 1 with
-/// `p_adv = regression(p_class)` and `t_av = move_times[j - 1]`.
-pub fn dynamic_decision(
-    p_class: f64,
-    regression: Regression,
-    entropies: &[f64; CANDIDATES],
-    move_times: &[f64; CANDIDATES],
-    costs: Costs,
-) -> (u8, Decision) {
-    let j = next_best(entropies);
-    let t_av = move_times[usize::from(j) - 1];
-    (
-        j,
-        Decision::evaluate(p_class, regression.predict(p_class), costs, t_av),
-    )
 }
 
 #[cfg(test)]
@@ -241,7 +206,7 @@ mod tests {
     }
 
     #[test]
-    fn model_classifies_and_decides_end_to_end() {
+    fn model_classifies_end_to_end() {
         // PCA: component 0 = hue_mean (weight 1.0), others zero.
         let mut w = [[0i32; N_FEATURES]; N_COMPONENTS];
         w[0][0] = 1 << 10; // 1.0 at shift 30 with 20 feature fraction bits
@@ -270,30 +235,6 @@ mod tests {
         assert_eq!(m.t_av(3), Some(3.0));
         assert_eq!(m.t_av(0), None);
         assert_eq!(m.t_av(6), None);
-        // p_class 0.6 -> p_adv 0.8; gain 0.2 * 1 EUR; viewpoint 2 (highest
-        // entropy) costs 2 s * 0.05 = 0.1 EUR -> fires; at 0.15 EUR/s it does not.
-        let first = Classification::from_votes([40, 60]);
-        let ent = [0.1, 0.9, 0.3, 0.2, 0.0];
-        let (j, d) = m.decide(
-            &first,
-            &ent,
-            Costs {
-                c_pepper: 1.0,
-                c_robot: 0.05,
-            },
-        );
-        assert_eq!(j, 2);
-        assert!(d.add_view);
-        assert!((d.expected_gain - 0.2).abs() < 1e-12);
-        let (_, d) = m.decide(
-            &first,
-            &ent,
-            Costs {
-                c_pepper: 1.0,
-                c_robot: 0.15,
-            },
-        );
-        assert!(!d.add_view);
     }
 
     #[test]

@@ -1,7 +1,9 @@
-//! The visual log for the Rerun viewer (feature `rerun`, issue 15): what the
-//! agent saw and decided, per pepper, written to an `.rrd` file
-//! (`--rerun FILE.rrd`) or streamed to a running viewer
-//! (`--rerun-connect ADDR`).
+//! The visual log for the Rerun viewer (issue 15): what the agent saw and
+//! decided, per pepper, written to an `.rrd` file (`--rerun FILE.rrd`) or
+//! streamed to a running viewer (`--rerun-connect ADDR`). The agent
+//! (`pepper-agent`, through its `VisualLog` hook) and the trainer
+//! (`pepper-train evaluate --rerun`) write it, each behind its `rerun`
+//! feature; this crate is the only one that links the Rerun SDK.
 //!
 //! Two sequence timelines: `pepper` (0, 1, 2, ... one step per pepper
 //! presented) and `view` (one step per view taken, over the whole run).
@@ -26,8 +28,10 @@
 //! from whichever of tokio's threads its task is on: every log call sets
 //! both timelines on the calling thread first ([`RerunLog`] owns the times).
 //!
-//! Nothing here is on the per-frame path unless a [`RerunLog`] was made:
-//! the classifier and the recorder call it through [`VisualLog`].
+//! Nothing here is on the agent's per-frame path unless a [`RerunLog`] was
+//! made.
+#![warn(missing_docs)]
+#![forbid(unsafe_code)]
 
 use std::path::PathBuf;
 
@@ -40,8 +44,7 @@ use rerun::{
     SegmentationImage, TextLog, Transform3D, ViewCoordinates,
 };
 
-use super::capture::CapturedFrame;
-use super::visual::{ViewSeen, VisualLog};
+use pepper_core::camera::RgbdView;
 use pepper_formats::buffers::PerceptionBuffers;
 
 /// Where the visual log goes.
@@ -223,7 +226,8 @@ impl RerunLog {
         self.check(r);
     }
 
-    fn scalar(&mut self, path: &str, v: f64) {
+    /// A scalar at `path` (the `pepper` and `view` times of the log).
+    pub fn scalar(&mut self, path: &str, v: f64) {
         self.log(path, &Scalars::single(v));
     }
 
@@ -269,15 +273,9 @@ impl RerunLog {
         self.log("decision/log", &TextLog::new(text));
     }
 
-    /// A scalar on any entity path (for callers outside the agent, e.g.
-    /// `pepper-train evaluate`).
-    pub fn value(&mut self, path: &str, v: f64) {
-        self.scalar(path, v);
-    }
-
     /// The frame of viewpoint `j`: pose, intrinsics, colour, depth and, if
     /// given, the segmentation mask over the colour frame.
-    pub fn frame_images(&mut self, j: u8, frame: &CapturedFrame<'_>, mask: Option<&[u8]>) {
+    pub fn frame_images(&mut self, j: u8, frame: &RgbdView<'_>, mask: Option<&[u8]>) {
         if let Some(t) = self.taken.get_mut(usize::from(j)) {
             *t = true;
             self.logged[usize::from(j)] = true;
@@ -332,11 +330,11 @@ impl RerunLog {
     /// Runs the agent's perception on one frame alone and logs the filtered
     /// cloud of that view at `world/cloud/view/{j}`. With `mask`, the mask
     /// the agent used; with `segment`, segments the frame first (and returns
-    /// true when a mask was made, to be read with [`Self::last_mask`]).
-    fn view_cloud(
+    /// true when a mask was made, which [`Self::shot_view`] then logs).
+    pub fn view_cloud(
         &mut self,
         j: u8,
-        frame: &CapturedFrame<'_>,
+        frame: &RgbdView<'_>,
         mask: Option<&[u8]>,
         segment: Option<&SegmentParams>,
     ) -> bool {
@@ -392,7 +390,7 @@ impl RerunLog {
         &mut self,
         pepper_id: u32,
         viewpoint: u8,
-        frame: &CapturedFrame<'_>,
+        frame: &RgbdView<'_>,
         segment: Option<&SegmentParams>,
     ) {
         if viewpoint == 0 {
@@ -483,87 +481,6 @@ fn pose(c: &DepthCamera) -> Transform3D {
     )
 }
 
-impl VisualLog for RerunLog {
-    fn view(&mut self, s: &ViewSeen<'_>) {
-        if s.viewpoint == 0 {
-            self.begin_pepper(s.pepper_id);
-        }
-        self.next_view();
-        let j = s.viewpoint;
-        self.frame_images(j, s.frame, Some(s.mask));
-        self.view_cloud(j, s.frame, Some(s.mask), None);
-        self.cloud("world/cloud/merged", s.merged);
-        let d = s.decided;
-        self.scalar("decision/certainty", d.certainty);
-        let mut line = format!(
-            "pepper {} view {j}: forest {} ({:.3}); ",
-            s.pepper_id,
-            if s.look.classification.mature {
-                "mature"
-            } else {
-                "immature"
-            },
-            s.look.classification.certainty
-        );
-        if let Some(f) = s.first {
-            self.boxes(&s.frame.camera, s.merged, &f.entropies, f.viewpoint);
-            self.scalar("decision/chosen_viewpoint", f64::from(f.viewpoint));
-            self.scalar("decision/eq1/expected_gain", f.rule.expected_gain);
-            self.scalar("decision/eq1/move_cost", f.rule.move_cost);
-            line += &format!(
-                "box {} (H {:?}); eq. 1: gain {:.4} EUR vs cost {:.4} EUR -> {}; ",
-                f.viewpoint,
-                f.entropies.map(|e| (e * 1000.0).round() / 1000.0),
-                f.rule.expected_gain,
-                f.rule.move_cost,
-                if f.rule.add_view { "add" } else { "no" }
-            );
-        }
-        if let Some(l) = &d.learned {
-            self.scalar("decision/policy/p_mature", l.p_mature);
-            let mut best = None::<(u8, f64)>;
-            for c in l.step.candidates.iter().flatten() {
-                self.scalar(&format!("decision/policy/saving/{}", c.id), c.saving);
-                if best.is_none_or(|(_, s)| c.saving > s) {
-                    best = Some((c.id, c.saving));
-                }
-            }
-            line += &format!(
-                "policy: P(mature) {:.3}, risk {:.4} EUR, best saving {}; ",
-                l.p_mature,
-                l.step.verdict.risk,
-                match best {
-                    Some((id, s)) => format!("{s:.4} EUR (view {id})"),
-                    None => "none".into(),
-                }
-            );
-        }
-        line += &match d.next {
-            Some(n) => format!("next view {n}"),
-            None => format!(
-                "verdict {} at {:.3}",
-                if d.mature { "mature" } else { "immature" },
-                d.certainty
-            ),
-        };
-        self.text(&line);
-        if d.next.is_none() {
-            self.end_pepper();
-        }
-    }
-
-    fn frame(
-        &mut self,
-        pepper_id: u32,
-        viewpoint: u8,
-        frame: &CapturedFrame<'_>,
-        segment: Option<&SegmentParams>,
-    ) {
-        self.shot_view(pepper_id, viewpoint, frame, segment);
-        self.text(&format!("pepper {pepper_id} view {viewpoint}: recorded"));
-    }
-}
-
 impl RerunLog {
     /// Ends the log: ends the pepper in progress, flushes, and for a file
     /// closes it (the footer is written) and renames it to its name. Dropping
@@ -639,16 +556,16 @@ mod tests {
         // task's do: this thread, then another, then this one again.
         log.begin_pepper(10);
         log.next_view();
-        log.value("t/a0", 1.0);
+        log.scalar("t/a0", 1.0);
         std::thread::scope(|s| {
             s.spawn(|| {
-                log.value("t/b0", 2.0);
+                log.scalar("t/b0", 2.0);
                 log.begin_pepper(11);
                 log.next_view();
-                log.value("t/b1", 3.0);
+                log.scalar("t/b1", 3.0);
             });
         });
-        log.value("t/a1", 4.0);
+        log.scalar("t/a1", 4.0);
         drop(log);
         let msgs = storage.take();
         assert_eq!(times_at(&msgs, "t/a0"), [(Some(0), Some(0))]);

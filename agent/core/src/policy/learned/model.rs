@@ -4,7 +4,7 @@
 //! decision stands.
 //!
 //! For the target set `T = S + D` the model is a logistic regression on
-//! [`N_INPUTS`] standardised inputs ([`inputs`]):
+//! [`N_INPUTS`] standardised inputs ([`Inputs`], from [`inputs`]):
 //!
 //! `P_after_T = sigmoid(intercept_T + sum_k w_{|D|,k} (x_k - mean_k) / scale_k)`
 //!
@@ -15,8 +15,8 @@
 
 use super::calibration::{logit, sigmoid};
 use super::colour::ViewColour;
-use super::{VIEW_SETS, ViewSet, view_count};
 use crate::model::N_COMPONENTS;
+use crate::policy::{VIEW_SETS, ViewSet, view_count};
 use crate::viewpoint::CANDIDATES;
 use serde::{Deserialize, Serialize};
 
@@ -26,27 +26,67 @@ pub const N_INPUTS: usize = 17;
 /// Longest plan (views added in one look-ahead).
 pub const MAX_PLAN: usize = 2;
 
-/// The inputs' names, in order (`inspect` shows them). `_plan` inputs are
-/// means over the plan's viewpoints' boxes of view 0.
-pub const INPUT_NAMES: [&str; N_INPUTS] = [
-    "z_now",
-    "abs_z_now",
-    "z_view0",
-    "coloured_now",
-    "abs_coloured_now",
-    "coloured_view0",
-    "extra_views",
-    "entropy_plan",
-    "box_coloured_plan",
-    "box_contrast_plan",
-    "box_share_plan",
-    "toward_flip_plan",
-    "code_0",
-    "code_1",
-    "code_2",
-    "code_3",
-    "code_4",
-];
+/// Defines [`Inputs`] and its names from one list, so that a name and its
+/// value cannot drift apart.
+macro_rules! inputs {
+    ($($(#[doc = $doc:literal])+ $name:ident,)+) => {
+        /// The inputs of a policy model for one plan, by name
+        /// ([`Inputs::NAMES`] gives the order of [`Inputs::to_array`]).
+        /// `_plan` inputs are means over the plan's viewpoints' boxes of view 0.
+        #[derive(Debug, Clone, Copy, PartialEq, Default)]
+        pub struct Inputs {
+            $($(#[doc = $doc])+ pub $name: f64,)+
+        }
+
+        impl Inputs {
+            /// The inputs' names in the model's order (`inspect` shows them).
+            pub const NAMES: [&'static str; N_INPUTS] = [$(stringify!($name)),+];
+
+            /// The values in the model's order.
+            pub fn to_array(&self) -> [f64; N_INPUTS] {
+                [$(self.$name),+]
+            }
+        }
+    };
+}
+
+inputs! {
+    /// Clipped logit of the calibrated `P(mature)` now.
+    z_now,
+    /// Its absolute value (how sure the verdict is).
+    abs_z_now,
+    /// Clipped logit of view 0's calibrated `P(mature)`.
+    z_view0,
+    /// Coloured share of the merged cloud, minus 0.5.
+    coloured_now,
+    /// Its absolute value.
+    abs_coloured_now,
+    /// Coloured share of view 0, minus 0.5.
+    coloured_view0,
+    /// Additional views taken so far.
+    extra_views,
+    /// Box hue entropy (eq. 2) over `ln 256`.
+    entropy_plan,
+    /// Box coloured share, minus 0.5.
+    box_coloured_plan,
+    /// Box coloured share minus view 0's.
+    box_contrast_plan,
+    /// Share of view 0's points in the box.
+    box_share_plan,
+    /// Box coloured share minus 0.5, signed towards the other verdict
+    /// (positive when the box may flip it).
+    toward_flip_plan,
+    /// View 0's first PCA code over 32768.
+    code_0,
+    /// Second PCA code over 32768.
+    code_1,
+    /// Third PCA code over 32768.
+    code_2,
+    /// Fourth PCA code over 32768.
+    code_3,
+    /// Fifth PCA code over 32768.
+    code_4,
+}
 
 /// Logits are clipped to `+-LOGIT_CLIP` before use.
 pub const LOGIT_CLIP: f64 = 8.0;
@@ -82,8 +122,8 @@ pub fn clipped_logit(p: f64) -> f64 {
 }
 
 /// The inputs for adding the plan `plan` (a non-empty set of viewpoints not in
-/// `now.views`) in [`INPUT_NAMES`] order.
-pub fn inputs(v0: &ViewZero, now: &Standing, plan: ViewSet) -> [f64; N_INPUTS] {
+/// `now.views`).
+pub fn inputs(v0: &ViewZero, now: &Standing, plan: ViewSet) -> Inputs {
     let z = clipped_logit(now.p_mature);
     let b = &v0.colour.boxes;
     let sign = if z > 0.0 { 1.0 } else { -1.0 };
@@ -105,25 +145,25 @@ pub fn inputs(v0: &ViewZero, now: &Standing, plan: ViewSet) -> [f64; N_INPUTS] {
     if n > 0.0 {
         box_mean = box_mean.map(|x| x / n);
     }
-    [
-        z,
-        libm::fabs(z),
-        clipped_logit(v0.p_mature),
-        now.coloured_share - 0.5,
-        libm::fabs(now.coloured_share - 0.5),
-        v0.colour.coloured_share - 0.5,
-        (view_count(now.views) - 1) as f64,
-        box_mean[0],
-        box_mean[1],
-        box_mean[2],
-        box_mean[3],
-        box_mean[4],
-        codes[0],
-        codes[1],
-        codes[2],
-        codes[3],
-        codes[4],
-    ]
+    Inputs {
+        z_now: z,
+        abs_z_now: libm::fabs(z),
+        z_view0: clipped_logit(v0.p_mature),
+        coloured_now: now.coloured_share - 0.5,
+        abs_coloured_now: libm::fabs(now.coloured_share - 0.5),
+        coloured_view0: v0.colour.coloured_share - 0.5,
+        extra_views: (view_count(now.views) - 1) as f64,
+        entropy_plan: box_mean[0],
+        box_coloured_plan: box_mean[1],
+        box_contrast_plan: box_mean[2],
+        box_share_plan: box_mean[3],
+        toward_flip_plan: box_mean[4],
+        code_0: codes[0],
+        code_1: codes[1],
+        code_2: codes[2],
+        code_3: codes[3],
+        code_4: codes[4],
+    }
 }
 
 /// A logistic model with an intercept per target view set and a weight vector
@@ -209,7 +249,7 @@ impl PolicyModel {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::policy::colour::BoxColour;
+    use crate::policy::learned::colour::BoxColour;
 
     fn v0() -> ViewZero {
         ViewZero {
@@ -233,7 +273,9 @@ mod tests {
             p_mature: 0.75,
             coloured_share: 0.6,
         };
-        let x = inputs(&v0(), &now, 0b00001);
+        let i = inputs(&v0(), &now, 0b00001);
+        assert_eq!(i.toward_flip_plan, i.to_array()[11]);
+        let x = i.to_array();
         let z = 3f64.ln();
         assert!((x[0] - z).abs() < 1e-12 && (x[1] - z).abs() < 1e-12);
         assert!((x[2] - z).abs() < 1e-12);
@@ -254,7 +296,8 @@ mod tests {
                 ..now
             },
             0b00011,
-        );
+        )
+        .to_array();
         assert_eq!(x2[6], 2.0);
         assert!((x2[7] - 0.5).abs() < 1e-12);
         assert!((x2[8] - 0.05).abs() < 1e-12);

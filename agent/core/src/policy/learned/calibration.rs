@@ -16,12 +16,17 @@
 //! * **identity**: `P = s` (no calibration; a v1 model, or a view count without
 //!   training records).
 
+use serde::{Deserialize, Serialize};
+
 /// Most knots an isotonic map may have.
 pub const MAX_KNOTS: usize = 256;
 
-/// A calibration map over borrowed knots.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Calibration<'a> {
+/// A calibration map. The knots of an isotonic map are `K`: borrowed slices
+/// (`&[f64]`) where the policy runs, owned vectors where a model file is
+/// read or written (the variants are serialised in this order:
+/// `docs/model-format.md`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub enum Calibration<K> {
     /// `P = s`.
     Identity,
     /// `P = sigmoid(a * logit(s) + b)`.
@@ -31,6 +36,13 @@ pub enum Calibration<'a> {
         /// Offset.
         b: f64,
     },
+    /// Piecewise linear through the knots.
+    Isotonic {
+        /// Knot positions, strictly increasing, in `[0, 1]`.
+        x: K,
+        /// Knot values, non-decreasing, in `[0, 1]`.
+        y: K,
+    },
     /// `P = sigmoid(a * logit(s) + b + c * (coloured - 0.5))`.
     PlattColour {
         /// Slope on the logit.
@@ -39,13 +51,6 @@ pub enum Calibration<'a> {
         b: f64,
         /// Slope on the coloured share.
         c: f64,
-    },
-    /// Piecewise linear through the knots.
-    Isotonic {
-        /// Knot positions, strictly increasing, in `[0, 1]`.
-        x: &'a [f64],
-        /// Knot values, non-decreasing, in `[0, 1]`.
-        y: &'a [f64],
     },
 }
 
@@ -98,10 +103,27 @@ pub fn sigmoid(z: f64) -> f64 {
     1.0 / (1.0 + libm::exp(-z))
 }
 
-impl Calibration<'_> {
+impl<K: AsRef<[f64]>> Calibration<K> {
+    /// The map over borrowed knots.
+    pub fn borrowed(&self) -> Calibration<&[f64]> {
+        match self {
+            Calibration::Identity => Calibration::Identity,
+            Calibration::Platt { a, b } => Calibration::Platt { a: *a, b: *b },
+            Calibration::Isotonic { x, y } => Calibration::Isotonic {
+                x: x.as_ref(),
+                y: y.as_ref(),
+            },
+            Calibration::PlattColour { a, b, c } => Calibration::PlattColour {
+                a: *a,
+                b: *b,
+                c: *c,
+            },
+        }
+    }
+
     /// Checks the map (finite Platt coefficients; knots in range and order).
     pub fn validate(&self) -> Result<(), CalibrationError> {
-        match *self {
+        match self.borrowed() {
             Calibration::Identity => Ok(()),
             Calibration::Platt { a, b } => {
                 if a.is_finite() && b.is_finite() {
@@ -144,7 +166,7 @@ impl Calibration<'_> {
     /// cloud's coloured share `coloured` (used by [`Calibration::PlattColour`]
     /// only).
     pub fn of_share(&self, s: f64, coloured: f64) -> f64 {
-        match *self {
+        match self.borrowed() {
             Calibration::Identity => s,
             Calibration::Platt { a, b } => sigmoid(a * logit(s) + b),
             Calibration::PlattColour { a, b, c } => {
@@ -158,6 +180,27 @@ impl Calibration<'_> {
     /// with coloured share `coloured`.
     pub fn p_mature(&self, votes: [u32; 2], coloured: f64) -> f64 {
         self.of_share(smoothed_share(votes), coloured)
+    }
+}
+
+/// A short description (`pepper-train inspect`).
+impl<K: AsRef<[f64]>> core::fmt::Display for Calibration<K> {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self.borrowed() {
+            Calibration::Identity => write!(f, "identity (vote share)"),
+            Calibration::Platt { a, b } => write!(f, "Platt sigmoid({a:.4} logit(s) + {b:.4})"),
+            Calibration::PlattColour { a, b, c } => write!(
+                f,
+                "Platt with coloured share k: sigmoid({a:.4} logit(s) + {b:.4} + {c:.4} (k - 0.5))"
+            ),
+            Calibration::Isotonic { x, y } => {
+                write!(f, "isotonic, {} knots:", x.len())?;
+                for (x, y) in x.iter().zip(y) {
+                    write!(f, " {x:.3}->{y:.3}")?;
+                }
+                Ok(())
+            }
+        }
     }
 }
 
@@ -204,15 +247,18 @@ mod tests {
     #[test]
     fn platt_by_hand() {
         // a = 2, b = -1 at s = 0.75: sigmoid(2 ln 3 - 1) = 9 / (9 + e).
-        let c = Calibration::Platt { a: 2.0, b: -1.0 };
+        let c = Calibration::<&[f64]>::Platt { a: 2.0, b: -1.0 };
         let want = 9.0 / (9.0 + core::f64::consts::E);
         assert!((c.of_share(0.75, 0.5) - want).abs() < 1e-15);
         // Identity Platt (a = 1, b = 0) returns the share.
-        let id = Calibration::Platt { a: 1.0, b: 0.0 };
+        let id = Calibration::<&[f64]>::Platt { a: 1.0, b: 0.0 };
         assert!((id.of_share(0.3, 0.0) - 0.3).abs() < 1e-15);
-        assert_eq!(Calibration::Identity.p_mature([1, 3], 0.2), 3.5 / 5.0);
+        assert_eq!(
+            Calibration::<&[f64]>::Identity.p_mature([1, 3], 0.2),
+            3.5 / 5.0
+        );
         assert!(
-            Calibration::Platt {
+            Calibration::<&[f64]>::Platt {
                 a: f64::NAN,
                 b: 0.0
             }
@@ -221,14 +267,14 @@ mod tests {
         );
         // With the coloured share: a = 2, b = -1, c = 4 at s = 0.75, k = 0.75:
         // sigmoid(2 ln 3 - 1 + 1) = 9 / 10; at k = 0.5 it is plain Platt.
-        let pc = Calibration::PlattColour {
+        let pc = Calibration::<&[f64]>::PlattColour {
             a: 2.0,
             b: -1.0,
             c: 4.0,
         };
         assert!((pc.of_share(0.75, 0.75) - 0.9).abs() < 1e-15);
         assert!((pc.of_share(0.75, 0.5) - want).abs() < 1e-15);
-        let bad = Calibration::PlattColour {
+        let bad = Calibration::<&[f64]>::PlattColour {
             a: 1.0,
             b: 0.0,
             c: f64::INFINITY,
@@ -255,7 +301,7 @@ mod tests {
 
     #[test]
     fn isotonic_maps_are_validated() {
-        let bad_order = Calibration::Isotonic {
+        let bad_order = Calibration::<&[f64]>::Isotonic {
             x: &[0.2, 0.2],
             y: &[0.1, 0.3],
         };
@@ -267,22 +313,22 @@ mod tests {
                 y: 0.3
             })
         );
-        let decreasing = Calibration::Isotonic {
+        let decreasing = Calibration::<&[f64]>::Isotonic {
             x: &[0.2, 0.4],
             y: &[0.5, 0.3],
         };
         assert!(decreasing.validate().is_err());
-        let outside = Calibration::Isotonic {
+        let outside = Calibration::<&[f64]>::Isotonic {
             x: &[0.2, 1.5],
             y: &[0.5, 0.6],
         };
         assert!(outside.validate().is_err());
-        let nan = Calibration::Isotonic {
+        let nan = Calibration::<&[f64]>::Isotonic {
             x: &[f64::NAN],
             y: &[0.5],
         };
         assert!(nan.validate().is_err());
-        let lengths = Calibration::Isotonic {
+        let lengths = Calibration::<&[f64]>::Isotonic {
             x: &[0.1, 0.2],
             y: &[0.5],
         };

@@ -19,15 +19,15 @@
 //!    the lower id) is added when that saving is `> 0`; otherwise the verdict
 //!    stands. After each view the plans are made again on the merged views.
 //!
-//! The agent calls [`Policy::step`] after each classification; the trainer's
-//! evaluation drives the same steps with [`Policy::run`].
+//! [`crate::policy::Rule`] calls [`Policy::step`] after each view, in the agent
+//! and in the trainer's evaluation alike.
 
 use super::calibration::Calibration;
+use super::colour::ViewColour;
 use super::model::{PolicyModel, Standing, ViewZero, inputs};
 use super::verdict::{DecisionCosts, Verdict, bayes};
-use super::{MAX_VIEWS, ViewSet, has_view, view_count, with_view};
 use crate::model::N_COMPONENTS;
-use crate::policy::colour::ViewColour;
+use crate::policy::{MAX_VIEWS, ViewSet, has_view, view_count, with_view};
 use crate::viewpoint::CANDIDATES;
 use serde::{Deserialize, Serialize};
 
@@ -40,7 +40,7 @@ pub const DEFAULT_MAX_EXTRA_VIEWS: u8 = 2;
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Policy<'a> {
     /// Calibration maps by view count (index `views - 1`).
-    pub calibrations: [Calibration<'a>; MAX_VIEWS],
+    pub calibrations: [Calibration<&'a [f64]>; MAX_VIEWS],
     /// Model of the first additional view (state: view 0 alone).
     pub first: PolicyModel,
     /// Model of every further additional view.
@@ -94,15 +94,16 @@ pub struct Step {
     pub next: Option<u8>,
 }
 
-/// What a run of steps did with one pepper.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Episode {
-    /// Views added, in order.
-    pub added: heapless::Vec<u8, CANDIDATES>,
-    /// The final verdict.
-    pub verdict: Verdict,
-    /// The views merged at the end.
-    pub views: ViewSet,
+impl Step {
+    /// The largest expected saving of the candidates considered (positive or
+    /// not), if any was.
+    pub fn best_saving(&self) -> Option<f64> {
+        self.candidates
+            .iter()
+            .flatten()
+            .map(|c| c.saving)
+            .reduce(f64::max)
+    }
 }
 
 impl<'a> Policy<'a> {
@@ -125,7 +126,7 @@ impl<'a> Policy<'a> {
     }
 
     /// The calibration map of a view set.
-    pub fn calibration(&self, views: ViewSet) -> &Calibration<'a> {
+    pub fn calibration(&self, views: ViewSet) -> &Calibration<&'a [f64]> {
         &self.calibrations[view_count(views) - 1]
     }
 
@@ -172,7 +173,7 @@ impl<'a> Policy<'a> {
         };
         let move_cost = |j: u8| move_times[usize::from(j) - 1] * costs.c_robot;
         let saving_of = |plan: ViewSet, len: usize, cost: f64| {
-            let p = model.predict(now.views | plan, len, &inputs(v0, now, plan));
+            let p = model.predict(now.views | plan, len, &inputs(v0, now, plan).to_array());
             (p, verdict.error_cost * (p - verdict.p_right) - cost)
         };
         let free = |j: u8| !has_view(now.views, j);
@@ -219,61 +220,16 @@ impl<'a> Policy<'a> {
             next: next.map(|(j, _)| j),
         }
     }
-
-    /// Runs steps from view 0 until the verdict stands. `observe(views)` gives
-    /// the votes `[immature, mature]` and the coloured share of the merged cloud
-    /// of `views` (the agent: move, capture, merge, classify; the trainer: its
-    /// table); its error ends the run.
-    #[allow(clippy::too_many_arguments)]
-    pub fn run<E, F>(
-        &self,
-        v0: &ViewZero,
-        votes0: [u32; 2],
-        coloured0: f64,
-        costs: &DecisionCosts,
-        move_times: &[f64; CANDIDATES],
-        max_extra_views: u8,
-        mut observe: F,
-    ) -> Result<Episode, E>
-    where
-        F: FnMut(ViewSet) -> Result<([u32; 2], f64), E>,
-    {
-        let mut now = Standing {
-            views: 0,
-            p_mature: self.p_mature(0, votes0, coloured0),
-            coloured_share: coloured0,
-        };
-        let mut added = heapless::Vec::new();
-        loop {
-            let s = self.step(v0, &now, costs, move_times, max_extra_views);
-            let Some(j) = s.next else {
-                return Ok(Episode {
-                    added,
-                    verdict: s.verdict,
-                    views: now.views,
-                });
-            };
-            // At most five views can be added: the push cannot fail.
-            let _ = added.push(j);
-            let views = with_view(now.views, j);
-            let (votes, coloured) = observe(views)?;
-            now = Standing {
-                views,
-                p_mature: self.p_mature(views, votes, coloured),
-                coloured_share: coloured,
-            };
-        }
-    }
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::policy::VIEW_SETS;
-    use crate::policy::model::{MAX_PLAN, N_INPUTS};
+    use crate::policy::learned::model::{MAX_PLAN, N_INPUTS};
 
     /// A model whose prediction for target set T is sigmoid(intercept[T]).
-    fn flat(intercept: [f64; VIEW_SETS]) -> PolicyModel {
+    pub(crate) fn flat(intercept: [f64; VIEW_SETS]) -> PolicyModel {
         PolicyModel {
             mean: [0.0; N_INPUTS],
             scale: [1.0; N_INPUTS],
@@ -282,18 +238,18 @@ mod tests {
         }
     }
 
-    fn logit(p: f64) -> f64 {
+    pub(crate) fn logit(p: f64) -> f64 {
         libm::log(p / (1.0 - p))
     }
 
-    const COSTS: DecisionCosts = DecisionCosts {
+    pub(crate) const COSTS: DecisionCosts = DecisionCosts {
         c_false_mature: 0.2,
         c_false_immature: 0.2,
         c_robot: 1e-3,
     };
-    const T: [f64; CANDIDATES] = [5.0, 10.0, 10.0, 10.0, 5.0];
+    pub(crate) const T: [f64; CANDIDATES] = [5.0, 10.0, 10.0, 10.0, 5.0];
 
-    fn policy() -> Policy<'static> {
+    pub(crate) fn policy() -> Policy<'static> {
         // First decision: {2} 0.95, {1} and {5} 0.8, {1, 5} 0.99, the rest 0.5.
         let mut first = [0.0; VIEW_SETS];
         first[0b00010] = logit(0.95);
@@ -351,33 +307,5 @@ mod tests {
             ..now
         };
         assert_eq!(p.step(&v0, &sure, &COSTS, &T, 2).next, None);
-    }
-
-    #[test]
-    fn a_run_takes_two_views_then_stops_at_the_limit() {
-        let p = policy();
-        let v0 = ViewZero::default();
-        let mut seen = std::vec::Vec::new();
-        // View 0 votes 30/70 -> smoothed share 70.5/101.
-        let e: Result<Episode, ()> = p.run(&v0, [30, 70], 0.5, &COSTS, &T, 2, |views| {
-            seen.push(views);
-            Ok(([45, 55], 0.5))
-        });
-        let e = e.unwrap();
-        // Plan {1, 5} first: view 1; then, with 55.5/101 mature, view 5 (0.99).
-        assert_eq!(&e.added[..], &[1, 5]);
-        assert_eq!(seen, [0b00001, 0b10001]);
-        assert_eq!(e.views, 0b10001);
-        assert!(e.verdict.mature);
-        assert!((e.verdict.p_mature - 55.5 / 101.0).abs() < 1e-15);
-        // With one view allowed the run stops after view 2.
-        let e: Result<Episode, ()> =
-            p.run(&v0, [30, 70], 0.5, &COSTS, &T, 1, |_| Ok(([80, 20], 0.1)));
-        let e = e.unwrap();
-        assert_eq!(&e.added[..], &[2]);
-        assert!(!e.verdict.mature);
-        // An observation error ends the run.
-        let e: Result<Episode, &str> = p.run(&v0, [30, 70], 0.5, &COSTS, &T, 2, |_| Err("camera"));
-        assert_eq!(e, Err("camera"));
     }
 }

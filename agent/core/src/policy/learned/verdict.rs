@@ -10,7 +10,7 @@
 //! * its risk (expected misclassification cost) is the smaller side;
 //! * `p_right` is the probability that the verdict is right.
 
-use crate::decision::Costs;
+use crate::policy::paper::Costs;
 
 /// Costs that price the policy's decisions, EUR and EUR/s.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
