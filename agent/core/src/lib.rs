@@ -27,6 +27,9 @@
 
 #[cfg(test)]
 extern crate std;
+// The segmentation's specification (tests only) allocates.
+#[cfg(any(test, feature = "segment-spec"))]
+extern crate alloc;
 
 pub mod camera;
 pub mod decision;

@@ -51,6 +51,10 @@ mod scratch;
 /// the tests (feature `segment-reference` for other crates' tests).
 #[cfg(any(test, feature = "segment-reference"))]
 pub mod reference;
+/// A naive specification of [`segment`], the oracle of the tests (feature
+/// `segment-spec` for other crates' tests).
+#[cfg(any(test, feature = "segment-spec"))]
+pub mod spec;
 
 #[cfg(test)]
 mod test_scene;

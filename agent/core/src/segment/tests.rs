@@ -8,6 +8,7 @@ use super::canny::{CannyThresholds, DepthRange, canny_depth};
 use super::components::Chooser;
 use super::test_scene::{Scene, SceneConfig, render};
 use super::*;
+use proptest::prelude::*;
 
 /// Heap scratch for one frame size (the std crate's owned twin is
 /// `pepper_agent::buffers::ScratchBuffers`).
@@ -851,9 +852,16 @@ fn a_component_without_a_core_is_kept_whole() {
     assert_eq!(s0, s1);
 }
 
-/// Runs [`segment`] and the pre-issue-13 [`reference::segment`] on one frame
-/// and asserts that masks, statistics and result agree bit for bit.
-fn assert_parity(w: u32, h: u32, rgb: &[u8], depth: &[u16], params: &SegmentParams, what: &str) {
+/// Runs [`segment`] and its specification [`spec::segment`] on one frame and
+/// asserts that masks, statistics and result agree bit for bit.
+fn assert_meets_spec(
+    w: u32,
+    h: u32,
+    rgb: &[u8],
+    depth: &[u16],
+    params: &SegmentParams,
+    what: &str,
+) -> SegmentStats {
     let frame = RgbdFrame {
         width: w,
         height: h,
@@ -861,19 +869,17 @@ fn assert_parity(w: u32, h: u32, rgb: &[u8], depth: &[u16], params: &SegmentPara
         depth,
         depth_scale: 0.001,
     };
-    let (mut a, mut b) = (
-        ScratchBuffers::new(w, h).unwrap(),
-        ScratchBuffers::new(w, h).unwrap(),
-    );
-    let (mut ma, mut mb) = (vec![7u8; depth.len()], vec![9u8; depth.len()]);
-    let sa = segment(&frame, params, &mut a.scratch(), &mut ma);
-    let sb = reference::segment(&frame, params, &mut b.scratch(), &mut mb);
-    assert_eq!(sa, sb, "{what}: stats");
-    assert!(ma == mb, "{what}: masks differ");
+    let mut buffers = ScratchBuffers::new(w, h).unwrap();
+    let mut mask = vec![7u8; depth.len()];
+    let stats = segment(&frame, params, &mut buffers.scratch(), &mut mask).unwrap();
+    let (want_mask, want) = spec::segment(&frame, params).unwrap();
+    assert_eq!(stats, want, "{what}: stats");
+    assert!(mask == want_mask, "{what}: masks differ");
+    stats
 }
 
 #[test]
-fn masks_equal_the_reference_on_rendered_scenes() {
+fn masks_meet_the_spec_on_rendered_scenes() {
     let mut checked_nonempty = 0;
     for seed in 0..12u64 {
         for (k, params) in [
@@ -918,9 +924,7 @@ fn masks_equal_the_reference_on_rendered_scenes() {
                 c.pepper_rgb = [200.0, 170.0, 20.0];
             }
             let s = render(&c);
-            let (mask, _) = run(&s, params);
-            checked_nonempty += usize::from(mask.contains(&MASK_ON));
-            assert_parity(
+            let stats = assert_meets_spec(
                 s.width,
                 s.height,
                 &s.rgb,
@@ -928,52 +932,70 @@ fn masks_equal_the_reference_on_rendered_scenes() {
                 params,
                 &std::format!("seed {seed} params {k}"),
             );
+            checked_nonempty += usize::from(stats.pixel_count > 0);
         }
     }
     assert!(checked_nonempty >= 40, "{checked_nonempty} non-empty masks");
 }
 
-#[test]
-fn masks_equal_the_reference_on_random_frames() {
-    // Blocky random depth and colour: many components, edges, holes.
-    use rand::{RngExt, SeedableRng};
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(13);
-    for trial in 0..40 {
-        let (w, h) = (rng.random_range(3..90u32), rng.random_range(3..70u32));
-        let block = rng.random_range(1..6u32);
+/// Segmentation parameters over their useful ranges: the morphology on and
+/// off, wrapping and plain hue bands, any aim point and centre weighting.
+fn any_params() -> impl Strategy<Value = SegmentParams> {
+    (
+        (1u32..30, 0u8..6, 0u8..3, 0u32..50),
+        (0u8..120, 0u8..60, 0u8..180, 0u8..180),
+        (0u8..4, 0u8..4, 1.0f32..10.0, 0.0f32..20.0),
+        (0.0f32..=1.0, 0.0f32..=1.0, 0.05f32..2.0),
+    )
+        .prop_map(|(morph, colour, edges, aim)| SegmentParams {
+            min_component_px: morph.0,
+            open_radius_px: morph.1,
+            close_radius_px: morph.2,
+            max_hole_px: morph.3,
+            min_saturation: colour.0,
+            min_value: colour.1,
+            hue_min: colour.2,
+            hue_max: colour.3,
+            edge_dilation_px: edges.0,
+            regrow_px: edges.1,
+            canny_low_mm: edges.2,
+            canny_high_mm: edges.2 + edges.3,
+            aim_u: aim.0,
+            aim_v: aim.1,
+            center_sigma_frac: aim.2,
+            ..SegmentParams::DEFAULT
+        })
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(300))]
+
+    /// Blocky random depth and colour (many components, edges, holes, parts
+    /// on the image border), with random parameters.
+    #[test]
+    fn masks_meet_the_spec_on_random_frames(
+        w in 3u32..90,
+        h in 3u32..70,
+        block in 1u32..8,
+        cells in proptest::collection::vec((0u8..6, 150u16..400, any::<[u8; 3]>()), 1..400),
+        noise in proptest::collection::vec(0u16..3, 1..97),
+        params in any_params(),
+    ) {
         let n = (w * h) as usize;
-        let (bw, bh) = (w.div_ceil(block), h.div_ceil(block));
-        let cells: Vec<(u16, [u8; 3])> = (0..bw * bh)
-            .map(|_| {
-                let d = match rng.random_range(0..6) {
-                    0 => 0,
-                    1 => 900,
-                    _ => rng.random_range(150..400u16),
-                };
-                (d, [rng.random(), rng.random(), rng.random()])
-            })
-            .collect();
+        let bw = w.div_ceil(block);
         let (mut rgb, mut depth) = (vec![0u8; 3 * n], vec![0u16; n]);
         for v in 0..h {
             for u in 0..w {
-                let (d, c) = cells[((v / block) * bw + u / block) as usize];
+                let (kind, d, colour) = cells[((v / block) * bw + u / block) as usize % cells.len()];
                 let i = (v * w + u) as usize;
-                depth[i] = if d > 0 && d < 900 {
-                    d + rng.random_range(0..3u16)
-                } else {
-                    d
+                depth[i] = match kind {
+                    0 => 0,
+                    1 => 900,
+                    _ => d + noise[i % noise.len()],
                 };
-                rgb[3 * i..3 * i + 3].copy_from_slice(&c);
+                rgb[3 * i..3 * i + 3].copy_from_slice(&colour);
             }
         }
-        let params = SegmentParams {
-            min_component_px: rng.random_range(1..30),
-            open_radius_px: rng.random_range(0..5),
-            close_radius_px: rng.random_range(0..3),
-            max_hole_px: rng.random_range(0..50),
-            min_saturation: rng.random_range(0..120),
-            ..SegmentParams::DEFAULT
-        };
-        assert_parity(w, h, &rgb, &depth, &params, &std::format!("trial {trial}"));
+        assert_meets_spec(w, h, &rgb, &depth, &params, "random frame");
     }
 }
