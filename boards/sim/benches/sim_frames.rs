@@ -3,12 +3,20 @@
 //! agent sees; these are the simulated board's viewpoint-0 frames, red and
 //! yellow). The report also prints segmentation to features per frame as a
 //! ratio to segmentation alone, measured in the same run.
+//!
+//! There is no in-tree baseline of the segmentation's speed: its oracle is a
+//! naive specification (`segment::spec`), which is no fair baseline. To
+//! compare with earlier code, run this bench (or `pepper-agent bench`,
+//! interleaved) on both trees in one session and take the ratio of the
+//! per-frame times; the ratio against the code before issue 13 (0.29-0.32 x,
+//! measured against the copy of that code the tree then kept) is recorded in
+//! the README.
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use pepper_agent::buffers::{PerceptionBuffers, ScratchBuffers};
 use pepper_agent::dataset::DatasetSource;
 use pepper_core::Variety;
-use pepper_core::segment::{RgbdFrame, reference, segment};
+use pepper_core::segment::{RgbdFrame, segment};
 use pepper_sim::rig::profile_or_default;
 use pepper_sim::{Rig, SimDataset, SimParams};
 use std::hint::black_box;
@@ -58,23 +66,6 @@ fn bench(c: &mut Criterion) {
             );
         }
     };
-    // The segmentation before issue 13's speed work (same masks), for a
-    // ratio measured in the same run.
-    let mut ref_scratch = ScratchBuffers::new(w, h).expect("scratch");
-    let mut ref_mask = vec![0u8; (w * h) as usize];
-    let mut reference_all = || {
-        for (f, params) in &frames {
-            black_box(
-                reference::segment(
-                    black_box(f),
-                    params,
-                    &mut ref_scratch.scratch(),
-                    &mut ref_mask,
-                )
-                .expect("segment"),
-            );
-        }
-    };
     let mut buffers = PerceptionBuffers::new(w, h).expect("buffers");
     let mut perceive_all = || {
         for (v, params) in &views {
@@ -105,12 +96,10 @@ fn bench(c: &mut Criterion) {
         t.sort_by(f64::total_cmp);
         t[15]
     };
-    let old = per_frame(&mut reference_all);
     let seg = per_frame(&mut segment_all);
     let all = per_frame(&mut perceive_all);
     eprintln!(
-        "sim_frames: {n} simulated viewpoint-0 frames, per frame: segmentation {seg:.3} ms ({:.2} x the pre-issue-13 segmentation's {old:.3} ms), segmentation to features {all:.3} ms (ratio {:.2})",
-        seg / old,
+        "sim_frames: {n} simulated viewpoint-0 frames, per frame: segmentation {seg:.3} ms, segmentation to features {all:.3} ms (ratio {:.2})",
         all / seg
     );
 }

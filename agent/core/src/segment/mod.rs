@@ -47,10 +47,6 @@ mod opening;
 mod params;
 mod scratch;
 
-/// The segmentation before issue 13's speed work, the parity reference of
-/// the tests (feature `segment-reference` for other crates' tests).
-#[cfg(any(test, feature = "segment-reference"))]
-pub mod reference;
 /// A naive specification of [`segment`], the oracle of the tests (feature
 /// `segment-spec` for other crates' tests).
 #[cfg(any(test, feature = "segment-spec"))]
