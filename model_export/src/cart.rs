@@ -443,21 +443,71 @@ mod tests {
         let t = grow(&codes, &labels, &[1, 0, 3], &[0, 1, 2], 1, &mut rng);
         assert_eq!(t.nodes, vec![TreeNode::Leaf(true)]);
     }
-    /// The per-node sorting grower [`grow`] replaced (issue 13): the trees
-    /// must stay node for node the same.
-    struct RefGrower<'a, R> {
-        codes: &'a [Codes],
-        labels: &'a [bool],
-        weights: &'a [u32],
-        m_try: usize,
-        rng: &'a mut R,
-        nodes: Vec<TreeNode>,
-        keys: Vec<u64>,
+    /// A split's impurity: the children's Gini impurities weighted by their
+    /// weights, `n_l G(l) + n_r G(r)`, as the exact fraction `num / den`
+    /// (`n G = n (1 - (a/n)^2 - (b/n)^2) = 2 a b / n` for class weights `a`,
+    /// `b` summing to `n`).
+    #[derive(Debug, Clone, Copy)]
+    struct Impurity {
+        num: u128,
+        den: u128,
     }
 
-    /// Grows one tree on the rows `rows` (indices into `codes`, `labels`,
-    /// `weights`; rows with weight 0 are ignored).
-    fn grow_reference<R: rand::Rng>(
+    impl Impurity {
+        fn of((l0, l1): (u64, u64), (r0, r1): (u64, u64)) -> Self {
+            let (nl, nr) = (u128::from(l0 + l1), u128::from(r0 + r1));
+            let (l, r) = (2 * u128::from(l0 * l1), 2 * u128::from(r0 * r1));
+            Impurity {
+                num: l * nr + r * nl,
+                den: nl * nr,
+            }
+        }
+
+        fn less_than(self, other: Self) -> bool {
+            self.num * other.den < other.num * self.den
+        }
+    }
+
+    /// The module docs' score of a split, `(l0^2 + l1^2) / n_l + (r0^2 +
+    /// r1^2) / n_r` (`n - ` the [`Impurity`]), evaluated in `f64` as the
+    /// grower evaluates it: two splits of exactly equal impurity may round
+    /// to different scores, and the higher rounding wins over the first.
+    fn score((l0, l1): (u64, u64), (r0, r1): (u64, u64)) -> f64 {
+        ((l0 * l0 + l1 * l1) as f64) / ((l0 + l1) as f64)
+            + ((r0 * r0 + r1 * r1) as f64) / ((r0 + r1) as f64)
+    }
+
+    /// The class weights `(immature, mature)` of `rows`.
+    fn class_weights(labels: &[bool], weights: &[u32], rows: &[u32]) -> (u64, u64) {
+        let weight = |mature: bool| {
+            rows.iter()
+                .filter(|&&r| labels[r as usize] == mature)
+                .map(|&r| u64::from(weights[r as usize]))
+                .sum()
+        };
+        (weight(false), weight(true))
+    }
+
+    /// The CART grower as the module docs state it, each node on its own
+    /// rows, every split tried: the tree [`grow`] must grow, node for node,
+    /// with the same draws from `rng`.
+    ///
+    /// * Rows of weight 0 take no part.
+    /// * A pure node (one class weight 0) is a leaf voting for the larger
+    ///   class weight.
+    /// * Otherwise the components are shuffled (Fisher-Yates: `i` swapped
+    ///   with `rng.random_range(i..5)` for `i` in `0..4`); the splits of a
+    ///   component are its node's distinct codes but the largest, each a
+    ///   threshold `t` sending `code <= t` left; the split made has the
+    ///   highest [`score`] among the splits of the first `m_try` components
+    ///   drawn, or when none of them can split, of the first drawn after
+    ///   them that can; of equal scores the first (component order, then the
+    ///   lower threshold). It always has the least [`Impurity`] of them
+    ///   (checked at every node: the `f64` rounding decides only between
+    ///   exactly equal impurities). No component can split: a leaf voting
+    ///   for the larger class weight (a tie is immature).
+    /// * Nodes in preorder: a node, its left subtree, its right subtree.
+    fn grow_spec<R: rand::Rng>(
         codes: &[Codes],
         labels: &[bool],
         weights: &[u32],
@@ -465,128 +515,133 @@ mod tests {
         m_try: usize,
         rng: &mut R,
     ) -> Tree {
-        let mut rows: Vec<u32> = rows
+        let rows: Vec<u32> = rows
             .iter()
             .copied()
             .filter(|&r| weights[r as usize] > 0)
             .collect();
-        let mut g = RefGrower {
-            codes,
-            labels,
-            weights,
-            m_try: m_try.clamp(1, N_COMPONENTS),
-            rng,
-            nodes: Vec::new(),
-            keys: Vec::with_capacity(rows.len()),
-        };
-        g.build(&mut rows);
-        Tree { nodes: g.nodes }
+        let total: u64 = rows.iter().map(|&r| u64::from(weights[r as usize])).sum();
+        assert!(
+            total < 1 << 25,
+            "the exact impurities need weights under 2^25"
+        );
+        let mut nodes = Vec::new();
+        let m_try = m_try.clamp(1, N_COMPONENTS);
+        spec_node(&mut nodes, codes, labels, weights, &rows, m_try, rng);
+        Tree { nodes }
     }
 
-    impl<R: rand::Rng> RefGrower<'_, R> {
-        fn counts(&self, rows: &[u32]) -> (u64, u64) {
-            let (mut w0, mut w1) = (0u64, 0u64);
-            for &r in rows {
-                let w = u64::from(self.weights[r as usize]);
-                if self.labels[r as usize] {
-                    w1 += w;
-                } else {
-                    w0 += w;
-                }
-            }
-            (w0, w1)
+    /// Grows the node of `rows` and its subtrees into `nodes` (see
+    /// [`grow_spec`]); returns its index.
+    fn spec_node<R: rand::Rng>(
+        nodes: &mut Vec<TreeNode>,
+        codes: &[Codes],
+        labels: &[bool],
+        weights: &[u32],
+        rows: &[u32],
+        m_try: usize,
+        rng: &mut R,
+    ) -> u32 {
+        let idx = nodes.len() as u32;
+        let (w0, w1) = class_weights(labels, weights, rows);
+        nodes.push(TreeNode::Leaf(w1 > w0));
+        if w0 == 0 || w1 == 0 {
+            return idx;
         }
-
-        /// Best split on feature `f`: (score, threshold).
-        fn best_on(&mut self, rows: &[u32], f: usize, w0: u64, w1: u64) -> Option<(f64, i16)> {
-            self.keys.clear();
-            for &r in rows {
-                let c = self.codes[r as usize][f];
-                self.keys
-                    .push((((i32::from(c) + 32768) as u64) << 32) | u64::from(r));
-            }
-            self.keys.sort_unstable();
-            let code = |k: u64| ((k >> 32) as i32 - 32768) as i16;
-            let (mut l0, mut l1) = (0u64, 0u64);
-            let mut best: Option<(f64, i16)> = None;
-            for k in 0..self.keys.len() - 1 {
-                let r = (self.keys[k] & 0xFFFF_FFFF) as usize;
-                let w = u64::from(self.weights[r]);
-                if self.labels[r] {
-                    l1 += w;
-                } else {
-                    l0 += w;
-                }
-                let (a, b) = (code(self.keys[k]), code(self.keys[k + 1]));
-                if a == b {
-                    continue;
-                }
-                let (r0, r1) = (w0 - l0, w1 - l1);
-                let nl = (l0 + l1) as f64;
-                let nr = (r0 + r1) as f64;
-                let score = ((l0 * l0 + l1 * l1) as f64) / nl + ((r0 * r0 + r1 * r1) as f64) / nr;
-                if best.is_none_or(|(s, _)| score > s) {
-                    best = Some((score, a));
-                }
-            }
-            best
+        let mut order = [0u8, 1, 2, 3, 4];
+        for i in 0..N_COMPONENTS - 1 {
+            order.swap(i, rng.random_range(i..N_COMPONENTS));
         }
-
-        fn build(&mut self, rows: &mut [u32]) -> u32 {
-            let idx = self.nodes.len() as u32;
-            let (w0, w1) = self.counts(rows);
-            if w0 == 0 || w1 == 0 {
-                self.nodes.push(TreeNode::Leaf(w1 > w0));
-                return idx;
+        let sides = |f: usize, t: i16| -> (Vec<u32>, Vec<u32>) {
+            rows.iter().partition(|&&r| codes[r as usize][f] <= t)
+        };
+        let mut best: Option<(f64, Impurity, u8, i16)> = None;
+        let mut least: Option<Impurity> = None;
+        for (k, &f) in order.iter().enumerate() {
+            if k >= m_try && best.is_some() {
+                break;
             }
-            let mut perm = [0u8, 1, 2, 3, 4];
-            for i in 0..N_COMPONENTS - 1 {
-                let j = self.rng.random_range(i..N_COMPONENTS);
-                perm.swap(i, j);
-            }
-            let mut best: Option<(f64, u8, i16)> = None;
-            for (k, &f) in perm.iter().enumerate() {
-                if k >= self.m_try && best.is_some() {
-                    break;
+            let mut thresholds: Vec<i16> = rows
+                .iter()
+                .map(|&r| codes[r as usize][usize::from(f)])
+                .collect();
+            thresholds.sort_unstable();
+            thresholds.dedup();
+            thresholds.pop();
+            for t in thresholds {
+                let (left, right) = sides(usize::from(f), t);
+                let (l, r) = (
+                    class_weights(labels, weights, &left),
+                    class_weights(labels, weights, &right),
+                );
+                let (s, impurity) = (score(l, r), Impurity::of(l, r));
+                if best.is_none_or(|(b, ..)| s > b) {
+                    best = Some((s, impurity, f, t));
                 }
-                if let Some((s, t)) = self.best_on(rows, usize::from(f), w0, w1)
-                    && best.is_none_or(|(bs, _, _)| s > bs)
-                {
-                    best = Some((s, f, t));
-                }
-            }
-            let Some((_, feature, threshold)) = best else {
-                self.nodes.push(TreeNode::Leaf(w1 > w0));
-                return idx;
-            };
-            // Partition: rows with code <= threshold first.
-            let f = usize::from(feature);
-            let mut split = 0;
-            for i in 0..rows.len() {
-                if self.codes[rows[i] as usize][f] <= threshold {
-                    rows.swap(i, split);
-                    split += 1;
+                if least.is_none_or(|m| impurity.less_than(m)) {
+                    least = Some(impurity);
                 }
             }
-            self.nodes.push(TreeNode::Leaf(false)); // placeholder
-            let (lo, hi) = rows.split_at_mut(split);
-            let left = self.build(lo);
-            let right = self.build(hi);
-            self.nodes[idx as usize] = TreeNode::Split {
-                feature,
-                threshold,
-                left,
-                right,
-            };
-            idx
         }
+        let Some((_, impurity, feature, threshold)) = best else {
+            return idx;
+        };
+        let least = least.expect("a split was scored");
+        assert!(
+            !least.less_than(impurity),
+            "node {idx}: split {feature} <= {threshold} is not the least impure"
+        );
+        let (left_rows, right_rows) = sides(usize::from(feature), threshold);
+        let left = spec_node(nodes, codes, labels, weights, &left_rows, m_try, rng);
+        let right = spec_node(nodes, codes, labels, weights, &right_rows, m_try, rng);
+        nodes[idx as usize] = TreeNode::Split {
+            feature,
+            threshold,
+            left,
+            right,
+        };
+        idx
     }
 
     #[test]
-    fn presorted_trees_are_the_per_node_sorted_trees() {
+    fn exactly_tied_splits_go_to_the_higher_rounding() {
+        // Case 68 of `trees_meet_the_spec`, node 3 (class weights 4 and 32):
+        // children (2, 4) | (2, 28) and (0, 16) | (4, 16) have the same
+        // impurity, 16/6 + 56/30 = 0 + 128/20 = 6.4, but their scores 36 -
+        // 6.4 round to 29.599999999999998 and 29.6. The first found scores
+        // lower, so the later one is taken: the grower's tie rule holds for
+        // equal `f64` scores, not for equal impurities.
+        let (first, later) = (((2, 4), (2, 28)), ((0, 16), (4, 16)));
+        let (a, b) = (
+            Impurity::of(first.0, first.1),
+            Impurity::of(later.0, later.1),
+        );
+        assert!(!a.less_than(b) && !b.less_than(a), "{a:?} {b:?}");
+        assert!(score(first.0, first.1) < score(later.0, later.1));
+    }
+
+    #[test]
+    fn weighted_gini_is_twice_the_class_product_over_the_weight() {
+        // 2 a b / n = n gini(a, b), e.g. (1, 3): 6 / 4 = 4 * 0.375.
+        for (a, b) in [(1u64, 3u64), (2, 1), (5, 5), (7, 0), (0, 4), (13, 2)] {
+            let n = (a + b) as f64;
+            let by_hand = 2.0 * (a * b) as f64 / n;
+            assert!((n * gini(a as f64, b as f64) - by_hand).abs() < 1e-12);
+        }
+        // x 1 1 2 3 3 4, y 0 0 1 0 1 1 (`best_gini_split_by_hand`): t = 1
+        // leaves L {0, 0} (0) and R {1, 0, 1, 1} (2 * 1 * 3 / 4 = 1.5); t = 2
+        // L {0, 0, 1}, R {0, 1, 1}: 4/3 + 4/3 = 2.67. The least is t = 1.
+        let t1 = Impurity::of((2, 0), (1, 3));
+        let t2 = Impurity::of((2, 1), (1, 2));
+        assert_eq!((t1.num, t1.den), (2 * 3 * 2, 2 * 4));
+        assert!(t1.less_than(t2) && !t2.less_than(t1) && !t1.less_than(t1));
+    }
+
+    #[test]
+    fn trees_meet_the_spec() {
         use rand::Rng;
         let mut data = ChaCha8Rng::seed_from_u64(13);
-        for case in 0..60 {
+        for case in 0..120 {
             let n = data.random_range(2..400usize);
             // Narrow code ranges on some components: many ties.
             let span: [i16; N_COMPONENTS] = std::array::from_fn(|f| [3, 40, 2000, 7, 300][f]);
@@ -605,12 +660,12 @@ mod tests {
             let seed = data.next_u64();
             let mut a = ChaCha8Rng::seed_from_u64(seed);
             let mut b = ChaCha8Rng::seed_from_u64(seed);
-            let new = grow(&codes, &labels, &weights, &rows, m_try, &mut a);
-            let old = grow_reference(&codes, &labels, &weights, &rows, m_try, &mut b);
-            assert_eq!(new, old, "case {case}: n {n}, m_try {m_try}");
+            let fast = grow(&codes, &labels, &weights, &rows, m_try, &mut a);
+            let spec = grow_spec(&codes, &labels, &weights, &rows, m_try, &mut b);
+            assert_eq!(fast, spec, "case {case}: n {n}, m_try {m_try}");
             assert_eq!(a.next_u64(), b.next_u64(), "case {case}: draws differ");
             if case == 0 {
-                assert!(new.n_splits() > 5, "{}", new.n_splits());
+                assert!(fast.n_splits() > 5, "{}", fast.n_splits());
             }
         }
     }
