@@ -10,8 +10,11 @@
 //! * A split on component `f` between adjacent distinct codes `a < b` uses the
 //!   threshold `t = a` and sends `x <= t` left. The best split maximises
 //!   `(l0^2 + l1^2) / n_l + (r0^2 + r1^2) / n_r`, i.e. minimises the weighted
-//!   Gini impurity of the children; ties keep the first found (drawn component
-//!   order, then the lowest threshold).
+//!   Gini impurity of the children; the score is computed in `f64` and equal
+//!   scores keep the first found (drawn component order, then the lowest
+//!   threshold). Two splits of exactly equal impurity can round to different
+//!   scores; then the higher rounding wins, not the first (a test pins such
+//!   a case).
 //! * Trees are fully grown (MATLAB's `TreeBagger` default, minimum leaf size 1).
 //! * A leaf votes for the weighted majority; a tie is immature.
 
