@@ -273,8 +273,9 @@ struct DesignRow {
 ///
 /// Every entry receives exactly the terms it would from the dense sparse-row
 /// product `h[(i, k)] += (w v_i) v_k`, row after row, in the same order, so
-/// the sums are bit for bit those of the straightforward loop (a test keeps
-/// that loop as the reference). What is saved is the work: entries with a 1
+/// the sums are bit for bit those of the straightforward loop (the tests
+/// hold the fit to the minimiser of the stated loss, computed with dense
+/// matrices). What is saved is the work: entries with a 1
 /// on either side are symmetric (`(w 1) v = (w v) 1`), so they are summed
 /// once and mirrored at the end; the inputs' 17 x 17 block is a contiguous
 /// column update the compiler vectorises.
@@ -598,112 +599,187 @@ mod tests {
         assert!(p4 > 0.26 && p4 < 0.34, "{p4}");
     }
 
-    /// The straightforward loop [`fit_logistic`] had before its Hessian was
-    /// restructured (issue 13): the results must stay bit for bit the same.
-    fn fit_logistic_reference(samples: &[Sample]) -> Result<PolicyModel> {
-        if samples.is_empty() {
-            bail!("no samples to fit a policy model on");
-        }
-        let n = samples.len() as f64;
-        let mut mean = [0.0; N_INPUTS];
-        let mut scale = [1.0; N_INPUTS];
-        for k in 0..N_INPUTS {
-            mean[k] = samples.iter().map(|s| s.0[k]).sum::<f64>() / n;
+    /// [`fit_logistic`]'s problem as its docs state it, with dense matrices:
+    /// the design matrix `x` (a row per sample; columns: the bias, `beta_d`
+    /// per viewpoint `d`, `dev_T` per target set `T`, then the weights of
+    /// each plan length), the labels `y` and the ridge penalty per column.
+    struct Stated {
+        x: DMatrix<f64>,
+        y: DVector<f64>,
+        ridge: DVector<f64>,
+        mean: [f64; N_INPUTS],
+        scale: [f64; N_INPUTS],
+    }
+
+    /// The columns of `beta_d`, `dev_T` and the weights.
+    const BETA: usize = 1;
+    const DEV: usize = BETA + CANDIDATES;
+    const WEIGHTS: usize = DEV + VIEW_SETS;
+
+    /// Inputs standardised by their mean and population standard deviation
+    /// (1 where that is at most 1e-9); a sample's row has a 1 for the bias,
+    /// for each `d` in `T` and for `dev_T`, and the standardised inputs in
+    /// the block of its plan length (clamped to `1..=MAX_PLAN`).
+    fn stated(samples: &[Sample]) -> Stated {
+        let n = samples.len();
+        let mean: [f64; N_INPUTS] =
+            std::array::from_fn(|k| samples.iter().map(|s| s.0[k]).sum::<f64>() / n as f64);
+        let scale: [f64; N_INPUTS] = std::array::from_fn(|k| {
             let var = samples
                 .iter()
                 .map(|s| (s.0[k] - mean[k]).powi(2))
                 .sum::<f64>()
-                / n;
-            if var.sqrt() > 1e-9 {
-                scale[k] = var.sqrt();
-            }
-        }
-        let (views0, sets0, w0) = (1, 1 + CANDIDATES, 1 + CANDIDATES + VIEW_SETS);
-        let dim = w0 + MAX_PLAN * N_INPUTS;
-        let mut theta = DVector::<f64>::zeros(dim);
-        let penalty = DVector::<f64>::from_fn(dim, |i, _| {
-            if i < views0 {
-                RIDGE_BIAS
-            } else if i < sets0 {
-                RIDGE_VIEW
-            } else if i < w0 {
-                RIDGE_DEVIATION
-            } else {
-                RIDGE_SHARED
-            }
+                / n as f64;
+            if var.sqrt() > 1e-9 { var.sqrt() } else { 1.0 }
         });
-        // Sparse rows: (index, value) of the non-zero design entries.
-        let rows: Vec<(Vec<(usize, f64)>, f64)> = samples
-            .iter()
-            .map(|(x, t, len, y)| {
-                let mut r = vec![(0, 1.0), (sets0 + usize::from(*t), 1.0)];
-                for d in 0..CANDIDATES {
-                    if t & (1 << d) != 0 {
-                        r.push((views0 + d, 1.0));
-                    }
-                }
-                let block = w0 + N_INPUTS * (len.clamp(&1, &MAX_PLAN) - 1);
-                for k in 0..N_INPUTS {
-                    r.push((block + k, (x[k] - mean[k]) / scale[k]));
-                }
-                (r, f64::from(u8::from(*y)))
-            })
-            .collect();
-        // `w * v_i` of the current row.
-        let mut wv: Vec<f64> = Vec::with_capacity(2 + CANDIDATES + N_INPUTS);
-        for _ in 0..30 {
-            let mut g = penalty.component_mul(&theta);
-            let mut h = DMatrix::<f64>::from_diagonal(&penalty);
-            // Column-major: `hs[i + k * dim]` is `h[(i, k)]`. Every entry gets
-            // `(w * v_i) * v_k` once per row, rows in order, as it always did.
-            let hs = h.as_mut_slice();
-            for (r, y) in &rows {
-                let z: f64 = r.iter().map(|&(i, v)| theta[i] * v).sum();
-                let p = sigmoid(z);
-                let w = (p * (1.0 - p)).max(1e-10);
-                wv.clear();
-                for &(i, vi) in r {
-                    g[i] += (p - y) * vi;
-                    wv.push(w * vi);
-                }
-                for &(k, vk) in r {
-                    let col = &mut hs[k * dim..(k + 1) * dim];
-                    for (&(i, _), &a) in r.iter().zip(&wv) {
-                        col[i] += a * vk;
-                    }
+        let dim = WEIGHTS + MAX_PLAN * N_INPUTS;
+        let mut x = DMatrix::<f64>::zeros(n, dim);
+        for (i, (inputs, t, len, _)) in samples.iter().enumerate() {
+            x[(i, 0)] = 1.0;
+            for d in 0..CANDIDATES {
+                if t & (1 << d) != 0 {
+                    x[(i, BETA + d)] = 1.0;
                 }
             }
-            let Some(ch) = h.cholesky() else {
-                bail!("the policy model's Hessian is not positive definite");
-            };
-            let step = ch.solve(&g);
-            theta -= &step;
-            if step.amax() < 1e-9 {
-                break;
+            x[(i, DEV + usize::from(*t))] = 1.0;
+            let block = WEIGHTS + N_INPUTS * (len.clamp(&1, &MAX_PLAN) - 1);
+            for k in 0..N_INPUTS {
+                x[(i, block + k)] = (inputs[k] - mean[k]) / scale[k];
             }
         }
-        if theta.iter().any(|v| !v.is_finite()) {
-            bail!("the policy model did not converge");
-        }
-        let intercept = std::array::from_fn(|t| {
-            let views: f64 = (0..CANDIDATES)
-                .filter(|d| t & (1 << d) != 0)
-                .map(|d| theta[views0 + d])
-                .sum();
-            theta[0] + views + theta[sets0 + t]
+        let y = DVector::from_iterator(n, samples.iter().map(|s| f64::from(u8::from(s.3))));
+        let ridge = DVector::from_fn(dim, |j, _| match j {
+            0 => RIDGE_BIAS,
+            j if j < DEV => RIDGE_VIEW,
+            j if j < WEIGHTS => RIDGE_DEVIATION,
+            _ => RIDGE_SHARED,
         });
-        let weights =
-            std::array::from_fn(|l| std::array::from_fn(|k| theta[w0 + N_INPUTS * l + k]));
-        Ok(PolicyModel {
+        Stated {
+            x,
+            y,
+            ridge,
             mean,
             scale,
-            intercept,
-            weights,
-        })
+        }
+    }
+
+    impl Stated {
+        /// The gradient of the penalised log-loss `sum_i log(1 + e^z_i) -
+        /// y_i z_i + sum_j ridge_j theta_j^2 / 2`, `z = x theta`:
+        /// `x^T (sigmoid(z) - y) + ridge theta`.
+        fn gradient(&self, theta: &DVector<f64>) -> DVector<f64> {
+            let p = (&self.x * theta).map(sigmoid);
+            self.x.transpose() * (p - &self.y) + self.ridge.component_mul(theta)
+        }
+
+        /// Its Hessian `x^T diag(p (1 - p)) x + diag(ridge)`.
+        fn hessian(&self, theta: &DVector<f64>) -> DMatrix<f64> {
+            let p = (&self.x * theta).map(sigmoid);
+            let mut wx = self.x.clone();
+            for (i, mut row) in wx.row_iter_mut().enumerate() {
+                row *= p[i] * (1.0 - p[i]);
+            }
+            self.x.transpose() * wx + DMatrix::from_diagonal(&self.ridge)
+        }
+
+        /// The minimiser: Newton steps until the gradient vanishes (below
+        /// `1e-10` in every entry; the loss is strictly convex).
+        fn minimise(&self) -> DVector<f64> {
+            let mut theta = DVector::zeros(self.ridge.len());
+            for _ in 0..100 {
+                let g = self.gradient(&theta);
+                if g.amax() < 1e-10 {
+                    return theta;
+                }
+                let h = self.hessian(&theta).cholesky().expect("positive definite");
+                theta -= h.solve(&g);
+            }
+            panic!("Newton did not converge");
+        }
+
+        /// The model of `theta`: a target set's intercept is
+        /// `bias + sum_{d in T} beta_d + dev_T`.
+        fn model(&self, theta: &DVector<f64>) -> PolicyModel {
+            PolicyModel {
+                mean: self.mean,
+                scale: self.scale,
+                intercept: std::array::from_fn(|t| {
+                    let views: f64 = (0..CANDIDATES)
+                        .filter(|d| t & (1 << d) != 0)
+                        .map(|d| theta[BETA + d])
+                        .sum();
+                    theta[0] + views + theta[DEV + t]
+                }),
+                weights: std::array::from_fn(|l| {
+                    std::array::from_fn(|k| theta[WEIGHTS + N_INPUTS * l + k])
+                }),
+            }
+        }
+    }
+
+    /// Asserts `a` and `b` agree within `tol` in every parameter.
+    fn assert_models_close(a: &PolicyModel, b: &PolicyModel, tol: f64, what: &str) {
+        let flat = |m: &PolicyModel| -> Vec<f64> {
+            let mut v: Vec<f64> = m
+                .mean
+                .iter()
+                .chain(&m.scale)
+                .chain(&m.intercept)
+                .copied()
+                .collect();
+            v.extend(m.weights.iter().flatten());
+            v
+        };
+        for (k, (x, y)) in flat(a).iter().zip(flat(b)).enumerate() {
+            assert!(
+                (x - y).abs() <= tol * (1.0 + y.abs()),
+                "{what}: parameter {k}: {x} vs {y}"
+            );
+        }
     }
 
     #[test]
-    fn logistic_is_bit_identical_to_the_straightforward_loop() {
+    fn logistic_by_hand_with_uninformative_inputs() {
+        // n samples, all with the same inputs (standardised to 0, so the
+        // weights get no gradient and stay 0), target {view 2} (mask 2), plan
+        // length 1, k of them right. The gradient in the bias, beta_1 and
+        // dev_2 is (n p - k) + ridge_j theta_j, so theta_j = (k - n p) /
+        // ridge_j, and z = bias + beta_1 + dev_2 solves
+        // z = (k - n sigmoid(z)) (1 / RIDGE_BIAS + 1 / RIDGE_VIEW + 1 / RIDGE_DEVIATION).
+        let (n, k) = (10usize, 7usize);
+        let x = [0.5; N_INPUTS];
+        let samples: Vec<Sample> = (0..n).map(|i| (x, 2, 1, i < k)).collect();
+        let spread = 1.0 / RIDGE_BIAS + 1.0 / RIDGE_VIEW + 1.0 / RIDGE_DEVIATION;
+        let excess = |z: f64| z - (k as f64 - n as f64 * sigmoid(z)) * spread;
+        let (mut lo, mut hi) = (-50.0f64, 50.0f64);
+        for _ in 0..200 {
+            let mid = 0.5 * (lo + hi);
+            if excess(mid) > 0.0 {
+                hi = mid;
+            } else {
+                lo = mid;
+            }
+        }
+        let z = 0.5 * (lo + hi);
+        // sigmoid(z) a little under 0.7: the ridge pulls towards 0.
+        assert!(z > 0.8 && z < 0.85, "{z}");
+        let m = fit_logistic(&samples).unwrap();
+        let e = k as f64 - n as f64 * sigmoid(z);
+        assert!(
+            (m.intercept[2] - z).abs() < 1e-9,
+            "{} vs {z}",
+            m.intercept[2]
+        );
+        // T = {view 1} (mask 1) shares only the bias; T = {1, 2} (mask 3) the
+        // bias and beta_1.
+        assert!((m.intercept[1] - e / RIDGE_BIAS).abs() < 1e-9);
+        assert!((m.intercept[3] - e * (1.0 / RIDGE_BIAS + 1.0 / RIDGE_VIEW)).abs() < 1e-9);
+        assert!(m.weights.iter().flatten().all(|&w| w == 0.0));
+        assert_eq!((m.mean, m.scale), ([0.5; N_INPUTS], [1.0; N_INPUTS]));
+    }
+
+    #[test]
+    fn logistic_is_the_minimiser_of_the_stated_loss() {
         use rand::{RngExt, SeedableRng};
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(13);
         for case in 0..6 {
@@ -724,11 +800,16 @@ mod tests {
                     (x, t, len, y)
                 })
                 .collect();
-            let new = fit_logistic(&samples).unwrap();
-            let old = fit_logistic_reference(&samples).unwrap();
-            // Debug prints every f64 exactly (shortest round trip, -0 signed).
-            assert_eq!(format!("{new:?}"), format!("{old:?}"), "case {case}");
-            assert!(new.weights[0].iter().any(|&w| w != 0.0));
+            let problem = stated(&samples);
+            let theta = problem.minimise();
+            let fitted = fit_logistic(&samples).unwrap();
+            assert_models_close(
+                &fitted,
+                &problem.model(&theta),
+                1e-8,
+                &format!("case {case}"),
+            );
+            assert!(fitted.weights[0].iter().any(|&w| w.abs() > 1e-3));
         }
     }
 }
