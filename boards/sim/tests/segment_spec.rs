@@ -32,12 +32,32 @@ fn frame(v: &View) -> RgbdFrame<'_> {
     }
 }
 
+/// The fast segmentation with its buffers for the built-in board's camera.
+struct Fast {
+    buffers: ScratchBuffers,
+    mask: Vec<u8>,
+}
+
+impl Fast {
+    fn new() -> Self {
+        let camera = builtin_profile().camera;
+        Self {
+            buffers: ScratchBuffers::new(camera.width, camera.height).expect("scratch"),
+            mask: vec![0; (camera.width * camera.height) as usize],
+        }
+    }
+
+    /// Segments `v` into `self.mask`.
+    fn segment(&mut self, v: &View, params: &SegmentParams) -> SegmentStats {
+        let mut scratch = self.buffers.scratch();
+        segment(&frame(v), params, &mut scratch, &mut self.mask).expect("segment")
+    }
+}
+
 #[test]
 fn masks_meet_the_spec_on_rendered_shots() {
     let board = builtin_profile();
-    let (w, h) = (board.camera.width, board.camera.height);
-    let mut buffers = ScratchBuffers::new(w, h).expect("scratch");
-    let mut mask = vec![0u8; (w * h) as usize];
+    let mut fast = Fast::new();
     let mut frames = 0;
     let mut pepper_px = 0u64;
     for variety in Variety::ALL {
@@ -47,13 +67,11 @@ fn masks_meet_the_spec_on_rendered_shots() {
         for shot in &shots {
             for vp in 0..VIEWPOINTS {
                 let v = ds.load_view(shot, vp).expect("render");
-                let f = frame(&v);
-                let stats =
-                    segment(&f, &params, &mut buffers.scratch(), &mut mask).expect("segment");
-                let (want_mask, want) = spec::segment(&f, &params).expect("spec");
+                let stats = fast.segment(&v, &params);
+                let (want_mask, want) = spec::segment(&frame(&v), &params).expect("spec");
                 let what = format!("{variety} pepper {} view {vp}", shot.pepper_id);
                 assert_eq!(stats, want, "{what}: stats");
-                assert!(mask == want_mask, "{what}: masks differ");
+                assert!(fast.mask == want_mask, "{what}: masks differ");
                 frames += 1;
                 pepper_px += u64::from(stats.pixel_count);
             }
@@ -166,9 +184,7 @@ fn overlay(v: &View, mask: &[u8]) -> Vec<u8> {
 #[test]
 fn mask_digests_match_the_golden_file() {
     let board = builtin_profile();
-    let (w, h) = (board.camera.width, board.camera.height);
-    let mut buffers = ScratchBuffers::new(w, h).expect("scratch");
-    let mut mask = vec![0u8; (w * h) as usize];
+    let mut fast = Fast::new();
     let overlays = std::env::var_os("SEGMENT_OVERLAYS");
     let mut text = String::from(
         "# Segmentation masks of rendered frames (boards/sim/tests/segment_spec.rs), made by\n\
@@ -187,14 +203,14 @@ fn mask_digests_match_the_golden_file() {
             for shot in shots {
                 for vp in 0..VIEWPOINTS {
                     let v = ds.load_view(shot, vp).expect("render");
-                    let s = segment(&frame(&v), &params, &mut buffers.scratch(), &mut mask)
-                        .expect("segment");
-                    let line = golden_line(seed, &v, shot.pepper_id, variety, &mask, &s);
+                    let s = fast.segment(&v, &params);
+                    let line = golden_line(seed, &v, shot.pepper_id, variety, &fast.mask, &s);
                     writeln!(text, "{line}").expect("string");
                     if let Some(dir) = &overlays {
                         let name = format!("{seed}_{variety}_{}_{vp}.png", shot.pepper_id);
                         let path = Path::new(dir).join(name);
-                        write_rgb8(&path, v.width, v.height, &overlay(&v, &mask)).expect("png");
+                        write_rgb8(&path, v.width, v.height, &overlay(&v, &fast.mask))
+                            .expect("png");
                     }
                 }
             }

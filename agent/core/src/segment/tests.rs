@@ -213,7 +213,8 @@ fn segment_rgbd(
         depth_scale: 0.001,
     };
     let mut buffers = ScratchBuffers::new(w, h).unwrap();
-    let mut mask = vec![0; (w * h) as usize];
+    // Not 0: the segmentation must write every pixel.
+    let mut mask = vec![7; (w * h) as usize];
     let stats = segment(&frame, params, &mut buffers.scratch(), &mut mask).unwrap();
     (mask, stats)
 }
@@ -862,6 +863,7 @@ fn assert_meets_spec(
     params: &SegmentParams,
     what: &str,
 ) -> SegmentStats {
+    let (mask, stats) = segment_rgbd(w, h, rgb, depth, params);
     let frame = RgbdFrame {
         width: w,
         height: h,
@@ -869,9 +871,6 @@ fn assert_meets_spec(
         depth,
         depth_scale: 0.001,
     };
-    let mut buffers = ScratchBuffers::new(w, h).unwrap();
-    let mut mask = vec![7u8; depth.len()];
-    let stats = segment(&frame, params, &mut buffers.scratch(), &mut mask).unwrap();
     let (want_mask, want) = spec::segment(&frame, params).unwrap();
     assert_eq!(stats, want, "{what}: stats");
     assert!(mask == want_mask, "{what}: masks differ");
