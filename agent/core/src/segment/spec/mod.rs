@@ -251,15 +251,19 @@ fn contains(b: &BoundingBox, x: usize, y: usize) -> bool {
 /// candidate) is [`Px::CutBand`]; the other candidates stay candidates.
 fn cut(candidate: &Image<bool>, edges: &Image<bool>, r: usize) -> Image<Px> {
     let r = r as isize;
+    let near_edge = |x: usize, y: usize| {
+        let (x, y) = (x as isize, y as isize);
+        (-r..=r).any(|dy| (-r..=r).any(|dx| edges.at(x + dx, y + dy) == Some(true)))
+    };
     Image::from_fn(candidate.w, candidate.h, |x, y| {
-        let (xi, yi) = (x as isize, y as isize);
-        let near_edge =
-            (-r..=r).any(|dy| (-r..=r).any(|dx| edges.at(xi + dx, yi + dy) == Some(true)));
-        match (candidate.get(x, y), edges.get(x, y), near_edge) {
-            (false, _, _) => Px::Failed,
-            (true, true, _) => Px::OnEdge,
-            (true, false, true) => Px::CutBand,
-            (true, false, false) => Px::Candidate,
+        if !candidate.get(x, y) {
+            Px::Failed
+        } else if edges.get(x, y) {
+            Px::OnEdge
+        } else if near_edge(x, y) {
+            Px::CutBand
+        } else {
+            Px::Candidate
         }
     })
 }
