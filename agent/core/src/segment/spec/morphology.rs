@@ -50,11 +50,12 @@ fn dilate(set: &Image<bool>, radius: usize) -> Image<bool> {
 ///
 /// * the *surface* `S`: cells at least half of whose pixels have a valid
 ///   depth and are neither cut band nor on an edge (any colour);
-/// * `S` closed by `c`: dilated by `c`, and then, with the erosion by `r`,
-///   eroded by `r + c` at once: the *core* is the cells all of whose cells
-///   within chamfer distance `r + c` are in the dilated set; beyond a side of
-///   the grid that is not the image border lies outside, beyond the image
-///   border nothing (the border does not erode the pepper);
+/// * the *core*: `S` dilated by `c`, then eroded by `r + c` (the closing's
+///   erosion and the opening's in one): the cells all of whose cells within
+///   chamfer distance `r + c` are in the dilated set; beyond a side of the
+///   grid lies outside, unless that side is the image border (which does not
+///   erode the pepper). This takes a little more than eroding by `c` and then
+///   by `r` (see the test below), and is what the segmentation does;
 /// * of the core's 4-connected blobs, the one the centre-weighted rule
 ///   prefers, each scored by its cells holding a pepper pixel (on the grid:
 ///   the aim point and sigma halved); none eligible: the pepper is kept as it
@@ -168,4 +169,30 @@ pub(super) fn close(px: &mut Image<Px>, radius: u8) -> u32 {
         }
     }
     added
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn chamfer_balls_by_hand() {
+        assert_eq!((chamfer(6, 6), chamfer(-2, 5), chamfer(0, -3)), (24, 17, 9));
+        // Radius 3: the cross; 4: the 3x3 square; 6: the diamond of radius 2.
+        assert_eq!((ball(3).len(), ball(4).len(), ball(6).len()), (5, 9, 13));
+    }
+
+    #[test]
+    fn eroding_by_r_plus_c_takes_more_than_by_c_then_by_r() {
+        // Eroding by c and then by r is eroding by the sum of their balls.
+        // For c = 3, r = 21 (the simulator's close 2 and open 14 on the
+        // grid) that sum lacks the offset (6, 6), which the ball of 24 holds.
+        let sum: Vec<(isize, isize)> = ball(3)
+            .iter()
+            .flat_map(|a| ball(21).into_iter().map(move |b| (a.0 + b.0, a.1 + b.1)))
+            .collect();
+        let at_once = ball(24);
+        assert!(sum.iter().all(|v| at_once.contains(v)));
+        assert!(at_once.contains(&(6, 6)) && !sum.contains(&(6, 6)));
+    }
 }
