@@ -14,13 +14,16 @@
 //! resolution grid over the component's box (a cell is in `S` when at least
 //! half its 2x2 pixels are; radii are halved, rounding up):
 //!
-//! 1. **Close** `S` by `c`: cracks and bites narrower than about `2 c` (lost
-//!    depth along the silhouette or in a lobe's crease) do not count as
-//!    borders in the next step.
-//! 2. **Erode** by `r`: the *core* is what lies farther than `r` from any
-//!    pixel outside the closed `S`. A strip narrower than about `2 r` (the
-//!    stem, the peduncle) has no core; each wide part (the pepper, a leaf the
-//!    stem joined to it) leaves one core blob.
+//! 1. **Close** `S` by `c`, the dilation: cracks and bites narrower than
+//!    about `2 c` (lost depth along the silhouette or in a lobe's crease) do
+//!    not count as borders in the next step.
+//! 2. **Erode** by `r + c`, the closing's erosion and the opening's in one:
+//!    the *core* is what lies farther than `r + c` from any cell outside the
+//!    dilated `S`. A strip narrower than about `2 r` (the stem, the peduncle)
+//!    has no core; each wide part (the pepper, a leaf the stem joined to it)
+//!    leaves one core blob. This takes a little more than eroding by `c` and
+//!    then by `r` would: a chamfer ball of radius `r + c` is larger than the
+//!    sum of those of `r` and `c` (the specification's tests show one case).
 //! 3. **Choose** the core blob the [`Chooser`] prefers, scoring each by its
 //!    cells that hold pixels of the component.
 //! 4. **Dilate** that blob by `r + c` (plus one cell) and intersect with the
