@@ -1,0 +1,68 @@
+//! `pepper-agent run`: serves the arm controller.
+
+#[cfg(feature = "rerun")]
+use crate::options::RerunArgs;
+use crate::options::{StationArgs, init_tracing, runtime, shutdown_signal};
+use anyhow::Result;
+use pepper_agent::run::{RunOptions, run as run_agent};
+use std::path::PathBuf;
+
+/// The arguments of `pepper-agent run`.
+#[derive(clap::Args)]
+pub struct Args {
+    /// Board profile (camera, viewpoints, costs, link).
+    #[arg(long)]
+    pub board: PathBuf,
+    /// Model file (.pcm, from `pepper-train train`).
+    #[arg(long)]
+    pub model: PathBuf,
+    /// Decision log, JSON lines (appended, never truncated).
+    #[arg(long, default_value = "pepper-decisions.jsonl")]
+    pub log: PathBuf,
+    #[command(flatten)]
+    pub station: StationArgs,
+    #[cfg(feature = "rerun")]
+    #[command(flatten)]
+    pub visual: RerunArgs,
+}
+
+/// Runs `pepper-agent run`.
+pub fn run(args: Args) -> Result<()> {
+    let Args {
+        board,
+        model,
+        log,
+        station,
+        #[cfg(feature = "rerun")]
+        visual,
+    } = args;
+    init_tracing("info");
+    #[cfg(feature = "rerun")]
+    let rerun = visual.target(
+        &pepper_formats::safe_write::Guard::new()
+            .input(&board)
+            .input(&model)
+            .input(&log),
+    )?;
+    let opts = RunOptions {
+        #[cfg(feature = "rerun")]
+        rerun,
+        board,
+        model,
+        log,
+        arrival_timeout: station.arrival_timeout()?,
+        port: station.port,
+        spool: station.spool,
+    };
+    let stats = runtime()?.block_on(async { run_agent(opts, shutdown_signal()).await })?;
+    eprintln!(
+        "pepper-agent: {} verdicts ({} degraded), {} errors, {} abandoned, {} moves, {} reconnects",
+        stats.verdicts,
+        stats.degraded,
+        stats.errors,
+        stats.abandoned,
+        stats.moves,
+        stats.reconnects
+    );
+    Ok(())
+}

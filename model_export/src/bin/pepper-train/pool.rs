@@ -1,0 +1,41 @@
+//! `pepper-train pool`: pools evaluation JSONs (several seeds or datasets) into tables per variety and the paired comparison of the learned policy with the paper's rule.
+
+use crate::options::write_json;
+use anyhow::{Context, Result};
+use model_export::pool;
+use pepper_formats::safe_write::Guard;
+use std::path::PathBuf;
+
+/// The arguments of `pepper-train pool`.
+#[derive(clap::Args)]
+pub struct Args {
+    /// Evaluation JSONs written by `evaluate --json`.
+    #[arg(required = true)]
+    pub jsons: Vec<PathBuf>,
+    /// Write the pooled JSON report here.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+}
+
+/// Runs `pepper-train pool`.
+pub fn run(args: Args) -> Result<()> {
+    let Args { jsons, json } = args;
+    let guard = jsons.iter().fold(Guard::new(), |g, j| g.input(j));
+    if let Some(out) = &json {
+        guard.check(out)?;
+    }
+    let mut inputs = Vec::new();
+    for p in &jsons {
+        let text =
+            std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+        let v: serde_json::Value =
+            serde_json::from_str(&text).with_context(|| format!("{}: not JSON", p.display()))?;
+        inputs.push((p.display().to_string(), v));
+    }
+    let pooled = pool::pool(&inputs)?;
+    println!("{}", pool::table(&pooled));
+    if let Some(path) = json {
+        write_json(&path, &pooled)?;
+    }
+    Ok(())
+}
