@@ -30,6 +30,7 @@ fn samples() -> Vec<(&'static str, Message)> {
                 seq: 1,
                 pepper_id: 300,
                 camera: pose(0.0),
+                target: None,
             }),
         ),
         (
@@ -81,6 +82,17 @@ fn samples() -> Vec<(&'static str, Message)> {
                 count: 70_000,
             }),
         ),
+        // Revision 2 (tag 7): the camera of `classify`, which looks along
+        // base +z; the target 0.25 m in front of it, 6.25 cm to one side.
+        (
+            "classify_target",
+            Message::Classify(Classify {
+                seq: 2,
+                pepper_id: 301,
+                camera: pose(0.0),
+                target: Some([0.5625, -0.25, 1.375]),
+            }),
+        ),
     ]
 }
 
@@ -97,6 +109,7 @@ fn worst_cases() -> Vec<Message> {
             seq: u32::MAX,
             pepper_id: u32::MAX,
             camera: p,
+            target: None,
         }),
         Message::MoveTo(MoveTo {
             seq: u32::MAX,
@@ -127,6 +140,12 @@ fn worst_cases() -> Vec<Message> {
             nonce: u64::MAX,
             peer_nonce: u64::MAX,
             count: u32::MAX,
+        }),
+        Message::Classify(Classify {
+            seq: u32::MAX,
+            pepper_id: u32::MAX,
+            camera: p,
+            target: Some([f32::MAX; 3]),
         }),
     ]
 }
@@ -174,11 +193,14 @@ fn worst_cases_fit_the_documented_limits() {
         assert!(f.len() <= MAX_FRAME_LEN);
     }
     // As listed in docs/protocol.md: classify 1+5+5+28, move 1+5+1+28, ack
-    // 1+5, arrived 1+5+28, verdict 1+5+5+1+4+(1+6)+4+4+1, error, heartbeat 1+8+8+5.
-    assert_eq!(sizes, [39, 35, 6, 34, 32, 43, 22]);
-    // The error report with a full text: 1 + (1 + 5) + 3 + (1 + 32).
-    assert_eq!(longest, 43);
+    // 1+5, arrived 1+5+28, verdict 1+5+5+1+4+(1+6)+4+4+1, error 1+(1+5)+3+(1+32),
+    // heartbeat 1+8+8+5, classify with target 1+5+5+28+12.
+    assert_eq!(sizes, [39, 35, 6, 34, 32, 43, 22, 51]);
+    assert_eq!(longest, 51);
     assert!(longest <= MAX_MESSAGE_LEN);
+    // 51 + 4 CRC + 1 COBS + 1 delimiter: 57 bytes, 9 CAN frames of 7.
+    let f = encode(worst_cases().last().unwrap()).unwrap();
+    assert_eq!(f.len(), 57);
 }
 
 #[test]
@@ -260,6 +282,60 @@ fn golden_vectors_match_the_committed_file() {
         }
     }
     assert_eq!(checked, by_name.len());
+}
+
+/// Revision 1 of the protocol as a decoder built from its spec would have
+/// it: tags 0..=6, `Classify` without a target. What an agent (or a
+/// controller) from before tag 7 does with revision-2 bytes.
+mod revision_1 {
+    use pepper_core::protocol::{Ack, Arrived, ErrorReport, Heartbeat, MoveTo, Pose, Verdict};
+    use serde::Deserialize;
+
+    #[derive(Debug, PartialEq, Deserialize)]
+    pub struct Classify {
+        pub seq: u32,
+        pub pepper_id: u32,
+        pub camera: Pose,
+    }
+
+    #[allow(dead_code)]
+    #[derive(Debug, PartialEq, Deserialize)]
+    pub enum Message {
+        Classify(Classify),
+        MoveTo(MoveTo),
+        Ack(Ack),
+        Arrived(Arrived),
+        Verdict(Verdict),
+        Error(ErrorReport),
+        Heartbeat(Heartbeat),
+    }
+}
+
+#[test]
+fn a_revision_1_decoder_reads_classify_without_target_and_refuses_tag_7() {
+    let by_name: std::collections::HashMap<_, _> = samples().into_iter().collect();
+    let plain = postcard::to_allocvec(&by_name["classify"]).unwrap();
+    let old: revision_1::Message = postcard::from_bytes(&plain).unwrap();
+    assert_eq!(
+        old,
+        revision_1::Message::Classify(revision_1::Classify {
+            seq: 1,
+            pepper_id: 300,
+            camera: pose(0.0),
+        })
+    );
+    // Every revision-1 message is the same bytes in both revisions.
+    for (name, m) in samples() {
+        let bytes = postcard::to_allocvec(&m).unwrap();
+        let old = postcard::take_from_bytes::<revision_1::Message>(&bytes);
+        if name == "classify_target" {
+            // Unknown variant index 7: "not a message", dropped unanswered.
+            assert!(old.is_err(), "{old:?}");
+        } else {
+            let (_, rest) = old.unwrap_or_else(|e| panic!("{name}: {e}"));
+            assert!(rest.is_empty(), "{name}");
+        }
+    }
 }
 
 #[test]
@@ -450,13 +526,20 @@ fn arb_pose() -> impl Strategy<Value = Pose> {
 
 fn arb_message() -> impl Strategy<Value = Message> {
     prop_oneof![
-        (any::<u32>(), any::<u32>(), arb_pose()).prop_map(|(seq, pepper_id, camera)| {
-            Message::Classify(Classify {
-                seq,
-                pepper_id,
-                camera,
-            })
-        }),
+        (
+            any::<u32>(),
+            any::<u32>(),
+            arb_pose(),
+            prop::option::of(prop::array::uniform3(any::<f32>()))
+        )
+            .prop_map(|(seq, pepper_id, camera, target)| {
+                Message::Classify(Classify {
+                    seq,
+                    pepper_id,
+                    camera,
+                    target,
+                })
+            }),
         (any::<u32>(), any::<u8>(), arb_pose()).prop_map(|(seq, viewpoint, target)| {
             Message::MoveTo(MoveTo {
                 seq,

@@ -24,9 +24,9 @@ use super::messages::Message;
 pub const FRAME_CRC: Crc<u32> = Crc::<u32>::new(&CRC_32_ISO_HDLC);
 /// Bytes of CRC after the postcard message.
 pub const CRC_LEN: usize = 4;
-/// The longest postcard encoding of a message (the longest real one, an
-/// [`ErrorReport`](super::ErrorReport) with a full text, is 43 bytes; the rest
-/// is headroom for fields appended later).
+/// The longest postcard encoding of a message (the longest real one, a
+/// [`Classify`](super::Classify) naming its target, tag 7, is 51 bytes; the
+/// rest is headroom for messages appended later).
 pub const MAX_MESSAGE_LEN: usize = 64;
 /// The longest COBS-encoded frame without its delimiter: message + CRC + one
 /// COBS overhead byte (one per 254 bytes, so exactly one here).
@@ -408,7 +408,7 @@ mod tests {
 
     #[test]
     fn unknown_tag_is_a_bad_message() {
-        let payload = [7u8, 1];
+        let payload = [8u8, 1];
         let crc = FRAME_CRC.checksum(&payload).to_le_bytes();
         let raw = [payload[0], payload[1], crc[0], crc[1], crc[2], crc[3]];
         let mut enc = [0u8; 16];

@@ -1,8 +1,10 @@
 //! The messages exchanged by the agent and the arm controller.
 //!
 //! Every message is one variant of [`Message`], encoded with postcard (see
-//! `docs/protocol.md` for the byte-level rules). The variant order is the wire
-//! tag and must never change; new messages are appended at the end.
+//! `docs/protocol.md` for the byte-level rules). The wire tags are those of
+//! the private `protocol::wire` module: one per variant in declaration order, plus tag 7 for a
+//! [`Classify`] that names its target (protocol revision 2). Tags never
+//! change; new messages are appended at the end.
 //!
 //! Three families:
 //! * **requests** carry the sender's own sequence number (`seq`) and are
@@ -13,8 +15,10 @@
 //!   [`ErrorReport`] with `seq: Some(..)` refuses either;
 //! * **control**: [`Ack`], [`Heartbeat`] and an [`ErrorReport`] with `seq: None`.
 
-use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
+use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
+
+use super::wire::Tagged;
 
 /// Capacity of [`Verdict::viewpoints`]: all six viewpoints of the paper.
 pub const MAX_VIEWPOINTS: usize = 6;
@@ -116,7 +120,12 @@ impl TryFrom<Pose> for Isometry3<f32> {
 
 /// Controller to agent, request: the camera is at the pepper's initial
 /// viewpoint (viewpoint 0); classify the pepper. Answered by a [`Verdict`].
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+///
+/// Without a target it goes on the wire as tag 0 (`seq`, `pepper_id`,
+/// `camera`), byte for byte as in revision 1 of the protocol; with one as
+/// tag 7, `ClassifyTarget` (the same fields, then `target`), which a
+/// revision-1 agent does not decode (`docs/protocol.md` section 4.1).
+#[derive(Clone, Debug, PartialEq)]
 pub struct Classify {
     /// The controller's sequence number for this request (varint `u32`).
     pub seq: u32,
@@ -124,6 +133,70 @@ pub struct Classify {
     pub pepper_id: u32,
     /// Where the camera is now, camera-to-base.
     pub camera: Pose,
+    /// The pepper the controller means: its estimate of the pepper's centre
+    /// `[x, y, z]` in metres, robot base frame (three `f32`), e.g. from its
+    /// own detector, a few centimetres off. `None`: the pepper nearest the
+    /// optical axis at the working distance.
+    pub target: Option<[f32; 3]>,
+}
+
+/// Why the target of a [`Classify`] is refused (`ErrorCode 2`, bad request).
+/// The messages fit an [`ErrorReport`] text (at most 32 bytes).
+#[derive(Clone, Copy, Debug, PartialEq, thiserror::Error)]
+pub enum TargetError {
+    /// A coordinate is NaN or infinite.
+    #[error("target not finite")]
+    NotFinite,
+    /// The target is not in front of the camera at viewpoint 0: at most
+    /// [`Classify::MIN_TARGET_DEPTH_M`] along the optical axis (behind the
+    /// camera, or in the lens). Usually a point given in the camera frame
+    /// instead of the base frame.
+    #[error("target not in front (z {depth_m:.2} m)")]
+    NotInFront {
+        /// Its depth along the optical axis, m.
+        depth_m: f32,
+    },
+    /// The target is farther than [`Classify::MAX_TARGET_DEPTH_M`] along
+    /// the optical axis: not a pepper the camera at viewpoint 0 is looking at.
+    #[error("target beyond 2 m (z {depth_m:.2} m)")]
+    TooFar {
+        /// Its depth along the optical axis, m.
+        depth_m: f32,
+    },
+}
+
+impl Classify {
+    /// Nearest accepted target depth along the optical axis, m.
+    pub const MIN_TARGET_DEPTH_M: f32 = 0.01;
+    /// Farthest accepted target depth along the optical axis, m (the lab's
+    /// working distance is 0.25 m, a greenhouse's 0.4-0.6 m).
+    pub const MAX_TARGET_DEPTH_M: f32 = 2.0;
+
+    /// The target in the frame of the camera at `camera` (its pose,
+    /// camera-to-base, as [`Pose::to_isometry`] gives it), after checking it:
+    /// finite, and in front of the camera within
+    /// [`MIN_TARGET_DEPTH_M`](Self::MIN_TARGET_DEPTH_M)..=[`MAX_TARGET_DEPTH_M`](Self::MAX_TARGET_DEPTH_M)
+    /// along its optical axis. `Ok(None)` without a target.
+    pub fn target_in_camera(
+        &self,
+        camera: &Isometry3<f32>,
+    ) -> Result<Option<Vector3<f32>>, TargetError> {
+        let Some([x, y, z]) = self.target else {
+            return Ok(None);
+        };
+        if !(x.is_finite() && y.is_finite() && z.is_finite()) {
+            return Err(TargetError::NotFinite);
+        }
+        let local = camera.inverse_transform_point(&Point3::new(x, y, z)).coords;
+        let depth_m = local.z;
+        if depth_m.is_nan() || depth_m < Self::MIN_TARGET_DEPTH_M {
+            return Err(TargetError::NotInFront { depth_m });
+        }
+        if depth_m > Self::MAX_TARGET_DEPTH_M {
+            return Err(TargetError::TooFar { depth_m });
+        }
+        Ok(Some(local))
+    }
 }
 
 /// Agent to controller, request: move the camera to a viewpoint. Answered by
@@ -254,11 +327,14 @@ pub struct Heartbeat {
     pub count: u32,
 }
 
-/// One message on the link. The variant index (declaration order, shown in
-/// each variant's doc) is the first byte on the wire.
+/// One message on the link. The first byte on the wire is the tag shown in
+/// each variant's doc: its declaration order, except that a [`Classify`]
+/// naming a target goes as tag 7 (the private `protocol::wire` module holds
+/// the tag table).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(into = "Tagged", from = "Tagged")]
 pub enum Message {
-    /// Tag 0: [`Classify`].
+    /// Tag 0: [`Classify`] without a target; tag 7 (`ClassifyTarget`) with one.
     Classify(Classify),
     /// Tag 1: [`MoveTo`].
     MoveTo(MoveTo),
@@ -355,6 +431,59 @@ mod tests {
         };
         let iso = p.to_isometry().unwrap();
         assert!((iso.rotation.quaternion().norm() - 1.0).abs() < 1e-6);
+    }
+
+    fn classify(target: Option<[f32; 3]>) -> Classify {
+        Classify {
+            seq: 1,
+            pepper_id: 1,
+            camera: Pose::IDENTITY,
+            target,
+        }
+    }
+
+    #[test]
+    fn the_target_is_checked_and_moved_into_the_camera_frame() {
+        // The camera 0.35 m in front of the base looking along +x (its z):
+        // x_cam = -y_base, y_cam = -z_base, z_cam = x_base - 0.35.
+        let r = nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::new(
+            0.0, 0.0, 1.0, //
+            -1.0, 0.0, 0.0, //
+            0.0, -1.0, 0.0,
+        ));
+        let camera = Isometry3::from_parts(
+            Translation3::new(0.35, 0.0, 0.9),
+            UnitQuaternion::from_rotation_matrix(&r),
+        );
+        assert_eq!(classify(None).target_in_camera(&camera), Ok(None));
+        let local = classify(Some([0.6, 0.02, 0.93]))
+            .target_in_camera(&camera)
+            .unwrap()
+            .unwrap();
+        assert!(
+            (local - Vector3::new(-0.02, -0.03, 0.25)).norm() < 1e-6,
+            "{local}"
+        );
+        // Behind the camera (a camera-frame point sent as if in the base frame).
+        let e = classify(Some([0.0, 0.02, 0.25])).target_in_camera(&camera);
+        assert!(
+            matches!(e, Err(TargetError::NotInFront { depth_m }) if (depth_m + 0.35).abs() < 1e-6)
+        );
+        let e = classify(Some([2.5, 0.0, 0.9])).target_in_camera(&camera);
+        assert!(matches!(e, Err(TargetError::TooFar { depth_m }) if (depth_m - 2.15).abs() < 1e-5));
+        for bad in [f32::NAN, f32::INFINITY, f32::NEG_INFINITY] {
+            let e = classify(Some([0.6, bad, 0.9])).target_in_camera(&camera);
+            assert_eq!(e, Err(TargetError::NotFinite));
+        }
+        // The limits themselves are accepted (a camera at the origin looking
+        // along base z, so that no rounding moves them).
+        let origin = Isometry3::identity();
+        for depth in [Classify::MIN_TARGET_DEPTH_M, Classify::MAX_TARGET_DEPTH_M] {
+            let t = classify(Some([0.1, -0.1, depth]));
+            assert!(t.target_in_camera(&origin).is_ok(), "{depth}");
+        }
+        let t = classify(Some([0.0, 0.0, 0.0]));
+        assert!(t.target_in_camera(&origin).is_err());
     }
 
     #[test]

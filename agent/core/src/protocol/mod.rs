@@ -3,13 +3,16 @@
 //! * [`messages`]: the messages and the wire pose;
 //! * [`frame`]: `COBS(postcard ++ CRC-32) ++ 0x00` framing and the streaming
 //!   decoder;
-//! * [`fragment`]: the same frames over classic CAN.
+//! * [`fragment`]: the same frames over classic CAN;
+//! * `wire` (private): the tag of each message on the wire, and the
+//!   protocol's revisions.
 //!
 //! `docs/protocol.md` is the specification for the controller side.
 
 pub mod fragment;
 pub mod frame;
 pub mod messages;
+mod wire;
 
 pub use fragment::{CanIds, CanPiece, Fragmenter, Reassembler, ReassemblyError, ReassemblyStats};
 pub use frame::{
@@ -18,5 +21,5 @@ pub use frame::{
 };
 pub use messages::{
     Ack, Arrived, Classify, ErrorCode, ErrorReport, ErrorText, Heartbeat, Message, MoveTo, Pose,
-    PoseError, Verdict, Viewpoints,
+    PoseError, TargetError, Verdict, Viewpoints,
 };

@@ -441,6 +441,7 @@ mod tests {
         Request::Classify {
             pepper_id: 3,
             camera: Pose::IDENTITY,
+            target: None,
         }
         .into_message(seq)
     }
@@ -525,6 +526,7 @@ mod tests {
         let classify = Request::Classify {
             pepper_id: 3,
             camera: Pose::IDENTITY,
+            target: None,
         }
         .into_message(1);
         n.on_message(classify.clone(), t0);

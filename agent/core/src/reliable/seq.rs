@@ -100,6 +100,9 @@ pub enum Request {
         pepper_id: u32,
         /// The camera pose.
         camera: Pose,
+        /// The pepper meant, base frame ([`Classify::target`]); `None`: the
+        /// one nearest the optical axis.
+        target: Option<[f32; 3]>,
     },
     /// Agent to controller: move the camera.
     MoveTo {
@@ -114,10 +117,15 @@ impl Request {
     /// The message with sequence number `seq`.
     pub fn into_message(self, seq: u32) -> Message {
         match self {
-            Request::Classify { pepper_id, camera } => Message::Classify(Classify {
+            Request::Classify {
+                pepper_id,
+                camera,
+                target,
+            } => Message::Classify(Classify {
                 seq,
                 pepper_id,
                 camera,
+                target,
             }),
             Request::MoveTo { viewpoint, target } => Message::MoveTo(MoveTo {
                 seq,
