@@ -127,7 +127,7 @@ fn bench(c: &mut Criterion) {
     };
     let mut classifier =
         PepperClassifier::new(Arc::new(model()), config, 640, 480).expect("classifier");
-    let first = classifier.first_view(&frame).expect("first view");
+    let first = classifier.first_view(&frame, None).expect("first view");
     assert!(first.look.view.segment.pixel_count > 20_000, "{first:?}");
 
     let rgbd = RgbdFrame {
@@ -156,7 +156,7 @@ fn bench(c: &mut Criterion) {
     g.bench_function("first_view_640x480", |b| {
         b.iter(|| {
             classifier
-                .first_view(black_box(&frame))
+                .first_view(black_box(&frame), None)
                 .expect("first view")
         })
     });
@@ -170,7 +170,7 @@ fn bench(c: &mut Criterion) {
     );
     let full = median_ms(
         || {
-            black_box(classifier.first_view(&frame).expect("first view"));
+            black_box(classifier.first_view(&frame, None).expect("first view"));
         },
         101,
     );

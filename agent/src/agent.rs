@@ -14,7 +14,8 @@ use super::conversation::{
     unix_ms,
 };
 use super::log::{
-    DecisionLog, LaterView, LogRecord, LoggedStep, LoggedVerdict, Outcome, PepperTimings,
+    DecisionLog, LaterView, LogRecord, LoggedStep, LoggedTarget, LoggedVerdict, Outcome,
+    PepperTimings,
 };
 use crate::link::Reconnect;
 use crate::link::endpoint::Endpoint;
@@ -242,6 +243,7 @@ impl Classifying {
             controller_nonce: format!("{:016x}", job.controller_nonce),
             classify_seq: job.classify.seq,
             pepper_id: job.classify.pepper_id,
+            target: LoggedTarget::new(&job.classify, job.first.and_then(|f| f.target_offset_m)),
             variety: self.variety.clone(),
             policy: self.policy,
             outcome,
@@ -279,10 +281,16 @@ impl Handler for Classifying {
         controller_nonce: u64,
     ) -> Result<(Job, Isometry3<f32>), ErrorReport> {
         let job = Self::new_job(c.clone(), controller_nonce);
-        match c.camera.to_isometry() {
+        let checked = (c.camera.to_isometry())
+            .map_err(|e| format!("bad camera pose: {e}"))
+            .and_then(|pose| {
+                c.target_in_camera(&pose)
+                    .map_err(|e| e.to_string())
+                    .map(|_| pose)
+            });
+        match checked {
             Ok(pose) => Ok((job, pose)),
-            Err(e) => {
-                let why = format!("bad camera pose: {e}");
+            Err(why) => {
                 self.log_job(&job, Outcome::Error, None, false, Some(why.clone()));
                 self.stats.errors += 1;
                 Err(ErrorReport::new(Some(c.seq), ErrorCode::BAD_REQUEST, &why))
@@ -306,7 +314,7 @@ impl Handler for Classifying {
             Ok(frame) if first => StepResult::First(
                 worker
                     .classifier
-                    .first_view(&frame)
+                    .first_view(&frame, request.target)
                     .map_err(StepError::Classify),
             ),
             Ok(frame) => StepResult::Extra(

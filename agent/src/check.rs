@@ -424,7 +424,7 @@ fn camera_and_pipeline(p: &mut Printer<'_>, opts: &CheckOptions, setup: &Setup) 
     };
 
     let t = Instant::now();
-    match classifier.first_view(&frame) {
+    match classifier.first_view(&frame, None) {
         Ok(first) => {
             let took = t.elapsed();
             let l = &first.look;
@@ -517,6 +517,7 @@ fn first_request(
             viewpoint: 0,
         },
         reported_pose: pose,
+        target: None,
     })
 }
 

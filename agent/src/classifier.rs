@@ -10,6 +10,7 @@ use serde::Serialize;
 
 use super::capture::CapturedFrame;
 use super::setup::{DecisionRule, Setup};
+use super::target::cloud_offset_m;
 use super::visual::{ViewSeen, VisualLog};
 use pepper_core::decision::Costs;
 use pepper_core::features::FeatureError;
@@ -117,6 +118,9 @@ pub struct FirstLook {
     pub decided: Decided,
     /// Milliseconds for the entropies and the decision.
     pub decide_ms: f64,
+    /// With a named target: its distance from the centroid of the view-0
+    /// cloud, m (a few cm when the segmented pepper is the one named).
+    pub target_offset_m: Option<f64>,
 }
 
 /// An additional view merged into the cloud, and the decision after it.
@@ -302,8 +306,14 @@ impl PepperClassifier {
 
     /// A new pepper: forgets earlier views, classifies the initial view and
     /// decides on an extra view (eq. 1 and the next-best viewpoint, eq. 3,
-    /// always; the learned policy's step too when it decides).
-    pub fn first_view(&mut self, frame: &CapturedFrame<'_>) -> Result<FirstLook, ClassifyError> {
+    /// always; the learned policy's step too when it decides). `target` is
+    /// the pepper the controller named (its centre, base frame), `None` for
+    /// the pepper nearest the optical axis.
+    pub fn first_view(
+        &mut self,
+        frame: &CapturedFrame<'_>,
+        target: Option<[f32; 3]>,
+    ) -> Result<FirstLook, ClassifyError> {
         self.buffers.perception().clear();
         self.learned = None;
         let look = self.look(frame)?;
@@ -366,6 +376,7 @@ impl PepperClassifier {
             rule,
             decided,
             decide_ms: ms(t),
+            target_offset_m: target.and_then(|t| cloud_offset_m(t, self.buffers.filtered())),
         };
         if self.visual.is_some() {
             self.show(frame, 0, &first.look, Some(&first), &first.decided);
@@ -523,7 +534,7 @@ pub fn classify_offline(
         rgb: &v0.rgb,
         depth: &v0.depth,
     };
-    let first = classifier.first_view(&f0).map_err(wrap(0))?;
+    let first = classifier.first_view(&f0, None).map_err(wrap(0))?;
     let mut out = OfflineVerdict {
         pepper_id,
         mature: first.decided.mature,

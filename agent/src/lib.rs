@@ -14,6 +14,8 @@
 //! * [`classifier`]: perception + model + eq. 1 over buffers allocated once,
 //!   and [`classifier::classify_offline`], the same decision without a link;
 //! * [`log`]: the decision log;
+//! * [`target`]: the pepper the controller names (`Classify.target`) as the
+//!   agent sees it;
 //! * [`link`]: the serial and CAN links with the reliability layer;
 //! * [`conversation`]: the conversation with the controller, one driver for
 //!   `run` and `record` (queue, moves, replies, reboots, reconnects);
@@ -52,4 +54,5 @@ pub mod rerun_log;
 pub mod run;
 pub mod setup;
 pub mod station;
+pub mod target;
 pub mod visual;

@@ -10,6 +10,7 @@ use serde::Serialize;
 
 use super::classifier::{LearnedStep, RuleInputs, ViewTimings};
 use pepper_core::policy::{CandidateSaving, Verdict as PolicyVerdict, has_view};
+use pepper_core::protocol::Classify;
 
 /// How a pepper request ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -117,6 +118,38 @@ impl From<&LearnedStep> for LoggedStep {
     }
 }
 
+/// The pepper the controller named (`Classify.target`), as logged.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct LoggedTarget {
+    /// As received: its centre, m, robot base frame.
+    pub base_m: [f32; 3],
+    /// The same point in the frame of the camera at viewpoint 0 (x right,
+    /// y down, z along the optical axis), m; none when the camera pose was
+    /// unusable.
+    pub camera_m: Option<[f32; 3]>,
+    /// Its distance from the centroid of the segmented view-0 cloud, m
+    /// (`FirstLook::target_offset_m`); none when view 0 was not classified.
+    pub cloud_offset_m: Option<f64>,
+}
+
+impl LoggedTarget {
+    /// The log entry of `classify`'s target, if it names one.
+    pub fn new(classify: &Classify, cloud_offset_m: Option<f64>) -> Option<Self> {
+        let base_m = classify.target?;
+        let camera_m = classify
+            .camera
+            .to_isometry()
+            .ok()
+            .and_then(|pose| classify.target_in_camera(&pose).ok().flatten())
+            .map(|v| [v.x, v.y, v.z]);
+        Some(LoggedTarget {
+            base_m,
+            camera_m,
+            cloud_offset_m,
+        })
+    }
+}
+
 /// One line of the decision log.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct LogRecord {
@@ -128,6 +161,9 @@ pub struct LogRecord {
     pub classify_seq: u32,
     /// The pepper.
     pub pepper_id: u32,
+    /// The pepper the controller named, if it named one (protocol
+    /// revision 2); else the agent took the one nearest the optical axis.
+    pub target: Option<LoggedTarget>,
     /// The model's variety.
     pub variety: String,
     /// The rule that decided on additional views: `paper` or `learned`.
@@ -211,6 +247,7 @@ mod tests {
             controller_nonce: format!("{:016x}", 5),
             classify_seq: seq,
             pepper_id: 9,
+            target: None,
             variety: "red".into(),
             policy: "paper",
             outcome: Outcome::Verdict,
@@ -251,5 +288,41 @@ mod tests {
         assert_eq!(lines[1]["outcome"], "verdict");
         assert_eq!(lines[1]["controller_nonce"], "0000000000000005");
         assert_eq!(lines[1]["verdict"]["viewpoints"][0], 0);
+        assert_eq!(lines[1]["target"], serde_json::Value::Null);
+    }
+
+    #[test]
+    fn a_named_target_is_logged_in_both_frames() {
+        use nalgebra::{Isometry3, Point3};
+        use pepper_core::protocol::Pose;
+        use pepper_core::viewpoint::camera_pose;
+        // Viewpoint 0 of a pepper at (0.6, 0, 0.9), 0.25 m away: the camera
+        // at x = 0.35 looking along +x.
+        let camera: Isometry3<f32> = camera_pose(Point3::new(0.6, 0.0, 0.9), 0.0, 0.0, 0.25);
+        let mut c = Classify {
+            seq: 3,
+            pepper_id: 9,
+            camera: Pose::from(&camera),
+            target: None,
+        };
+        assert_eq!(LoggedTarget::new(&c, Some(0.1)), None);
+        c.target = Some([0.62, 0.01, 0.9]);
+        let t = LoggedTarget::new(&c, Some(0.025)).unwrap();
+        assert_eq!(t.base_m, [0.62, 0.01, 0.9]);
+        // 2 cm farther along the axis; 1 cm towards base +y, which is camera -x.
+        let [x, y, z] = t.camera_m.unwrap();
+        assert!(
+            (x + 0.01).abs() < 1e-5 && y.abs() < 1e-5 && (z - 0.27).abs() < 1e-5,
+            "{t:?}"
+        );
+        let mut line = record(4);
+        line.target = Some(t);
+        let v = serde_json::to_value(&line).unwrap();
+        assert_eq!(v["target"]["cloud_offset_m"], 0.025);
+        assert_eq!(v["target"]["base_m"][0].as_f64().unwrap() as f32, 0.62);
+        // A target the agent refused (behind the camera) still shows as sent.
+        c.target = Some([0.0, 0.0, 0.9]);
+        let t = LoggedTarget::new(&c, None).unwrap();
+        assert_eq!((t.base_m, t.camera_m), ([0.0, 0.0, 0.9], None));
     }
 }

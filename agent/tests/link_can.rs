@@ -41,6 +41,14 @@ async fn messages_cross_in_both_directions() {
             seq: 1,
             pepper_id: 12,
             camera: Pose::IDENTITY,
+            target: None,
+        }),
+        // A Classify naming its target (tag 7), the longest kind of message.
+        Message::Classify(Classify {
+            seq: 2,
+            pepper_id: 13,
+            camera: Pose::IDENTITY,
+            target: Some([0.6, -0.02, 0.91]),
         }),
         Message::Ack(Ack { seq: 1 }),
         Message::Heartbeat(Heartbeat {
@@ -127,11 +135,13 @@ async fn a_lost_piece_loses_one_message_and_foreign_ids_are_ignored() {
         seq: 1,
         pepper_id: 1,
         camera: Pose::IDENTITY,
+        target: None,
     });
     let second = Message::Classify(Classify {
         seq: 2,
         pepper_id: 2,
         camera: Pose::IDENTITY,
+        target: None,
     });
     arm.send(&first).await.unwrap();
     arm.send(&second).await.unwrap();

@@ -307,6 +307,7 @@ async fn after_a_controller_reboot_old_moves_are_not_executed_and_numbers_restar
         Request::Classify {
             pepper_id: 5,
             camera: Pose::IDENTITY,
+            target: None,
         },
         Duration::from_secs(30),
     )
@@ -360,6 +361,7 @@ async fn after_a_controller_reboot_old_moves_are_not_executed_and_numbers_restar
         Request::Classify {
             pepper_id: 6,
             camera: Pose::IDENTITY,
+            target: None,
         },
         Duration::from_secs(30),
     )

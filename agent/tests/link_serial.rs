@@ -17,6 +17,13 @@ fn messages() -> Vec<Message> {
             seq: 1,
             pepper_id: 42,
             camera: Pose::IDENTITY,
+            target: None,
+        }),
+        Message::Classify(Classify {
+            seq: 2,
+            pepper_id: 43,
+            camera: Pose::IDENTITY,
+            target: Some([0.6, -0.02, 0.91]),
         }),
         Message::MoveTo(MoveTo {
             seq: 2,

@@ -322,6 +322,7 @@ mod realsense {
                     viewpoint: 1,
                 },
                 reported_pose: pose,
+                target: None,
             };
             let f = frames
                 .capture(&request)

@@ -107,6 +107,7 @@ fn the_session_over_can_gives_the_offline_verdicts() {
                     Request::Classify {
                         pepper_id: shot.pepper_id,
                         camera: Pose::from(&view0.camera.pose),
+                        target: None,
                     },
                     Duration::from_secs(30),
                 )

@@ -86,6 +86,7 @@ fn random_bytes_do_not_crash_the_agent() {
                 Request::Classify {
                     pepper_id: shot.pepper_id,
                     camera: Pose::from(&view.camera.pose),
+                    target: None,
                 },
                 Duration::from_secs(10),
             )

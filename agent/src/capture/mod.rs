@@ -31,6 +31,11 @@ pub struct CaptureRequest {
     pub key: FrameKey,
     /// The camera pose the arm controller reported (camera to base).
     pub reported_pose: Isometry3<f32>,
+    /// The pepper the controller named in its `Classify` (its centre,
+    /// metres, base frame), the same for every view of the pepper; `None`:
+    /// the pepper nearest the optical axis. Cameras ignore it; it is for
+    /// the classifier.
+    pub target: Option<[f32; 3]>,
 }
 
 /// One RGB-D frame, borrowed from the camera's buffers.

@@ -73,6 +73,7 @@ fn request(pepper_id: u32, viewpoint: u8) -> CaptureRequest {
         },
         // Not the view's pose: the folder camera uses its JSON's.
         reported_pose: Isometry3::identity(),
+        target: None,
     }
 }
 

@@ -554,6 +554,7 @@ impl<L: Reconnect, H: Handler> Conversation<L, H> {
         let request = CaptureRequest {
             key,
             reported_pose: pose,
+            target: active.classify.target,
         };
         let task = tokio::task::spawn_blocking(move || {
             let step = H::step(&mut worker, input, &request);

@@ -55,11 +55,16 @@ struct Script {
     tour: Vec<u8>,
 }
 
-/// The fake camera: panics on one viewpoint, or waits for a go.
+/// The fake camera: panics on one viewpoint, or waits for a go; notes the
+/// named target of every request.
 struct FakeWorker {
     panic_on: Option<u8>,
     gate: Option<mpsc::Receiver<()>>,
+    targets: Targets,
 }
+
+/// `(viewpoint, CaptureRequest::target)` of each view taken.
+type Targets = Arc<Mutex<Vec<(u8, Option<[f32; 3]>)>>>;
 
 impl Script {
     fn note(&self, s: String) {
@@ -101,6 +106,7 @@ impl Handler for Script {
 
     fn step(worker: &mut FakeWorker, _: (), request: &CaptureRequest) -> u8 {
         let v = request.key.viewpoint;
+        worker.targets.lock().unwrap().push((v, request.target));
         if worker.panic_on == Some(v) {
             panic!("camera on fire at viewpoint {v}");
         }
@@ -193,6 +199,7 @@ fn plain() -> FakeWorker {
     FakeWorker {
         panic_on: None,
         gate: None,
+        targets: Targets::default(),
     }
 }
 
@@ -201,6 +208,7 @@ fn classify(pepper_id: u32) -> Request {
     Request::Classify {
         pepper_id,
         camera: Pose::from(&pose),
+        target: None,
     }
 }
 
@@ -298,6 +306,53 @@ async fn a_pepper_takes_two_extra_views_then_gets_its_reply() {
 }
 
 #[tokio::test(start_paused = true)]
+async fn a_named_target_reaches_every_view_of_its_pepper_only() {
+    let targets = Targets::default();
+    let worker = FakeWorker {
+        targets: targets.clone(),
+        ..plain()
+    };
+    let mut b = bench(&[3], worker, 8);
+    let Request::Classify {
+        pepper_id, camera, ..
+    } = classify(7)
+    else {
+        unreachable!()
+    };
+    let target = [0.61, -0.02, 0.99];
+    let named = Request::Classify {
+        pepper_id,
+        camera,
+        target: Some(target),
+    };
+    // Sent as tag 7; then a pepper without a target (tag 0).
+    let seq = b
+        .controller
+        .request(named, Duration::from_secs(30))
+        .await
+        .unwrap();
+    let (moves, reply) = serve_moves(&mut b.controller).await;
+    assert_eq!(
+        (moves.len(), reply),
+        (1, done(seq, ErrorCode::RECORDED, "done"))
+    );
+    let seq = b
+        .controller
+        .request(classify(8), Duration::from_secs(30))
+        .await
+        .unwrap();
+    let (_, reply) = serve_moves(&mut b.controller).await;
+    assert_eq!(reply, done(seq, ErrorCode::RECORDED, "done"));
+    let (stats, j) = stop(b).await;
+    assert_eq!(stats.moves, 2);
+    assert_eq!(j.len(), 6, "{j:?}");
+    assert_eq!(
+        *targets.lock().unwrap(),
+        [(0, Some(target)), (3, Some(target)), (0, None), (3, None)]
+    );
+}
+
+#[tokio::test(start_paused = true)]
 async fn a_refused_or_silent_move_ends_the_pepper_through_the_handler() {
     let mut b = bench(&[2], plain(), 8);
     let seq = b
@@ -348,6 +403,7 @@ async fn refusals_busy_and_wrong_requests_get_error_replies() {
     let gated = FakeWorker {
         panic_on: None,
         gate: Some(rx),
+        targets: Targets::default(),
     };
     let mut b = bench(&[], gated, 1);
     // Pepper 0 is refused by the handler when it starts.
@@ -432,6 +488,7 @@ async fn a_controller_reboot_abandons_the_pepper_in_progress_and_the_queue() {
     let gated = FakeWorker {
         panic_on: None,
         gate: Some(rx),
+        targets: Targets::default(),
     };
     let mut b = bench(&[], gated, 8);
     // Pepper 0 (refused at once) brings both sides in sync; then pepper 1 is
@@ -489,6 +546,7 @@ async fn a_worker_panic_ends_the_session_with_an_error_not_a_fake_link_error() {
     let burning = FakeWorker {
         panic_on: Some(2),
         gate: None,
+        targets: Targets::default(),
     };
     let mut b = bench(&[2], burning, 8);
     b.controller
@@ -600,6 +658,7 @@ async fn a_link_reset_abandons_the_pepper_with_error_8_and_the_next_copy_gets_it
         seq: s,
         pepper_id: 1,
         camera,
+        target: None,
     });
     c.send(&copy).await.unwrap();
     assert_eq!(error_reply(&mut c).await, got);
