@@ -243,6 +243,13 @@ impl DatasetSource for SimDataset {
         Ok(r.remove(0).view)
     }
 
+    /// The pepper's true centre: the origin of its frame in the scene (the
+    /// aim point plus the placement error).
+    fn target_centre(&self, shot: &ShotLabel) -> Result<Option<[f32; 3]>, DatasetError> {
+        let c = self.scene(shot)?.pepper_pose.translation.vector;
+        Ok(Some([c.x as f32, c.y as f32, c.z as f32]))
+    }
+
     fn load_shot(&self, shot: &ShotLabel) -> Result<Vec<View>, DatasetError> {
         let all: Vec<u8> = (0..VIEWPOINTS).collect();
         Ok(self

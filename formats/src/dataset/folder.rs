@@ -6,6 +6,7 @@ use pepper_core::camera::DepthCamera;
 
 use super::{
     DatasetError, DatasetSource, ShotLabel, VIEWPOINTS, View, ViewMeta, png_io, read_labels,
+    read_target_centre,
 };
 
 /// The files of viewpoint `i` in a shot folder.
@@ -202,6 +203,11 @@ pub fn read_recorded_view(
 impl DatasetSource for FolderDataset {
     fn describe(&self) -> String {
         self.root.display().to_string()
+    }
+
+    fn target_centre(&self, shot: &ShotLabel) -> Result<Option<[f32; 3]>, DatasetError> {
+        let json = view_files(&self.root.join(shot.shot_dir()), 0).json;
+        read_target_centre(&json)
     }
 
     fn labels(&self) -> &[ShotLabel] {

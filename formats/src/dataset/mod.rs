@@ -29,7 +29,7 @@ pub use png_io::{
     write_gray16, write_rgb8,
 };
 pub use subset::Subset;
-pub use view_json::{ViewMeta, distortion_name};
+pub use view_json::{TARGET_CENTRE, ViewMeta, distortion_name, read_target_centre};
 
 use std::path::PathBuf;
 
@@ -78,6 +78,15 @@ pub trait DatasetSource: Send + Sync {
     /// Loads all six views of one shot, in viewpoint order.
     fn load_shot(&self, shot: &ShotLabel) -> Result<Vec<View>, DatasetError> {
         (0..VIEWPOINTS).map(|v| self.load_view(shot, v)).collect()
+    }
+
+    /// The true centre of the shot's pepper (metres, robot base frame), when
+    /// the source knows it: the simulator does; a folder does when the
+    /// shot's `view0.json` has the optional `target_centre_m`. The emulated
+    /// arm names its target from it (`pepper-sim arm`).
+    fn target_centre(&self, shot: &ShotLabel) -> Result<Option<[f32; 3]>, DatasetError> {
+        let _ = shot;
+        Ok(None)
     }
 }
 

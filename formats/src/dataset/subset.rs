@@ -52,6 +52,10 @@ impl<S: DatasetSource> DatasetSource for Subset<S> {
     fn load_view(&self, shot: &ShotLabel, viewpoint: u8) -> Result<View, DatasetError> {
         self.inner.load_view(shot, viewpoint)
     }
+
+    fn target_centre(&self, shot: &ShotLabel) -> Result<Option<[f32; 3]>, DatasetError> {
+        self.inner.target_centre(shot)
+    }
 }
 
 impl DatasetSource for Box<dyn DatasetSource> {
@@ -66,6 +70,10 @@ impl DatasetSource for Box<dyn DatasetSource> {
     fn load_view(&self, shot: &ShotLabel, viewpoint: u8) -> Result<View, DatasetError> {
         self.as_ref().load_view(shot, viewpoint)
     }
+
+    fn target_centre(&self, shot: &ShotLabel) -> Result<Option<[f32; 3]>, DatasetError> {
+        self.as_ref().target_centre(shot)
+    }
 }
 
 impl<T: DatasetSource + ?Sized> DatasetSource for &T {
@@ -79,5 +87,9 @@ impl<T: DatasetSource + ?Sized> DatasetSource for &T {
 
     fn load_view(&self, shot: &ShotLabel, viewpoint: u8) -> Result<View, DatasetError> {
         (**self).load_view(shot, viewpoint)
+    }
+
+    fn target_centre(&self, shot: &ShotLabel) -> Result<Option<[f32; 3]>, DatasetError> {
+        (**self).target_centre(shot)
     }
 }

@@ -87,6 +87,35 @@ fn folder_round_trip_is_exact() {
     assert_eq!(loaded[2].meta().camera(), loaded[2].camera);
 }
 
+#[test]
+fn the_target_centre_is_read_from_view0_when_present() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (l, _) = make_dataset(tmp.path());
+    let ds = FolderDataset::open(tmp.path()).unwrap();
+    // Lab datasets have none.
+    assert_eq!(ds.target_centre(&l).unwrap(), None);
+    let file = tmp.path().join(l.shot_dir()).join("view0.json");
+    let plain = std::fs::read_to_string(&file).unwrap();
+    let with = |value: &str| {
+        let text = plain.replacen('{', &format!("{{\n  \"target_centre_m\": {value},"), 1);
+        std::fs::write(&file, text).unwrap();
+    };
+    with("[0.61, -0.02, 0.905]");
+    assert_eq!(ds.target_centre(&l).unwrap(), Some([0.61, -0.02, 0.905]));
+    // The view itself reads as before, the field ignored.
+    assert_eq!(ds.load_view(&l, 0).unwrap().meta(), small_view(0).meta());
+    with("null");
+    assert_eq!(ds.target_centre(&l).unwrap(), None);
+    for bad in ["[0.6, 0.0]", "[0.6, \"x\", 0.9]", "0.6"] {
+        with(bad);
+        let e = ds.target_centre(&l).unwrap_err().to_string();
+        assert!(
+            e.contains("view0.json") && e.contains("target_centre_m"),
+            "{bad}: {e}"
+        );
+    }
+}
+
 fn err_of(root: &Path, l: &ShotLabel, vp: u8) -> String {
     let ds = FolderDataset::open(root).unwrap();
     ds.load_view(l, vp).unwrap_err().to_string()

@@ -1,5 +1,6 @@
 //! `view<i>.json`: the camera of one view (intrinsics in Open3D's field names,
-//! librealsense's distortion model, depth scale, camera-to-base pose).
+//! librealsense's distortion model, depth scale, camera-to-base pose), and
+//! the optional true centre of the target pepper ([`read_target_centre`]).
 
 use std::path::Path;
 
@@ -204,6 +205,25 @@ impl ViewMeta {
         Self::parse(&text, path)
     }
 }
+
+/// The optional `target_centre_m` of a `view<i>.json`: the true centre of
+/// the shot's target pepper, `[x, y, z]` in metres, robot base frame (scenes
+/// with several peppers write it; lab datasets do not). `None` when absent;
+/// an error naming the file and field when it is not three finite numbers.
+pub fn read_target_centre(path: &Path) -> Result<Option<[f32; 3]>, DatasetError> {
+    let text = std::fs::read_to_string(path).map_err(|e| DatasetError::io(path, e))?;
+    let root: Value = serde_json::from_str(&text).map_err(|source| DatasetError::JsonSyntax {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    if root.get(TARGET_CENTRE).is_none_or(Value::is_null) {
+        return Ok(None);
+    }
+    Fields { path }.floats(&root, TARGET_CENTRE).map(Some)
+}
+
+/// The key of [`read_target_centre`].
+pub const TARGET_CENTRE: &str = "target_centre_m";
 
 /// Field extraction with errors that name the field.
 struct Fields<'p> {

@@ -27,6 +27,22 @@ fn bad_flags_and_params_are_refused() {
     ]);
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success() && err.contains("--time-scale"), "{err}");
+    let arm = ["arm", "--port", "p", "--dataset", "sim:1", "--spool", "s"];
+    for sigma in ["0.11", "-0.01", "nan", "2cm"] {
+        let flag = format!("--target-sigma-m={sigma}");
+        let o = sim(&[&arm[..], &[flag.as_str()]].concat());
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(
+            !o.status.success() && err.contains("--target-sigma-m"),
+            "{sigma}: {err}"
+        );
+    }
+    let o = sim(&[&arm[..], &["--no-target", "--target-sigma-m", "0.01"]].concat());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && err.contains("--no-target") && err.contains("--target-sigma-m"),
+        "{err}"
+    );
     let d = tempfile::tempdir().unwrap();
     let params = d.path().join("p.toml");
     std::fs::write(&params, "[physical]\ndepth_sigma_at_25cm_m = nan\n").unwrap();

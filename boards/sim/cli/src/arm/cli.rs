@@ -9,6 +9,7 @@ use pepper_formats::VarietyChoice;
 use pepper_formats::board::LinkProfile;
 
 use super::faults::FaultSpec;
+use super::target::{self, Detector};
 use super::{Arm, ArmConfig};
 
 /// Arguments of `pepper-sim arm`.
@@ -63,6 +64,18 @@ pub struct ArmArgs {
     /// Write the report (truth, verdicts, move executions) here, JSON lines.
     #[arg(long)]
     report: Option<PathBuf>,
+    /// Name no target in Classify (protocol revision 1's message, for an
+    /// agent that predates targets): the agent takes the pepper nearest the
+    /// optical axis.
+    #[arg(long, conflicts_with_all = ["target_sigma_m", "target_seed"])]
+    no_target: bool,
+    /// Standard deviation of the named target's error on each base-frame
+    /// axis, metres, 0..=0.1 (the emulated detector: truth + N(0, sigma)).
+    #[arg(long, default_value_t = target::DEFAULT_SIGMA_M, value_parser = target::sigma_m)]
+    target_sigma_m: f64,
+    /// Seed of the target errors (one draw per pepper and repetition).
+    #[arg(long, default_value_t = 1)]
+    target_seed: u64,
 }
 
 fn seconds(name: &str, v: f64) -> Result<Duration> {
@@ -103,6 +116,10 @@ pub fn run(a: ArmArgs) -> Result<()> {
         classify_timeout: seconds("classify-timeout-s", a.classify_timeout_s)?,
         max_attempts: 10,
         report: a.report,
+        target: (!a.no_target).then_some(Detector {
+            sigma_m: a.target_sigma_m,
+            seed: a.target_seed,
+        }),
     };
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()

@@ -4,8 +4,9 @@
 //!
 //! For each pepper it places the camera at viewpoint 0, takes that view from
 //! its [`DatasetSource`] (the simulator renders it on demand; a folder of
-//! recordings works too), sends `Classify` and spools the frame (see
-//! `pepper_formats::spool`). On `MoveTo` it waits the board's move time
+//! recordings works too), sends `Classify` naming the pepper (its centre
+//! with a detector error, [`target`]; none with `--no-target`) and spools
+//! the frame (see `pepper_formats::spool`). On `MoveTo` it waits the board's move time
 //! for that viewpoint (scaled by `--time-scale`), spools that viewpoint's view
 //! and answers `Arrived` with the pose reached: the view's own pose, which
 //! includes the arm's repeatability error. It counts how often each move
@@ -17,6 +18,7 @@ pub mod cli;
 pub mod faults;
 pub mod port;
 pub mod report;
+pub mod target;
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -38,6 +40,7 @@ use tokio_serial::SerialStream;
 use faults::{FaultKind, FaultPlan, FaultSpec, FaultyIo, SharedPlan};
 use port::ArmPort;
 use report::{MoveRecord, PepperOutcome, PepperRecord, Report, Summary};
+use target::{Detector, NamedTarget};
 
 /// The emulated arm's link: frames through the fault wrapper, incoming
 /// messages through the drop filter.
@@ -80,7 +83,18 @@ pub struct ArmConfig {
     pub max_attempts: u32,
     /// The report file (JSON lines).
     pub report: Option<PathBuf>,
+    /// How the arm names each pepper in its `Classify`; `None`: it names
+    /// none (protocol revision 1's `Classify`, `--no-target`).
+    pub target: Option<Detector>,
 }
+
+/// Attempts in a row whose `Classify` naming a target went unacknowledged,
+/// the agent's heartbeats in sync all along and no such `Classify` ever
+/// answered by that agent, after which the agent is taken for a revision-1
+/// one that drops tag 7 (`docs/protocol.md` section 4.1). Three: a lossy
+/// line loses all 4 sends of 3 requests in a row only with odds below 1e-5
+/// even at a 20 % frame loss.
+const UNACKED_TARGETS_BEFORE_GIVING_UP: u32 = 3;
 
 /// Opens a `--dataset` argument: `sim:SEED` renders the simulated paper
 /// dataset on demand with the arm's own board (camera and viewpoints), a
@@ -138,6 +152,10 @@ pub struct Arm {
     moves: BTreeMap<(u64, u32), MoveRecord>,
     reboots: u32,
     disconnects: u32,
+    /// The agent boot (nonce) that has answered a `Classify` naming a target.
+    targets_understood_by: Option<u64>,
+    /// Attempts in a row whose `Classify` naming a target got no Ack.
+    unacked_targets: u32,
 }
 
 fn endpoint_config() -> NodeConfig {
@@ -168,6 +186,8 @@ impl Arm {
             moves: BTreeMap::new(),
             reboots: 0,
             disconnects: 0,
+            targets_understood_by: None,
+            unacked_targets: 0,
         })
     }
 
@@ -190,6 +210,54 @@ impl Arm {
             .await
             .context("view loader")?
             .with_context(|| format!("pepper {} viewpoint {viewpoint}", shot.pepper_id))
+    }
+
+    /// The target to name for `shot` (its truth may take a scene build:
+    /// off the executor).
+    async fn name_target(
+        &self,
+        detector: Detector,
+        shot: ShotLabel,
+        view0: &View,
+    ) -> Result<NamedTarget> {
+        let source = self.source.clone();
+        let board = self.cfg.board.clone();
+        let camera = view0.camera.pose;
+        tokio::task::spawn_blocking(move || detector.name(&*source, &board, &shot, &camera))
+            .await
+            .context("target truth")?
+    }
+
+    /// A `Classify` naming a target got no Ack: after
+    /// [`UNACKED_TARGETS_BEFORE_GIVING_UP`] such attempts in a row from an
+    /// agent in sync that never answered one, it is a revision-1 agent and
+    /// the run stops with an error that says so.
+    fn unacknowledged_target(&mut self) -> Result<()> {
+        let agent = self.endpoint.peer_nonce();
+        let in_sync = self.endpoint.is_synced() && self.endpoint.peer_is_up();
+        if !in_sync || agent.is_none() || self.targets_understood_by == agent {
+            return Ok(());
+        }
+        self.unacked_targets += 1;
+        if self.unacked_targets >= UNACKED_TARGETS_BEFORE_GIVING_UP {
+            bail!(
+                "the agent on {} never acknowledged a Classify naming its target (tag 7) in {} \
+                 attempts, its heartbeats in sync all along: it speaks protocol revision 1, \
+                 which has no targets (docs/protocol.md section 4.1); run the arm with --no-target",
+                self.port.path().display(),
+                self.unacked_targets
+            );
+        }
+        Ok(())
+    }
+
+    /// The agent answered `c`: if it named a target, this agent boot
+    /// understands revision 2.
+    fn target_answered(&mut self, c: &pepper_core::protocol::Classify) {
+        if c.target.is_some() {
+            self.targets_understood_by = self.endpoint.peer_nonce();
+            self.unacked_targets = 0;
+        }
     }
 
     async fn spool_view(&self, key: FrameKey, view: View) -> Result<PathBuf> {
@@ -286,6 +354,10 @@ impl Arm {
         let mut record = PepperRecord::new(&shot);
         let view0 = self.load(shot, 0).await?;
         let pose0 = Pose::from(&view0.camera.pose);
+        if let Some(detector) = self.cfg.target {
+            record.target = Some(self.name_target(detector, shot, &view0).await?);
+        }
+        let target = record.target.as_ref().map(|t| t.sent_m);
         let mut spooled: Vec<PathBuf> = Vec::new();
         'attempt: loop {
             record.attempts += 1;
@@ -312,6 +384,7 @@ impl Arm {
                     Request::Classify {
                         pepper_id: shot.pepper_id,
                         camera: pose0,
+                        target,
                     },
                     self.cfg.classify_timeout,
                 )
@@ -431,6 +504,7 @@ impl Arm {
                             request: Message::Classify(c),
                             reply: Message::Verdict(v),
                         } if c.seq == seq => {
+                            self.target_answered(&c);
                             record.verdict = Some(v.into());
                             record.outcome = PepperOutcome::Verdict;
                             break 'attempt;
@@ -438,35 +512,45 @@ impl Arm {
                         Event::Failed {
                             request: Message::Classify(c),
                             reason,
-                        } if c.seq == seq => match reason {
-                            FailReason::Refused(e) if e.code == ErrorCode::BUSY => {
-                                sleep(Duration::from_millis(100)).await;
-                                continue 'attempt;
+                        } if c.seq == seq => {
+                            if matches!(reason, FailReason::Refused(_)) {
+                                self.target_answered(&c);
                             }
-                            FailReason::Refused(e) if e.code == ErrorCode::ABANDONED => {
-                                // The agent dropped it after a link reset:
-                                // present the pepper again (a new number).
-                                record.retries.push("Abandoned".into());
-                                continue 'attempt;
+                            match reason {
+                                FailReason::NoAck if c.target.is_some() => {
+                                    self.unacknowledged_target()?;
+                                    record.retries.push(format!("{:?}", FailReason::NoAck));
+                                    continue 'attempt;
+                                }
+                                FailReason::Refused(e) if e.code == ErrorCode::BUSY => {
+                                    sleep(Duration::from_millis(100)).await;
+                                    continue 'attempt;
+                                }
+                                FailReason::Refused(e) if e.code == ErrorCode::ABANDONED => {
+                                    // The agent dropped it after a link reset:
+                                    // present the pepper again (a new number).
+                                    record.retries.push("Abandoned".into());
+                                    continue 'attempt;
+                                }
+                                FailReason::Refused(e) if e.code == ErrorCode::RECORDED => {
+                                    record.outcome = PepperOutcome::Recorded;
+                                    break 'attempt;
+                                }
+                                FailReason::Refused(e) => {
+                                    record.outcome = PepperOutcome::Error;
+                                    record.error = Some(format!("code {}: {}", e.code.0, e.text));
+                                    break 'attempt;
+                                }
+                                other => {
+                                    tracing::info!(
+                                        "arm: pepper {} classify {seq} failed ({other:?}); asking again",
+                                        shot.pepper_id
+                                    );
+                                    record.retries.push(format!("{other:?}"));
+                                    continue 'attempt;
+                                }
                             }
-                            FailReason::Refused(e) if e.code == ErrorCode::RECORDED => {
-                                record.outcome = PepperOutcome::Recorded;
-                                break 'attempt;
-                            }
-                            FailReason::Refused(e) => {
-                                record.outcome = PepperOutcome::Error;
-                                record.error = Some(format!("code {}: {}", e.code.0, e.text));
-                                break 'attempt;
-                            }
-                            other => {
-                                tracing::info!(
-                                    "arm: pepper {} classify {seq} failed ({other:?}); asking again",
-                                    shot.pepper_id
-                                );
-                                record.retries.push(format!("{other:?}"));
-                                continue 'attempt;
-                            }
-                        },
+                        }
                         _ => {}
                     },
                     Wake::MoveDue => {

@@ -1,5 +1,5 @@
 //! The emulated arm's report: JSON lines, one `pepper` line per pepper (its
-//! truth, the verdict received, retries and faults) and a final `summary`
+//! truth, the target named, the verdict received, retries and faults) and a final `summary`
 //! line (every move request with how often it was executed, the faults
 //! injected). `pepper-agent demo` and the bench tests read it.
 
@@ -12,6 +12,8 @@ use anyhow::{Context, Result};
 use pepper_core::protocol::Verdict;
 use pepper_formats::dataset::ShotLabel;
 use serde::{Deserialize, Serialize};
+
+use super::target::NamedTarget;
 
 /// How a pepper ended for the controller.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -74,6 +76,8 @@ pub struct PepperRecord {
     pub class: u8,
     /// The truth.
     pub mature: bool,
+    /// The target named in its `Classify` (none with `--no-target`).
+    pub target: Option<NamedTarget>,
     /// How it ended.
     pub outcome: PepperOutcome,
     /// The verdict.
@@ -99,6 +103,7 @@ impl PepperRecord {
             variety: shot.variety.to_string(),
             class: shot.class,
             mature: shot.mature,
+            target: None,
             outcome: PepperOutcome::Lost,
             verdict: None,
             error: None,
