@@ -15,10 +15,12 @@ use pepper_core::voxel_grid::ColoredPoint;
 /// How far the named target lies from the centroid of `cloud` (base
 /// frame, m); `None` for an empty cloud.
 ///
-/// The centroid of a segmented view is that of the visible skin, about half
-/// a radius in front of the pepper's centre, so with a perfect target the
-/// offset is 1-3 cm for the paper's peppers; a target on another pepper
-/// is at least a pepper's width (6 cm) away.
+/// The centroid of a segmented view is that of the visible skin, in front of
+/// the pepper's centre, so even a perfect target is some centimetres off:
+/// 2.7-3.6 cm for five of six lab peppers of `sim:1` named by their aim
+/// point (`tests/tests/target.rs`), 8.6 cm for the sixth, a green pepper
+/// behind two leaves whose segmentation took in leaf. A target on another
+/// pepper is at least a pepper's width (6 cm) away.
 pub fn cloud_offset_m(target: [f32; 3], cloud: &[ColoredPoint]) -> Option<f64> {
     if cloud.is_empty() {
         return None;

@@ -378,6 +378,11 @@ pub struct RunSpec {
     /// The agent's program and leading arguments instead of the x86 build,
     /// e.g. `["qemu-aarch64", "-L", "/usr/aarch64-linux-gnu", ".../pepper-agent"]`.
     pub agent_command: Option<Vec<String>>,
+    /// More arguments of `pepper-sim arm` (e.g. `--target-sigma-m 0`).
+    pub arm_args: Vec<String>,
+    /// The emulated arm's program instead of this build's `pepper-sim`
+    /// (another build's, for the compatibility tests).
+    pub arm_program: Option<PathBuf>,
 }
 
 impl Default for RunSpec {
@@ -399,6 +404,8 @@ impl Default for RunSpec {
             board: None,
             model: None,
             agent_command: None,
+            arm_args: Vec::new(),
+            arm_program: None,
         }
     }
 }
@@ -552,7 +559,7 @@ impl ArmProcess {
         let spool = dir.join("spool");
         let report = dir.join("report.jsonl");
         let stderr = dir.join("arm.stderr");
-        let mut arm = Command::new(&binaries().sim);
+        let mut arm = Command::new(spec.arm_program.as_ref().unwrap_or(&binaries().sim));
         arm.arg("arm")
             .arg("--port")
             .arg(&tty)
@@ -583,6 +590,7 @@ impl ArmProcess {
         for fault in &spec.faults {
             arm.arg("--fault").arg(fault);
         }
+        arm.args(&spec.arm_args);
         let child = arm.spawn().context("starting pepper-sim arm")?;
         Ok(ArmProcess {
             child,
