@@ -11,9 +11,11 @@
 # AddressSanitizer: the crates under test forbid unsafe code), so CI needs
 # only `rustup toolchain install nightly`.
 #
-# Corpora: board_profile is seeded with boards/*.toml, ply, view_json and
-# labels_csv with small valid files written here, model_loader with
-# FUZZ_MODEL_SEED (a .pcm file) when given. A crash leaves its input in
+# Corpora: board_profile is seeded with boards/*.toml, frame_decoder with
+# every golden frame of docs/protocol.md (each message kind, tag 7 included;
+# one file each and one with all of them, behind the chunk-length byte), ply,
+# view_json and labels_csv with small valid files written here, model_loader
+# with FUZZ_MODEL_SEED (a .pcm file) when given. A crash leaves its input in
 # fuzz/artifacts/<target>/.
 # Usage: scripts/fuzz.sh [seconds-per-target] [target...]
 set -euo pipefail
@@ -27,8 +29,17 @@ if ! cargo +nightly --version >/dev/null 2>&1; then
 fi
 
 seed() {
-  mkdir -p corpus/board_profile corpus/model_loader corpus/ply corpus/view_json corpus/labels_csv
+  mkdir -p corpus/board_profile corpus/model_loader corpus/ply corpus/view_json corpus/labels_csv \
+    corpus/frame_decoder
   cp "$root"/boards/*.toml corpus/board_profile/
+  python3 - "$root/agent/core/tests/golden/protocol_vectors.txt" corpus/frame_decoder <<'PY'
+import pathlib, re, sys
+golden, out = pathlib.Path(sys.argv[1]).read_text(), pathlib.Path(sys.argv[2])
+frames = re.findall(r"\[(\w+)\](?:\n.*){3}\nframe   (.*)", golden)
+for name, hexes in frames:
+    (out / f"golden-{name}").write_bytes(b"\x07" + bytes.fromhex(hexes.replace(" ", "")))
+(out / "golden-all").write_bytes(b"\x40" + b"".join(bytes.fromhex(h.replace(" ", "")) for _, h in frames))
+PY
   if [ -n "${FUZZ_MODEL_SEED:-}" ]; then
     cp "$FUZZ_MODEL_SEED" corpus/model_loader/
   fi

@@ -6,7 +6,9 @@
 # edge cases, the reliability layer on a fake clock, the threaded controller
 # against a scripted agent, and the real `pepper-agent run` over ptys (a clean
 # run against `pepper-agent offline`, and the fault kinds of the Rust bench
-# tests). Builds the release programs it needs. About a minute here.
+# tests). Builds the release programs it needs. About a minute here. With
+# PEPPER_OLD_AGENT=.../pepper-agent (a build from before protocol revision 2)
+# it also checks that such an agent is recognised when a target is named.
 #   scripts/test-controller-py.sh
 set -euo pipefail
 cd "$(dirname "$0")/.."

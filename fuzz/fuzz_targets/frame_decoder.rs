@@ -1,10 +1,12 @@
 //! Fuzzes the streaming frame decoder and the CAN reassembler: any bytes, cut
 //! into chunks at fuzzer-chosen points, must never panic, the counters must add
-//! up, and every decoded message must re-encode to a frame that decodes to it.
+//! up, and every decoded message must re-encode to a frame that decodes to it
+//! (the same postcard bytes: a Classify naming a target stays tag 7, one
+//! without stays tag 0). scripts/fuzz.sh seeds it with every golden frame.
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
-use pepper_core::protocol::{FrameDecoder, Reassembler, encode};
+use pepper_core::protocol::{FrameDecoder, Message, Reassembler, encode};
 
 fuzz_target!(|data: &[u8]| {
     // The first byte picks the chunk length.
@@ -20,8 +22,15 @@ fuzz_target!(|data: &[u8]| {
             if let Ok(m) = r {
                 let f = encode(&m).expect("a decoded message re-encodes");
                 let mut again = FrameDecoder::new();
-                let back: Option<_> = again.feed(&f).next();
-                assert!(matches!(back, Some(Ok(_))));
+                let back = again.feed(&f).next();
+                let Some(Ok(back)) = back else {
+                    panic!("{m:?} re-encoded to a frame that does not decode: {back:?}");
+                };
+                // Bitwise (NaN payloads compare unequal as floats).
+                assert_eq!(encode(&back).unwrap(), f, "{m:?}");
+                if let (Message::Classify(a), Message::Classify(b)) = (&m, &back) {
+                    assert_eq!(a.target.is_some(), b.target.is_some());
+                }
             }
         }
     }

@@ -67,9 +67,11 @@ class FakeAgent:
     """An agent on ``transport``: its endpoint acknowledges and heartbeats;
     each new Classify runs ``behaviour(agent, classify)`` on a worker thread,
     one at a time in arrival order (as pepper-agent serves peppers); the
-    behaviour may call :meth:`move` and :meth:`reply`."""
+    behaviour may call :meth:`move` and :meth:`reply`. With ``revision=1``
+    it is an agent from before targets: a Classify naming a target (tag 7)
+    is not a message to it, dropped unanswered."""
 
-    def __init__(self, transport, behaviour, nonce=0xA6E7_0000_0000_0001, send_acks=True):
+    def __init__(self, transport, behaviour, nonce=0xA6E7_0000_0000_0001, send_acks=True, revision=2):
         self.t = transport
         self.behaviour = behaviour
         self.cond = threading.Condition()
@@ -81,6 +83,8 @@ class FakeAgent:
         self.classifies = []
         self.errors = []
         self.send_acks = send_acks
+        self.revision = revision
+        self.dropped = 0
         self._stop = threading.Event()
         self._jobs = queue.Queue()
         self._thread = threading.Thread(target=self._loop, daemon=True)
@@ -110,6 +114,9 @@ class FakeAgent:
             with self.cond:
                 for m in self.dec.feed(data):
                     if isinstance(m, FrameError):
+                        continue
+                    if self.revision < 2 and isinstance(m, Classify) and m.target is not None:
+                        self.dropped += 1  # tag 7: "not a message" to revision 1
                         continue
                     self.received.append(m)
                     out, ev = self.ep.receive(m, time.monotonic())

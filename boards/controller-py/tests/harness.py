@@ -274,12 +274,13 @@ class NullModem:
 class AgentProcess:
     """``pepper-agent run`` on the cable's agent port, the folder camera."""
 
-    def __init__(self, fx, directory, port, arrival_timeout_s=1.0):
+    def __init__(self, fx, directory, port, arrival_timeout_s=1.0, program=None):
         self.stderr_path = pathlib.Path(directory) / f"agent-{time.monotonic_ns()}.stderr"
         self.log = pathlib.Path(directory) / "decisions.jsonl"
+        program = program or fx.bins / "pepper-agent"
         with open(self.stderr_path, "w") as err:
             self.proc = subprocess.Popen(
-                [str(fx.bins / "pepper-agent"), "run", "--board", str(fx.board), "--model", str(fx.model),
+                [str(program), "run", "--board", str(fx.board), "--model", str(fx.model),
                  "--log", str(self.log), "--port", str(port),
                  "--arrival-timeout-s", str(arrival_timeout_s)],
                 stdout=subprocess.DEVNULL,
@@ -367,10 +368,13 @@ def run_bench(
     refuse_moves=False,
     timeout_s=90.0,
     max_attempts=10,
+    target_at=None,
 ):
     """Runs the agent and a controller until every pepper is answered; see
     the module docs. Rates are per move (delay) or per pepper (reboot,
-    disconnect, agent restart, first attempt only)."""
+    disconnect, agent restart, first attempt only). With ``target_at`` (m)
+    each Classify names the point that far along the view-0 optical axis
+    (the aim point) as its target."""
     t0 = time.monotonic()
     rng = random.Random(seed ^ 0x5EED)
     bench = Bench()
@@ -466,8 +470,11 @@ def run_bench(
                     timer = threading.Timer(delay, session_fault)
                     timers.append(timer)
                     timer.start()
+                target = None
+                if target_at is not None:
+                    target = pepper.camera_pose.transform((0.0, 0.0, target_at))
                 try:
-                    v = ctl.classify(pepper.pepper_id, pepper.camera_pose)
+                    v = ctl.classify(pepper.pepper_id, pepper.camera_pose, target=target)
                     att.outcome, att.verdict = "verdict", v
                 except DegradedVerdict as e:
                     att.outcome, att.verdict, att.error = "degraded", e.verdict, e

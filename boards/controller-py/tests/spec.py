@@ -154,7 +154,10 @@ def message_from_debug(text):
     variant, (inner,) = parse_debug(text)
     _, f = inner
     if variant == "Classify":
-        return Classify(f["seq"], f["pepper_id"], _pose(f["camera"]))
+        target = f.get("target")
+        if target is not None:
+            target = tuple(f32(x) for x in target)
+        return Classify(f["seq"], f["pepper_id"], _pose(f["camera"]), target)
     if variant == "MoveTo":
         return MoveTo(f["seq"], f["viewpoint"], _pose(f["target"]))
     if variant == "Ack":

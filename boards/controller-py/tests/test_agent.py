@@ -14,6 +14,7 @@ import unittest
 
 import harness
 from harness import check_invariants, f32, looks_at, run_bench
+from pepper_link.messages import Classify
 
 FX = None
 
@@ -92,6 +93,71 @@ class Clean(unittest.TestCase):
             self.assertEqual((line["mature"], line["viewpoints"]), (want["mature"], want["viewpoints"]))
             self.assertEqual(f32(line["certainty"]), f32(want["certainty"]))
         self.assertIn("5 of 5 peppers answered", r.stderr)
+
+
+class Targets(unittest.TestCase):
+    def test_named_targets_reach_the_decision_log(self):
+        n = 6
+        b = run_bench(FX, peppers=n, target_at=0.25)
+        check_invariants(self, b, n)
+        pose0 = {p.pepper_id: p.camera_pose for p in FX.peppers.first(n)}
+        for pid, att in b.peppers:
+            line = [l for l in b.log if l["classify_seq"] == att.verdict.seq][0]
+            t = line["target"]
+            want = pose0[pid].transform((0.0, 0.0, 0.25))
+            self.assertEqual([f32(v) for v in t["base_m"]], [f32(v) for v in want], pid)
+            # 25 cm along the optical axis of the camera at viewpoint 0.
+            for got, w in zip(t["camera_m"], (0.0, 0.0, 0.25)):
+                self.assertAlmostEqual(got, w, places=5)
+            self.assertGreater(t["cloud_offset_m"], 0.0)
+
+    def test_a_target_not_in_front_of_the_camera_is_refused(self):
+        # The aim point in camera coordinates, sent as if in the base frame:
+        # the agent refuses it (code 2) and logs it.
+        from pepper_link import BadRequest, Controller
+
+        pepper = FX.peppers.first(1)[0]
+        with tempfile.TemporaryDirectory() as d:
+            modem = harness.NullModem(d)
+            agent = harness.AgentProcess(FX, d, modem.agent_port)
+            try:
+                with Controller(str(modem.controller_port), lambda vp, t: t) as ctl:
+                    with self.assertRaises(BadRequest) as e:
+                        ctl.classify(pepper.pepper_id, pepper.camera_pose, target=(0.0, 0.0, 0.25))
+                    v = ctl.classify(pepper.pepper_id, pepper.camera_pose)
+            finally:
+                agent.stop()
+                modem.close()
+            log = [json.loads(l) for l in agent.log.read_text().splitlines()]
+        want = pepper.camera_pose.inverse_transform((0.0, 0.0, 0.25))[2]
+        self.assertTrue(e.exception.text.startswith("target not in front (z "), e.exception.text)
+        self.assertAlmostEqual(float(e.exception.text.split()[5]), want, places=2)
+        self.assertEqual(e.exception.text, Classify(1, 1, pepper.camera_pose, (0.0, 0.0, 0.25)).target_problem())
+        self.assertEqual([l["outcome"] for l in log], ["error", "verdict"])
+        self.assertEqual(log[0]["reason"], e.exception.text)
+        self.assertEqual(log[0]["target"]["base_m"], [0.0, 0.0, 0.25])
+        self.assertIsNone(log[0]["target"]["camera_m"])
+        self.assertIsNone(log[1]["target"])
+        self.assertEqual(v.mature, FX.offline[0]["mature"])
+
+    @unittest.skipUnless(os.environ.get("PEPPER_OLD_AGENT"), "PEPPER_OLD_AGENT: a pepper-agent from before targets")
+    def test_a_revision_1_agent_is_recognised(self):
+        from pepper_link import Controller, TargetNotUnderstood
+
+        pepper = FX.peppers.first(1)[0]
+        target = pepper.camera_pose.transform((0.0, 0.0, 0.25))
+        with tempfile.TemporaryDirectory() as d:
+            modem = harness.NullModem(d)
+            agent = harness.AgentProcess(FX, d, modem.agent_port, program=os.environ["PEPPER_OLD_AGENT"])
+            try:
+                with Controller(str(modem.controller_port), lambda vp, t: t) as ctl:
+                    with self.assertRaises(TargetNotUnderstood):
+                        ctl.classify(pepper.pepper_id, pepper.camera_pose, target=target)
+                    v = ctl.classify(pepper.pepper_id, pepper.camera_pose, allow_degraded=True)
+            finally:
+                agent.stop()
+                modem.close()
+        self.assertEqual(v.mature, FX.offline[0]["mature"])
 
 
 class Faults(unittest.TestCase):

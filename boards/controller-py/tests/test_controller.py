@@ -21,6 +21,7 @@ from pepper_link import (
     NoPepperFound,
     NoVerdict,
     ProtocolError,
+    TargetNotUnderstood,
 )
 from pepper_link.messages import Ack, Arrived, ErrorReport, Heartbeat, MoveTo, Pose, Verdict
 
@@ -37,9 +38,9 @@ def verdict_for(c, viewpoints=(0,), degraded=False, pepper_id=None):
 
 
 class Harness(unittest.TestCase):
-    def start(self, behaviour, move_to=None, send_acks=True, **kw):
+    def start(self, behaviour, move_to=None, send_acks=True, revision=2, **kw):
         self.ctl_end, self.agent_end = pipe()
-        self.agent = FakeAgent(self.agent_end, behaviour, send_acks=send_acks)
+        self.agent = FakeAgent(self.agent_end, behaviour, send_acks=send_acks, revision=revision)
         self.moves = []
 
         def default_move(vp, target):
@@ -250,6 +251,50 @@ class AgentAnswers(Harness):
         classifies = [m for m in self.agent.received if type(m).__name__ == "Classify"]
         self.assertEqual(len(classifies), 4)
         self.assertEqual({m.seq for m in classifies}, {1})
+
+
+class Targets(Harness):
+    # 25 cm in front of POSE0 (which looks along base +x), 1 cm to the left.
+    NAMED = (0.625, 0.0078125, 0.875)
+
+    def test_a_named_target_goes_as_tag_7_and_none_as_tag_0(self):
+        ctl = self.start(lambda a, c: a.reply(verdict_for(c)))
+        ctl.classify(5, POSE0, target=self.NAMED)
+        ctl.classify(6, POSE0)
+        named, plain = self.agent.classifies
+        self.assertEqual((named.target, plain.target), (self.NAMED, None))
+        self.assertEqual((named.seq, plain.seq), (1, 2))
+
+    def test_a_revision_1_agent_is_recognised_and_still_serves_plain_classify(self):
+        ctl = self.start(lambda a, c: a.reply(verdict_for(c)), revision=1)
+        with self.assertRaises(TargetNotUnderstood) as e:
+            ctl.classify(5, POSE0, target=self.NAMED)
+        self.assertIsInstance(e.exception, AgentNotResponding)
+        self.assertIn("revision 1", str(e.exception))
+        self.assertEqual(self.agent.dropped, 4)  # every send, unanswered
+        # Without a target the same agent answers.
+        self.assertEqual(ctl.classify(5, POSE0).seq, 2)
+
+    def test_an_agent_that_answered_a_target_is_not_taken_for_revision_1(self):
+        def agent(a, c):
+            if c.seq == 1:
+                a.reply(verdict_for(c))
+                a.send_acks = False  # then the line goes deaf
+
+        ctl = self.start(agent)
+        ctl.classify(5, POSE0, target=self.NAMED)
+        with self.assertRaises(AgentNotResponding) as e:
+            ctl.classify(6, POSE0, target=self.NAMED)
+        self.assertNotIsInstance(e.exception, TargetNotUnderstood)
+
+    def test_a_target_that_cannot_be_encoded_is_refused_before_sending(self):
+        ctl = self.start(lambda a, c: a.reply(verdict_for(c)))
+        for bad in ((0.6, float("nan"), 0.9), (0.6, 1e39, 0.9)):
+            with self.assertRaises(ValueError):
+                ctl.classify(5, POSE0, target=bad)
+        with self.assertRaises(ValueError):
+            ctl.classify(5, POSE0, target=(0.6, 0.0))
+        self.assertEqual(self.agent.classifies, [])
 
 
 class LinkEvents(Harness):

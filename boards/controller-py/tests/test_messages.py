@@ -34,9 +34,11 @@ def random_pose(rng):
 
 def random_message(rng):
     u32 = lambda: rng.choice([0, 1, 127, 128, 16383, 16384, 2**31, 2**32 - 1, rng.randrange(2**32)])
-    k = rng.randrange(7)
+    k = rng.randrange(8)
     if k == 0:
         return Classify(u32(), u32(), random_pose(rng))
+    if k == 7:
+        return Classify(u32(), u32(), random_pose(rng), tuple(f32(rng.uniform(-2, 2)) for _ in range(3)))
     if k == 1:
         return MoveTo(u32(), rng.randrange(256), random_pose(rng))
     if k == 2:
@@ -85,6 +87,7 @@ class RangeChecks(unittest.TestCase):
             "error.text is 33": ErrorReport(None, 1, "a" * 33),
             "heartbeat.nonce": Heartbeat(2**64, 0, 0),
             "verdict.certainty": Verdict(1, 1, True, 1e39, (0,), 0.0, 0.0, False),
+            "classify.target": Classify(1, 1, p, (0.0, 1e39, 0.0)),
         }
         for name, m in bad.items():
             with self.subTest(name):
@@ -97,6 +100,43 @@ class RangeChecks(unittest.TestCase):
         self.assertEqual(len(e.text.encode()), 31)
         self.assertEqual(ErrorReport.new(3, 1, "out of reach").text, "out of reach")
         self.assertEqual(len(ErrorReport.new(3, 1, "€" * 20).text.encode()), 30)
+
+
+class Targets(unittest.TestCase):
+    # The camera of viewpoint 0 of a pepper at (0.6, 0, 0.9): 0.25 m before
+    # it, looking along base +x (the dataset-format example pose).
+    CAMERA = Pose((0.35, 0.0, 0.9), (0.5, -0.5, 0.5, -0.5))
+
+    def test_a_target_makes_tag_7_with_the_target_last(self):
+        plain = encode_message(Classify(2, 301, self.CAMERA))
+        named = encode_message(Classify(2, 301, self.CAMERA, (0.6, 0.01, 0.9)))
+        self.assertEqual((plain[0], named[0]), (0, 7))
+        self.assertEqual(named[1:len(plain)], plain[1:])
+        self.assertEqual(named[len(plain):], struct.pack("<3f", 0.6, 0.01, 0.9))
+        got, rest = decode_message(named)
+        self.assertEqual((got.target, rest), ((f32(0.6), f32(0.01), f32(0.9)), b""))
+        # One byte short of its target: not a message, at the end.
+        from pepper_link.messages import MessageDecodeError
+
+        with self.assertRaises(MessageDecodeError) as e:
+            decode_message(named[:-1])
+        self.assertIn("classify.target", str(e.exception))
+        with self.assertRaises(MessageDecodeError) as e:
+            decode_message(b"\x08" + named[1:])
+        self.assertIn("unknown message tag 8", str(e.exception))
+
+    def test_target_problems_are_the_agents_texts(self):
+        c = lambda t: Classify(1, 1, self.CAMERA, t)
+        self.assertIsNone(Classify(1, 1, self.CAMERA).target_problem())
+        self.assertIsNone(c((0.62, 0.01, 0.93)).target_problem())
+        local = self.CAMERA.inverse_transform((0.62, 0.01, 0.93))
+        for got, want in zip(local, (-0.01, -0.03, 0.27)):
+            self.assertAlmostEqual(got, want)
+        self.assertEqual(c((0.0, 0.0, 0.9)).target_problem(), "target not in front (z -0.35 m)")
+        self.assertEqual(c((2.5, 0.0, 0.9)).target_problem(), "target beyond 2 m (z 2.15 m)")
+        self.assertEqual(c((0.6, math.nan, 0.9)).target_problem(), "target not finite")
+        with self.assertRaises(ValueError):
+            Classify(1, 1, self.CAMERA, (0.6, 0.0))
 
 
 class Poses(unittest.TestCase):

@@ -28,7 +28,10 @@ from pepper_link.messages import (
 
 import spec
 
-NAMES = ["classify", "move_to", "ack", "arrived", "verdict", "error_reply", "error_notice", "heartbeat"]
+NAMES = [
+    "classify", "move_to", "ack", "arrived", "verdict", "error_reply", "error_notice", "heartbeat",
+    "classify_target",
+]
 
 
 class GoldenVectors(unittest.TestCase):
@@ -109,6 +112,24 @@ class GoldenVectors(unittest.TestCase):
         self.assertEqual(codes, [0x06, 0x01, 0x04, 0x0A, 0x05])
         self.assertEqual(message.count(0), 4)
 
+    def test_the_classify_target_walkthrough(self):
+        by_name = dict((n, (v, m)) for n, v, m, _, _ in self.vectors)
+        value, message = by_name["classify_target"]
+        _, plain = by_name["classify"]
+        # Tag 7, seq 2, pepper 301, the pose of [classify], then the target.
+        self.assertEqual(message[:4], bytes([0x07, 0x02, 0xAD, 0x02]))
+        self.assertEqual(message[4:32], plain[4:32])
+        self.assertEqual(message[32:], bytes.fromhex("0000103f 000080be 0000b03f"))
+        msg = spec.message_from_debug(value)
+        self.assertEqual(msg.target, (0.5625, -0.25, 1.375))
+        # 0.25 m in front of the camera, 6.25 cm off its axis.
+        local = msg.camera.inverse_transform(msg.target)
+        for got, want in zip(local, (0.0, -0.0625, 0.25)):
+            self.assertAlmostEqual(got, want, places=6)
+        self.assertIsNone(msg.target_problem())
+        # Without its target it is the revision-1 Classify (tag 0).
+        self.assertEqual(encode_message(Classify(msg.seq, msg.pepper_id, msg.camera))[0], 0)
+
 
 class StatedNumbers(unittest.TestCase):
     def test_crc_parameters(self):
@@ -134,8 +155,12 @@ class StatedNumbers(unittest.TestCase):
             "Verdict": encode_message(Verdict(big, big, True, 1.0, (0, 1, 2, 3, 4, 5), 1.0, 1.0, True)),
             "Error": encode_message(ErrorReport(big, 0xFFFF, "x" * 32)),
             "Heartbeat": encode_message(Heartbeat(2**64 - 1, 2**64 - 1, big)),
+            "ClassifyTarget": encode_message(Classify(big, big, pose, (1.0, 2.0, 3.0))),
         }
-        want = {"Classify": 39, "MoveTo": 35, "Ack": 6, "Arrived": 34, "Verdict": 32, "Error": 43, "Heartbeat": 22}
+        want = {
+            "Classify": 39, "MoveTo": 35, "Ack": 6, "Arrived": 34, "Verdict": 32, "Error": 43, "Heartbeat": 22,
+            "ClassifyTarget": 51,
+        }
         self.assertEqual({k: len(v) for k, v in sizes.items()}, want)
         for k, v in sizes.items():
             frame = encode_frame(decode_message(v)[0])

@@ -13,9 +13,11 @@ a loop that presents peppers::
     with Controller("/dev/ttyUSB0", move_to) as ctl:
         for pepper_id, camera_pose in peppers():   # camera at viewpoint 0
             verdict = ctl.classify(pepper_id, camera_pose)
+            # or name the pepper (its centre, base frame, e.g. from your
+            # detector): ctl.classify(pepper_id, camera_pose, target=(x, y, z))
             print(pepper_id, verdict.mature, verdict.certainty)
 
-Modules: :mod:`~pepper_link.messages` (the seven messages, postcard
+Modules: :mod:`~pepper_link.messages` (the messages, postcard
 encoding), :mod:`~pepper_link.framing` (COBS, CRC-32, the receiver),
 :mod:`~pepper_link.reliability` (sequence numbers, acks and resends, reply
 cache, heartbeats and nonces; no I/O), :mod:`~pepper_link.controller` (the
@@ -44,6 +46,7 @@ from .errors import (
     PepperRecorded,
     PepperAbandoned,
     ProtocolError,
+    TargetNotUnderstood,
     TransportError,
 )
 from .framing import FrameDecoder, FrameError, decode_frame, encode_frame
@@ -93,6 +96,7 @@ __all__ = [
     "ClassifyError",
     "AgentUnavailable",
     "AgentNotResponding",
+    "TargetNotUnderstood",
     "NoVerdict",
     "AgentRebooted",
     "LinkReset",

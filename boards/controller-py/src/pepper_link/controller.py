@@ -32,6 +32,7 @@ from .errors import (
     AgentRebooted,
     AgentUnavailable,
     ClassifyError,
+    TargetNotUnderstood,
     ControllerClosed,
     DegradedVerdict,
     LinkReset,
@@ -52,6 +53,7 @@ from .messages import (
     MoveTo,
     Pose,
     Verdict,
+    _finite_f32,
     message_kind,
     request_seq,
 )
@@ -94,6 +96,7 @@ class _Call:
     pepper_id: int
     seq: int
     agent_nonce: Optional[int]
+    target: Optional[Tuple[float, float, float]] = None
     moves: Deque[Tuple[MoveTo, Optional[int]]] = field(default_factory=deque)
     moving: bool = False
     verdict: Optional[Verdict] = None
@@ -199,6 +202,9 @@ class Controller:
         # The order our recent classify numbers were sent in (numbers wrap).
         self._sent_order: Dict[int, int] = {}
         self._sent_count = 0
+        # The agent boot (nonce) that has answered a Classify naming a
+        # target: it speaks protocol revision 2.
+        self._targets_understood_by: Optional[int] = None
         self._closing = False
         self._close_transport = True
         self._stop = threading.Event()
@@ -287,11 +293,20 @@ class Controller:
         pepper_id: int,
         camera_pose: Pose,
         *,
+        target: Optional[Tuple[float, float, float]] = None,
         allow_degraded: bool = False,
         ready_timeout: Optional[float] = None,
     ) -> Verdict:
         """Asks the agent to classify the pepper in view; the camera is at
         the pepper's viewpoint 0, at ``camera_pose`` (camera-to-base).
+
+        ``target`` names the pepper when several are in view: your estimate
+        of its centre ``(x, y, z)``, metres, robot base frame (a detector's,
+        a few cm off is fine). It goes as tag 7 (protocol revision 2); the
+        agent refuses one not in front of the camera within 0.01..2 m along
+        its optical axis (:class:`BadRequest`), and a revision-1 agent never
+        acknowledges it (:class:`TargetNotUnderstood`). Without it the agent
+        takes the pepper nearest the optical axis.
 
         Blocks until the verdict. Meanwhile, if the agent wants an extra
         view, ``move_to`` is called in this thread and its result sent as
@@ -301,7 +316,7 @@ class Controller:
         :class:`ClassifyError` subclasses (:class:`AgentRebooted`,
         :class:`LinkReset`, :class:`NoPepperFound`, ...). Calls from several
         threads are served one at a time."""
-        v, move_error = self._present(pepper_id, camera_pose, ready_timeout)
+        v, move_error = self._present(pepper_id, camera_pose, ready_timeout, target)
         if v.degraded and not allow_degraded:
             raise DegradedVerdict(v, move_error)
         return v
@@ -322,7 +337,11 @@ class Controller:
         )
 
     def _present(
-        self, pepper_id: int, camera_pose: Pose, ready_timeout: Optional[float]
+        self,
+        pepper_id: int,
+        camera_pose: Pose,
+        ready_timeout: Optional[float],
+        target: Optional[Tuple[float, float, float]] = None,
     ) -> Tuple[Verdict, Optional[BaseException]]:
         if not (isinstance(pepper_id, int) and 0 <= pepper_id <= 0xFFFF_FFFF):
             raise ValueError(f"pepper_id {pepper_id!r} is not a u32")
@@ -331,6 +350,13 @@ class Controller:
         problem = camera_pose.problem()
         if problem is not None:
             raise ValueError(f"camera_pose of pepper {pepper_id}: {problem}")
+        if target is not None:
+            # What cannot go on the wire; the agent judges the rest
+            # (Classify.target_problem says how).
+            target = Classify(0, pepper_id, camera_pose, target).target
+            assert target is not None
+            if not all(_finite_f32(v) for v in target):
+                raise ValueError(f"target of pepper {pepper_id}: {target} is not finite as f32")
         with self._one_call:
             if not self.wait_ready(ready_timeout):
                 with self._cond:
@@ -345,11 +371,11 @@ class Controller:
             with self._cond:
                 now = self._clock()
                 seq, out = self._ep.request(
-                    lambda s: Classify(s, pepper_id, camera_pose),
+                    lambda s: Classify(s, pepper_id, camera_pose, target),
                     self.classify_timeout / self._ep.retry.max_sends,
                     now,
                 )
-                call = _Call(pepper_id, seq, self._ep.peer_nonce)
+                call = _Call(pepper_id, seq, self._ep.peer_nonce, target)
                 self._current = call
                 self._sent_count += 1
                 self._sent_order.pop(seq, None)
@@ -366,6 +392,13 @@ class Controller:
                     for m, nonce in call.moves:
                         self._reject_move(m, nonce, ErrorCode.BAD_REQUEST, "pepper is over")
                     call.moves.clear()
+
+    def _speaks_revision_1(self) -> bool:
+        """The agent is up and in sync but this boot never answered a
+        Classify naming a target (see :class:`TargetNotUnderstood`)."""
+        with self._cond:
+            nonce = self._ep.peer_nonce
+            return self._ep.ready and nonce is not None and self._targets_understood_by != nonce
 
     def _why_not_ready(self) -> str:
         if self._link_broken:
@@ -454,6 +487,15 @@ class Controller:
         if f.reason == LINK_RESET:
             raise LinkReset(
                 f"port {self._transport.name} was reopened while classifying pepper {pid} (classify {seq})",
+                pid,
+                seq,
+            )
+        if f.reason == NO_ACK and call.target is not None and self._speaks_revision_1():
+            raise TargetNotUnderstood(
+                f"classify {seq} of pepper {pid} named a target (tag 7) and was not acknowledged "
+                f"after {self._ep.retry.max_sends} sends, though the agent's heartbeats echo our "
+                f"nonce and it has never answered a target: it most likely speaks protocol "
+                f"revision 1 (docs/protocol.md 4.1); present the pepper without a target",
                 pid,
                 seq,
             )
@@ -564,6 +606,8 @@ class Controller:
                 call = self._current
                 if isinstance(ev.request, Classify):
                     self._agent_answered(ev.request.seq)
+                    if ev.request.target is not None:
+                        self._targets_understood_by = self._ep.peer_nonce
                 if isinstance(ev.request, Classify) and isinstance(ev.reply, Verdict):
                     if call is not None and call.seq == ev.request.seq and not call.over:
                         call.verdict = ev.reply
@@ -579,6 +623,8 @@ class Controller:
                     self._orphans[seq] = self._clock() + self.classify_timeout
                 elif ev.reason == REFUSED and seq is not None:
                     self._agent_answered(seq)
+                    if isinstance(ev.request, Classify) and ev.request.target is not None:
+                        self._targets_understood_by = self._ep.peer_nonce
                 if call is not None and call.seq == seq and not call.over:
                     call.failure = ev
                 else:

@@ -19,6 +19,7 @@ __all__ = [
     "ClassifyError",
     "AgentUnavailable",
     "AgentNotResponding",
+    "TargetNotUnderstood",
     "NoVerdict",
     "AgentRebooted",
     "LinkReset",
@@ -77,6 +78,17 @@ class AgentUnavailable(ClassifyError):
 
 class AgentNotResponding(ClassifyError):
     """No acknowledgement after every resend (``max_sends``)."""
+
+
+class TargetNotUnderstood(AgentNotResponding):
+    """A Classify naming a target (tag 7, protocol revision 2) got no
+    acknowledgement after every resend although the agent's heartbeats
+    echoed our nonce, and this agent boot has never answered one: it is
+    most likely a revision-1 agent, which drops tag 7 unanswered
+    (docs/protocol.md section 4.1). Present the pepper without a target
+    (the agent then takes the one nearest the optical axis) or update the
+    agent. A subclass of :class:`AgentNotResponding`: on a very lossy line it
+    can also be that."""
 
 
 class NoVerdict(ClassifyError):

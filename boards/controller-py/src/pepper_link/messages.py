@@ -1,5 +1,8 @@
-"""The seven messages of the protocol and their postcard encoding
-(docs/protocol.md, section 4).
+"""The messages of the protocol and their postcard encoding
+(docs/protocol.md, section 4): the seven of revision 1 (tags 0..=6) and, in
+revision 2, tag 7 (``ClassifyTarget``), a :class:`Classify` that names its
+target (section 4.1). A :class:`Classify` without a target is encoded as
+tag 0, byte for byte as in revision 1.
 
 postcard rules used here: ``u8``/``bool`` one byte (``bool`` only 0 or 1);
 ``u16``/``u32`` unsigned LEB128 varints (at most 3 and 5 bytes); the nonces
@@ -33,6 +36,8 @@ __all__ = [
     "Message",
     "ErrorCode",
     "MessageDecodeError",
+    "CLASSIFY_TARGET_TAG",
+    "TARGET_DEPTH_M",
     "MAX_VIEWPOINTS",
     "MAX_ERROR_TEXT",
     "UNIT_TOLERANCE",
@@ -168,6 +173,12 @@ class Pose:
         r = self.rotate(p)
         return (r[0] + self.xyz[0], r[1] + self.xyz[1], r[2] + self.xyz[2])
 
+    def inverse_transform(self, p: Tuple[float, float, float]) -> Tuple[float, float, float]:
+        """Maps the base-frame point ``p`` to the camera frame: ``R^T (p - t)``."""
+        x, y, z, w = self.xyzw
+        inverse = Pose((0.0, 0.0, 0.0), (-x, -y, -z, w))
+        return inverse.rotate((p[0] - self.xyz[0], p[1] - self.xyz[1], p[2] - self.xyz[2]))
+
 
 def _finite_f32(v: float) -> bool:
     """``v`` is finite and stays finite as an f32."""
@@ -179,14 +190,51 @@ def _finite_f32(v: float) -> bool:
         return False
 
 
+#: The agent refuses (code 2, bad request) a target whose depth along the
+#: optical axis of the camera at viewpoint 0 is outside this range, metres
+#: (docs/protocol.md section 4.1).
+TARGET_DEPTH_M = (0.01, 2.0)
+
+
 @dataclass(frozen=True)
 class Classify:
-    """Tag 0, controller to agent, request: the camera is at the pepper's
-    viewpoint 0; classify it. Answered by :class:`Verdict` (or an error)."""
+    """Controller to agent, request: the camera is at the pepper's
+    viewpoint 0; classify it. Answered by :class:`Verdict` (or an error).
+
+    ``target`` (revision 2) names the pepper: the controller's estimate of
+    its centre ``(x, y, z)`` in metres, robot base frame. Without one
+    (``None``) the message is tag 0, as in revision 1, and the agent takes
+    the pepper nearest the optical axis; with one it is tag 7
+    (``ClassifyTarget``), which a revision-1 agent does not understand: it
+    drops the frame and never acknowledges it."""
 
     seq: int
     pepper_id: int
     camera: Pose
+    target: Optional[Tuple[float, float, float]] = None
+
+    def __post_init__(self) -> None:
+        if self.target is not None:
+            t = tuple(float(v) for v in self.target)
+            if len(t) != 3:
+                raise ValueError(f"classify.target needs 3 components, got {len(t)}")
+            object.__setattr__(self, "target", t)
+
+    def target_problem(self) -> Optional[str]:
+        """Why the agent would refuse the target, in the words of its
+        error text (a non-finite coordinate; not in front of the camera, or
+        beyond 2 m, along its optical axis), or ``None``."""
+        if self.target is None:
+            return None
+        if not all(_finite_f32(v) for v in self.target):
+            return "target not finite"
+        depth = self.camera.inverse_transform(self.target)[2]
+        lo, hi = TARGET_DEPTH_M
+        if not depth >= lo:
+            return f"target not in front (z {depth:.2f} m)"
+        if depth > hi:
+            return f"target beyond 2 m (z {depth:.2f} m)"
+        return None
 
 
 @dataclass(frozen=True)
@@ -277,6 +325,8 @@ class Heartbeat:
 Message = Union[Classify, MoveTo, Ack, Arrived, Verdict, ErrorReport, Heartbeat]
 
 _TAGS = {Classify: 0, MoveTo: 1, Ack: 2, Arrived: 3, Verdict: 4, ErrorReport: 5, Heartbeat: 6}
+#: Revision 2: a Classify with a target.
+CLASSIFY_TARGET_TAG = 7
 _KINDS = {
     Classify: "classify",
     MoveTo: "move",
@@ -365,11 +415,15 @@ def encode_message(msg: Message) -> bytes:
     tag = _TAGS.get(type(msg))
     if tag is None:
         raise ValueError(f"not a protocol message: {msg!r}")
+    if isinstance(msg, Classify) and msg.target is not None:
+        tag = CLASSIFY_TARGET_TAG
     out = bytearray(_varint(tag, U32_MAX, "tag"))
     if isinstance(msg, Classify):
         out += _varint(msg.seq, U32_MAX, "classify.seq")
         out += _varint(msg.pepper_id, U32_MAX, "classify.pepper_id")
         out += _pose(msg.camera, "classify.camera")
+        if msg.target is not None:
+            out += b"".join(_f32_bytes(v, "classify.target") for v in msg.target)
     elif isinstance(msg, MoveTo):
         out += _varint(msg.seq, U32_MAX, "move.seq")
         out += _u8(msg.viewpoint, "move.viewpoint")
@@ -536,6 +590,12 @@ def decode_message(data: bytes) -> Tuple[Message, bytes]:
         nonce = int.from_bytes(r.take(8, "heartbeat.nonce"), "little")
         peer = int.from_bytes(r.take(8, "heartbeat.peer_nonce"), "little")
         msg = Heartbeat(nonce, peer, r.varint(32, "heartbeat.count"))
+    elif tag == CLASSIFY_TARGET_TAG:
+        seq = r.varint(32, "classify.seq")
+        pepper_id = r.varint(32, "classify.pepper_id")
+        camera = r.pose("classify.camera")
+        target = struct.unpack("<3f", r.take(12, "classify.target"))
+        msg = Classify(seq, pepper_id, camera, target)
     else:
         raise MessageDecodeError(f"unknown message tag {tag}", at)
     return msg, bytes(r.data[r.pos :])
