@@ -281,7 +281,9 @@ impl Handler for Classifying {
         controller_nonce: u64,
     ) -> Result<(Job, Isometry3<f32>), ErrorReport> {
         let job = Self::new_job(c.clone(), controller_nonce);
-        let checked = (c.camera.to_isometry())
+        let checked = c
+            .camera
+            .to_isometry()
             .map_err(|e| format!("bad camera pose: {e}"))
             .and_then(|pose| {
                 c.target_in_camera(&pose)
