@@ -8,6 +8,7 @@ use std::time::Instant;
 
 use super::setup::{DecisionRule, Setup};
 use crate::results::{Classified, FirstLook, LaterLook, Look, OfflineVerdict, ViewTimings};
+use crate::target::cloud_offset_m;
 use crate::visual::{self, VisualLog};
 use pepper_core::camera::RgbdView;
 use pepper_core::features::FeatureError;
@@ -196,8 +197,13 @@ impl PepperClassifier {
     /// A new pepper: forgets earlier views, classifies the initial view and
     /// decides on an extra view (the rule's [`Rule::first`]: eq. 1 and the
     /// next-best viewpoint, eq. 3, always; the learned policy's step too when
-    /// it decides).
-    pub fn first_view(&mut self, frame: &RgbdView<'_>) -> Result<FirstLook, ClassifyError> {
+    /// it decides). `target` is the pepper the controller named (its centre,
+    /// base frame), `None` for the pepper nearest the optical axis.
+    pub fn first_view(
+        &mut self,
+        frame: &RgbdView<'_>,
+        target: Option<[f32; 3]>,
+    ) -> Result<FirstLook, ClassifyError> {
         self.buffers.perception().clear();
         self.progress = None;
         let look = self.look(frame)?;
@@ -224,6 +230,7 @@ impl PepperClassifier {
             paper: first.paper,
             decided: first.decided,
             decide_ms: ms(t),
+            target_offset_m: target.and_then(|t| cloud_offset_m(t, self.buffers.filtered())),
         };
         Ok(first)
     }
@@ -305,7 +312,7 @@ pub fn classify_offline<'v>(
         rgb: &v0.rgb,
         depth: &v0.depth,
     };
-    let first = classifier.first_view(&f0).map_err(wrap(0))?;
+    let first = classifier.first_view(&f0, None).map_err(wrap(0))?;
     if let Some(v) = visual.as_deref_mut() {
         visual::show(v, classifier, pepper_id, 0, &f0, Classified::First(&first));
     }

@@ -15,6 +15,8 @@
 //!   buffers allocated once, and [`classifier::classify_offline`], the same
 //!   decisions without a link; what it concludes is in [`results`];
 //! * [`log`]: the decision log;
+//! * [`target`]: the pepper the controller names (`Classify.target`) as the
+//!   agent sees it;
 //! * [`link`]: the serial and CAN links with the reliability layer;
 //! * [`conversation`]: the conversation with the controller, one driver for
 //!   `run` and `record` (queue, moves, replies, reboots, reconnects);
@@ -53,4 +55,5 @@ pub mod results;
 pub mod run;
 pub mod setup;
 pub mod station;
+pub mod target;
 pub mod visual;

@@ -53,6 +53,9 @@ pub struct FirstLook {
     pub decided: Decided,
     /// Milliseconds for the entropies and the decision.
     pub decide_ms: f64,
+    /// With a named target: its distance from the centroid of the view-0
+    /// cloud, m (a few cm when the segmented pepper is the one named).
+    pub target_offset_m: Option<f64>,
 }
 
 /// An additional view merged into the cloud, and the decision after it.
