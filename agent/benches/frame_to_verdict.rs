@@ -12,13 +12,12 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use pepper_agent::classifier::{ClassifierConfig, PepperClassifier};
 use pepper_agent::setup::DecisionRule;
 use pepper_core::Variety;
-use pepper_core::camera::RgbdView;
-use pepper_core::camera::{DepthCamera, Intrinsics};
+use pepper_core::camera::{DepthCamera, Intrinsics, RgbdView};
 use pepper_core::model::{
     Child, DEFAULT_CONVENTIONS, N_COMPONENTS, N_FEATURES, Node, Pca, Regression, ViewpointTime,
 };
 use pepper_core::policy::paper::Costs;
-use pepper_core::segment::{RgbdFrame, SegmentParams, segment};
+use pepper_core::segment::{SegmentParams, segment};
 use pepper_core::viewpoint::camera_pose;
 use pepper_formats::buffers::ScratchBuffers;
 use pepper_formats::forest_table::ForestTable;
@@ -130,13 +129,7 @@ fn bench(c: &mut Criterion) {
     let first = classifier.first_view(&frame, None).expect("first view");
     assert!(first.look.view.segment.pixel_count > 20_000, "{first:?}");
 
-    let rgbd = RgbdFrame {
-        width: 640,
-        height: 480,
-        rgb: &scene.rgb,
-        depth: &scene.depth,
-        depth_scale: 0.001,
-    };
+    let rgbd = frame;
     let mut scratch = ScratchBuffers::new(640, 480).expect("scratch");
     let mut mask = vec![0u8; 640 * 480];
     let mut segment_only = || {

@@ -6,7 +6,8 @@
 //! and closing).
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use pepper_core::segment::{RgbdFrame, SegmentParams, segment};
+use pepper_core::camera::{DepthCamera, Intrinsics, RgbdView};
+use pepper_core::segment::{SegmentParams, segment};
 use pepper_formats::buffers::ScratchBuffers;
 use std::hint::black_box;
 
@@ -16,13 +17,7 @@ mod test_scene;
 
 fn bench(c: &mut Criterion) {
     let scene = test_scene::render(&test_scene::SceneConfig::red(640, 480, 1));
-    let frame = RgbdFrame {
-        width: 640,
-        height: 480,
-        rgb: &scene.rgb,
-        depth: &scene.depth,
-        depth_scale: 0.001,
-    };
+    let frame = frame_of(640, 480, &scene.rgb, &scene.depth, 0.001);
     let profile = SegmentParams {
         min_value: 20,
         open_radius_px: 14,
@@ -53,3 +48,25 @@ fn bench(c: &mut Criterion) {
 
 criterion_group!(benches, bench);
 criterion_main!(benches);
+
+/// A view of `width x height` pixels from a D435-like pinhole camera at the
+/// base frame's origin (segmentation reads only its size and depth unit).
+fn frame_of<'a>(
+    width: u32,
+    height: u32,
+    rgb: &'a [u8],
+    depth: &'a [u16],
+    depth_scale: f32,
+) -> RgbdView<'a> {
+    let f = 615.0 * width as f32 / 640.0;
+    let (cx, cy) = ((width as f32 - 1.0) / 2.0, (height as f32 - 1.0) / 2.0);
+    RgbdView {
+        camera: DepthCamera {
+            intrinsics: Intrinsics::pinhole(width, height, f, f, cx, cy),
+            depth_scale,
+            pose: nalgebra::Isometry3::identity(),
+        },
+        rgb,
+        depth,
+    }
+}

@@ -24,11 +24,11 @@ use anyhow::{Context, Result, bail};
 use serde::Serialize;
 
 use crate::setup::Setup;
-use pepper_core::camera::{DepthCamera, RayTable};
-use pepper_core::pipeline::{AGENT_VOXELS, CloudPipeline};
+use pepper_core::camera::{DepthCamera, RayTable, RgbdView};
+use pepper_core::cloud::{AGENT_VOXELS, PepperCloud};
 use pepper_core::policy::learned::colour;
 use pepper_core::policy::{Observation, ViewZeroSeen};
-use pepper_core::segment::{RgbdFrame, segment};
+use pepper_core::segment::segment;
 use pepper_formats::buffers::ScratchBuffers;
 use pepper_formats::dataset::{DatasetSource, DatasetSpec, FolderDataset, VIEWPOINTS, View};
 
@@ -215,7 +215,7 @@ fn open(spec: &DatasetSpec, variety: pepper_core::Variety) -> Result<Opened> {
 
 /// Working memory of one bench run, allocated once.
 struct Work {
-    pipeline: Box<CloudPipeline<AGENT_VOXELS>>,
+    cloud: Box<PepperCloud<AGENT_VOXELS>>,
     scratch: ScratchBuffers,
     mask: Vec<u8>,
     /// The per-pixel rays, built once per intrinsics as the agent does.
@@ -271,7 +271,7 @@ pub fn bench(opts: &BenchOptions) -> Result<BenchReport> {
         bail!("dataset {}: views of different sizes", source.describe());
     }
     let mut work = Work {
-        pipeline: Box::new(CloudPipeline::paper()),
+        cloud: Box::new(PepperCloud::paper()),
         scratch: ScratchBuffers::new(w, h)?,
         mask: vec![0; (w as usize) * (h as usize)],
         rays: RayTable::new(vec![[0.0; 2]; (w as usize) * (h as usize)]),
@@ -284,22 +284,20 @@ pub fn bench(opts: &BenchOptions) -> Result<BenchReport> {
         let timed = round > 0;
         for (view, camera) in frames.iter().zip(&cameras) {
             let mut t = [0f64; 7];
-            let rgbd = RgbdFrame {
-                width: w,
-                height: h,
+            let rgbd = RgbdView {
+                camera: *camera,
                 rgb: &view.rgb,
                 depth: &view.depth,
-                depth_scale: camera.depth_scale,
             };
             let s = Instant::now();
             let stats = segment(&rgbd, &params, &mut work.scratch.scratch(), &mut work.mask)
                 .with_context(|| format!("segmenting pepper {}", view.viewpoint))?;
             t[0] = ms(s);
-            work.pipeline.clear();
+            work.cloud.clear();
             let s = Instant::now();
             // As the agent: built in the warm-up pass, compared afterwards.
             let _ = work.rays.prepare(&camera.intrinsics);
-            work.pipeline.add_view_with_rays(
+            work.cloud.add_view_with_rays(
                 camera,
                 work.rays.rays(),
                 &view.rgb,
@@ -308,10 +306,10 @@ pub fn bench(opts: &BenchOptions) -> Result<BenchReport> {
             )?;
             t[1] = ms(s);
             let s = Instant::now();
-            work.pipeline.filter()?;
+            work.cloud.filter()?;
             t[2] = ms(s);
             let s = Instant::now();
-            let Ok(features) = work.pipeline.features() else {
+            let Ok(features) = work.cloud.features() else {
                 // No pepper left after filtering: nothing to classify.
                 continue;
             };
@@ -320,10 +318,10 @@ pub fn bench(opts: &BenchOptions) -> Result<BenchReport> {
             let c = model.classify(&features);
             t[4] = ms(s);
             let s = Instant::now();
-            let entropies = work.pipeline.box_entropies(&camera.pose);
+            let entropies = work.cloud.box_entropies(&camera.pose);
             t[5] = ms(s);
             let s = Instant::now();
-            let colour = colour::view_colour(work.pipeline.filtered(), &camera.pose, variety);
+            let colour = colour::view_colour(work.cloud.filtered(), &camera.pose, variety);
             let seen = Observation {
                 votes: c.votes,
                 coloured_share: colour.coloured_share,
@@ -348,31 +346,20 @@ pub fn bench(opts: &BenchOptions) -> Result<BenchReport> {
             // Masks first (not timed: the agent has them from each view).
             let mut masks = Vec::with_capacity(shot.len());
             for v in shot {
-                let camera = v.meta().camera();
-                let rgbd = RgbdFrame {
-                    width: w,
-                    height: h,
-                    rgb: &v.rgb,
-                    depth: &v.depth,
-                    depth_scale: camera.depth_scale,
-                };
+                let rgbd = v.as_recorded();
+                let camera = rgbd.camera;
                 segment(&rgbd, &params, &mut work.scratch.scratch(), &mut work.mask)?;
                 masks.push((camera, work.mask.clone()));
             }
             let s = Instant::now();
-            work.pipeline.clear();
+            work.cloud.clear();
             for (v, (camera, mask)) in shot.iter().zip(&masks) {
                 let _ = work.rays.prepare(&camera.intrinsics);
-                work.pipeline.add_view_with_rays(
-                    camera,
-                    work.rays.rays(),
-                    &v.rgb,
-                    &v.depth,
-                    mask,
-                )?;
+                work.cloud
+                    .add_view_with_rays(camera, work.rays.rays(), &v.rgb, &v.depth, mask)?;
             }
-            work.pipeline.filter()?;
-            if let Ok(f) = work.pipeline.features() {
+            work.cloud.filter()?;
+            if let Ok(f) = work.cloud.features() {
                 std::hint::black_box(model.classify(&f));
             }
             if timed {

@@ -367,7 +367,7 @@ fn camera_and_pipeline(p: &mut Printer<'_>, opts: &CheckOptions, setup: &Setup) 
         let opened = format!("{} opened", camera.name());
         p.line(Status::Pass, "camera", opened, Some(t.elapsed()));
         let t = Instant::now();
-        synthetic = SyntheticFrame::render(board, setup.model.parts().variety, pose);
+        synthetic = CheckFrame::render(board, setup.model.parts().variety, pose);
         p.line(
             Status::Pass,
             "frame",
@@ -381,7 +381,7 @@ fn camera_and_pipeline(p: &mut Printer<'_>, opts: &CheckOptions, setup: &Setup) 
             ),
             Some(t.elapsed()),
         );
-        synthetic.frame()
+        synthetic.view()
     } else {
         let Some(request) = first_request(p, board, pose) else {
             return;
@@ -398,8 +398,8 @@ fn camera_and_pipeline(p: &mut Printer<'_>, opts: &CheckOptions, setup: &Setup) 
                 p.line(Status::Pass, "camera", found, Some(t.elapsed()));
                 // The frame borrows the camera: copy it so the camera's
                 // buffers are free again (and the borrow ends here).
-                synthetic = SyntheticFrame::copy_of(&f);
-                synthetic.frame()
+                synthetic = CheckFrame::copy_of(&f);
+                synthetic.view()
             }
             Err(e) => {
                 let hint = if c.kind == CameraKind::Sim {
@@ -605,9 +605,9 @@ async fn listen(
     }
 }
 
-/// A frame owned by `check`: rendered (`--synthetic`) or copied from the
-/// camera.
-struct SyntheticFrame {
+/// A frame owned by `check` (rendered with `--synthetic`, or copied from the
+/// camera), lent as an [`RgbdView`].
+struct CheckFrame {
     camera: DepthCamera,
     rgb: Vec<u8>,
     depth: Vec<u16>,
@@ -615,9 +615,9 @@ struct SyntheticFrame {
     depth_pixels: usize,
 }
 
-impl SyntheticFrame {
+impl CheckFrame {
     fn copy_of(f: &RgbdView<'_>) -> Self {
-        SyntheticFrame {
+        CheckFrame {
             camera: f.camera,
             rgb: f.rgb.to_vec(),
             depth: f.depth.to_vec(),
@@ -674,7 +674,7 @@ impl SyntheticFrame {
                 }
             }
         }
-        SyntheticFrame {
+        CheckFrame {
             camera: DepthCamera {
                 intrinsics: c.intrinsics(),
                 depth_scale: c.depth_scale,
@@ -687,7 +687,8 @@ impl SyntheticFrame {
         }
     }
 
-    fn frame(&self) -> RgbdView<'_> {
+    /// The frame as the core's RGB-D view.
+    fn view(&self) -> RgbdView<'_> {
         RgbdView {
             camera: self.camera,
             rgb: &self.rgb,
@@ -708,7 +709,7 @@ mod tests {
     #[test]
     fn the_synthetic_frame_is_a_pepper_in_the_depth_range() {
         let b = sim_board();
-        let f = SyntheticFrame::render(&b, Variety::Red, initial_pose(&b));
+        let f = CheckFrame::render(&b, Variety::Red, initial_pose(&b));
         assert_eq!(f.rgb.len(), 640 * 480 * 3);
         // An 80 x 90 mm ellipse about 250 mm away at fx = 615 covers roughly
         // pi/4 * 197 * 221 px = 34 000 px; the rim without depth is cut.

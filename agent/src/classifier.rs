@@ -11,9 +11,9 @@ use crate::results::{Classified, FirstLook, LaterLook, Look, OfflineVerdict, Vie
 use crate::target::cloud_offset_m;
 use crate::visual::{self, VisualLog};
 use pepper_core::camera::RgbdView;
+use pepper_core::cloud::PepperCloudError;
 use pepper_core::features::FeatureError;
 use pepper_core::perception::PerceptionError;
-use pepper_core::pipeline::PipelineError;
 use pepper_core::policy::learned::colour;
 use pepper_core::policy::{
     Costs, LearnedRule, Observation, PaperRule, Progress, Rule, ViewZeroSeen, ViewpointError,
@@ -47,7 +47,7 @@ pub enum ClassifyError {
 impl From<PerceptionError> for ClassifyError {
     fn from(e: PerceptionError) -> Self {
         match e {
-            PerceptionError::Pipeline(PipelineError::Features(FeatureError::EmptyCloud)) => {
+            PerceptionError::Cloud(PepperCloudError::Features(FeatureError::EmptyCloud)) => {
                 ClassifyError::NoPepper(e.to_string())
             }
             e => ClassifyError::Perception(e),
@@ -168,7 +168,7 @@ impl PepperClassifier {
         let _ = self.buffers.prepare_rays(&frame.camera.intrinsics);
         let mut p = self.buffers.perception();
         let t = Instant::now();
-        let view = p.add_view(&frame.camera, frame.rgb, frame.depth, &params)?;
+        let view = p.add_view(frame, &params)?;
         let segment_ms = ms(t);
         if view.segment.pixel_count == 0 {
             return Err(ClassifyError::NoPepper(

@@ -39,7 +39,6 @@
 #![warn(missing_docs)]
 #![forbid(unsafe_code)]
 
-pub mod agent;
 pub mod backoff;
 pub mod bench;
 pub mod capture;
@@ -53,6 +52,7 @@ pub mod notify;
 pub mod record;
 pub mod results;
 pub mod run;
+pub mod serve;
 pub mod setup;
 pub mod station;
 pub mod target;

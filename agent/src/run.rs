@@ -7,12 +7,12 @@ use std::time::Duration;
 use anyhow::{Context, Result};
 use tokio::sync::watch;
 
-use super::agent::{Agent, SessionStats, Worker};
 use super::backoff::Backoff;
 use super::capture;
 use super::classifier::{ClassifierConfig, PepperClassifier};
 use super::conversation::SessionConfig;
 use super::log::DecisionLog;
+use super::serve::{Server, SessionStats, Worker};
 use super::setup::Setup;
 use super::station::{StationTarget, open_station};
 use crate::link::endpoint::fresh_nonce;
@@ -77,7 +77,7 @@ pub async fn run(opts: RunOptions, mut shutdown: watch::Receiver<bool>) -> Resul
     };
     let mut cfg = SessionConfig::with_nonce(fresh_nonce());
     cfg.arrival_timeout = opts.arrival_timeout;
-    let agent = Agent::new(
+    let server = Server::new(
         link,
         Worker {
             camera,
@@ -88,5 +88,5 @@ pub async fn run(opts: RunOptions, mut shutdown: watch::Receiver<bool>) -> Resul
         setup.board.clone(),
         cfg,
     );
-    Ok(agent.serve(shutdown).await?)
+    Ok(server.serve(shutdown).await?)
 }

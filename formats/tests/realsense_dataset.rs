@@ -253,7 +253,7 @@ fn features_of(views: &[View]) -> (Vec<Features>, Vec<Vec<u8>>) {
     let mut masks = Vec::new();
     for v in views {
         p.clear();
-        p.add_view(&v.camera, &v.rgb, &v.depth, &params).unwrap();
+        p.add_view(&v.rgbd(), &params).unwrap();
         masks.push(p.last_mask()[..v.depth.len()].to_vec());
     }
     let mut sets: Vec<Vec<usize>> = vec![vec![0]];
@@ -265,8 +265,7 @@ fn features_of(views: &[View]) -> (Vec<Features>, Vec<Vec<u8>>) {
             p.clear();
             for &i in set {
                 let v = &views[i];
-                p.add_masked_view(&v.camera, &v.rgb, &v.depth, &masks[i])
-                    .unwrap();
+                p.add_masked_view(&v.rgbd(), &masks[i]).unwrap();
             }
             p.describe().unwrap().features
         })

@@ -8,9 +8,9 @@
 //! masked views.
 
 use crate::records::{PepperFeatures, PolicyRecord};
+use pepper_core::cloud::AGENT_VOXELS;
 use pepper_core::features::FEATURE_COUNT;
 use pepper_core::perception::{Perception, PerceptionError};
-use pepper_core::pipeline::AGENT_VOXELS;
 use pepper_core::policy::VIEW_SETS;
 use pepper_core::policy::learned::{ViewColour, colour};
 use pepper_core::viewpoint::CANDIDATES;
@@ -117,15 +117,14 @@ pub fn shot_record(
     let mut masks: Vec<Vec<u8>> = Vec::with_capacity(views.len());
     for v in &views {
         p.clear();
-        p.add_view(&v.camera, &v.rgb, &v.depth, params)
-            .map_err(err(v.viewpoint))?;
+        p.add_view(&v.rgbd(), params).map_err(err(v.viewpoint))?;
         masks.push(p.last_mask()[..v.rgb.len() / 3].to_vec());
     }
     let describe = |p: &mut Perception<'_, AGENT_VOXELS>, ids: &[usize]| {
         p.clear();
         for &i in ids {
             let v = &views[i];
-            p.add_masked_view(&v.camera, &v.rgb, &v.depth, &masks[i])
+            p.add_masked_view(&v.rgbd(), &masks[i])
                 .map_err(err(v.viewpoint))?;
         }
         p.describe()

@@ -9,7 +9,6 @@
 use std::sync::Arc;
 use std::time::Duration;
 
-use pepper_agent::agent::{Agent, Worker};
 use pepper_agent::capture::FolderCamera;
 use pepper_agent::classifier::{ClassifierConfig, PepperClassifier};
 use pepper_agent::conversation::SessionConfig;
@@ -17,6 +16,7 @@ use pepper_agent::link::can::{CanLink, ChannelCan, Role};
 use pepper_agent::link::endpoint::Endpoint;
 use pepper_agent::link::{Link, LinkError, LinkStats, Reconnect};
 use pepper_agent::log::DecisionLog;
+use pepper_agent::serve::{Server, Worker};
 use pepper_agent::setup::Setup;
 use pepper_bench_tests::{fixture, offline_verdicts};
 use pepper_core::protocol::{Arrived, CanIds, Message, Pose};
@@ -85,7 +85,7 @@ fn the_session_over_can_gives_the_offline_verdicts() {
             visual: None,
         };
         let log = DecisionLog::open(&log_dir.path().join("decisions.jsonl")).unwrap();
-        let agent = Agent::new(
+        let server = Server::new(
             Bus(CanLink::new(agent_bus, ids, Role::Agent, "agent")),
             worker,
             log,
@@ -93,7 +93,7 @@ fn the_session_over_can_gives_the_offline_verdicts() {
             SessionConfig::with_nonce(0xA6E7),
         );
         let (stop, shutdown) = tokio::sync::watch::channel(false);
-        let serving = tokio::spawn(agent.serve(shutdown));
+        let serving = tokio::spawn(server.serve(shutdown));
 
         let link = CanLink::new(controller_bus, ids, Role::Controller, "controller");
         let mut ctl = Endpoint::new(link, NodeConfig::with_nonce(0xC0417));

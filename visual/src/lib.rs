@@ -356,16 +356,8 @@ impl RerunLog {
         let mut p = buffers.perception();
         p.clear();
         let (added, segmented) = match (mask, segment) {
-            (Some(m), _) => (
-                p.add_masked_view(&frame.camera, frame.rgb, frame.depth, m)
-                    .map(|_| ()),
-                false,
-            ),
-            (None, Some(params)) => (
-                p.add_view(&frame.camera, frame.rgb, frame.depth, params)
-                    .map(|_| ()),
-                true,
-            ),
+            (Some(m), _) => (p.add_masked_view(frame, m).map(|_| ()), false),
+            (None, Some(params)) => (p.add_view(frame, params).map(|_| ()), true),
             (None, None) => return false,
         };
         let described = added.and_then(|()| p.describe().map(|_| ()));

@@ -251,6 +251,23 @@ pub struct RgbdView<'a> {
     pub depth: &'a [u16],
 }
 
+impl RgbdView<'_> {
+    /// Width in pixels (the intrinsics').
+    pub fn width(&self) -> u32 {
+        self.camera.intrinsics.width
+    }
+
+    /// Height in pixels.
+    pub fn height(&self) -> u32 {
+        self.camera.intrinsics.height
+    }
+
+    /// Metres per depth unit.
+    pub fn depth_scale(&self) -> f32 {
+        self.camera.depth_scale
+    }
+}
+
 /// A per-pixel table of normalised rays ([`Intrinsics::normalised_ray`]) for
 /// one set of intrinsics, in caller-provided memory `B` (a `Vec`, a boxed
 /// slice, a `&'static mut` slice or an array of `[f32; 2]`, at least

@@ -4,7 +4,8 @@
 //!
 //! The data path, one module per step (the README has the picture):
 //!
-//! [`camera`] (RealSense intrinsics, back-projection) ->
+//! [`camera`] (RealSense intrinsics, back-projection, the RGB-D view:
+//! [`camera::RgbdView`]) ->
 //! [`segment`] (colour and depth thresholds, Canny on depth, components) ->
 //! [`voxel_grid`] (5 mm world-aligned voxel grid) ->
 //! [`outlier`] over [`kdtree`] (statistical outlier removal) ->
@@ -16,9 +17,10 @@
 //! [`protocol`] (messages, COBS framing, CRC, CAN fragmentation) ->
 //! [`reliable`] (sequence numbers, resends, duplicates, heartbeats).
 //!
-//! [`pipeline`] and [`perception`] compose the perception steps over fixed
-//! buffers; the same code runs in the agent (`pepper-agent`), the trainer
-//! (`model-export`) and on a microcontroller.
+//! [`perception`] takes one view at a time through segmentation into the
+//! pepper's merged cloud ([`cloud`]: voxel grid, outlier removal, features)
+//! over fixed buffers; the same code runs in the agent (`pepper-agent`), the
+//! trainer (`model-export`) and on a microcontroller.
 //!
 //! The method is the paper "Dynamic Viewpoint Selection for Sweet Pepper
 //! Maturity Classification Using Online Economic Decisions" (`shared/paper.md`),
@@ -34,13 +36,13 @@ extern crate std;
 extern crate alloc;
 
 pub mod camera;
+pub mod cloud;
 pub mod features;
 pub mod hue;
 pub mod kdtree;
 pub mod model;
 pub mod outlier;
 pub mod perception;
-pub mod pipeline;
 pub mod policy;
 pub mod protocol;
 pub mod reliable;

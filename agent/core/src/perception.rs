@@ -6,10 +6,10 @@
 //! datasets), so there is no training/serving skew. [`Perception`] borrows all
 //! of its memory; `pepper_formats::buffers::PerceptionBuffers` (std) owns one set, allocated once.
 
-use crate::camera::{DepthCamera, Rays};
+use crate::camera::{DepthCamera, Rays, RgbdView};
+use crate::cloud::{CloudSummary, PepperCloud, PepperCloudError};
 use crate::features::Features;
-use crate::pipeline::{CloudPipeline, CloudSummary, PipelineError};
-use crate::segment::{self, RgbdFrame, Scratch, SegmentError, SegmentParams, SegmentStats};
+use crate::segment::{self, Scratch, SegmentError, SegmentParams, SegmentStats};
 use crate::viewpoint::CANDIDATES;
 
 /// Errors from perception.
@@ -20,7 +20,7 @@ pub enum PerceptionError {
     Segment(#[from] SegmentError),
     /// The cloud could not be built, filtered or described.
     #[error(transparent)]
-    Pipeline(#[from] PipelineError),
+    Cloud(#[from] PepperCloudError),
 }
 
 /// What one view contributed.
@@ -41,25 +41,21 @@ pub struct Description {
     pub cloud: CloudSummary,
 }
 
-/// Segmentation + cloud pipeline over borrowed memory, for clouds of up to `N`
+/// Segmentation + the pepper cloud over borrowed memory, for clouds of up to `N`
 /// voxels.
 pub struct Perception<'a, const N: usize> {
-    pipeline: &'a mut CloudPipeline<N>,
+    cloud: &'a mut PepperCloud<N>,
     scratch: Scratch<'a>,
     mask: &'a mut [u8],
     rays: Option<Rays<'a>>,
 }
 
 impl<'a, const N: usize> Perception<'a, N> {
-    /// Perception over a pipeline, segmentation scratch and a mask buffer of at
+    /// Perception over a pepper cloud, segmentation scratch and a mask buffer of at
     /// least the frame's pixel count.
-    pub fn new(
-        pipeline: &'a mut CloudPipeline<N>,
-        scratch: Scratch<'a>,
-        mask: &'a mut [u8],
-    ) -> Self {
+    pub fn new(cloud: &'a mut PepperCloud<N>, scratch: Scratch<'a>, mask: &'a mut [u8]) -> Self {
         Perception {
-            pipeline,
+            cloud,
             scratch,
             mask,
             rays: None,
@@ -77,36 +73,26 @@ impl<'a, const N: usize> Perception<'a, N> {
 
     /// Forgets every view (the next pepper).
     pub fn clear(&mut self) {
-        self.pipeline.clear();
+        self.cloud.clear();
     }
 
     /// Segments one view and adds its pepper pixels to the cloud.
     pub fn add_view(
         &mut self,
-        camera: &DepthCamera,
-        rgb: &[u8],
-        depth: &[u16],
+        view: &RgbdView<'_>,
         params: &SegmentParams,
     ) -> Result<ViewStats, PerceptionError> {
-        let k = &camera.intrinsics;
-        let frame = RgbdFrame {
-            width: k.width,
-            height: k.height,
-            rgb,
-            depth,
-            depth_scale: camera.depth_scale,
-        };
-        let n = (k.width as usize) * (k.height as usize);
+        let n = (view.width() as usize) * (view.height() as usize);
         let actual = self.mask.len();
         let mask = self.mask.get_mut(..n).ok_or(SegmentError::BufferSize {
             buffer: "mask",
             expected: n,
             actual,
         })?;
-        let stats = segment::segment(&frame, params, &mut self.scratch, mask)?;
-        let points = self
-            .pipeline
-            .add_view_with_rays(camera, self.rays, rgb, depth, mask)?;
+        let stats = segment::segment(view, params, &mut self.scratch, mask)?;
+        let points =
+            self.cloud
+                .add_view_with_rays(&view.camera, self.rays, view.rgb, view.depth, mask)?;
         Ok(ViewStats {
             segment: stats,
             points,
@@ -118,14 +104,12 @@ impl<'a, const N: usize> Perception<'a, N> {
     /// number of points added.
     pub fn add_masked_view(
         &mut self,
-        camera: &DepthCamera,
-        rgb: &[u8],
-        depth: &[u16],
+        view: &RgbdView<'_>,
         mask: &[u8],
     ) -> Result<usize, PerceptionError> {
         Ok(self
-            .pipeline
-            .add_view_with_rays(camera, self.rays, rgb, depth, mask)?)
+            .cloud
+            .add_view_with_rays(&view.camera, self.rays, view.rgb, view.depth, mask)?)
     }
 
     /// The mask of the last view added.
@@ -135,19 +119,19 @@ impl<'a, const N: usize> Perception<'a, N> {
 
     /// Filters the cloud of the views added so far and computes its features.
     pub fn describe(&mut self) -> Result<Description, PerceptionError> {
-        let cloud = self.pipeline.filter()?;
-        let features = self.pipeline.features()?;
+        let cloud = self.cloud.filter()?;
+        let features = self.cloud.features()?;
         Ok(Description { features, cloud })
     }
 
     /// The five box entropies of the filtered cloud (call after
     /// [`describe`](Self::describe) on the initial view alone).
     pub fn box_entropies(&self, initial: &DepthCamera) -> [f64; CANDIDATES] {
-        self.pipeline.box_entropies(&initial.pose)
+        self.cloud.box_entropies(&initial.pose)
     }
 
     /// The filtered cloud (after [`describe`](Self::describe)).
     pub fn filtered(&self) -> &[crate::voxel_grid::ColoredPoint] {
-        self.pipeline.filtered()
+        self.cloud.filtered()
     }
 }

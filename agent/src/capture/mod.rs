@@ -396,11 +396,7 @@ impl Camera for RealsenseFrames {
                 want_height,
             });
         }
-        Ok(RgbdView {
-            camera: f.depth_camera(request.reported_pose),
-            rgb: &f.rgb,
-            depth: &f.depth,
-        })
+        Ok(f.view(request.reported_pose))
     }
 }
 

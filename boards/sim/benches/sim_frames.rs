@@ -14,7 +14,7 @@
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use pepper_core::Variety;
-use pepper_core::segment::{RgbdFrame, segment};
+use pepper_core::segment::segment;
 use pepper_formats::buffers::{PerceptionBuffers, ScratchBuffers};
 use pepper_formats::dataset::DatasetSource;
 use pepper_sim::rig::profile_or_default;
@@ -49,13 +49,7 @@ fn bench(c: &mut Criterion) {
     let frames: Vec<_> = views
         .iter()
         .map(|(v, params)| {
-            let f = RgbdFrame {
-                width: w,
-                height: h,
-                rgb: &v.rgb,
-                depth: &v.depth,
-                depth_scale: v.camera.depth_scale,
-            };
+            let f = v.rgbd();
             (f, params)
         })
         .collect();
@@ -71,8 +65,7 @@ fn bench(c: &mut Criterion) {
         for (v, params) in &views {
             let mut p = buffers.perception();
             p.clear();
-            p.add_view(&v.camera, &v.rgb, &v.depth, params)
-                .expect("view");
+            p.add_view(&v.rgbd(), params).expect("view");
             black_box(p.describe().ok());
         }
     };

@@ -1,7 +1,7 @@
 //! How well the agent's segmentation finds the pepper: intersection over union
 //! of its mask with the renderer's ground-truth mask, per view.
 
-use pepper_core::segment::{self, RgbdFrame, SegmentError};
+use pepper_core::segment::{self, SegmentError};
 use pepper_formats::board::BoardProfile;
 use pepper_formats::buffers::ScratchBuffers;
 use pepper_formats::dataset::{DatasetError, DatasetSource, ShotLabel};
@@ -81,13 +81,7 @@ pub fn segmentation_iou(
             let params = board.segment.for_variety(shot.variety);
             let mut out = Vec::new();
             for v in source.load_shot(shot)? {
-                let frame = RgbdFrame {
-                    width: v.width,
-                    height: v.height,
-                    rgb: &v.rgb,
-                    depth: &v.depth,
-                    depth_scale: v.camera.depth_scale,
-                };
+                let frame = v.rgbd();
                 let seg_err = |error| QualityError::Segment {
                     pepper: shot.pepper_id,
                     view: v.viewpoint,

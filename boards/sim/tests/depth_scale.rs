@@ -21,9 +21,9 @@ fn cloud(views: &[pepper_formats::dataset::View], scale: f32) -> (Vec<u8>, Vec<C
     let mut p = b.perception();
     let mut masks = Vec::new();
     for v in views {
-        let mut cam = v.camera;
-        cam.depth_scale = scale;
-        p.add_view(&cam, &v.rgb, &v.depth, &params).unwrap();
+        let mut view = v.rgbd();
+        view.camera.depth_scale = scale;
+        p.add_view(&view, &params).unwrap();
         masks.extend_from_slice(p.last_mask());
     }
     p.describe().unwrap();

@@ -82,12 +82,8 @@ fn parity(lens: Option<[f32; 5]>) {
                         "{what}: pixel ({u}, {y})"
                     );
                 }
-                let sa = a
-                    .add_view(&v.camera, &v.rgb, &v.depth, &params)
-                    .expect("with");
-                let sb = b
-                    .add_view(&v.camera, &v.rgb, &v.depth, &params)
-                    .expect("without");
+                let sa = a.add_view(&v.rgbd(), &params).expect("with");
+                let sb = b.add_view(&v.rgbd(), &params).expect("without");
                 assert_eq!(sa, sb, "{what}: view stats");
                 points += sa.points as u64;
                 frames += 1;

@@ -11,7 +11,7 @@
 //!   specification and the fast code together shows too.
 
 use pepper_core::Variety;
-use pepper_core::segment::{MASK_ON, RgbdFrame, SegmentParams, SegmentStats, segment, spec};
+use pepper_core::segment::{MASK_ON, SegmentParams, SegmentStats, segment, spec};
 use pepper_formats::buffers::ScratchBuffers;
 use pepper_formats::dataset::{DatasetSource, VIEWPOINTS, View, write_rgb8};
 use pepper_sim::rig::builtin_profile;
@@ -21,16 +21,6 @@ use std::path::Path;
 
 /// Shots per variety (each with all six viewpoints).
 const SHOTS: usize = 6;
-
-fn frame(v: &View) -> RgbdFrame<'_> {
-    RgbdFrame {
-        width: v.width,
-        height: v.height,
-        rgb: &v.rgb,
-        depth: &v.depth,
-        depth_scale: v.camera.depth_scale,
-    }
-}
 
 /// The fast segmentation with its buffers for the built-in board's camera.
 struct Fast {
@@ -50,7 +40,7 @@ impl Fast {
     /// Segments `v` into `self.mask`.
     fn segment(&mut self, v: &View, params: &SegmentParams) -> SegmentStats {
         let mut scratch = self.buffers.scratch();
-        segment(&frame(v), params, &mut scratch, &mut self.mask).expect("segment")
+        segment(&v.rgbd(), params, &mut scratch, &mut self.mask).expect("segment")
     }
 }
 
@@ -68,7 +58,7 @@ fn masks_meet_the_spec_on_rendered_shots() {
             for vp in 0..VIEWPOINTS {
                 let v = ds.load_view(shot, vp).expect("render");
                 let stats = fast.segment(&v, &params);
-                let (want_mask, want) = spec::segment(&frame(&v), &params).expect("spec");
+                let (want_mask, want) = spec::segment(&v.rgbd(), &params).expect("spec");
                 let what = format!("{variety} pepper {} view {vp}", shot.pepper_id);
                 assert_eq!(stats, want, "{what}: stats");
                 assert!(fast.mask == want_mask, "{what}: masks differ");

@@ -33,7 +33,7 @@ pub use view_json::{TARGET_CENTRE, ViewMeta, distortion_name, read_target_centre
 
 use std::path::PathBuf;
 
-use pepper_core::camera::DepthCamera;
+use pepper_core::camera::{DepthCamera, RgbdView};
 
 /// Number of viewpoints per shot (paper section 2.1).
 pub const VIEWPOINTS: u8 = 6;
@@ -61,6 +61,25 @@ impl View {
     /// The metadata written to `view<i>.json` for this view.
     pub fn meta(&self) -> ViewMeta {
         ViewMeta::from_camera(self.viewpoint, &self.camera)
+    }
+
+    /// The colour and depth images with [`View::camera`].
+    pub fn rgbd(&self) -> RgbdView<'_> {
+        RgbdView {
+            camera: self.camera,
+            rgb: &self.rgb,
+            depth: &self.depth,
+        }
+    }
+
+    /// The images with the camera as `view<i>.json` records it: what the
+    /// agent gets from a spooled or recorded frame.
+    pub fn as_recorded(&self) -> RgbdView<'_> {
+        RgbdView {
+            camera: self.meta().camera(),
+            rgb: &self.rgb,
+            depth: &self.depth,
+        }
     }
 }
 

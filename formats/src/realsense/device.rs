@@ -4,7 +4,7 @@ use super::convert::{self, StreamInfo};
 use super::error::RealsenseError;
 use super::playback::{Playback, RecordingPipeline, Started, Status};
 use nalgebra::Isometry3;
-use pepper_core::camera::{DepthCamera, Intrinsics};
+use pepper_core::camera::{DepthCamera, Intrinsics, RgbdView};
 use realsense_rust::config::Config;
 use realsense_rust::context::Context;
 use realsense_rust::device::Device;
@@ -120,6 +120,15 @@ impl RealsenseFrame {
             intrinsics: self.intrinsics,
             depth_scale: self.depth_scale,
             pose,
+        }
+    }
+
+    /// The frame as the core's RGB-D view, the camera placed at `pose`.
+    pub fn view(&self, pose: Isometry3<f32>) -> RgbdView<'_> {
+        RgbdView {
+            camera: self.depth_camera(pose),
+            rgb: &self.rgb,
+            depth: &self.depth,
         }
     }
 

@@ -1,34 +1,19 @@
-//! The input frame and pixel-rectangle helpers.
+//! Checking the input view, and pixel-rectangle helpers.
 
 use super::SegmentError;
+use crate::camera::RgbdView;
 
-/// One RGB-D frame, depth aligned to colour (as `rs2::align` to the colour
-/// stream gives it).
-#[derive(Debug, Clone, Copy)]
-pub struct RgbdFrame<'a> {
-    /// Width in pixels.
-    pub width: u32,
-    /// Height in pixels.
-    pub height: u32,
-    /// Colour, row-major RGB8, `width * height * 3` bytes.
-    pub rgb: &'a [u8],
-    /// Depth, row-major raw units, `width * height`; `0` means no data.
-    pub depth: &'a [u16],
-    /// Metres per raw depth unit (0.001 on a D435 by default).
-    pub depth_scale: f32,
-}
-
-impl RgbdFrame<'_> {
-    /// Checks the buffer lengths against the size; returns the pixel count.
-    pub fn validate(&self) -> Result<usize, SegmentError> {
-        let n = pixel_count(self.width, self.height)?;
-        super::check_len("rgb", self.rgb.len(), n * 3, true)?;
-        super::check_len("depth", self.depth.len(), n, true)?;
-        if !(self.depth_scale.is_finite() && self.depth_scale > 0.0) {
-            return Err(SegmentError::BadDepthScale(self.depth_scale));
-        }
-        Ok(n)
+/// Checks a view's buffer lengths against its size and its depth scale;
+/// returns the pixel count.
+pub fn validate(frame: &RgbdView<'_>) -> Result<usize, SegmentError> {
+    let n = pixel_count(frame.width(), frame.height())?;
+    super::check_len("rgb", frame.rgb.len(), n * 3, true)?;
+    super::check_len("depth", frame.depth.len(), n, true)?;
+    let scale = frame.depth_scale();
+    if !(scale.is_finite() && scale > 0.0) {
+        return Err(SegmentError::BadDepthScale(scale));
     }
+    Ok(n)
 }
 
 /// `width * height` if the frame is at least 3x3 and its pixels can be

@@ -57,9 +57,10 @@ mod test_scene;
 #[cfg(test)]
 mod tests;
 
+use crate::camera::RgbdView;
 pub use colour::rgb_to_hsv8;
 pub use error::SegmentError;
-pub use frame::{BoundingBox, RgbdFrame, pixel_count};
+pub use frame::{BoundingBox, pixel_count, validate};
 pub use params::{MAX_OPEN_RADIUS_PX, MAX_RADIUS_PX, SegmentParams};
 pub use scratch::Scratch;
 
@@ -120,16 +121,16 @@ pub struct SegmentStats {
 /// scale) are reported before anything is written. Finding no pepper is not
 /// an error: the mask is all 0 and `stats.bbox` is `None`.
 pub fn segment(
-    frame: &RgbdFrame<'_>,
+    frame: &RgbdView<'_>,
     params: &SegmentParams,
     scratch: &mut Scratch<'_>,
     mask: &mut [u8],
 ) -> Result<SegmentStats, SegmentError> {
-    let n = frame.validate()?;
+    let n = validate(frame)?;
     check_len("mask", mask.len(), n, true)?;
     scratch.check(n)?;
-    let t = params.resolve(frame.depth_scale)?;
-    let (w, h) = (frame.width as usize, frame.height as usize);
+    let t = params.resolve(frame.depth_scale())?;
+    let (w, h) = (frame.width() as usize, frame.height() as usize);
     let range = DepthRange {
         min: t.depth_min,
         max: t.depth_max,
@@ -143,15 +144,15 @@ pub fn segment(
 
     // 2. Depth Canny around the candidates.
     let r = u32::from(params.edge_dilation_px);
-    let roi = cand_box.grow(r, frame.width, frame.height);
+    let roi = cand_box.grow(r, frame.width(), frame.height());
     let thresholds = CannyThresholds {
         low: t.canny_low,
         high: t.canny_high,
     };
     stats.edge_count = canny::canny_depth(
         frame.depth,
-        frame.width,
-        frame.height,
+        frame.width(),
+        frame.height(),
         roi,
         range,
         thresholds,
@@ -165,7 +166,7 @@ pub fn segment(
     cut_edges(mask, edge_list, w, h, params.edge_dilation_px as usize);
 
     // 4. Choose the pepper and regrow it.
-    let short = frame.width.min(frame.height) as f32;
+    let short = frame.width().min(frame.height()) as f32;
     let sigma = params.center_sigma_frac * short;
     let rule = components::Chooser {
         min_area: params.min_component_px.max(1),
@@ -234,13 +235,13 @@ const DEPTH_CHUNK: usize = 16;
 
 /// Writes `CAND` / 0 for every pixel; returns the candidates' bounding box.
 fn threshold(
-    frame: &RgbdFrame<'_>,
+    frame: &RgbdView<'_>,
     range: DepthRange,
     gate: &ColourGate,
     mask: &mut [u8],
     stats: &mut SegmentStats,
 ) -> Option<BoundingBox> {
-    let w = frame.width as usize;
+    let w = frame.width() as usize;
     let (mut bb, mut count) = (None::<BoundingBox>, 0u32);
     let table = gate.diff_table();
     let rows = frame
@@ -360,13 +361,13 @@ const SUM_BLOCK: usize = 256;
 
 /// Pixel count, depth count and centroid of the final mask inside `kept`.
 fn summarise(
-    frame: &RgbdFrame<'_>,
+    frame: &RgbdView<'_>,
     range: DepthRange,
     mask: &[u8],
     kept: BoundingBox,
     stats: &mut SegmentStats,
 ) {
-    let w = frame.width as usize;
+    let w = frame.width() as usize;
     let (mut count, mut with_depth, mut su, mut sv) = (0u32, 0u32, 0u64, 0u64);
     let (lo, span) = (range.min, range.max.wrapping_sub(range.min));
     let (u0, u1) = (kept.u_min as usize, kept.u_max as usize);

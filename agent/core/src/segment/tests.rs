@@ -8,6 +8,7 @@ use super::canny::{CannyThresholds, DepthRange, canny_depth};
 use super::components::Chooser;
 use super::test_scene::{Scene, SceneConfig, render};
 use super::*;
+use crate::camera::{DepthCamera, Intrinsics, RgbdView};
 use proptest::prelude::*;
 
 /// Heap scratch for one frame size (the std crate's owned twin is
@@ -34,13 +35,7 @@ impl ScratchBuffers {
 }
 
 fn run(scene: &Scene, params: &SegmentParams) -> (Vec<u8>, SegmentStats) {
-    let frame = RgbdFrame {
-        width: scene.width,
-        height: scene.height,
-        rgb: &scene.rgb,
-        depth: &scene.depth,
-        depth_scale: 0.001,
-    };
+    let frame = frame_of(scene.width, scene.height, &scene.rgb, &scene.depth, 0.001);
     let mut buffers = ScratchBuffers::new(scene.width, scene.height).unwrap();
     let mut mask = vec![7u8; scene.rgb.len() / 3];
     let stats = segment(&frame, params, &mut buffers.scratch(), &mut mask).unwrap();
@@ -205,13 +200,7 @@ fn segment_rgbd(
     depth: &[u16],
     params: &SegmentParams,
 ) -> (Vec<u8>, SegmentStats) {
-    let frame = RgbdFrame {
-        width: w,
-        height: h,
-        rgb,
-        depth,
-        depth_scale: 0.001,
-    };
+    let frame = frame_of(w, h, rgb, depth, 0.001);
     let mut buffers = ScratchBuffers::new(w, h).unwrap();
     // Not 0: the segmentation must write every pixel.
     let mut mask = vec![7; (w * h) as usize];
@@ -516,18 +505,12 @@ fn wrong_sizes_and_parameters_are_errors() {
     let (w, h) = (16u32, 12u32);
     let n = (w * h) as usize;
     let (rgb, depth) = flat_frame(w, h, |_, _| 250);
-    let frame = RgbdFrame {
-        width: w,
-        height: h,
-        rgb: &rgb,
-        depth: &depth,
-        depth_scale: 0.001,
-    };
+    let frame = frame_of(w, h, &rgb, &depth, 0.001);
     let p = SegmentParams::DEFAULT;
     let mut buffers = ScratchBuffers::new(w, h).unwrap();
     let mut mask = vec![0u8; n];
 
-    let short = RgbdFrame {
+    let short = RgbdView {
         rgb: &rgb[1..],
         ..frame
     };
@@ -539,7 +522,7 @@ fn wrong_sizes_and_parameters_are_errors() {
             actual: n * 3 - 1
         })
     );
-    let short = RgbdFrame {
+    let short = RgbdView {
         depth: &depth[..n - 1],
         ..frame
     };
@@ -555,13 +538,7 @@ fn wrong_sizes_and_parameters_are_errors() {
         segment(&frame, &p, &mut buffers.scratch(), &mut long_mask),
         Err(SegmentError::BufferSize { buffer: "mask", expected, actual }) if expected == n && actual == n + 1
     ));
-    let tiny = RgbdFrame {
-        width: 2,
-        height: 2,
-        rgb: &rgb[..12],
-        depth: &depth[..4],
-        ..frame
-    };
+    let tiny = frame_of(2, 2, &rgb[..12], &depth[..4], 0.001);
     assert_eq!(
         segment(&tiny, &p, &mut buffers.scratch(), &mut mask[..4]),
         Err(SegmentError::BadFrameSize {
@@ -569,10 +546,8 @@ fn wrong_sizes_and_parameters_are_errors() {
             height: 2
         })
     );
-    let bad_scale = RgbdFrame {
-        depth_scale: 0.0,
-        ..frame
-    };
+    let mut bad_scale = frame;
+    bad_scale.camera.depth_scale = 0.0;
     assert_eq!(
         segment(&bad_scale, &p, &mut buffers.scratch(), &mut mask),
         Err(SegmentError::BadDepthScale(0.0))
@@ -864,13 +839,7 @@ fn assert_meets_spec(
     what: &str,
 ) -> SegmentStats {
     let (mask, stats) = segment_rgbd(w, h, rgb, depth, params);
-    let frame = RgbdFrame {
-        width: w,
-        height: h,
-        rgb,
-        depth,
-        depth_scale: 0.001,
-    };
+    let frame = frame_of(w, h, rgb, depth, 0.001);
     let (want_mask, want) = spec::segment(&frame, params).unwrap();
     assert_eq!(stats, want, "{what}: stats");
     assert!(mask == want_mask, "{what}: masks differ");
@@ -996,5 +965,27 @@ proptest! {
             }
         }
         assert_meets_spec(w, h, &rgb, &depth, &params, "random frame");
+    }
+}
+
+/// A view of `width x height` pixels from a D435-like pinhole camera at the
+/// base frame's origin (segmentation reads only its size and depth unit).
+fn frame_of<'a>(
+    width: u32,
+    height: u32,
+    rgb: &'a [u8],
+    depth: &'a [u16],
+    depth_scale: f32,
+) -> RgbdView<'a> {
+    let f = 615.0 * width as f32 / 640.0;
+    let (cx, cy) = ((width as f32 - 1.0) / 2.0, (height as f32 - 1.0) / 2.0);
+    RgbdView {
+        camera: DepthCamera {
+            intrinsics: Intrinsics::pinhole(width, height, f, f, cx, cy),
+            depth_scale,
+            pose: nalgebra::Isometry3::identity(),
+        },
+        rgb,
+        depth,
     }
 }

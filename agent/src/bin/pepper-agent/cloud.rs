@@ -1,8 +1,8 @@
 //! `pepper-agent cloud`: voxel-grids a PLY cloud, removes outliers and writes the filtered cloud.
 
 use anyhow::{Context, Result};
+use pepper_core::cloud::{AGENT_VOXELS, PepperCloud, VOXEL_SIZE_M};
 use pepper_core::outlier::OutlierParams;
-use pepper_core::pipeline::{AGENT_VOXELS, CloudPipeline, VOXEL_SIZE_M};
 use pepper_formats::ply;
 use std::path::{Path, PathBuf};
 
@@ -60,15 +60,14 @@ pub struct FilterArgs {
 }
 
 /// The cloud of `input`, voxel-gridded and filtered.
-pub fn pipeline(input: &Path, f: &FilterArgs) -> Result<Box<CloudPipeline<AGENT_VOXELS>>> {
+pub fn pipeline(input: &Path, f: &FilterArgs) -> Result<Box<PepperCloud<AGENT_VOXELS>>> {
     let points = ply::read(input)?;
     let params = OutlierParams {
         k: f.sor_k,
         std_ratio: f.sor_std,
     };
-    let mut p = Box::new(
-        CloudPipeline::<AGENT_VOXELS>::new(f.voxel, params).context("bad filter settings")?,
-    );
+    let mut p =
+        Box::new(PepperCloud::<AGENT_VOXELS>::new(f.voxel, params).context("bad filter settings")?);
     for q in points {
         p.add_point(q)
             .with_context(|| format!("{}", input.display()))?;

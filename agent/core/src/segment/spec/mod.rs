@@ -7,7 +7,7 @@
 //! (`boards/sim/tests/segment_spec.rs`, rendered shots). Not for production.
 //!
 //! It shares with the fast code only what defines the inputs: frame and
-//! parameter validation ([`RgbdFrame::validate`], the conversion of
+//! parameter validation ([`super::validate`], the conversion of
 //! [`SegmentParams`] to raw depth units), OpenCV's 8-bit HSV
 //! ([`rgb_to_hsv8`], held to OpenCV's own table in [`crate::hue`]) and the
 //! result types. Nothing here is structured like the fast code: no runs, no
@@ -21,7 +21,8 @@ use alloc::vec;
 use alloc::vec::Vec;
 
 use super::rgb_to_hsv8;
-use super::{BoundingBox, MASK_ON, RgbdFrame, SegmentError, SegmentParams, SegmentStats};
+use super::{BoundingBox, MASK_ON, SegmentError, SegmentParams, SegmentStats};
+use crate::camera::RgbdView;
 use regions::{Aim, Connectivity, best, components};
 
 /// A `w x h` image of `T`, indexed by `(x, y)` (column, row).
@@ -117,12 +118,12 @@ enum Px {
 /// mask ([`MASK_ON`] or 0 per pixel) and the statistics [`super::segment`]
 /// must report. Errors are those of the frame and parameter checks.
 pub fn segment(
-    frame: &RgbdFrame<'_>,
+    frame: &RgbdView<'_>,
     params: &SegmentParams,
 ) -> Result<(Vec<u8>, SegmentStats), SegmentError> {
-    frame.validate()?;
-    let t = params.resolve(frame.depth_scale)?;
-    let (w, h) = (frame.width as usize, frame.height as usize);
+    super::validate(frame)?;
+    let t = params.resolve(frame.depth_scale())?;
+    let (w, h) = (frame.width() as usize, frame.height() as usize);
     let valid = |d: u16| t.depth_min <= d && d <= t.depth_max;
     let depth = Image::from_fn(w, h, |x, y| frame.depth[y * w + x]);
     let rgb = |x: usize, y: usize| {
@@ -151,7 +152,7 @@ pub fn segment(
     let mut px = cut(&candidate, &edges, r);
 
     // 4. Choose the pepper among the 4-connected components.
-    let short = frame.width.min(frame.height) as f32;
+    let short = frame.width().min(frame.height()) as f32;
     let sigma = params.center_sigma_frac * short;
     let aim = Aim {
         at: (params.aim_u * (w - 1) as f32, params.aim_v * (h - 1) as f32),

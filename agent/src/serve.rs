@@ -407,13 +407,14 @@ impl Handler for Classifying {
     }
 }
 
-/// The agent's session over a link: classify peppers until shut down.
-pub struct Agent<L> {
+/// `run`'s session with the controller over a link: classify peppers until
+/// shut down.
+pub struct Server<L> {
     conversation: Conversation<L, Classifying>,
     worker: Worker,
 }
 
-impl<L: Reconnect> Agent<L> {
+impl<L: Reconnect> Server<L> {
     /// A session on `link`, with the worker (camera + classifier), the
     /// decision log and the board profile.
     pub fn new(
@@ -430,7 +431,7 @@ impl<L: Reconnect> Agent<L> {
             policy: config.rule.name(),
             stats: SessionStats::default(),
         };
-        Agent {
+        Server {
             conversation: Conversation::new(link, handler, board, cfg),
             worker,
         }
