@@ -20,7 +20,7 @@
 //! * [`link`]: the serial and CAN links with the reliability layer;
 //! * [`conversation`]: the conversation with the controller, one driver for
 //!   `run` and `record` (queue, moves, replies, reboots, reconnects);
-//! * [`agent`]: what `run` does with each pepper (classify, verdict, log);
+//! * [`serve`]: what `run` does with each pepper (classify, verdict, log);
 //! * [`backoff`]: opening and reopening links with backoff;
 //! * [`station`]: the link to the controller a board profile names (serial,
 //!   or CAN with the `can` feature);

@@ -1,6 +1,6 @@
 //! What the classifier concluded, per view and per pepper: the one set of
 //! result types that the classifier ([`crate::classifier`]) produces and the
-//! conversation ([`crate::agent`]), the decision log ([`crate::log`]) and the
+//! conversation ([`crate::serve`]), the decision log ([`crate::log`]) and the
 //! visual log ([`crate::visual`]) consume. It depends on nothing else of the
 //! agent.
 

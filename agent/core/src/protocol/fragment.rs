@@ -8,7 +8,7 @@
 //!
 //! # Fragmentation
 //! The unit carried is the complete serial frame (`COBS(message ++ crc) ++
-//! 0x00`, see [`frame`](super::frame)), so the frame CRC covers the whole
+//! 0x00`, see [`framing`](super::framing)), so the frame CRC covers the whole
 //! transfer. It is cut into pieces of at most 7 bytes; each CAN frame is one
 //! header byte followed by its piece:
 //!

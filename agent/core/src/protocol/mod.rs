@@ -1,7 +1,7 @@
 //! The wire protocol between the agent and the arm controller (`no_std`).
 //!
 //! * [`messages`]: the messages and the wire pose;
-//! * [`frame`]: `COBS(postcard ++ CRC-32) ++ 0x00` framing and the streaming
+//! * [`framing`]: `COBS(postcard ++ CRC-32) ++ 0x00` framing and the streaming
 //!   decoder;
 //! * [`fragment`]: the same frames over classic CAN;
 //! * `wire` (private): the tag of each message on the wire, and the
