@@ -2,10 +2,11 @@
 # Builds the no_std example (agent/core/cortex-m-example) for a Cortex-M4F
 # with a real model in flash, runs it, and checks it against x86: trains a
 # 1000-tree red model on the simulated dataset (sim:1, in memory; nothing is
-# written to the repository), builds the example with PEPPER_MODEL naming
-# it, lints it for both targets, prints its flash and RAM use with
-# binutils-arm-none-eabi's size (the linker refuses an image that does not
-# fit memory.x: 1 MiB flash, 128 KiB RAM), runs it on an emulated STM32F405
+# written to the repository; CORTEX_M_MODEL=FILE uses one trained so),
+# builds the example with PEPPER_MODEL naming it, lints it for both
+# targets, prints its flash and RAM use with binutils-arm-none-eabi's size
+# (the linker refuses an image that does not fit memory.x: 1 MiB flash,
+# 128 KiB RAM), runs it on an emulated STM32F405
 # (qemu-system-arm -machine netduinoplus2, a Cortex-M4F with that memory
 # map) where it prints, through semihosting, the votes and verdicts of the
 # inputs compiled in and its stack's high-water mark, runs the same program
@@ -22,11 +23,19 @@ if [ "${#missing[@]}" -gt 0 ]; then
   apt-get update -qq
   DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
 fi
-cargo build -q --release -p model-export --bins
-target="${CARGO_TARGET_DIR:-target}"
 work="$(mktemp -d)"
 trap 'rm -rf "$work"' EXIT
-"$target/release/pepper-train" train --dataset sim:1 --variety red --out "$work/red.pcm" >&2
+if [ -n "${CORTEX_M_MODEL:-}" ]; then
+  # A model trained by the caller the same way (CI trains one for this and
+  # the fuzz targets' seed corpus).
+  [ -f "$CORTEX_M_MODEL" ] || { echo "cortex-m-example.sh: CORTEX_M_MODEL=$CORTEX_M_MODEL: no such file" >&2; exit 2; }
+  cp "$CORTEX_M_MODEL" "$work/red.pcm"
+else
+  # The package set of the bench tests' release build, so nothing is rebuilt after them.
+  cargo build -q --release -p pepper-agent -p pepper-sim-cli -p model-export -p pepper-bench-tests --bins
+  target="${CARGO_TARGET_DIR:-target}"
+  "$target/release/pepper-train" train --dataset sim:1 --variety red --out "$work/red.pcm" >&2
+fi
 export PEPPER_MODEL="$work/red.pcm"
 cd agent/core/cortex-m-example
 # Its own workspace and target dir (the repository's is for the host).

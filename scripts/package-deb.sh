@@ -52,7 +52,15 @@ esac
 version="$(sed -n 's/^version = "\(.*\)"/\1/p' Cargo.toml | head -1)"
 [ -n "$version" ] || { echo "package-deb.sh: no workspace version in Cargo.toml" >&2; exit 1; }
 
-build=(cargo build --release -p pepper-agent --bin pepper-agent)
+# Natively, the agent is built with the package set of the bench tests'
+# release build (tests/src/lib.rs): features resolve alike, so after them (or
+# test-package-deb.sh, CI) the LTO build is not repeated. Cross, with the set
+# of scripts/cross-arm.sh's build, for the same reason.
+if [ -z "$target" ] || [ "$target" = x86_64-unknown-linux-gnu ]; then
+    build=(cargo build --release -p pepper-agent -p pepper-sim-cli -p model-export -p pepper-bench-tests --bin pepper-agent)
+else
+    build=(cargo build --release -p pepper-agent --bin pepper-agent)
+fi
 [ -n "$target" ] && build+=(--target "$target")
 [ -n "${PEPPER_DEB_FEATURES:-}" ] && build+=(--features "$PEPPER_DEB_FEATURES")
 echo "package-deb.sh: ${build[*]}" >&2

@@ -1,15 +1,15 @@
 #!/usr/bin/env bash
 # Tests the visual log (feature `rerun`, issue 15) end to end: builds
-# pepper-agent and pepper-train with the feature (dev profile, the one CI's
-# tests already build), makes a small simulated dataset and a model with the
+# pepper-agent and pepper-train with the feature (dev profile, resolved as the
+# README's test command resolves, so its dependencies are reused), makes a small simulated dataset and a model with the
 # release programs CI builds anyway, runs `pepper-agent offline --rerun` with
 # the paper's rule and with the learned policy and `pepper-train evaluate
 # --rerun`, `offline --rerun-connect` to a live server (`rerun --save`),
 # `run --rerun` and `record --rerun` against the emulated arm over a
 # pty, and reads each recording back with the Python rerun-sdk of the
 # crate's version (scripts/check_rerun_recording.py: entity paths and counts
-# per pepper against the JSON the same runs print); and the log's unit
-# tests. Prints build and run times and the recordings' sizes.
+# per pepper against the JSON the same runs print). Prints build and run
+# times and the recordings' sizes.
 #   scripts/test-rerun.sh            (KEEP=DIR keeps the recordings in DIR)
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -34,12 +34,17 @@ say "rerun-sdk $version installed"
 # Release programs for the data (the same set test-controller-py.sh builds).
 cargo build -q --release -p pepper-agent -p pepper-sim-cli -p model-export -p pepper-bench-tests --bins
 b=$(date +%s)
-cargo build -q -p pepper-agent --features rerun --bin pepper-agent
-cargo build -q -p model-export --features rerun --bin pepper-train
+# One build of both programs with the feature, resolved as `cargo test
+# --workspace` resolves (the whole workspace, dev-dependencies on: `--test
+# cli` picks the two crates' CLI tests, whose build makes their programs), so
+# that every dependency (rerun's ~470 crates among them: pepper-visual is a
+# workspace member, built by the README's test command) is the artifact that
+# command already built; only pepper-agent and model-export are compiled
+# again. `cargo build -p pepper-agent --features rerun` would resolve tokio
+# and others without the dev-dependencies' features and rebuild everything
+# above them. The log's own unit tests run in `cargo test --workspace`.
+cargo test -q --workspace --features pepper-agent/rerun,model-export/rerun --no-run --test cli
 say "built with --features rerun in $(($(date +%s) - b)) s"
-# The log's unit tests (times on any thread: `run` logs from tokio's threads).
-cargo test -q -p pepper-visual
-say "unit tests of the log passed"
 mkdir "$work/bin"
 cp "$target/debug/pepper-agent" "$work/bin/pepper-agent-rerun"
 cp "$target/debug/pepper-train" "$work/bin/pepper-train-rerun"

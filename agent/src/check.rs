@@ -533,19 +533,19 @@ async fn link(p: &mut Printer<'_>, opts: &CheckOptions, board: &BoardProfile) {
             Ok(link) => listen(p, link, &what, opts.link_wait, t).await,
             Err(e) => p.line(Status::Fail, "link", format!("{what}: {e}"), Some(t.elapsed())),
         },
-        #[cfg(feature = "can")]
+        #[cfg(target_os = "linux")]
         StationTarget::Can { interface, ids } => {
             match crate::link::can::SocketCanLink::open(interface, *ids) {
                 Ok(link) => listen(p, link, &what, opts.link_wait, t).await,
                 Err(e) => p.line(Status::Fail, "link", format!("{what}: {e}"), Some(t.elapsed())),
             }
         }
-        #[cfg(not(feature = "can"))]
+        #[cfg(not(target_os = "linux"))]
         StationTarget::Can { .. } => p.line(
             Status::Fail,
             "link",
             format!(
-                "{}: key `link.kind`: {what} needs a build with the `can` feature, or use --port PATH",
+                "{}: key `link.kind`: {what} needs Linux (SocketCAN), or use --port PATH",
                 opts.board.display()
             ),
             None,

@@ -17,7 +17,7 @@ pub enum StationLink {
     /// A serial port.
     Serial(SerialLink),
     /// A CAN interface.
-    #[cfg(feature = "can")]
+    #[cfg(target_os = "linux")]
     Can(crate::link::can::SocketCanLink),
 }
 
@@ -25,7 +25,7 @@ impl Link for StationLink {
     async fn send(&mut self, msg: &Message) -> Result<(), LinkError> {
         match self {
             StationLink::Serial(l) => l.send(msg).await,
-            #[cfg(feature = "can")]
+            #[cfg(target_os = "linux")]
             StationLink::Can(l) => l.send(msg).await,
         }
     }
@@ -33,7 +33,7 @@ impl Link for StationLink {
     async fn recv(&mut self) -> Result<Message, LinkError> {
         match self {
             StationLink::Serial(l) => l.recv().await,
-            #[cfg(feature = "can")]
+            #[cfg(target_os = "linux")]
             StationLink::Can(l) => l.recv().await,
         }
     }
@@ -41,7 +41,7 @@ impl Link for StationLink {
     fn stats(&self) -> LinkStats {
         match self {
             StationLink::Serial(l) => l.stats(),
-            #[cfg(feature = "can")]
+            #[cfg(target_os = "linux")]
             StationLink::Can(l) => l.stats(),
         }
     }
@@ -49,7 +49,7 @@ impl Link for StationLink {
     fn name(&self) -> &str {
         match self {
             StationLink::Serial(l) => l.name(),
-            #[cfg(feature = "can")]
+            #[cfg(target_os = "linux")]
             StationLink::Can(l) => l.name(),
         }
     }
@@ -59,7 +59,7 @@ impl Reconnect for StationLink {
     fn reconnect(&mut self) -> Result<(), LinkError> {
         match self {
             StationLink::Serial(l) => l.reconnect(),
-            #[cfg(feature = "can")]
+            #[cfg(target_os = "linux")]
             StationLink::Can(l) => l.reconnect(),
         }
     }
@@ -139,7 +139,7 @@ pub async fn open_station(
                     .map(StationLink::Serial),
             )
         }
-        #[cfg(feature = "can")]
+        #[cfg(target_os = "linux")]
         StationTarget::Can { interface, ids } => {
             let _ = board_path;
             Ok(open_with_backoff(backoff, shutdown, || {
@@ -148,9 +148,9 @@ pub async fn open_station(
             .await
             .map(StationLink::Can))
         }
-        #[cfg(not(feature = "can"))]
+        #[cfg(not(target_os = "linux"))]
         StationTarget::Can { interface, .. } => anyhow::bail!(
-            "{}: key `link.kind`: CAN ({interface}) needs a build with the `can` feature (cargo build --release --features can), or use --port PATH",
+            "{}: key `link.kind`: CAN ({interface}) needs Linux (SocketCAN), or use --port PATH",
             board_path.display()
         ),
     }
@@ -214,21 +214,21 @@ mod tests {
             if ids == CanIds { controller: 0x304, agent: 0x305 }));
     }
 
-    #[cfg(not(feature = "can"))]
+    #[cfg(not(target_os = "linux"))]
     #[tokio::test]
-    async fn a_can_profile_needs_the_can_feature() {
+    async fn a_can_profile_needs_linux() {
         let (_tx, mut rx) = watch::channel(false);
         let t = StationTarget::of(&can(None), None);
         let e = open_station(&t, Path::new("boards/x.toml"), Backoff::default(), &mut rx)
             .await
             .err()
-            .expect("no CAN without the feature");
+            .expect("no CAN without SocketCAN");
         let e = e.to_string();
         assert!(e.starts_with("boards/x.toml: key `link.kind`"), "{e}");
-        assert!(e.contains("--features can"), "{e}");
+        assert!(e.contains("needs Linux"), "{e}");
     }
 
-    #[cfg(feature = "can")]
+    #[cfg(target_os = "linux")]
     #[tokio::test]
     async fn a_missing_can_interface_is_named_and_retried_until_shutdown() {
         let e = crate::link::can::SocketCanLink::open("pepper-no0", CanIds::default())

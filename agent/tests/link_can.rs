@@ -160,10 +160,10 @@ async fn a_closed_bus_is_a_disconnect() {
     assert!(agent.send(&verdict(1)).await.unwrap_err().is_disconnect());
 }
 
-/// Opt-in: `PEPPER_CAN_IFACE=vcan0 cargo test -p pepper-agent --features can
+/// Opt-in: `PEPPER_CAN_IFACE=vcan0 cargo test -p pepper-agent
 /// --test link_can -- --ignored` on a machine with SocketCAN (two sockets on
 /// one interface see each other's frames).
-#[cfg(feature = "can")]
+#[cfg(target_os = "linux")]
 #[tokio::test]
 #[ignore = "needs a SocketCAN interface named in PEPPER_CAN_IFACE"]
 async fn real_bus_round_trip() {

@@ -176,10 +176,10 @@ impl CanTransport for ChannelCan {
     }
 }
 
-#[cfg(feature = "can")]
+#[cfg(target_os = "linux")]
 pub use socket::{SocketCanLink, SocketCanTransport};
 
-#[cfg(feature = "can")]
+#[cfg(target_os = "linux")]
 mod socket {
     use std::io;
 
