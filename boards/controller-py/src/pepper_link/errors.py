@@ -123,7 +123,7 @@ class ProtocolError(ClassifyError):
 
 class DegradedVerdict(ClassifyError):
     """The agent answered, but a move it decided on did not complete
-    (refused, timed out, link reset) or its frame was unusable: the verdict
+    (refused, not acknowledged, timed out) or its frame was unusable: the verdict
     rests on fewer views than the agent wanted. ``verdict`` is the verdict
     (``verdict.degraded`` is true); ``move_error`` is the exception
     ``move_to`` raised for it, if it did. Pass ``allow_degraded=True`` to
