@@ -21,7 +21,7 @@
 #     with; the agent then opens the port with POSIX termios (a warning in
 #     its log), see agent/src/link/termios.rs.
 #
-# No realsense feature (see the README for a D435 build on ARM). Prints the
+# No realsense feature (see docs/deployment.md for a D435 build on ARM). Prints the
 # time of each step; times under emulation are not the ARM computer's.
 set -euo pipefail
 cd "$(dirname "$0")/.."

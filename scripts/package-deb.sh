@@ -21,7 +21,7 @@
 # scripts/cross-arm.sh, which installs them). Cargo's output goes to stderr;
 # the last line of stdout is the package's path:
 #   .../target/deb/pepper-agent_<version>_<arch>.deb
-# The feature set is the default (no realsense: see the README for a D435
+# The feature set is the default (no realsense: see docs/deployment.md for a D435
 # build); PEPPER_DEB_FEATURES="realsense" adds features.
 set -euo pipefail
 cd "$(dirname "$0")/.."

@@ -104,7 +104,7 @@ impl BenchReport {
         self.stages.iter().find(|s| s.stage == name)
     }
 
-    /// A Markdown table (the README's speed table).
+    /// A Markdown table (the per-stage tables of `docs/performance.md`).
     pub fn markdown(&self) -> String {
         let mut s = format!(
             "{} viewpoint-0 frames of {} ({} rounds, {} trees, {:.0} pepper pixels a frame), one thread\n\n| stage | median | p95 |\n|---|---|---|\n",

@@ -10,7 +10,7 @@
 //! interleaved) on both trees in one session and take the ratio of the
 //! per-frame times; the ratio against the code before issue 13 (0.29-0.32 x,
 //! measured against the copy of that code the tree then kept) is recorded in
-//! the README.
+//! `docs/performance.md`.
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use pepper_core::Variety;
