@@ -531,13 +531,23 @@ async fn link(p: &mut Printer<'_>, opts: &CheckOptions, board: &BoardProfile) {
     match &target {
         StationTarget::Serial { path, baud } => match SerialLink::open(path, *baud) {
             Ok(link) => listen(p, link, &what, opts.link_wait, t).await,
-            Err(e) => p.line(Status::Fail, "link", format!("{what}: {e}"), Some(t.elapsed())),
+            Err(e) => p.line(
+                Status::Fail,
+                "link",
+                format!("{what}: {e}"),
+                Some(t.elapsed()),
+            ),
         },
         #[cfg(target_os = "linux")]
         StationTarget::Can { interface, ids } => {
             match crate::link::can::SocketCanLink::open(interface, *ids) {
                 Ok(link) => listen(p, link, &what, opts.link_wait, t).await,
-                Err(e) => p.line(Status::Fail, "link", format!("{what}: {e}"), Some(t.elapsed())),
+                Err(e) => p.line(
+                    Status::Fail,
+                    "link",
+                    format!("{what}: {e}"),
+                    Some(t.elapsed()),
+                ),
             }
         }
         #[cfg(not(target_os = "linux"))]
