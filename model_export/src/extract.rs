@@ -95,6 +95,12 @@ fn perception_error(
     }
 }
 
+/// The `repetition` of a shot's record: the dataset counts repetitions
+/// 0..=2, the records 1..=3 (`None` for the main set).
+pub fn record_repetition(shot: &ShotLabel) -> Option<u8> {
+    shot.repetition.map(|r| r + 1)
+}
+
 /// The record of one shot.
 pub fn shot_record(
     source: &dyn DatasetSource,
@@ -157,8 +163,7 @@ pub fn shot_record(
         class: shot.class,
         mature: shot.mature,
         validation: shot.split == Split::Validation,
-        // The dataset counts repetitions 0..=2, the records 1..=3.
-        repetition: shot.repetition.map(|r| r + 1),
+        repetition: record_repetition(shot),
         view0,
         pairs,
         all,

@@ -16,16 +16,23 @@
 //!   executable).
 //! * **Entry**: `<key>.csv`, the records in the CSV form of
 //!   [`crate::records`] (exact: `{}` of a float parses back to the same
-//!   value), written through a temporary file and a rename. An entry is only
-//!   read back for the same key; one that does not hold exactly the shots
-//!   asked for is an error naming the file.
+//!   value), written through a temporary file (unique to the writing
+//!   process: `.NAME.tmp-PID`) and a rename, so that a reader never sees half an
+//!   entry and two processes filling the same entry at once both succeed
+//!   (the last rename wins; both wrote the same records). An entry names its
+//!   shots by what they are (variety, pepper id, repetition), never by
+//!   where the dataset lies: a copied, moved or renamed dataset has the same
+//!   key and reads the same entry.
 //! * **Invalidation**: any change of the dataset's files, of the shots
 //!   chosen, of the board profile or of the executable changes the key, so a
 //!   stale entry is never read; entries are never deleted by the program
 //!   (delete the directory to reclaim the space).
-//! * **Failures**: a key that cannot be computed or an entry that cannot be
-//!   written is a warning (the features are extracted as without a cache);
-//!   an entry that cannot be read back is an error naming its file.
+//! * **Failures**: a cache only saves time, so it never stops a command: a
+//!   key that cannot be computed, an entry that cannot be read back or does
+//!   not hold exactly the shots asked for (with their labels), and an entry
+//!   that cannot be written are each a warning naming the file; the
+//!   features are then extracted as without a cache, and a bad entry is
+//!   replaced by the fresh one.
 
 use std::collections::HashMap;
 use std::io::Read;
@@ -34,9 +41,10 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail};
 use pepper_core::Variety;
 use pepper_formats::board::BoardProfile;
-use pepper_formats::dataset::{DatasetSpec, ShotLabel, format_labels};
+use pepper_formats::dataset::{DatasetSpec, ShotLabel, Split, format_labels};
 use rayon::prelude::*;
 
+use crate::extract;
 use crate::records::{self, PepperFeatures};
 
 /// Bumped when the entry format, the key's inputs or its hash change (v2:
@@ -164,26 +172,47 @@ pub fn entry(dir: &Path, key: u128) -> PathBuf {
     dir.join(format!("{key:032x}.csv"))
 }
 
-/// Reads the entry `path` and returns its records in the order of `labels`;
-/// an error if the entry does not hold exactly those shots.
+/// Reads the entry `path` and returns its records in the order of `labels`.
+/// An error (naming the file and what does not fit) if the entry cannot be
+/// read or does not hold exactly those shots, each with its label's class,
+/// maturity and split; the caller then extracts afresh and replaces it.
 pub fn read(path: &Path, labels: &[ShotLabel]) -> Result<Vec<PepperFeatures>> {
     let recs = records::read_csv_file(path)?;
+    let held = recs.len();
     let mut by_key: HashMap<(Variety, u32, Option<u8>), PepperFeatures> = recs
         .into_iter()
         .map(|r| ((r.variety, r.pepper_id, r.repetition), r))
         .collect();
-    let out: Option<Vec<PepperFeatures>> = labels
-        .iter()
-        .map(|l| by_key.remove(&(l.variety, l.pepper_id, l.repetition)))
-        .collect();
-    match out {
-        Some(v) if by_key.is_empty() => Ok(v),
-        _ => bail!(
-            "{}: the cache entry does not hold the {} shots asked for (delete it)",
+    let mut out = Vec::with_capacity(labels.len());
+    for l in labels {
+        let rep = extract::record_repetition(l);
+        let Some(r) = by_key.remove(&(l.variety, l.pepper_id, rep)) else {
+            bail!(
+                "{}: the cache entry holds {held} shots but not {} pepper {}{}",
+                path.display(),
+                l.variety.name(),
+                l.pepper_id,
+                rep.map(|r| format!(" repetition {r}")).unwrap_or_default()
+            );
+        };
+        if (r.class, r.mature, r.validation) != (l.class, l.mature, l.split == Split::Validation) {
+            bail!(
+                "{}: the cache entry's {} pepper {} differs from its label (class, maturity or split)",
+                path.display(),
+                l.variety.name(),
+                l.pepper_id
+            );
+        }
+        out.push(r);
+    }
+    if !by_key.is_empty() {
+        bail!(
+            "{}: the cache entry holds {held} shots, {} asked for",
             path.display(),
             labels.len()
-        ),
+        );
     }
+    Ok(out)
 }
 
 /// Writes the entry `path` (creating the directory), through a temporary

@@ -296,15 +296,22 @@ fn load(
                     };
                     let e = key.map(|k| feature_cache::entry(d, k));
                     if let Some(e) = e.as_ref().filter(|e| e.is_file()) {
-                        let recs = feature_cache::read(e, source.labels())?;
-                        eprintln!(
-                            "{}: features of {} shots from the cache {} in {:.1} s",
-                            source.describe(),
-                            recs.len(),
-                            e.display(),
-                            t0.elapsed().as_secs_f64()
-                        );
-                        return Ok(recs);
+                        match feature_cache::read(e, source.labels()) {
+                            Ok(recs) => {
+                                eprintln!(
+                                    "{}: features of {} shots from the cache {} in {:.1} s",
+                                    source.describe(),
+                                    recs.len(),
+                                    e.display(),
+                                    t0.elapsed().as_secs_f64()
+                                );
+                                return Ok(recs);
+                            }
+                            // A cache only saves time: extract afresh and replace the entry.
+                            Err(err) => eprintln!(
+                                "feature cache entry ignored (extracted afresh and replaced): {err:#}"
+                            ),
+                        }
                     }
                     e
                 }
