@@ -17,13 +17,23 @@ pub struct ForestTable {
 
 impl ForestTable {
     /// Converts a node table (trees in `nodes[starts[t]..starts[t + 1]]`, root
-    /// first, links forward; see [`NodeForest::new`]) into the 4-byte
-    /// pre-order layout. Each tree is laid out again from its root (a node
-    /// reached by no walk is dropped); the votes are the same for every code
-    /// vector. Fails on a table [`NodeForest::new`] refuses, or on a tree
-    /// whose pre-order layout exceeds [`MAX_PACKED_TREE_NODES`] nodes.
+    /// first, links forward, each node reached once; see [`NodeForest::new`])
+    /// into the 4-byte pre-order layout. Each tree is laid out again from its
+    /// root, node for node; the votes are the same for every code vector.
+    /// Fails on a table [`NodeForest::new`] refuses, or on a tree of more
+    /// than [`MAX_PACKED_TREE_NODES`] nodes (the error gives its size).
     pub fn from_nodes(nodes: &[Node], starts: &[u32]) -> Result<Self, ForestError> {
         let reference = NodeForest::new(nodes, starts)?;
+        for t in 0..reference.n_trees() {
+            let size = reference.tree(t).map_or(0, <[Node]>::len);
+            if size > MAX_PACKED_TREE_NODES {
+                return Err(ForestError::TreeTooLarge {
+                    tree: t,
+                    nodes: size,
+                    max: MAX_PACKED_TREE_NODES,
+                });
+            }
+        }
         let mut out = Vec::with_capacity(nodes.len() * NODE_BYTES);
         let mut out_starts = Vec::with_capacity(starts.len() * 4);
         // (index in the old tree, output node whose right link points here)
@@ -36,15 +46,9 @@ impl ForestTable {
             let mut sides: Vec<(Node, Side, Side)> = Vec::new();
             stack.clear();
             stack.push((0, None));
+            // Each node is pushed once (a tree): at most its size.
             while let Some((old, parent)) = stack.pop() {
                 let i = sides.len() as u32;
-                if sides.len() >= MAX_PACKED_TREE_NODES {
-                    return Err(ForestError::TreeTooLarge {
-                        tree: t,
-                        nodes: sides.len() + 1,
-                        max: MAX_PACKED_TREE_NODES,
-                    });
-                }
                 if let Some(p) = parent {
                     sides[p].2 = Side::Node(i);
                 }
@@ -272,19 +276,35 @@ mod tests {
         left[0].right = link(n as u16 - 1);
         left[n - 2].left = Child::leaf(false);
         parity(&left, &[0], &mut rng, 50);
-        // One node more does not fit.
+        // One node more does not fit; the error gives the tree's size.
         let mut big = chain.clone();
         big.last_mut().unwrap().right = link(n as u16);
         big.push(chain[0]);
         big.last_mut().unwrap().right = Child::leaf(false);
-        assert!(matches!(
+        assert_eq!(
             ForestTable::from_nodes(&big, &[0]),
-            Err(ForestError::TreeTooLarge { max: 8186, .. })
-        ));
+            Err(ForestError::TreeTooLarge {
+                tree: 0,
+                nodes: 8187,
+                max: 8186
+            })
+        );
+        // A valid 9000-node tree: its size, not a count where the layout
+        // ran out.
+        let bfs = random_tree(&mut rng, 9000, true);
+        assert_eq!(bfs.len(), 9000);
+        assert_eq!(
+            ForestTable::from_nodes(&bfs, &[0]),
+            Err(ForestError::TreeTooLarge {
+                tree: 0,
+                nodes: 9000,
+                max: 8186
+            })
+        );
     }
 
     #[test]
-    fn unreachable_nodes_are_dropped_and_bad_tables_refused() {
+    fn shared_unreachable_and_bad_tables_are_refused() {
         let nodes = [
             Node {
                 feature: 1,
@@ -305,11 +325,30 @@ mod tests {
                 right: Child::leaf(true),
             },
         ];
-        let t = ForestTable::from_nodes(&nodes, &[0]).unwrap();
-        assert_eq!(t.n_nodes(), 2);
+        // Node 1 is reached from no node.
+        assert_eq!(
+            ForestTable::from_nodes(&nodes, &[0]),
+            Err(ForestError::Unreachable { tree: 0, node: 1 })
+        );
+        // Node 2 reached from node 0 and node 1.
+        let mut shared = nodes;
+        shared[0].right = link(1);
+        shared[1].left = link(2);
+        assert_eq!(
+            ForestTable::from_nodes(&shared, &[0]),
+            Err(ForestError::Shared {
+                tree: 0,
+                node: 2,
+                parent: 1
+            })
+        );
+        let mut tree = nodes;
+        tree[0].right = link(1);
+        let t = ForestTable::from_nodes(&tree, &[0]).unwrap();
+        assert_eq!(t.n_nodes(), 3);
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
-        parity(&nodes, &[0], &mut rng, 200);
-        let mut bad = nodes;
+        parity(&tree, &[0], &mut rng, 200);
+        let mut bad = tree;
         bad[2].feature = 7;
         assert!(matches!(
             ForestTable::from_nodes(&bad, &[0]),

@@ -23,8 +23,8 @@ pub use pepper_core::model::file::{
     FORMAT_VERSION, FORMAT_VERSION_1, FORMAT_VERSION_2, MAGIC, MAX_CONVENTIONS_LEN, TrainingInfo,
 };
 use pepper_core::model::{
-    FEATURE_FRAC_BITS, ForestError, MAX_TREE_NODES, Model, ModelError, N_COMPONENTS, N_FEATURES,
-    Node, Pca, PcaError, Regression, ViewpointTime,
+    FEATURE_FRAC_BITS, ForestError, MAX_PACKED_TREE_NODES, Model, ModelError, N_COMPONENTS,
+    N_FEATURES, Node, Pca, PcaError, Regression, ViewpointTime,
 };
 use pepper_core::policy::Policy;
 use pepper_core::viewpoint::CANDIDATES;
@@ -94,6 +94,15 @@ pub enum ModelFileError {
     /// The policy section does not decode.
     #[error("policy section does not decode: {0}")]
     PolicyDecode(postcard::Error),
+    /// Bytes left after the policy section (inside its byte string in
+    /// version 3, before the CRC in version 2).
+    #[error("policy section: {extra} unexpected bytes after it, from byte {offset}")]
+    PolicyTrailing {
+        /// How many.
+        extra: usize,
+        /// Offset of the first in the file.
+        offset: usize,
+    },
     /// A corrupt or inconsistent policy section.
     #[error("{0}")]
     Policy(#[from] PolicySectionError),
@@ -272,18 +281,33 @@ impl ModelFile {
     pub fn from_bytes(bytes: &[u8]) -> Result<Self, ModelFileError> {
         let (version, body) = envelope(bytes)?;
         if version == FORMAT_VERSION {
-            return Self::from_view(&ModelView::parse(bytes)?);
+            return Self::from_view(&ModelView::parse(bytes)?, bytes.len());
         }
         Self::from_legacy(version, body)
     }
 
-    /// Copies a checked in-place view into an owned model, decoding and
-    /// checking its policy section.
-    fn from_view(v: &ModelView<'_>) -> Result<Self, ModelFileError> {
+    /// Decodes the policy section at the start of `bytes`, which end where
+    /// the CRC of a `file_len`-byte file starts; refuses bytes after it.
+    fn policy_section(bytes: &[u8], file_len: usize) -> Result<PolicySection, ModelFileError> {
+        let (p, rest): (PolicySection, _) =
+            postcard::take_from_bytes(bytes).map_err(ModelFileError::PolicyDecode)?;
+        if !rest.is_empty() {
+            return Err(ModelFileError::PolicyTrailing {
+                extra: rest.len(),
+                offset: file_len - 4 - rest.len(),
+            });
+        }
+        Ok(p)
+    }
+
+    /// Copies a checked in-place view of a `file_len`-byte file into an
+    /// owned model, decoding and checking its policy section.
+    fn from_view(v: &ModelView<'_>, file_len: usize) -> Result<Self, ModelFileError> {
         let b = v.body();
+        // The policy is the body's last field: its byte string ends at the CRC.
         let policy = match v.policy_bytes() {
             None => None,
-            Some(p) => Some(postcard::from_bytes(p).map_err(ModelFileError::PolicyDecode)?),
+            Some(p) => Some(Self::policy_section(p, file_len)?),
         };
         let forest = ForestTable::from_packed(b.nodes.to_vec(), b.tree_starts.to_vec())?;
         let mut m = ModelFile::new(ModelParts {
@@ -303,17 +327,19 @@ impl ModelFile {
     /// Versions 1 and 2: the postcard node table, converted to the 4-byte
     /// layout (the votes stay the same, see [`ForestTable::from_nodes`]).
     fn from_legacy(version: u16, body: &[u8]) -> Result<Self, ModelFileError> {
-        let (body, mut rest): (LegacyBody, _) =
+        // `body` is bytes 6..n-4 of the file.
+        let file_len = body.len() + 10;
+        let (body, rest): (LegacyBody, _) =
             postcard::take_from_bytes(body).map_err(FileError::Decode)?;
         let mut policy = None;
         if version == FORMAT_VERSION_2 {
-            let (p, r): (PolicySection, _) =
-                postcard::take_from_bytes(rest).map_err(ModelFileError::PolicyDecode)?;
-            policy = Some(p);
-            rest = r;
-        }
-        if !rest.is_empty() {
-            return Err(FileError::Trailing(rest.len()).into());
+            policy = Some(Self::policy_section(rest, file_len)?);
+        } else if !rest.is_empty() {
+            return Err(FileError::Trailing {
+                extra: rest.len(),
+                offset: file_len - 4 - rest.len(),
+            }
+            .into());
         }
         if u32::from(body.feature_frac_bits) != FEATURE_FRAC_BITS {
             return Err(FileError::FeatureBits(body.feature_frac_bits).into());
@@ -323,9 +349,11 @@ impl ModelFile {
         let mut starts = Vec::with_capacity(body.tree_sizes.len());
         let mut total: usize = 0;
         for (t, &s) in body.tree_sizes.iter().enumerate() {
-            if s == 0 || s as usize > MAX_TREE_NODES {
+            // The node table's links reach 32768 nodes, but every tree is
+            // converted to the 4-byte layout, which holds 8186.
+            if s == 0 || s as usize > MAX_PACKED_TREE_NODES {
                 return Err(ModelFileError::TreeSizes(format!(
-                    "tree {t} has {s} nodes, expected 1..={MAX_TREE_NODES}"
+                    "tree {t} has {s} nodes, expected 1..={MAX_PACKED_TREE_NODES} (the most a tree holds in the layout a version {version} file is converted to)"
                 )));
             }
             starts.push(total as u32);
@@ -785,6 +813,144 @@ mod tests {
             e!(|b| b.training.explained_variance[1] = f64::NAN).contains("explained_variance[1]")
         );
         assert!(e!(|b| b.training.m_try = 0).contains("m_try is 0"));
+    }
+
+    /// Issue 24: bytes after the policy section, inside its byte string in
+    /// version 3 (CRC recomputed) and before the CRC in version 2, are
+    /// refused naming the section and the byte offset.
+    #[test]
+    fn bytes_after_the_policy_section_are_refused_with_their_offset() {
+        let good = ModelFile::new(with_policy()).unwrap().to_bytes();
+        let pb = postcard::to_stdvec(&small_policy()).unwrap();
+        for extra in [1usize, 3] {
+            let mut longer = pb.clone();
+            longer.extend(std::iter::repeat_n(0xAA, extra));
+            let b = v3_edited(&good, |body| body.policy = Some(&longer));
+            // The extra bytes end where the CRC starts.
+            let offset = b.len() - 4 - extra;
+            assert_eq!(&b[offset..b.len() - 4], &longer[pb.len()..]);
+            let e = err(&b);
+            assert_eq!(
+                e,
+                format!("policy section: {extra} unexpected bytes after it, from byte {offset}")
+            );
+            // The core's reader leaves the section's bytes to the std reader.
+            assert!(ModelView::parse(&b).is_ok());
+            // Version 2: the same bytes after the section, before the CRC.
+            let mut b2 = ModelFile::new(with_policy()).unwrap().to_legacy_bytes();
+            let n = b2.len();
+            b2.splice(n - 4..n - 4, std::iter::repeat_n(0xAA, extra));
+            fix_crc(&mut b2);
+            assert_eq!(
+                err(&b2),
+                format!(
+                    "policy section: {extra} unexpected bytes after it, from byte {}",
+                    b2.len() - 4 - extra
+                )
+            );
+        }
+        // After the body of version 1 and 3: the offset too.
+        let b1 = ModelFile::new(small_parts()).unwrap().to_legacy_bytes();
+        let mut b = b1.clone();
+        b.insert(b.len() - 4, 7);
+        fix_crc(&mut b);
+        assert_eq!(
+            err(&b),
+            format!(
+                "1 unexpected bytes after the body, from byte {}",
+                b1.len() - 4
+            )
+        );
+    }
+
+    /// Issue 24: version 1 trees that are not trees, child values outside
+    /// the encodings, and trees larger than the converted layout holds.
+    #[test]
+    fn version_1_shapes_and_values_outside_the_format_are_refused() {
+        // Child 5: neither leaf (1, 3) nor link (even).
+        let e = err(&reencode(|b| b.nodes[1].right = Child::from_raw(5)));
+        assert!(
+            e.contains("tree 0 node 1: right child value 5 is not a defined encoding"),
+            "{e}"
+        );
+        let e = err(&reencode(|b| b.nodes[3].left = Child::from_raw(0xffff)));
+        assert!(e.contains("tree 1 node 0: left child value 65535"), "{e}");
+        // Node 2 shared by nodes 0 and 1 (and node 1 still linked).
+        let e = err(&reencode(|b| b.nodes[1].left = Child::node(2).unwrap()));
+        assert!(
+            e.contains("tree 0 node 2 is linked from node 1 and from another node"),
+            "{e}"
+        );
+        // Node 1 unreachable.
+        let e = err(&reencode(|b| b.nodes[0].left = Child::leaf(true)));
+        assert!(e.contains("tree 0 node 1 is reached from no node"), "{e}");
+        // A valid tree of 9000 nodes (a right chain): the declared size and
+        // the limit.
+        let chain = |n: usize| -> Vec<Node> {
+            (0..n)
+                .map(|i| Node {
+                    feature: (i % 5) as u8,
+                    threshold: i as i16,
+                    left: Child::leaf(i % 2 == 0),
+                    right: if i + 1 < n {
+                        Child::node(i as u16 + 1).unwrap()
+                    } else {
+                        Child::leaf(true)
+                    },
+                })
+                .collect()
+        };
+        for n in [8187usize, 9000] {
+            let e = err(&reencode(|b| {
+                b.tree_sizes = vec![n as u32];
+                b.nodes = chain(n);
+            }));
+            assert!(
+                e.contains(&format!("tree 0 has {n} nodes, expected 1..=8186")),
+                "{e}"
+            );
+        }
+        let m = ModelFile::from_bytes(&reencode(|b| {
+            b.tree_sizes = vec![8186];
+            b.nodes = chain(8186);
+        }))
+        .unwrap();
+        assert_eq!(m.parts().forest.n_nodes(), 8186);
+    }
+
+    /// Version 3 node runs that are not one tree in pre-order.
+    #[test]
+    fn version_3_trees_that_are_not_trees_are_refused() {
+        use pepper_core::model::packed::{PackedNode, pack_node};
+        let good = ModelFile::new(small_parts()).unwrap().to_bytes();
+        let node = |link| {
+            pack_node(PackedNode {
+                feature: 0,
+                threshold: 0,
+                link,
+            })
+        };
+        // Tree 0: node 0 (left 1, right 2); node 1 (left leaf, right = next,
+        // node 2): node 2 shared.
+        let mut shared = Vec::new();
+        for l in [8, 4, 1] {
+            shared.extend(node(l));
+        }
+        shared.extend(node(1));
+        shared.extend(node(0));
+        let e = err(&v3_edited(&good, |b| b.nodes = &shared));
+        assert!(
+            e.contains(
+                "tree 0 node 0: its right child is node 2, but its left subtree links to node 2"
+            ),
+            "{e}"
+        );
+        // Node 2 left out: node 0 has two leaves.
+        let mut orphan = shared.clone();
+        orphan[..4].copy_from_slice(&node(3));
+        orphan[4..8].copy_from_slice(&node(1));
+        let e = err(&v3_edited(&good, |b| b.nodes = &orphan));
+        assert!(e.contains("tree 0 node 1 is reached from no node"), "{e}");
     }
 
     #[test]

@@ -113,8 +113,13 @@ pub enum FileError {
     #[error("body (from byte 6) does not decode: {0}")]
     Decode(postcard::Error),
     /// Bytes left after the body.
-    #[error("{0} unexpected bytes after the body")]
-    Trailing(usize),
+    #[error("{extra} unexpected bytes after the body, from byte {offset}")]
+    Trailing {
+        /// How many.
+        extra: usize,
+        /// Offset of the first in the file.
+        offset: usize,
+    },
     /// Unsupported feature quantisation.
     #[error("feature_frac_bits is {0}, this reader uses {FEATURE_FRAC_BITS}")]
     FeatureBits(u8),
@@ -233,7 +238,11 @@ impl<'a> ModelView<'a> {
         let (body, rest): (BodyV3<'a>, _) =
             postcard::take_from_bytes(body).map_err(FileError::Decode)?;
         if !rest.is_empty() {
-            return Err(FileError::Trailing(rest.len()));
+            // The body ends where the CRC starts.
+            return Err(FileError::Trailing {
+                extra: rest.len(),
+                offset: bytes.len() - 4 - rest.len(),
+            });
         }
         if u32::from(body.feature_frac_bits) != FEATURE_FRAC_BITS {
             return Err(FileError::FeatureBits(body.feature_frac_bits));

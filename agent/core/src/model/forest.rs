@@ -7,8 +7,11 @@
 //! first. A node tests `codes[feature] <= threshold` (left) and each side is a
 //! [`Child`]: either a leaf class or the index of a later node of the same tree
 //! (index relative to the tree start, strictly greater than the node's own
-//! index, so a walk always ends). A tree whose whole sample is one class is a
-//! single node with both children the same leaf.
+//! index, so a walk always ends and no links form a cycle). A tree is a tree:
+//! every node but the root is linked from exactly one node, so each is
+//! reached once from the root (none shared, none left out). A tree whose
+//! whole sample is one class is a single node with both children the same
+//! leaf.
 //!
 //! Votes are `[immature, mature]`. The winner is the class with more votes; a
 //! tie goes to **immature** (leaving a pepper on the plant for a later pass is
@@ -43,9 +46,15 @@ impl Child {
     pub const fn raw(self) -> u16 {
         self.0
     }
-    /// From a packed value (any `u16` is a syntactically valid child).
+    /// From a packed value, as it was read (see [`Child::is_defined`]).
     pub const fn from_raw(raw: u16) -> Self {
         Child(raw)
+    }
+    /// Whether the value is one of the defined encodings: a link (bit 0
+    /// clear, any index) or a leaf `1` (immature) or `3` (mature). Other odd
+    /// values (`5`, `7`, ...) are refused by [`NodeForest::new`].
+    pub const fn is_defined(self) -> bool {
+        self.0 & 1 == 0 || self.0 == 1 || self.0 == 3
     }
     /// `Some(mature)` for a leaf.
     pub const fn as_leaf(self) -> Option<bool> {
@@ -126,6 +135,62 @@ pub enum ForestError {
         /// The feature found.
         feature: u8,
     },
+    /// A node table's child value is neither a link nor a leaf (`1`, `3`).
+    #[error(
+        "tree {tree} node {node}: {side} child value {value} is not a defined encoding (a leaf is 1 or 3, a link an even number)"
+    )]
+    ChildValue {
+        /// Tree index.
+        tree: usize,
+        /// Node index within the tree.
+        node: usize,
+        /// `"left"` or `"right"`.
+        side: &'static str,
+        /// The value found.
+        value: u16,
+    },
+    /// A node is linked from a second node (node tables).
+    #[error(
+        "tree {tree} node {node} is linked from node {parent} and from another node: in a tree every node is reached once from the root"
+    )]
+    Shared {
+        /// Tree index.
+        tree: usize,
+        /// The node linked twice.
+        node: usize,
+        /// The second node found linking to it.
+        parent: usize,
+    },
+    /// A node that no walk from the root reaches.
+    #[error(
+        "tree {tree} node {node} is reached from no node: in a tree every node is reached once from the root"
+    )]
+    Unreachable {
+        /// Tree index.
+        tree: usize,
+        /// The first such node.
+        node: usize,
+    },
+    /// The 4-byte layout's links do not form one tree in pre-order.
+    #[error(
+        "tree {tree} node {node}: its right child is node {right}, but its left subtree {} node {left_end}: the nodes are not one tree in pre-order (a node shared by two parents, or left out)",
+        if *.links { "links to" } else { "ends before" }
+    )]
+    PreOrder {
+        /// Tree index.
+        tree: usize,
+        /// The node whose sides do not meet.
+        node: usize,
+        /// Its right child.
+        right: u32,
+        /// Along the rightmost path of the left subtree (from `node + 1`):
+        /// the first node at or past `right` it links to (`links`), or the
+        /// node after the node with two leaves where it ends.
+        left_end: u32,
+        /// Whether the left subtree links to `left_end` (else it ends
+        /// before it).
+        links: bool,
+    },
     /// A child links outside its tree or not forward.
     #[error(
         "tree {tree} node {node} links to node {child} of {size}: must be after {node} and inside the tree"
@@ -184,7 +249,9 @@ pub struct NodeForest<'a> {
 impl<'a> NodeForest<'a> {
     /// Validates and wraps a node table: at least one tree, starts `0 <
     /// s_1 < s_2 < ... < nodes.len()`, trees of at most [`MAX_TREE_NODES`]
-    /// nodes, features `< 5`, every link forward and inside its tree.
+    /// nodes, features `< 5`, child values defined ([`Child::is_defined`]),
+    /// every link forward and inside its tree, and every node but the root
+    /// linked from exactly one node (a tree: none shared, none unreachable).
     pub fn new(nodes: &'a [Node], starts: &'a [u32]) -> Result<Self, ForestError> {
         let Some(&first) = starts.first() else {
             return Err(ForestError::NoTrees);
@@ -208,6 +275,8 @@ impl<'a> NodeForest<'a> {
                 });
             }
         }
+        // Bit k: node k of the current tree is linked from some node.
+        let mut linked = [0u64; MAX_TREE_NODES / 64];
         for t in 0..starts.len() {
             let lo = starts[t] as usize;
             let hi = starts.get(t + 1).map_or(nodes.len(), |&s| s as usize);
@@ -227,7 +296,15 @@ impl<'a> NodeForest<'a> {
                         feature: n.feature,
                     });
                 }
-                for c in [n.left, n.right] {
+                for (side, c) in [("left", n.left), ("right", n.right)] {
+                    if !c.is_defined() {
+                        return Err(ForestError::ChildValue {
+                            tree: t,
+                            node: i,
+                            side,
+                            value: c.raw(),
+                        });
+                    }
                     if let Some(k) = c.as_node() {
                         let k_us = usize::from(k);
                         if k_us <= i || k_us >= tree.len() {
@@ -240,6 +317,25 @@ impl<'a> NodeForest<'a> {
                         }
                     }
                 }
+            }
+            // Links only go forward (no cycles); a tree also needs every node
+            // but the root linked exactly once.
+            linked[..tree.len().div_ceil(64)].fill(0);
+            for (i, n) in tree.iter().enumerate() {
+                for k in [n.left, n.right].into_iter().filter_map(Child::as_node) {
+                    let (w, bit) = (usize::from(k) / 64, 1u64 << (k % 64));
+                    if linked[w] & bit != 0 {
+                        return Err(ForestError::Shared {
+                            tree: t,
+                            node: usize::from(k),
+                            parent: i,
+                        });
+                    }
+                    linked[w] |= bit;
+                }
+            }
+            if let Some(k) = (1..tree.len()).find(|&k| linked[k / 64] & (1 << (k % 64)) == 0) {
+                return Err(ForestError::Unreachable { tree: t, node: k });
             }
         }
         Ok(NodeForest { nodes, starts })
@@ -306,6 +402,7 @@ fn walk(tree: &[Node], codes: &[i16; N_COMPONENTS]) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::string::ToString;
 
     fn link(i: u16) -> Child {
         Child::node(i).unwrap()
@@ -454,6 +551,56 @@ mod tests {
                 ..
             })
         ));
+        // Child values other than a link, 1 or 3.
+        for value in [5u16, 7, 9, 0xffff] {
+            let mut odd = good;
+            odd[2].right = Child::from_raw(value);
+            assert_eq!(
+                NodeForest::new(&odd, &[0]).unwrap_err(),
+                ForestError::ChildValue {
+                    tree: 0,
+                    node: 2,
+                    side: "right",
+                    value
+                }
+            );
+        }
+        // Two nodes linking one node; a node linked twice by one node; a
+        // node linked from none.
+        let mut shared = good;
+        shared[1].right = link(2);
+        assert_eq!(
+            NodeForest::new(&shared, &[0]).unwrap_err(),
+            ForestError::Shared {
+                tree: 0,
+                node: 2,
+                parent: 1
+            }
+        );
+        let mut both = good;
+        both[0].left = link(2);
+        let e = NodeForest::new(&both, &[0]).unwrap_err();
+        assert_eq!(
+            e,
+            ForestError::Shared {
+                tree: 0,
+                node: 2,
+                parent: 0
+            }
+        );
+        assert!(
+            e.to_string()
+                .contains("tree 0 node 2 is linked from node 0 and from another node"),
+            "{e}"
+        );
+        let mut orphan = good;
+        orphan[0].left = Child::leaf(true);
+        let e = NodeForest::new(&orphan, &[0]).unwrap_err();
+        assert_eq!(e, ForestError::Unreachable { tree: 0, node: 1 });
+        assert!(
+            e.to_string().contains("node 1 is reached from no node"),
+            "{e}"
+        );
         // Split into trees [0..2] and [2..3]: node 0 links to 2, outside tree 0.
         assert!(matches!(
             NodeForest::new(&good, &[0, 2]),

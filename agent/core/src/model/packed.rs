@@ -20,7 +20,12 @@
 //!
 //! Class 1 is mature. A leaf folds into its parent, so a tree of `k` splits is
 //! `k` nodes (`4 k` bytes); a one-class tree is one node with leaves on both
-//! sides. Every link points forward inside the tree, so every walk ends.
+//! sides. Every link points forward inside the tree, so every walk ends (no
+//! cycles), and the nodes are one tree in pre-order: a node with two node
+//! sides has its right child right after its left subtree, and the root's
+//! subtree is the whole run, so every node is reached exactly once (none
+//! shared, none left out; [`Forest::new`] checks it in O(nodes) time without
+//! memory).
 //! A tree holds at most [`MAX_PACKED_TREE_NODES`] nodes (the right link's
 //! reach).
 //!
@@ -111,6 +116,65 @@ fn word(bytes: &[u8], i: usize) -> Option<u32> {
     Some(u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
 }
 
+/// Where the rightmost path from node `from` of `tree` ends (each node's
+/// right side, or its only node side): `Ok(x + 1)` at a node `x` with two
+/// leaves (in a tree in pre-order, the end of `from`'s subtree), or
+/// `Err(k)` at the first link to a node `k >= limit`. Links must be inside
+/// the tree.
+fn rightmost_end(tree: &[u8], from: u32, limit: u32) -> Result<u32, u32> {
+    let mut x = from;
+    loop {
+        let n = unpack_node(word(tree, x as usize).unwrap_or(0).to_le_bytes());
+        let next = match n.sides(x) {
+            (_, Side::Node(r)) => r,
+            (Side::Node(l), Side::Leaf(_)) => l,
+            (Side::Leaf(_), Side::Leaf(_)) => return Ok(x + 1),
+        };
+        if next >= limit {
+            return Err(next);
+        }
+        x = next;
+    }
+}
+
+/// Checks that tree `t`'s nodes (links inside the tree, checked) are one
+/// tree in pre-order: for each node with two node sides, the subtree of its
+/// left child (`i + 1`) ends exactly at its right child; and the root's
+/// subtree ends at the last node. By induction from the last node, every
+/// node's subtree is then the contiguous run of its pre-order, so each node
+/// is reached exactly once. Each path checked lies inside the run skipped by
+/// the path of the nearest enclosing node already checked, so the paths of
+/// the checks that pass are disjoint: O(nodes) steps, no memory.
+fn check_pre_order(t: usize, tree: &[u8]) -> Result<(), ForestError> {
+    let size = (tree.len() / NODE_BYTES) as u32;
+    for i in 0..size {
+        let n = unpack_node(word(tree, i as usize).unwrap_or(0).to_le_bytes());
+        if let (Side::Node(_), Side::Node(right)) = n.sides(i) {
+            let (left_end, links) = match rightmost_end(tree, i + 1, right) {
+                Ok(end) if end == right => continue,
+                Ok(end) => (end, false),
+                Err(k) => (k, true),
+            };
+            return Err(ForestError::PreOrder {
+                tree: t,
+                node: i as usize,
+                right,
+                left_end,
+                links,
+            });
+        }
+    }
+    // (Links stay inside the tree: the path ends at a node with two leaves.)
+    let end = rightmost_end(tree, 0, size).unwrap_or(size);
+    if end != size {
+        return Err(ForestError::Unreachable {
+            tree: t,
+            node: end as usize,
+        });
+    }
+    Ok(())
+}
+
 /// A validated forest in the 4-byte layout over borrowed bytes.
 #[derive(Debug, Clone, Copy)]
 pub struct Forest<'a> {
@@ -122,7 +186,8 @@ impl<'a> Forest<'a> {
     /// Validates and wraps `nodes` (4 bytes each) and `starts` (a `u32` each,
     /// little endian): at least one tree, starts `0 < s_1 < ... < n_nodes`,
     /// trees of at most [`MAX_PACKED_TREE_NODES`] nodes, features `< 5`,
-    /// every node link inside its tree.
+    /// every node link inside its tree, and each tree's nodes one tree in
+    /// pre-order (every node reached exactly once from the root).
     pub fn new(nodes: &'a [u8], starts: &'a [u8]) -> Result<Self, ForestError> {
         if !nodes.len().is_multiple_of(NODE_BYTES) {
             return Err(ForestError::NodeBytes(nodes.len()));
@@ -186,6 +251,7 @@ impl<'a> Forest<'a> {
                     }
                 }
             }
+            check_pre_order(t, tree)?;
         }
         Ok(f)
     }
@@ -379,6 +445,8 @@ fn walk(tree: &[u8], codes: &[i16; 8]) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::string::ToString;
+    use std::vec;
     use std::vec::Vec;
 
     fn n(feature: u8, threshold: i16, link: u16) -> [u8; 4] {
@@ -539,5 +607,138 @@ mod tests {
             Forest::new(&last, &s0),
             Err(ForestError::Child { child: 3, .. })
         ));
+    }
+
+    #[test]
+    fn shared_left_out_and_out_of_order_nodes_are_refused() {
+        let s0 = 0u32.to_le_bytes();
+        // Node 2 shared: node 0's right child and node 1's right (next) side.
+        let mut shared = three();
+        shared[4..8].copy_from_slice(&n(1, -5, 4)); // left immature, right = 2
+        let e = Forest::new(&shared, &s0).unwrap_err();
+        assert_eq!(
+            e,
+            ForestError::PreOrder {
+                tree: 0,
+                node: 0,
+                right: 2,
+                left_end: 2,
+                links: true
+            }
+        );
+        assert!(
+            e.to_string().contains(
+                "tree 0 node 0: its right child is node 2, but its left subtree links to node 2"
+            ),
+            "{e}"
+        );
+        // Node 2 left out: the root's left and right are leaves.
+        let mut orphan = three();
+        orphan[0..4].copy_from_slice(&n(0, 10, 0b10));
+        let e = Forest::new(&orphan, &s0).unwrap_err();
+        assert_eq!(e, ForestError::Unreachable { tree: 0, node: 1 });
+        assert!(
+            e.to_string().contains("node 1 is reached from no node"),
+            "{e}"
+        );
+        // Five nodes, each reached once, but not in pre-order: 0 -> (1, 3),
+        // 1 -> (2, 4); pre-order would put node 1's right subtree before 3.
+        // And a left subtree that ends before the right child: 0 -> (1, 3),
+        // node 1 two leaves, node 2 left out.
+        let mut early = Vec::new();
+        early.extend(n(0, 0, 6 + 3));
+        for _ in 0..3 {
+            early.extend(n(2, 0, 0b01));
+        }
+        let e = Forest::new(&early, &s0).unwrap_err();
+        assert!(
+            e.to_string()
+                .contains("its right child is node 3, but its left subtree ends before node 2"),
+            "{e}"
+        );
+        let mut mixed = Vec::new();
+        mixed.extend(n(0, 0, 6 + 3));
+        mixed.extend(n(1, 0, 6 + 3));
+        for _ in 0..3 {
+            mixed.extend(n(2, 0, 0b01));
+        }
+        assert_eq!(
+            Forest::new(&mixed, &s0).unwrap_err(),
+            ForestError::PreOrder {
+                tree: 0,
+                node: 0,
+                right: 3,
+                left_end: 4,
+                links: true
+            }
+        );
+    }
+
+    /// Every link combination of up to 5 nodes (leaf pairs, one next side,
+    /// every far link): accepted
+    /// exactly when a walk from the root reaches each node once.
+    #[test]
+    fn accepted_exactly_when_each_node_is_reached_once() {
+        // Links that keep the sides inside a tree of `size` nodes: leaf
+        // pairs 0..=3, the next node 4..=7 and far links 8.. up to the end.
+        for size in 1u32..=5 {
+            let choices = |i: u32| -> Vec<u16> {
+                let mut c = vec![0, 1, 2, 3];
+                if i + 1 < size {
+                    c.extend([4, 7]);
+                    c.extend((i + 2..size).map(|r| (r - i + LINK_BIAS) as u16));
+                }
+                c
+            };
+            let mut links = vec![0u16; size as usize];
+            let mut idx = vec![0usize; size as usize];
+            'all: loop {
+                for i in 0..size {
+                    links[i as usize] = choices(i)[idx[i as usize]];
+                }
+                let bytes: Vec<u8> = links.iter().flat_map(|&l| n(0, 0, l)).collect();
+                // Reference: count the walks reaching each node.
+                let mut reached = vec![0u32; size as usize];
+                let mut stack = vec![0u32];
+                while let Some(x) = stack.pop() {
+                    reached[x as usize] += 1;
+                    let p = unpack_node(bytes[x as usize * 4..][..4].try_into().unwrap());
+                    let (l, r) = p.sides(x);
+                    for s in [l, r] {
+                        if let Side::Node(k) = s {
+                            stack.push(k);
+                        }
+                    }
+                }
+                let tree = reached.iter().all(|&c| c == 1);
+                // In a tree, pre-order is the order of a walk, left first.
+                let mut order = Vec::new();
+                let mut stack = vec![0u32];
+                while let Some(x) = stack.pop() {
+                    order.push(x);
+                    let p = unpack_node(bytes[x as usize * 4..][..4].try_into().unwrap());
+                    let (l, r) = p.sides(x);
+                    if let Side::Node(k) = r {
+                        stack.push(k);
+                    }
+                    if let Side::Node(k) = l {
+                        stack.push(k);
+                    }
+                }
+                let pre_order = tree && order.iter().copied().eq(0..size);
+                let s0 = 0u32.to_le_bytes();
+                let got = Forest::new(&bytes, &s0);
+                assert_eq!(got.is_ok(), pre_order, "{links:?}: {got:?}");
+                // Next combination.
+                for i in 0..size as usize {
+                    idx[i] += 1;
+                    if idx[i] < choices(i as u32).len() {
+                        continue 'all;
+                    }
+                    idx[i] = 0;
+                }
+                break;
+            }
+        }
     }
 }
