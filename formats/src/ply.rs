@@ -174,9 +174,7 @@ impl ColourScale {
                 Ok((v / 257.0).round() as u8)
             }
             ColourScale::U16 => Err(format!("{v} is not a ushort (0..=65535)")),
-            ColourScale::Unit
-                if (-FLOAT_COLOUR_SLACK..=1.0 + FLOAT_COLOUR_SLACK).contains(&v) =>
-            {
+            ColourScale::Unit if (-FLOAT_COLOUR_SLACK..=1.0 + FLOAT_COLOUR_SLACK).contains(&v) => {
                 Ok((v.clamp(0.0, 1.0) * 255.0).round() as u8)
             }
             ColourScale::Unit => Err(format!(
@@ -990,7 +988,13 @@ mod tests {
             ("ushort", "green"),
             ("ushort", "blue"),
         ];
-        let bad = ply_file("ascii", "", &props, &[vec![0.0, 0.0, 0.0, 65536.0, 0.0, 0.0]], "");
+        let bad = ply_file(
+            "ascii",
+            "",
+            &props,
+            &[vec![0.0, 0.0, 0.0, 65536.0, 0.0, 0.0]],
+            "",
+        );
         let e = parse(Path::new("u16.ply"), &bad).unwrap_err().to_string();
         assert!(e.contains("colour `red` = 65536 is not a ushort"), "{e}");
     }
@@ -1068,7 +1072,10 @@ mod tests {
             "c.ply: header line 8: colour property `red` is int: colours are read as uchar (0..255), ushort (0..65535) or float/double (0..1)"
         );
         let e = with(&[("uchar", "red"), ("char", "green"), ("uchar", "blue")]);
-        assert!(e.contains("header line 9: colour property `green` is char"), "{e}");
+        assert!(
+            e.contains("header line 9: colour property `green` is char"),
+            "{e}"
+        );
         let e = with(&[("uchar", "r"), ("uchar", "g")]);
         assert!(
             e.contains("header line 10") && e.contains("no `b` property (colours are `r g b`)"),

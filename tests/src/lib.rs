@@ -30,10 +30,16 @@ pub fn sim_board() -> PathBuf {
     repo_root().join("boards/sim.toml")
 }
 
-/// A temporary folder that lives as long as this test process. A static
-/// fixture's [`tempfile::TempDir`] is never dropped (statics are not), so
-/// its folder would stay behind after every run; these folders are named
-/// `pepper-bench-<pid>-XXXXXX` instead, and each new one first removes those of
+/// A temporary folder that lives as long as this test process and is
+/// removed when it ends, however it ends.
+///
+/// A static fixture's [`tempfile::TempDir`] is never dropped (Rust runs no
+/// destructors of statics, and the test harness offers no hook at exit), so
+/// the folder is handed to a watcher process ([`remove_at_exit`]) that
+/// removes it once this process has exited: normally, by a panic that
+/// aborts, or killed. If no watcher can be started, or the watcher itself is
+/// killed, the folder stays until the next run: the folders are named
+/// `pepper-bench-<pid>-XXXXXX`, and each new one first removes those of
 /// processes that are gone (on Linux, where `/proc` tells). Only folders of
 /// that name, which this crate made, are ever removed.
 pub fn process_temp_dir() -> tempfile::TempDir {
@@ -62,10 +68,52 @@ pub fn process_temp_dir() -> tempfile::TempDir {
             }
         }
     }
-    tempfile::Builder::new()
+    let dir = tempfile::Builder::new()
         .prefix(&format!("{PREFIX}{}-", std::process::id()))
         .tempdir()
-        .expect("a temporary folder for the bench fixture")
+        .expect("a temporary folder for the bench fixture");
+    remove_at_exit(dir.path());
+    dir
+}
+
+/// Starts a watcher that removes `dir` once this process has exited.
+///
+/// The watcher (`sh`: `cat` until end of input, then `rm -rf`) reads a pipe
+/// whose only write end this process holds, kept open in a static until
+/// the process exits; the kernel closes it then, however the process ends,
+/// and the watcher removes the folder. (The standard library opens pipes
+/// close-on-exec, so the programs the tests start do not hold it open.) The
+/// watcher runs in its own process group, so a Ctrl-C at the terminal that
+/// stops the tests does not stop it. Nothing unsafe, no `atexit`.
+pub fn remove_at_exit(dir: &Path) {
+    use std::os::unix::process::CommandExt;
+    static WATCHERS: std::sync::Mutex<Vec<std::process::ChildStdin>> =
+        std::sync::Mutex::new(Vec::new());
+    let spawned = Command::new("sh")
+        .arg("-c")
+        .arg(r#"cat >/dev/null; exec rm -rf -- "$1""#)
+        .arg("pepper-bench-cleanup")
+        .arg(dir)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .process_group(0)
+        .spawn();
+    match spawned {
+        // The watcher outlives this process: its handle is not waited for.
+        Ok(mut child) => {
+            if let Some(pipe) = child.stdin.take() {
+                WATCHERS
+                    .lock()
+                    .unwrap_or_else(|e| e.into_inner())
+                    .push(pipe);
+            }
+        }
+        Err(e) => eprintln!(
+            "{} stays after this test process ({e}); the next run removes it",
+            dir.display()
+        ),
+    }
 }
 
 /// The programs under test, built in release and copied to a private
@@ -876,5 +924,69 @@ mod tests {
         std::fs::remove_dir_all(&odd).unwrap();
         std::fs::remove_dir_all(&mine).unwrap();
         std::fs::remove_dir_all(&other).unwrap();
+    }
+
+    /// Set in the environment of this test binary run again as a child.
+    const CHILD: &str = "PEPPER_BENCH_TEMP_CHILD";
+
+    /// Run as a child by the test below: makes a process folder with a file
+    /// in it, prints its path, then exits (`exit`) or waits to be killed.
+    #[test]
+    fn child_makes_a_process_temp_dir() {
+        let Ok(how) = std::env::var(CHILD) else {
+            return;
+        };
+        let dir = process_temp_dir();
+        std::fs::write(dir.path().join("copy"), vec![0u8; 1 << 20]).unwrap();
+        // Not dropped, as a static fixture's folder.
+        let dir = Box::leak(Box::new(dir));
+        println!("DIR {}", dir.path().display());
+        if how == "wait" {
+            std::thread::sleep(Duration::from_secs(60));
+        }
+    }
+
+    /// Issue 24: the folders of a test process are gone once it has ended,
+    /// whether it exited or was killed.
+    #[test]
+    fn process_temp_dirs_are_removed_when_the_process_ends() {
+        use std::io::BufRead;
+        for how in ["exit", "wait"] {
+            let mut child = Command::new(std::env::current_exe().unwrap())
+                .args([
+                    "--exact",
+                    "tests::child_makes_a_process_temp_dir",
+                    "--nocapture",
+                    "--test-threads",
+                    "1",
+                ])
+                .env(CHILD, how)
+                .stdout(Stdio::piped())
+                .stderr(Stdio::null())
+                .spawn()
+                .unwrap();
+            let mut out = std::io::BufReader::new(child.stdout.take().unwrap());
+            let mut dir = None;
+            let mut line = String::new();
+            while out.read_line(&mut line).unwrap() > 0 {
+                // (After the harness's `test ... ` on the same line.)
+                if let Some((_, d)) = line.trim_end().split_once("DIR ") {
+                    dir = Some(PathBuf::from(d));
+                    break;
+                }
+                line.clear();
+            }
+            let dir = dir.expect("the child prints its folder");
+            assert!(dir.join("copy").is_file(), "{}", dir.display());
+            if how == "wait" {
+                child.kill().unwrap();
+            }
+            child.wait().unwrap();
+            let t0 = Instant::now();
+            while dir.exists() && t0.elapsed() < Duration::from_secs(20) {
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            assert!(!dir.exists(), "{how}: {} stays", dir.display());
+        }
     }
 }
