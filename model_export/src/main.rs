@@ -510,6 +510,26 @@ fn of_variety(recs: &[PepperFeatures], v: Variety, repetitions: bool) -> Vec<Pep
         .collect()
 }
 
+/// The main-set peppers of `v` in `recs` read from `source`, refused (naming
+/// the input, the variety and the count) unless `what` has the `min` it needs.
+fn main_set(
+    recs: &[PepperFeatures],
+    v: Variety,
+    source: &Source,
+    min: usize,
+    what: &str,
+) -> Result<Vec<PepperFeatures>> {
+    let main = of_variety(recs, v, false);
+    if main.len() < min {
+        bail!(
+            "{}: {} {v} peppers in the main set (rows without a repetition), {what} needs at least {min}",
+            source.describe(),
+            main.len()
+        );
+    }
+    Ok(main)
+}
+
 fn write_json<T: serde::Serialize>(path: &Path, value: &T) -> Result<()> {
     let bytes =
         serde_json::to_vec_pretty(value).with_context(|| format!("writing {}", path.display()))?;
@@ -519,6 +539,15 @@ fn write_json<T: serde::Serialize>(path: &Path, value: &T) -> Result<()> {
 }
 
 impl Source {
+    /// The input, for messages: the feature CSV or the dataset.
+    fn describe(&self) -> String {
+        match (&self.features, &self.dataset) {
+            (Some(f), _) => f.display().to_string(),
+            (None, Some(d)) => d.clone(),
+            (None, None) => "no input".into(),
+        }
+    }
+
     /// The inputs that outputs must not overwrite.
     fn guard(&self, board: Option<&Path>) -> Guard {
         Guard::new()
@@ -621,12 +650,11 @@ fn has_view_sets(recs: &[PepperFeatures]) -> bool {
 fn loo(
     recs: &[PepperFeatures],
     v: Variety,
+    source: &Source,
     opts: &TrainOpts,
 ) -> Result<(Vec<PepperPrediction>, f64)> {
-    let main = of_variety(recs, v, false);
-    if main.is_empty() {
-        bail!("no {v} peppers in the input");
-    }
+    // Each fold trains on the other peppers: at least 2 of them.
+    let main = main_set(recs, v, source, 3, "leave-one-out")?;
     let tests = main.iter().filter(|r| !r.validation).count();
     let learned = if has_view_sets(&main) {
         Some(opts.policy_options(v)?)
@@ -670,7 +698,7 @@ fn run(cmd: Cmd) -> Result<()> {
             )?;
             let params = opts.params(v)?;
             let t0 = Instant::now();
-            let main = of_variety(&recs, v, false);
+            let main = main_set(&recs, v, &source, 2, "training")?;
             let popts = if has_view_sets(&main) {
                 Some(opts.policy_options(v)?)
             } else {
@@ -867,7 +895,7 @@ fn run(cmd: Cmd) -> Result<()> {
             let t0 = Instant::now();
             let mut out = Vec::new();
             for v in variety.varieties() {
-                let (preds, secs) = loo(&recs, v, &opts)?;
+                let (preds, secs) = loo(&recs, v, &source, &opts)?;
                 let learned = preds.iter().all(|p| p.policy.is_some()) && !preds.is_empty();
                 let settings = opts.settings(v, learned)?;
                 #[cfg(feature = "rerun")]
@@ -919,7 +947,7 @@ fn run(cmd: Cmd) -> Result<()> {
             let guard = source.guard(opts.board.as_deref());
             let mut out = Vec::new();
             for v in variety.varieties() {
-                let (preds, _) = loo(&recs, v, &opts)?;
+                let (preds, _) = loo(&recs, v, &source, &opts)?;
                 let learned = preds.iter().all(|p| p.policy.is_some()) && !preds.is_empty();
                 let settings = opts.settings(v, learned)?;
                 let mt = settings.move_times_s;
@@ -1000,9 +1028,12 @@ fn run(cmd: Cmd) -> Result<()> {
             for v in variety.varieties() {
                 let reps = of_variety(&recs, v, true);
                 if reps.is_empty() {
-                    bail!("no {v} repeatability records (rows with a repetition) in the input");
+                    bail!(
+                        "{}: no {v} repeatability records (rows with a repetition)",
+                        source.describe()
+                    );
                 }
-                let main = of_variety(&recs, v, false);
+                let main = main_set(&recs, v, &source, 2, "training")?;
                 let learned = has_view_sets(&main) && has_view_sets(&reps);
                 let popts = if learned {
                     Some(opts.policy_options(v)?)

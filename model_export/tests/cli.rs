@@ -233,3 +233,57 @@ fn bad_numbers_are_refused_with_their_flag_before_any_work() {
         );
     }
 }
+
+/// Issue 24: too few peppers of the variety asked for name the input, the
+/// variety and the count, for every command that trains.
+#[test]
+fn too_few_peppers_name_the_file_and_the_variety() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let csv = d.join("synth.csv");
+    let (ok, out) = run(&["synth", "--csv", s(&csv)]);
+    assert!(ok, "{out}");
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let header = text.lines().next().unwrap();
+    let header_only = d.join("header-only.csv");
+    std::fs::write(&header_only, format!("{header}\n")).unwrap();
+    // Only red rows.
+    let red_only = d.join("red-only.csv");
+    let reds: Vec<&str> = text
+        .lines()
+        .skip(1)
+        .filter(|l| l.split(',').nth(1) == Some("red"))
+        .collect();
+    assert!(!reds.is_empty());
+    std::fs::write(&red_only, format!("{header}\n{}\n", reds.join("\n"))).unwrap();
+    let model = d.join("m.pcm");
+    for (file, variety) in [(&header_only, "red"), (&red_only, "yellow")] {
+        let name = file.file_name().unwrap().to_str().unwrap();
+        let (ok, out) = run(&[
+            "train",
+            "--features",
+            s(file),
+            "--variety",
+            variety,
+            "--out",
+            s(&model),
+        ]);
+        assert!(
+            !ok && out.contains(&format!(
+                "{name}: 0 {variety} peppers in the main set (rows without a repetition), training needs at least 2"
+            )),
+            "{out}"
+        );
+        let (ok, out) = run(&["evaluate", "--features", s(file), "--variety", variety]);
+        assert!(
+            !ok && out.contains(&format!("{name}: 0 {variety} peppers")) && out.contains("leave-one-out needs at least 3"),
+            "{out}"
+        );
+        let (ok, out) = run(&["repeatability", "--features", s(file), "--variety", variety]);
+        assert!(
+            !ok && out.contains(&format!("{name}: no {variety} repeatability records")),
+            "{out}"
+        );
+    }
+    assert!(!model.exists());
+}

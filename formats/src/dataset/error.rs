@@ -66,6 +66,31 @@ pub enum DatasetError {
         /// The ROS1 recording that would hold it instead.
         bag: PathBuf,
     },
+    /// A ROS1 recording under another name than `view<i>.bag` (told by its
+    /// first bytes).
+    #[error(
+        "view {viewpoint}: {path} holds a ROS1 recording (it starts with `#ROSBAG V2.0`), not the rosbag2 its name says; rename it {bag} to read it"
+    )]
+    MisnamedRecording {
+        /// The viewpoint asked for.
+        viewpoint: u8,
+        /// The recording found.
+        path: PathBuf,
+        /// The name it is read under.
+        bag: PathBuf,
+    },
+    /// A file in place of a recording that is none this program knows.
+    #[error(
+        "view {viewpoint}: {path} is not a recording (a ROS1 bag starts with `#ROSBAG V2.0`, rosbag2 with `SQLite format 3` or `\\x89MCAP`); it starts with {head:?}"
+    )]
+    NotARecording {
+        /// The viewpoint asked for.
+        viewpoint: u8,
+        /// The file.
+        path: PathBuf,
+        /// Its first bytes (lossy text).
+        head: String,
+    },
     /// The shot is not in this dataset's labels.
     #[error("{source_name}: no shot for pepper {pepper_id} repetition {repetition:?}")]
     UnknownShot {

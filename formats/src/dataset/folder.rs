@@ -100,25 +100,109 @@ pub enum ViewImages {
     Bag,
 }
 
+/// What a recording file holds, by its first bytes (never by its name).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RecordingKind {
+    /// A ROS1 bag (`#ROSBAG V2.0`): RealSense SDK 2.56 and earlier, read
+    /// with the `realsense` feature.
+    Ros1,
+    /// A rosbag2 recording on SQLite (`SQLite format 3\0`): RealSense SDK
+    /// 2.57 and later.
+    Rosbag2Sqlite,
+    /// A rosbag2 recording on MCAP (`\x89MCAP0\r\n`).
+    Mcap,
+    /// None of these.
+    Unknown,
+}
+
+impl RecordingKind {
+    /// The kind of a file starting with `head`.
+    pub fn of(head: &[u8]) -> Self {
+        if head.starts_with(b"#ROSBAG V2.0") {
+            RecordingKind::Ros1
+        } else if head.starts_with(b"SQLite format 3\0") {
+            RecordingKind::Rosbag2Sqlite
+        } else if head.starts_with(b"\x89MCAP0\r\n") {
+            RecordingKind::Mcap
+        } else {
+            RecordingKind::Unknown
+        }
+    }
+
+    /// The kind of the file at `path` (its first 16 bytes).
+    pub fn of_file(path: &Path) -> Result<(Self, Vec<u8>), DatasetError> {
+        use std::io::Read;
+        let mut head = Vec::with_capacity(16);
+        std::fs::File::open(path)
+            .and_then(|f| f.take(16).read_to_end(&mut head))
+            .map_err(|e| DatasetError::io(path, e))?;
+        Ok((Self::of(&head), head))
+    }
+
+    /// A name for a rosbag2 format this build does not read.
+    fn rosbag2_name(self) -> Option<&'static str> {
+        match self {
+            RecordingKind::Rosbag2Sqlite => Some("rosbag2 recording (SQLite `.db3`)"),
+            RecordingKind::Mcap => Some("rosbag2 recording (MCAP)"),
+            _ => None,
+        }
+    }
+}
+
 impl ViewFiles {
-    /// A recording beside the view in a format no build reads: `view<i>.db3`
-    /// (rosbag2 on SQLite, RealSense SDK 2.57 and later) or `view<i>.mcap`
-    /// (rosbag2 on MCAP), with a name for the format.
-    pub fn unsupported_recording(&self) -> Option<(PathBuf, &'static str)> {
-        [
-            ("db3", "rosbag2 recording (SQLite `.db3`)"),
-            ("mcap", "rosbag2 recording (MCAP)"),
-        ]
-        .into_iter()
-        .map(|(ext, format)| (self.bag.with_extension(ext), format))
-        .find(|(path, _)| path.is_file())
+    /// A recording beside the view under another name than `view<i>.bag`:
+    /// `view<i>.db3` (rosbag2's SQLite name) or `view<i>.mcap`, whatever it
+    /// holds.
+    pub fn other_recording(&self) -> Option<PathBuf> {
+        ["db3", "mcap"]
+            .into_iter()
+            .map(|ext| self.bag.with_extension(ext))
+            .find(|path| path.is_file())
+    }
+
+    /// The error for the recording `path` of viewpoint `viewpoint`, of kind
+    /// `kind` (first bytes `head`), that is not read as this view: a rosbag2
+    /// format, a ROS1 bag under another name than `view<i>.bag`, or no
+    /// recording at all.
+    fn recording_error(
+        &self,
+        viewpoint: u8,
+        path: PathBuf,
+        kind: RecordingKind,
+        head: &[u8],
+    ) -> DatasetError {
+        if let Some(format) = kind.rosbag2_name() {
+            return DatasetError::UnsupportedRecording {
+                viewpoint,
+                path,
+                format,
+                color: self.color.clone(),
+                bag: self.bag.clone(),
+            };
+        }
+        if kind == RecordingKind::Ros1 {
+            return DatasetError::MisnamedRecording {
+                viewpoint,
+                path,
+                bag: self.bag.clone(),
+            };
+        }
+        DatasetError::NotARecording {
+            viewpoint,
+            path,
+            head: String::from_utf8_lossy(head).into_owned(),
+        }
     }
 
     /// Which images hold viewpoint `viewpoint`: the PNG pair when
     /// `view<i>_color.png` exists (then `view<i>_depth.png` must too), else
-    /// `view<i>.bag`. The error names the missing file (or both candidates),
-    /// or, when the view is a `view<i>.db3` (rosbag2, RealSense SDK 2.57 and
-    /// later), that file, its format and what is read instead.
+    /// `view<i>.bag` when it holds a ROS1 recording. A recording is told by
+    /// its first bytes, not its name: a `view<i>.bag` or `view<i>.db3` /
+    /// `view<i>.mcap` holding rosbag2 (RealSense SDK 2.57 and later) is named
+    /// with its format and what is read instead, a ROS1 recording named
+    /// `.db3` or `.mcap` with the name to give it, and a file that is no
+    /// recording as such. Otherwise the error names the missing file (or
+    /// both candidates).
     pub fn images(&self, viewpoint: u8) -> Result<ViewImages, DatasetError> {
         let missing = |path: &Path| DatasetError::MissingView {
             viewpoint,
@@ -130,17 +214,15 @@ impl ViewFiles {
             }
             Ok(ViewImages::Png)
         } else if self.bag.is_file() {
-            Ok(ViewImages::Bag)
+            match RecordingKind::of_file(&self.bag)? {
+                (RecordingKind::Ros1, _) => Ok(ViewImages::Bag),
+                (kind, head) => Err(self.recording_error(viewpoint, self.bag.clone(), kind, &head)),
+            }
         } else if self.depth.is_file() {
             Err(missing(&self.color))
-        } else if let Some((path, format)) = self.unsupported_recording() {
-            Err(DatasetError::UnsupportedRecording {
-                viewpoint,
-                path,
-                format,
-                color: self.color.clone(),
-                bag: self.bag.clone(),
-            })
+        } else if let Some(path) = self.other_recording() {
+            let (kind, head) = RecordingKind::of_file(&path)?;
+            Err(self.recording_error(viewpoint, path, kind, &head))
         } else {
             Err(DatasetError::MissingImages {
                 viewpoint,

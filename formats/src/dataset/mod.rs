@@ -18,8 +18,8 @@ mod view_json;
 
 pub use error::DatasetError;
 pub use folder::{
-    FolderDataset, RecordedImages, ViewFiles, ViewImages, read_recorded_view, view_files,
-    write_view,
+    FolderDataset, RecordedImages, RecordingKind, ViewFiles, ViewImages, read_recorded_view,
+    view_files, write_view,
 };
 pub use labels::{
     LABELS_HEADER, ShotLabel, Split, format_labels, parse_labels, read_labels, write_labels,

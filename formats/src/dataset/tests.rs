@@ -275,6 +275,65 @@ fn rosbag2_views_are_named_with_what_is_supported() {
     assert_eq!(files.images(3).unwrap(), ViewImages::Bag);
 }
 
+/// Issue 24: a recording is told by its first bytes, not its name: a ROS1
+/// bag named `view<i>.db3` is not called rosbag2, a rosbag2 file named
+/// `view<i>.bag` is, and a file that is no recording says so.
+#[test]
+fn recordings_are_told_by_their_content() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (l, _) = make_dataset(tmp.path());
+    let dir = tmp.path().join(l.shot_dir());
+    std::fs::remove_file(dir.join("view2_color.png")).unwrap();
+    std::fs::remove_file(dir.join("view2_depth.png")).unwrap();
+    let files = view_files(&dir, 2);
+    let db3 = dir.join("view2.db3");
+    let bag = dir.join("view2.bag");
+    // A ROS1 bag saved as view2.db3.
+    std::fs::write(&db3, b"#ROSBAG V2.0\nE\0\0\0").unwrap();
+    let e = err_of(tmp.path(), &l, 2);
+    assert_eq!(
+        e,
+        format!(
+            "view 2: {} holds a ROS1 recording (it starts with `#ROSBAG V2.0`), not the rosbag2 its name says; rename it {} to read it",
+            db3.display(),
+            bag.display()
+        )
+    );
+    assert!(!e.contains("SQLite"), "{e}");
+    // MCAP content under the .db3 name: MCAP.
+    std::fs::write(&db3, b"\x89MCAP0\r\n\x01").unwrap();
+    assert!(
+        err_of(tmp.path(), &l, 2).contains("is a rosbag2 recording (MCAP)"),
+        "{}",
+        err_of(tmp.path(), &l, 2)
+    );
+    std::fs::remove_file(&db3).unwrap();
+    // A rosbag2 (SQLite) file saved as view2.bag: never handed to the SDK.
+    std::fs::write(&bag, b"SQLite format 3\0\x10\0").unwrap();
+    let e = err_of(tmp.path(), &l, 2);
+    assert!(
+        e.starts_with(&format!(
+            "view 2: {} is a rosbag2 recording (SQLite `.db3`)",
+            bag.display()
+        )),
+        "{e}"
+    );
+    assert_eq!(
+        RecordingKind::of_file(&bag).unwrap().0,
+        RecordingKind::Rosbag2Sqlite
+    );
+    // Neither: a PNG renamed.
+    std::fs::write(&bag, b"\x89PNG\r\n\x1a\n").unwrap();
+    let e = err_of(tmp.path(), &l, 2);
+    assert!(
+        e.contains(&format!("{} is not a recording", bag.display()))
+            && e.contains("it starts with \"\u{fffd}PNG"),
+        "{e}"
+    );
+    std::fs::write(&bag, b"#ROSBAG V2.0\n").unwrap();
+    assert_eq!(files.images(2).unwrap(), ViewImages::Bag);
+}
+
 #[test]
 fn specs_parse() {
     assert_eq!(
