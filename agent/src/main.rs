@@ -463,7 +463,7 @@ fn run(cli: Cli) -> Result<()> {
             let classifier = offline_classifier(&board, &model)?;
             #[cfg(feature = "rerun")]
             let classifier = with_visual_log(classifier, visual.as_ref())?;
-            offline(classifier, &model, &dataset, peppers)?
+            offline(classifier, &board, &model, &dataset, peppers)?
         }
         Command::Bench {
             board,
@@ -555,6 +555,7 @@ fn with_visual_log(
 
 fn offline(
     mut classifier: pepper_agent::classifier::PepperClassifier,
+    board: &Path,
     model: &Path,
     dataset: &Path,
     peppers: Option<usize>,
@@ -562,7 +563,9 @@ fn offline(
     use pepper_agent::classifier::classify_offline;
     use pepper_agent::log::LoggedStep;
     use pepper_formats::dataset::{DatasetSource, FolderDataset};
-    let source = FolderDataset::open(dataset)?;
+    // Views of another size than the board's camera are refused by name.
+    let board = pepper_formats::board::BoardProfile::load(board)?;
+    let source = FolderDataset::open(dataset)?.for_board(&board);
     let variety = classifier.model().parts().variety;
     let config = *classifier.config();
     let shots = source

@@ -40,6 +40,32 @@ pub struct BoardProfile {
     /// How the agent decides on additional views (`[decision]`, optional).
     #[serde(default)]
     pub decision: DecisionProfile,
+    /// Where the profile was read from, for messages (not a key of the file).
+    #[serde(skip)]
+    origin: PathBuf,
+}
+
+/// A frame whose size is not the board profile's camera size.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error(
+    "{source_name}: frame is {width}x{height} ({} pixels), but {} has a {board_width}x{board_height} camera ({} pixels): give the board profile the frames were taken with",
+    u64::from(*.width) * u64::from(*.height),
+    board_name(.board),
+    u64::from(*.board_width) * u64::from(*.board_height)
+)]
+pub struct FrameSizeError {
+    /// Where the frame comes from (a view file, a camera).
+    pub source_name: String,
+    /// Its width.
+    pub width: u32,
+    /// Its height.
+    pub height: u32,
+    /// The board profile's file (empty: not known where it was read).
+    pub board: PathBuf,
+    /// The board's camera width.
+    pub board_width: u32,
+    /// The board's camera height.
+    pub board_height: u32,
 }
 
 /// The `[decision]` section.
@@ -279,7 +305,8 @@ pub enum LinkProfile {
     Serial {
         /// Device path, e.g. `/dev/ttyUSB0`.
         path: String,
-        /// Baud rate.
+        /// Baud rate, [`crate::ranges::BAUD`].
+        #[serde(deserialize_with = "baud")]
         baud: u32,
     },
     /// A CAN bus (SocketCAN).
@@ -287,10 +314,27 @@ pub enum LinkProfile {
         /// Interface name, e.g. `can0`.
         interface: String,
         /// Base identifier `B`: the controller sends on `B & !1`, the agent
-        /// on that plus 1 (`docs/protocol.md`); default 0x120.
-        #[serde(default)]
+        /// on that plus 1 (`docs/protocol.md`); default 0x120;
+        /// [`crate::ranges::CAN_BASE_ID`].
+        #[serde(default, deserialize_with = "base_id")]
         base_id: Option<u16>,
     },
+}
+
+// The numbers of `[link]` are read as any integer and checked here: the
+// table is a tagged enum, whose errors point at its `[link]` line, so the
+// message must name the key and its range itself.
+fn baud<'de, D: serde::Deserializer<'de>>(d: D) -> Result<u32, D::Error> {
+    let v = i64::deserialize(d)?;
+    crate::ranges::integer(v, &crate::ranges::BAUD)
+        .map_err(|why| serde::de::Error::custom(format!("key `link.baud`: {why}")))
+}
+
+fn base_id<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Option<u16>, D::Error> {
+    let v = i64::deserialize(d)?;
+    crate::ranges::integer(v, &crate::ranges::CAN_BASE_ID)
+        .map(Some)
+        .map_err(|why| serde::de::Error::custom(format!("key `link.base_id`: {why}")))
 }
 
 /// Errors loading a board profile.
@@ -324,6 +368,14 @@ pub enum BoardError {
     },
 }
 
+fn board_name(board: &Path) -> String {
+    if board.as_os_str().is_empty() {
+        "the board profile".into()
+    } else {
+        format!("the board profile {}", board.display())
+    }
+}
+
 impl BoardProfile {
     /// Reads and validates a profile file.
     pub fn load(path: &Path) -> Result<Self, BoardError> {
@@ -334,14 +386,45 @@ impl BoardProfile {
         Self::from_toml(&text, path)
     }
 
-    /// Parses and validates profile text; `origin` names it in errors.
+    /// Parses and validates profile text; `origin` names it in errors (and
+    /// is kept, [`BoardProfile::origin`]).
     pub fn from_toml(text: &str, origin: &Path) -> Result<Self, BoardError> {
-        let profile: BoardProfile = toml::from_str(text).map_err(|e| BoardError::Parse {
+        let mut profile: BoardProfile = toml::from_str(text).map_err(|e| BoardError::Parse {
             file: origin.to_path_buf(),
             message: e.to_string().trim_end().to_string(),
         })?;
         profile.validate(origin)?;
+        profile.origin = origin.to_path_buf();
         Ok(profile)
+    }
+
+    /// The file the profile was read from (as given to [`BoardProfile::load`]
+    /// or [`BoardProfile::from_toml`]).
+    pub fn origin(&self) -> &Path {
+        &self.origin
+    }
+
+    /// Checks that a frame of `width x height` from `source_name` (a view
+    /// file, a camera) has this board's camera size; the error names both,
+    /// with both sizes.
+    pub fn check_frame_size(
+        &self,
+        source_name: &str,
+        width: u32,
+        height: u32,
+    ) -> Result<(), FrameSizeError> {
+        let (bw, bh) = (self.camera.width, self.camera.height);
+        if (width, height) == (bw, bh) {
+            return Ok(());
+        }
+        Err(FrameSizeError {
+            source_name: source_name.to_string(),
+            width,
+            height,
+            board: self.origin.clone(),
+            board_width: bw,
+            board_height: bh,
+        })
     }
 
     /// The viewpoint with this id.
@@ -496,8 +579,8 @@ impl BoardProfile {
                 if path.is_empty() {
                     return bad("link.path".into(), "empty serial device path".into());
                 }
-                if *baud == 0 {
-                    return bad("link.baud".into(), "baud rate must be positive".into());
+                if let Err(why) = crate::ranges::integer(i64::from(*baud), &crate::ranges::BAUD) {
+                    return bad("link.baud".into(), why);
                 }
             }
             LinkProfile::Can { interface, base_id } => {
@@ -707,8 +790,28 @@ mod tests {
                 .agent,
             0x7ff
         );
-        let err = can("\nbase_id = 0x800").unwrap_err().to_string();
-        assert!(err.contains("`link.base_id`"), "{err}");
+        // Issue 24: out of the key's range or its integer type, the message
+        // names the key and the range (the TOML error points at `[link]`).
+        for (value, shown) in [("0x800", "2048"), ("70000", "70000"), ("-1", "-1")] {
+            let err = can(&format!("\nbase_id = {value}"))
+                .unwrap_err()
+                .to_string();
+            assert!(
+                err.contains(&format!("key `link.base_id`: {shown} is not in 0..=2047")),
+                "{err}"
+            );
+        }
+        for value in ["0", "49", "4000001", "99999999999", "-5"] {
+            let text = sim_text().replace("baud = 115200", &format!("baud = {value}"));
+            let err = BoardProfile::from_toml(&text, Path::new("x.toml"))
+                .unwrap_err()
+                .to_string();
+            assert!(
+                err.starts_with("x.toml: ")
+                    && err.contains(&format!("key `link.baud`: {value} is not in 50..=4000000")),
+                "{err}"
+            );
+        }
         let err = can("\nbaud = 9600").unwrap_err().to_string();
         assert!(err.contains("baud"), "{err}");
     }

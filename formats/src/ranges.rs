@@ -23,6 +23,28 @@ pub const ARRIVAL_TIMEOUT_S: RangeInclusive<f64> = 0.001..=3600.0;
 /// multiplied by it).
 pub const TIME_SCALE: RangeInclusive<f64> = 0.0..=100.0;
 
+/// `link.baud` of a serial board profile (POSIX's slowest rate, B50, to
+/// Linux's fastest, B4000000).
+pub const BAUD: RangeInclusive<u32> = 50..=4_000_000;
+/// `link.base_id` of a CAN board profile: an 11-bit identifier.
+pub const CAN_BASE_ID: RangeInclusive<u16> = 0..=0x7ff;
+
+/// Checks that the integer `value` lies in `range`; the error says the
+/// value and the range (the caller names the file and key).
+pub fn integer<T>(value: i64, range: &RangeInclusive<T>) -> Result<T, String>
+where
+    T: TryFrom<i64> + PartialOrd + Copy + std::fmt::Display,
+{
+    match T::try_from(value) {
+        Ok(v) if range.contains(&v) => Ok(v),
+        _ => Err(format!(
+            "{value} is not in {}..={}",
+            range.start(),
+            range.end()
+        )),
+    }
+}
+
 /// Checks that `value` (seconds) lies in `range` and converts it; the error
 /// says the value and the range (the caller names the file and key).
 pub fn seconds(value: f64, range: &RangeInclusive<f64>) -> Result<Duration, String> {

@@ -273,7 +273,7 @@ fn load(
         (Some(csv), _) => records::read_csv_file(csv),
         (None, Some(spec)) => {
             let board = board(board_path)?;
-            let all = open_dataset(spec)?;
+            let all = open_dataset(spec, &board)?;
             let source: Box<dyn DatasetSource> = if all.labels().iter().all(|l| needed.keeps(l)) {
                 all
             } else {
@@ -362,10 +362,11 @@ impl EvalRerun {
             bail!("--rerun shows the views of a dataset: give --dataset, not --features");
         };
         let log = RerunLog::open(&RerunTarget::File(path.to_path_buf()), "pepper-train")?;
+        let board = board(board_path)?;
         Ok(EvalRerun {
             log,
-            source: open_dataset(spec)?,
-            board: board(board_path)?,
+            source: open_dataset(spec, &board)?,
+            board,
         })
     }
 
@@ -389,8 +390,9 @@ impl EvalRerun {
     }
 }
 
-fn open_dataset(spec: &str) -> Result<Box<dyn DatasetSource>> {
-    Ok(pepper_sim::open_dataset(spec)?)
+/// The dataset `spec`, its views refused unless they fit `board`'s camera.
+fn open_dataset(spec: &str, board: &BoardProfile) -> Result<Box<dyn DatasetSource>> {
+    Ok(pepper_sim::open_dataset_for(spec, board)?)
 }
 
 impl TrainOpts {

@@ -276,7 +276,8 @@ fn too_few_peppers_name_the_file_and_the_variety() {
         );
         let (ok, out) = run(&["evaluate", "--features", s(file), "--variety", variety]);
         assert!(
-            !ok && out.contains(&format!("{name}: 0 {variety} peppers")) && out.contains("leave-one-out needs at least 3"),
+            !ok && out.contains(&format!("{name}: 0 {variety} peppers"))
+                && out.contains("leave-one-out needs at least 3"),
             "{out}"
         );
         let (ok, out) = run(&["repeatability", "--features", s(file), "--variety", variety]);
@@ -286,4 +287,42 @@ fn too_few_peppers_name_the_file_and_the_variety() {
         );
     }
     assert!(!model.exists());
+}
+
+/// Issue 24: a board whose camera differs from the dataset's frames is
+/// refused naming the board file, the dataset and both sizes.
+#[test]
+fn a_board_of_another_frame_size_names_both() {
+    let dir = tempfile::tempdir().unwrap();
+    let sim =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("../boards/sim.toml"))
+            .unwrap();
+    let board = dir.path().join("small.toml");
+    std::fs::write(
+        &board,
+        sim.replace("width = 640", "width = 320")
+            .replace("height = 480", "height = 240")
+            .replace("ppx = 320.0", "ppx = 160.0")
+            .replace("ppy = 240.0", "ppy = 120.0"),
+    )
+    .unwrap();
+    let csv = dir.path().join("f.csv");
+    let (ok, out) = run(&[
+        "features",
+        "--dataset",
+        "sim:1",
+        "--board",
+        s(&board),
+        "--no-feature-cache",
+        "--csv",
+        s(&csv),
+    ]);
+    assert!(
+        !ok && out.contains(&format!(
+            "sim:1 (rendered by the built-in boards/sim.toml camera): frame is 640x480 (307200 pixels), but the board profile {} has a 320x240 camera (76800 pixels)",
+            board.display()
+        )),
+        "{out}"
+    );
+    assert!(!csv.exists());
 }

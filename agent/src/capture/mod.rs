@@ -17,7 +17,7 @@ use std::time::{Duration, Instant};
 use nalgebra::Isometry3;
 
 use pepper_core::camera::DepthCamera;
-use pepper_formats::board::{BoardProfile, CameraKind};
+use pepper_formats::board::{BoardProfile, CameraKind, FrameSizeError};
 use pepper_formats::dataset::{
     DatasetError, ExpectedSize, GRAY16, RGB8, ShotLabel, ViewImages, ViewMeta, decode_into,
     gray16_samples, read_labels, read_recorded_view, view_files,
@@ -65,22 +65,10 @@ pub enum CaptureError {
         /// What is wrong.
         message: String,
     },
-    /// The frame does not have the board's size.
-    #[error(
-        "{path}: frame is {width}x{height}, the board profile's camera is {want_width}x{want_height}"
-    )]
-    Size {
-        /// Where the frame came from.
-        path: String,
-        /// Frame width.
-        width: u32,
-        /// Frame height.
-        height: u32,
-        /// Board width.
-        want_width: u32,
-        /// Board height.
-        want_height: u32,
-    },
+    /// The frame does not have the board's size (names the frame's source,
+    /// the board file and both sizes).
+    #[error(transparent)]
+    Size(#[from] FrameSizeError),
     /// The recording has no such pepper.
     #[error("{folder}: no shot of pepper {pepper_id} in labels.csv")]
     UnknownPepper {
@@ -113,6 +101,8 @@ pub trait Camera: Send {
 pub struct FrameBuffers {
     width: u32,
     height: u32,
+    /// The board profile the size is from, for messages (empty: unknown).
+    board: PathBuf,
     rgb: Vec<u8>,
     depth: Vec<u16>,
     raw16: Vec<u8>,
@@ -125,6 +115,7 @@ impl FrameBuffers {
         FrameBuffers {
             width,
             height,
+            board: PathBuf::new(),
             rgb: vec![0; 3 * n],
             depth: vec![0; n],
             raw16: vec![0; 2 * n],
@@ -156,13 +147,14 @@ impl FrameBuffers {
         }
         let (w, h) = (meta.intrinsics.width, meta.intrinsics.height);
         if (w, h) != (self.width, self.height) {
-            return Err(CaptureError::Size {
-                path: files.json.display().to_string(),
+            return Err(CaptureError::Size(FrameSizeError {
+                source_name: files.json.display().to_string(),
                 width: w,
                 height: h,
-                want_width: self.width,
-                want_height: self.height,
-            });
+                board: self.board.clone(),
+                board_width: self.width,
+                board_height: self.height,
+            }));
         }
         match files.images(viewpoint)? {
             ViewImages::Png => {
@@ -237,6 +229,12 @@ impl SpoolCamera {
         self.keep = keep;
         self
     }
+
+    /// Names the board profile the frame size is from in messages.
+    pub fn board_file(mut self, board: &Path) -> Self {
+        self.buffers.board = board.to_path_buf();
+        self
+    }
 }
 
 impl Camera for SpoolCamera {
@@ -294,6 +292,12 @@ impl FolderCamera {
             labels,
             buffers: FrameBuffers::new(width, height),
         })
+    }
+
+    /// Names the board profile the frame size is from in messages.
+    pub fn board_file(mut self, board: &Path) -> Self {
+        self.buffers.board = board.to_path_buf();
+        self
     }
 }
 
@@ -394,13 +398,14 @@ impl Camera for RealsenseFrames {
         }
         let f = self.camera.last_frame();
         if (f.width, f.height) != (want_width, want_height) {
-            return Err(CaptureError::Size {
-                path: self.name.clone(),
+            return Err(CaptureError::Size(FrameSizeError {
+                source_name: self.name.clone(),
                 width: f.width,
                 height: f.height,
-                want_width,
-                want_height,
-            });
+                board: PathBuf::new(),
+                board_width: want_width,
+                board_height: want_height,
+            }));
         }
         Ok(CapturedFrame {
             camera: f.depth_camera(request.reported_pose),
@@ -423,7 +428,9 @@ pub fn open(board: &BoardProfile, spool: Option<&Path>) -> Result<Box<dyn Camera
                 ))
             })?;
             let timeout = Duration::from_secs_f64(c.frame_timeout_s);
-            Ok(Box::new(SpoolCamera::new(dir, c.width, c.height, timeout)))
+            Ok(Box::new(
+                SpoolCamera::new(dir, c.width, c.height, timeout).board_file(board.origin()),
+            ))
         }
         CameraKind::Folder => {
             let dir = c.folder.clone().ok_or_else(|| {
@@ -432,7 +439,9 @@ pub fn open(board: &BoardProfile, spool: Option<&Path>) -> Result<Box<dyn Camera
                     board.name
                 ))
             })?;
-            Ok(Box::new(FolderCamera::open(dir, c.width, c.height)?))
+            Ok(Box::new(
+                FolderCamera::open(dir, c.width, c.height)?.board_file(board.origin()),
+            ))
         }
         #[cfg(feature = "realsense")]
         CameraKind::Realsense => {

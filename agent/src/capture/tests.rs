@@ -97,8 +97,17 @@ fn folder_camera_reads_the_main_shot_with_its_json_camera() {
     let mut small = FolderCamera::open(tmp.path(), W, H - 1).unwrap();
     let e = small.capture(&request(4, 0)).unwrap_err();
     assert!(
-        e.to_string()
-            .ends_with("frame is 8x6, the board profile's camera is 8x5"),
+        e.to_string().ends_with(
+            "frame is 8x6 (48 pixels), but the board profile has a 8x5 camera (40 pixels): give the board profile the frames were taken with"
+        ),
+        "{e}"
+    );
+    let mut named = FolderCamera::open(tmp.path(), W, H - 1)
+        .unwrap()
+        .board_file(Path::new("boards/small.toml"));
+    let e = named.capture(&request(4, 0)).unwrap_err().to_string();
+    assert!(
+        e.contains("view0.json: frame is 8x6 (48 pixels), but the board profile boards/small.toml has a 8x5 camera"),
         "{e}"
     );
 }

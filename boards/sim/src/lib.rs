@@ -6,7 +6,7 @@
 //! * [`SimDataset`] is the paper's dataset (Table 1) as an in-memory
 //!   [`pepper_formats::dataset::DatasetSource`]; [`write_dataset`] writes it.
 //! * [`open_dataset`] turns a `--dataset` argument (`sim:SEED` or a folder)
-//!   into a source.
+//!   into a source ([`open_dataset_for`]: one whose views must fit a board).
 //! * [`SimParams`] holds the difficulty knobs and the physical parameters.
 #![warn(missing_docs)]
 
@@ -27,6 +27,7 @@ pub use dataset::{SimDataset, plan, write_dataset, write_shots};
 pub use params::{Difficulty, Physical, SimParams};
 pub use rig::Rig;
 
+use pepper_formats::board::BoardProfile;
 use pepper_formats::dataset::{DatasetError, DatasetSource, DatasetSpec, FolderDataset};
 
 /// Opens a `--dataset` argument: `sim:SEED` (the simulated paper dataset with
@@ -35,5 +36,27 @@ pub fn open_dataset(spec: &str) -> Result<Box<dyn DatasetSource>, DatasetError> 
     match DatasetSpec::parse(spec)? {
         DatasetSpec::Sim { seed } => Ok(Box::new(SimDataset::paper(seed))),
         DatasetSpec::Folder(path) => Ok(Box::new(FolderDataset::open(path)?)),
+    }
+}
+
+/// [`open_dataset`] for frames that go through `board`'s perception
+/// buffers: a view of another size is refused naming the view, the board
+/// file and both sizes (a folder's views as they are read; `sim:SEED`, which
+/// renders at the built-in `boards/sim.toml` camera, at once).
+pub fn open_dataset_for(
+    spec: &str,
+    board: &BoardProfile,
+) -> Result<Box<dyn DatasetSource>, DatasetError> {
+    match DatasetSpec::parse(spec)? {
+        DatasetSpec::Sim { seed } => {
+            let c = rig::builtin_profile().camera;
+            board.check_frame_size(
+                &format!("{spec} (rendered by the built-in boards/sim.toml camera)"),
+                c.width,
+                c.height,
+            )?;
+            Ok(Box::new(SimDataset::paper(seed)))
+        }
+        DatasetSpec::Folder(path) => Ok(Box::new(FolderDataset::open(path)?.for_board(board))),
     }
 }

@@ -91,6 +91,9 @@ pub enum DatasetError {
         /// Its first bytes (lossy text).
         head: String,
     },
+    /// A view whose size is not the board's camera size.
+    #[error(transparent)]
+    FrameSize(#[from] crate::board::FrameSizeError),
     /// The shot is not in this dataset's labels.
     #[error("{source_name}: no shot for pepper {pepper_id} repetition {repetition:?}")]
     UnknownShot {

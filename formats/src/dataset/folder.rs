@@ -4,6 +4,8 @@ use std::path::{Path, PathBuf};
 
 use pepper_core::camera::DepthCamera;
 
+use crate::board::BoardProfile;
+
 use super::{
     DatasetError, DatasetSource, ShotLabel, VIEWPOINTS, View, ViewMeta, png_io, read_labels,
 };
@@ -55,6 +57,8 @@ pub fn write_view(dir: &Path, view: &View) -> Result<(), DatasetError> {
 pub struct FolderDataset {
     root: PathBuf,
     labels: Vec<ShotLabel>,
+    /// The board whose camera size every view must have, if one was given.
+    board: Option<Box<BoardProfile>>,
 }
 
 impl FolderDataset {
@@ -62,7 +66,20 @@ impl FolderDataset {
     pub fn open(root: impl Into<PathBuf>) -> Result<Self, DatasetError> {
         let root = root.into();
         let labels = read_labels(&root.join("labels.csv"))?;
-        Ok(Self { root, labels })
+        Ok(Self {
+            root,
+            labels,
+            board: None,
+        })
+    }
+
+    /// Refuses, from now on, a view whose size is not `board`'s camera size
+    /// (the frames go through perception buffers of that size): the error
+    /// names the view's JSON, the board file and both sizes, before any image
+    /// is decoded.
+    pub fn for_board(mut self, board: &BoardProfile) -> Self {
+        self.board = Some(Box::new(board.clone()));
+        self
     }
 
     /// The dataset folder.
@@ -314,6 +331,9 @@ impl DatasetSource for FolderDataset {
             });
         }
         let want = (meta.intrinsics.width, meta.intrinsics.height);
+        if let Some(board) = &self.board {
+            board.check_frame_size(&files.json.display().to_string(), want.0, want.1)?;
+        }
         let size = png_io::ExpectedSize {
             width: want.0,
             height: want.1,

@@ -334,6 +334,45 @@ fn recordings_are_told_by_their_content() {
     assert_eq!(files.images(2).unwrap(), ViewImages::Bag);
 }
 
+/// Issue 24: a view of another size than the board's camera is refused
+/// naming the view, the board file and both sizes, before any decoding.
+#[test]
+fn views_that_do_not_fit_the_board_name_both_sizes() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (l, views) = make_dataset(tmp.path());
+    let sim =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("../boards/sim.toml"))
+            .unwrap();
+    let board_file = tmp.path().join("small.toml");
+    let small = sim
+        .replace("width = 640", "width = 320")
+        .replace("height = 480", "height = 240")
+        .replace("ppx = 320.0", "ppx = 160.0")
+        .replace("ppy = 240.0", "ppy = 120.0");
+    std::fs::write(&board_file, small).unwrap();
+    let board = crate::board::BoardProfile::load(&board_file).unwrap();
+    assert_eq!(board.origin(), board_file);
+    let ds = FolderDataset::open(tmp.path()).unwrap().for_board(&board);
+    let e = ds.load_view(&l, 2).unwrap_err().to_string();
+    let json = tmp.path().join(l.shot_dir()).join("view2.json");
+    assert_eq!(
+        e,
+        format!(
+            "{}: frame is 8x6 (48 pixels), but the board profile {} has a 320x240 camera (76800 pixels): give the board profile the frames were taken with",
+            json.display(),
+            board_file.display()
+        )
+    );
+    // Without a board, or with one of the views' size, the views load.
+    assert_eq!(
+        FolderDataset::open(tmp.path())
+            .unwrap()
+            .load_view(&l, 2)
+            .unwrap(),
+        views[2]
+    );
+}
+
 #[test]
 fn specs_parse() {
     assert_eq!(
