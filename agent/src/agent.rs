@@ -207,7 +207,12 @@ impl Classifying {
             .flat_map(|l| l.step.candidates.iter().flatten())
             .map(|c| c.saving)
             .fold(f64::NEG_INFINITY, f64::max);
-        let taken = job.views.iter().skip(1).map(|&j| self.move_cost(j)).sum();
+        // From +0: an empty f64 sum is -0, and a cost on the wire is never negative.
+        let taken = job
+            .views
+            .iter()
+            .skip(1)
+            .fold(0.0, |t, &j| t + self.move_cost(j));
         (if best.is_finite() { best } else { 0.0 }, taken)
     }
 

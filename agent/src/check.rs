@@ -3,9 +3,10 @@
 //! Loads and validates the board profile and the model, opens the camera and
 //! the link without moving the arm, takes one frame (or, with `--synthetic`,
 //! renders one: a lit ellipsoidal pepper at viewpoint 0's distance, seen with
-//! the board's intrinsics), runs it through the whole pipeline (segmentation,
-//! cloud, features, forest, box entropies, eq. 1) and prints one line per
-//! check:
+//! the board's intrinsics; it needs no camera, so the pipeline runs even when
+//! the camera cannot open, which is reported on its own line), runs it
+//! through the whole pipeline (segmentation, cloud, features, forest, box
+//! entropies, eq. 1) and prints one line per check:
 //!
 //! ```text
 //! PASS board     boards/sim.toml: board `sim`, sim camera 640x480 at 30 fps, ... [0.3 ms of the 33.3 ms frame budget]
@@ -345,26 +346,33 @@ fn camera_and_pipeline(p: &mut Printer<'_>, opts: &CheckOptions, setup: &Setup) 
         }
     };
 
-    // The camera: opened in every case (a missing device or folder fails
-    // even with --synthetic); a frame is captured unless --synthetic.
+    // The camera: opened in every case and reported on its own line (a
+    // missing device or folder fails even with --synthetic); a frame is
+    // captured unless --synthetic, whose rendered frame needs no camera, so
+    // the pipeline still runs on a computer whose camera is not plugged in.
     let t = Instant::now();
     let mut camera = match capture::open(board, opts.spool.as_deref()) {
-        Ok(cam) => cam,
+        Ok(cam) => Some(cam),
         Err(e) => {
             p.line(Status::Fail, "camera", e.to_string(), Some(t.elapsed()));
-            p.line(
-                Status::Skip,
-                "pipeline",
-                "needs a camera frame".into(),
-                None,
-            );
-            return;
+            if !opts.synthetic {
+                p.line(
+                    Status::Skip,
+                    "pipeline",
+                    "needs a camera frame (--synthetic runs it on a rendered one)".into(),
+                    None,
+                );
+                return;
+            }
+            None
         }
     };
     let synthetic;
     let frame = if opts.synthetic {
-        let opened = format!("{} opened", camera.name());
-        p.line(Status::Pass, "camera", opened, Some(t.elapsed()));
+        if let Some(cam) = &camera {
+            let opened = format!("{} opened", cam.name());
+            p.line(Status::Pass, "camera", opened, Some(t.elapsed()));
+        }
         let t = Instant::now();
         synthetic = SyntheticFrame::render(board, setup.model.parts().variety, pose);
         p.line(
@@ -382,6 +390,10 @@ fn camera_and_pipeline(p: &mut Printer<'_>, opts: &CheckOptions, setup: &Setup) 
         );
         synthetic.frame()
     } else {
+        // (Opened: a failure returned above.)
+        let Some(camera) = camera.as_mut() else {
+            return;
+        };
         let Some(request) = first_request(p, board, pose) else {
             return;
         };
@@ -415,7 +427,7 @@ fn camera_and_pipeline(p: &mut Printer<'_>, opts: &CheckOptions, setup: &Setup) 
                 p.line(
                     Status::Skip,
                     "pipeline",
-                    "needs a camera frame".into(),
+                    "needs a camera frame (--synthetic runs it on a rendered one)".into(),
                     None,
                 );
                 return;

@@ -103,7 +103,9 @@ pub struct DemoSummary {
     pub verdicts: usize,
     /// Correct verdicts.
     pub correct: usize,
-    /// Verdicts that used an extra view.
+    /// Verdicts (peppers) that used at least one extra view.
+    pub extra_view_peppers: usize,
+    /// Extra views taken, over all peppers.
     pub extra_views: usize,
     /// Degraded verdicts.
     pub degraded: usize,
@@ -184,6 +186,7 @@ pub fn summarise(
         peppers: peppers.len(),
         verdicts: 0,
         correct: 0,
+        extra_view_peppers: 0,
         extra_views: 0,
         degraded: 0,
         misclassification_eur: 0.0,
@@ -208,6 +211,9 @@ pub fn summarise(
         if v.degraded {
             s.degraded += 1;
         }
+        if v.viewpoints.len() > 1 {
+            s.extra_view_peppers += 1;
+        }
         for &j in v.viewpoints.iter().skip(1) {
             s.extra_views += 1;
             let t = board.viewpoint(j).map_or(0.0, |x| x.move_time_s);
@@ -219,6 +225,19 @@ pub fn summarise(
 
 fn ratio(a: usize, b: usize) -> f64 {
     if b == 0 { 0.0 } else { a as f64 / b as f64 }
+}
+
+/// How many peppers took an extra view, and how many views were taken.
+fn extra_view_line(s: &DemoSummary) -> String {
+    format!(
+        "extra views for {} of {} peppers ({:.0} %), {} extra views in all ({:.2} a pepper), degraded {}",
+        s.extra_view_peppers,
+        s.verdicts,
+        100.0 * ratio(s.extra_view_peppers, s.verdicts),
+        s.extra_views,
+        ratio(s.extra_views, s.verdicts),
+        s.degraded
+    )
 }
 
 fn print_summary(s: &DemoSummary) {
@@ -234,13 +253,7 @@ fn print_summary(s: &DemoSummary) {
         ratio(tp, tp + fnn),
         ratio(tn, tn + fp)
     );
-    println!(
-        "extra view for {} of {} ({:.0} %), degraded {}",
-        s.extra_views,
-        s.verdicts,
-        100.0 * ratio(s.extra_views, s.verdicts),
-        s.degraded
-    );
+    println!("{}", extra_view_line(s));
     println!(
         "cost (eq. 7): EUR {:.3} = misclassification EUR {:.3} + sensing EUR {:.4}",
         s.misclassification_eur + s.sensing_eur,
@@ -502,10 +515,29 @@ mod tests {
         ];
         let s = summarise(&peppers, &board, Variety::Red);
         assert_eq!(s.confusion, [1, 1, 1, 1]);
-        assert_eq!((s.correct, s.extra_views), (2, 2));
+        assert_eq!((s.correct, s.extra_view_peppers, s.extra_views), (2, 2, 2));
         // Two misclassified red peppers at EUR 0.196; views 1 (6.5 s) and 3
         // (8.5 s) at EUR 4.76e-4 per second: 15 * 4.76e-4 = 0.00714.
         assert!((s.misclassification_eur - 0.392).abs() < 1e-12);
         assert!((s.sensing_eur - 0.00714).abs() < 1e-12);
+    }
+
+    /// Issue 24: peppers with extra views and views are counted apart (the
+    /// summary once said "extra view for 37 of 30 (123 %)").
+    #[test]
+    fn peppers_with_extra_views_and_views_are_counted_apart() {
+        let board = BoardProfile::from_toml(SIM_BOARD, Path::new("sim.toml")).unwrap();
+        let peppers = vec![
+            pepper(1, true, true, vec![0, 2, 5]),
+            pepper(2, true, true, vec![0, 1, 3, 4]),
+            pepper(3, false, false, vec![0]),
+            pepper(4, false, false, vec![0, 1]),
+        ];
+        let s = summarise(&peppers, &board, Variety::Red);
+        assert_eq!((s.verdicts, s.extra_view_peppers, s.extra_views), (4, 3, 6));
+        assert_eq!(
+            extra_view_line(&s),
+            "extra views for 3 of 4 peppers (75 %), 6 extra views in all (1.50 a pepper), degraded 0"
+        );
     }
 }

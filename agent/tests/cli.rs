@@ -274,12 +274,24 @@ fn check_fails_on_a_bad_model_or_a_missing_camera() {
     );
 
     // The D435 board: this build has no realsense feature, or no camera is
-    // plugged in.
+    // plugged in. The synthetic frame needs no camera: the pipeline runs
+    // (issue 24), the camera has its own line.
     let d435 = Path::new(env!("CARGO_MANIFEST_DIR")).join("../boards/sawyer-d435.toml");
     let (ok, out, _) = check(&["--board", s(&d435), "--model", s(&model), "--synthetic"]);
     assert!(!ok);
     line(&out, "FAIL", "camera");
     line(&out, "WARN", "moves");
+    line(&out, "PASS", "frame");
+    line(&out, "PASS", "pipeline");
+    assert!(!out.contains("SKIP pipeline"), "{out}");
+    // So does a sim camera without its spool directory.
+    let (ok, out, _) = check(&["--board", s(&board), "--model", s(&model), "--synthetic"]);
+    assert!(!ok);
+    assert!(
+        line(&out, "FAIL", "camera").contains("camera.spool"),
+        "{out}"
+    );
+    line(&out, "PASS", "pipeline");
 
     // A bad --link-wait-s is refused before anything runs.
     let (ok, out, err) = check(&[

@@ -1,6 +1,8 @@
 //! Sensitivity to the pepper price and the robot cost (paper section 3.2,
 //! Figures 8 and 9): the average number of viewpoints and the CA of the
-//! dynamic method and the upper bound, as functions of the LOO predictions.
+//! dynamic method and the upper bound, as functions of the LOO predictions;
+//! and, when the predictions carry it, the same two of the learned policy
+//! (the product's own decision), drawn on the same figures.
 
 use crate::evaluate::{Method, PepperPrediction, outcomes};
 use crate::metrics::Confusion;
@@ -230,15 +232,16 @@ where
         }
     );
     let err = |e: DrawingAreaErrorKind<DB::ErrorType>| anyhow::anyhow!("{e}");
+    let (y_views, y_ca) = axes(points);
     let mut chart = ChartBuilder::on(&root)
         .caption(title, ("sans-serif", 22))
         .margin(12)
         .x_label_area_size(45)
         .y_label_area_size(60)
         .right_y_label_area_size(60)
-        .build_cartesian_2d(x0..xs * unit, 1.0f64..2.0f64)
+        .build_cartesian_2d(x0..xs * unit, y_views.clone())
         .map_err(err)?
-        .set_secondary_coord(x0..xs * unit, 0.5f64..1.0f64);
+        .set_secondary_coord(x0..xs * unit, y_ca);
     chart
         .configure_mesh()
         .x_desc(label)
@@ -254,7 +257,7 @@ where
     let green = RGBColor(120, 200, 120).mix(0.25);
     chart
         .draw_series(std::iter::once(Rectangle::new(
-            [(lo * unit, 1.0), (hi * unit, 2.0)],
+            [(lo * unit, y_views.start), (hi * unit, y_views.end)],
             green.filled(),
         )))
         .map_err(err)?;
@@ -286,6 +289,39 @@ where
         .map_err(err)?
         .label("CA upper bound")
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RED.stroke_width(2)));
+    // The learned policy: its own colour, dashed, on both axes.
+    let learned: Vec<(f64, f64, f64)> = points
+        .iter()
+        .filter_map(|p| Some((x(p), p.avg_viewpoints_learned?, p.ca_learned?)))
+        .collect();
+    if !learned.is_empty() {
+        let views = LEARNED_VIEWS.stroke_width(2);
+        chart
+            .draw_series(DashedLineSeries::new(
+                learned.iter().map(|&(x, v, _)| (x, v)),
+                8,
+                5,
+                views,
+            ))
+            .map_err(err)?
+            .label("Average number of viewpoints, learned policy")
+            .legend(move |(x, y)| {
+                plotters::element::DashedPathElement::new(vec![(x, y), (x + 20, y)], 6, 3, views)
+            });
+        let ca = LEARNED_CA.stroke_width(2);
+        chart
+            .draw_secondary_series(DashedLineSeries::new(
+                learned.iter().map(|&(x, _, c)| (x, c)),
+                8,
+                5,
+                ca,
+            ))
+            .map_err(err)?
+            .label("CA learned policy")
+            .legend(move |(x, y)| {
+                plotters::element::DashedPathElement::new(vec![(x, y), (x + 20, y)], 6, 3, ca)
+            });
+    }
     chart
         .configure_series_labels()
         .position(SeriesLabelPosition::LowerRight)
@@ -295,6 +331,31 @@ where
         .map_err(err)?;
     root.present().map_err(|e| anyhow::anyhow!("{e}"))?;
     Ok(())
+}
+
+/// The learned policy's average number of viewpoints (orange) and CA
+/// (purple): apart from the paper's black, blue and red.
+const LEARNED_VIEWS: RGBColor = RGBColor(230, 120, 0);
+const LEARNED_CA: RGBColor = RGBColor(150, 40, 170);
+
+/// The two y ranges: viewpoints from 1 to 2 (the paper's figures), higher in
+/// steps of 0.5 when the learned policy takes more than one extra view on
+/// average; CA from 0.5 to 1, lower in steps of 0.1 when a CA falls below.
+fn axes(points: &[SweepPoint]) -> (std::ops::Range<f64>, std::ops::Range<f64>) {
+    let top = points
+        .iter()
+        .filter_map(|p| p.avg_viewpoints_learned)
+        .chain(points.iter().map(|p| p.avg_viewpoints))
+        .fold(2.0f64, f64::max);
+    let bottom = points
+        .iter()
+        .flat_map(|p| [Some(p.ca_dynamic), Some(p.ca_upper_bound), p.ca_learned])
+        .flatten()
+        .fold(0.5f64, f64::min);
+    (
+        1.0..(top * 2.0).ceil() / 2.0,
+        (bottom * 10.0).floor() / 10.0..1.0,
+    )
 }
 
 /// The TrueType font of the figures' text (Debian's `fonts-dejavu-core`);

@@ -745,6 +745,11 @@ pub fn check_invariants(r: &RunResult, peppers: usize) -> Result<()> {
     }
     for p in &r.peppers {
         let v = &p["verdict"];
+        // A cost is never negative on the wire, not even -0 (issue 24).
+        let cost = v["cost_eur"].as_f64().context("verdict cost_eur")?;
+        if cost.is_sign_negative() {
+            bail!("verdict with cost_eur {cost}: {p}");
+        }
         let matching: Vec<&Value> = r
             .log
             .iter()
