@@ -408,3 +408,82 @@ pub fn plot(stem: &Path, variety: Variety, which: Sweep, points: &[SweepPoint]) 
     pepper_formats::safe_write::write_atomic(&svg, text.as_bytes())?;
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A sweep of 11 points: the paper's two methods and, if `learned`, the
+    /// learned policy's viewpoints rising to 2.6 and its CA.
+    fn points(learned: bool) -> Vec<SweepPoint> {
+        (0..=10)
+            .map(|k| {
+                let c = f64::from(k) * 0.1;
+                SweepPoint {
+                    c_pepper: c,
+                    c_robot: 4.76e-4,
+                    share_additional: c * 0.5,
+                    avg_viewpoints: 1.0 + c * 0.5,
+                    dynamic: Confusion::default(),
+                    upper_bound: Confusion::default(),
+                    ca_dynamic: 0.8,
+                    ca_upper_bound: 0.9,
+                    learned: learned.then(Confusion::default),
+                    ca_learned: learned.then_some(0.7 + 0.02 * f64::from(k)),
+                    avg_viewpoints_learned: learned.then_some(1.0 + 1.6 * c),
+                }
+            })
+            .collect()
+    }
+
+    fn pixels_of(rgb: &[u8], c: RGBColor) -> usize {
+        rgb.chunks(3).filter(|p| p == &[c.0, c.1, c.2]).count()
+    }
+
+    /// Issue 24: the learned policy's viewpoints and CA are drawn, in their
+    /// own colours and with their legend, when the sweep holds them.
+    #[test]
+    fn the_learned_policy_is_drawn_when_present() {
+        register_font().unwrap();
+        for learned in [false, true] {
+            let pts = points(learned);
+            let mut rgb = vec![0u8; 3 * SIZE.0 as usize * SIZE.1 as usize];
+            draw(
+                BitMapBackend::with_buffer(&mut rgb, SIZE).into_drawing_area(),
+                Variety::Red,
+                Sweep::CPepper,
+                &pts,
+            )
+            .unwrap();
+            let (views, ca) = (pixels_of(&rgb, LEARNED_VIEWS), pixels_of(&rgb, LEARNED_CA));
+            if learned {
+                assert!(views > 500 && ca > 500, "{views} {ca}");
+            } else {
+                assert_eq!((views, ca), (0, 0));
+            }
+            let mut svg = String::new();
+            draw(
+                SVGBackend::with_string(&mut svg, SIZE).into_drawing_area(),
+                Variety::Red,
+                Sweep::CPepper,
+                &pts,
+            )
+            .unwrap();
+            assert_eq!(svg.contains("CA learned policy"), learned);
+            assert_eq!(
+                svg.contains("Average number of viewpoints, learned policy"),
+                learned
+            );
+        }
+    }
+
+    #[test]
+    fn the_axes_hold_every_series() {
+        assert_eq!(axes(&points(false)), (1.0..2.0, 0.5..1.0));
+        // Learned viewpoints up to 2.6: to 3; CA stays above 0.5.
+        assert_eq!(axes(&points(true)), (1.0..3.0, 0.5..1.0));
+        let mut low = points(true);
+        low[3].ca_learned = Some(0.42);
+        assert_eq!(axes(&low).1, 0.4..1.0);
+    }
+}
