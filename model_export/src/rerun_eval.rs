@@ -10,11 +10,11 @@
 //! * `decision/log` (TextLog): one line per method.
 
 use anyhow::{Context, Result, bail};
-use pepper_visual::RerunLog;
 use pepper_core::Variety;
 use pepper_core::camera::RgbdView;
 use pepper_formats::board::BoardProfile;
 use pepper_formats::dataset::{DatasetSource, VIEWPOINTS};
+use pepper_visual::RerunLog;
 
 use crate::evaluate::{Method, Outcome, PepperPrediction, outcomes};
 use crate::report::Settings;

@@ -232,8 +232,11 @@ where
         }
     );
     let err = |e: DrawingAreaErrorKind<DB::ErrorType>| anyhow::anyhow!("{e}");
+    // The legend gets a strip of its own under the chart: five series cross
+    // the whole plot, so no corner of it is free.
+    let (plot_area, legend_area) = root.split_vertically(SIZE.1 - LEGEND_HEIGHT);
     let (y_views, y_ca) = axes(points);
-    let mut chart = ChartBuilder::on(&root)
+    let mut chart = ChartBuilder::on(&plot_area)
         .caption(title, ("sans-serif", 22))
         .margin(12)
         .x_label_area_size(45)
@@ -265,71 +268,90 @@ where
         Sweep::CPepper => p.c_pepper,
         Sweep::CRobot => p.c_robot * unit,
     };
+    let mut legend: Vec<(&str, RGBColor, bool)> = vec![
+        ("Average number of viewpoints", BLACK, false),
+        ("CA dynamic viewpoint selection", BLUE, false),
+        ("CA upper bound", RED, false),
+    ];
     chart
         .draw_series(LineSeries::new(
             points.iter().map(|p| (x(p), p.avg_viewpoints)),
             BLACK.stroke_width(2),
         ))
-        .map_err(err)?
-        .label("Average number of viewpoints")
-        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.stroke_width(2)));
+        .map_err(err)?;
     chart
         .draw_secondary_series(LineSeries::new(
             points.iter().map(|p| (x(p), p.ca_dynamic)),
             BLUE.stroke_width(2),
         ))
-        .map_err(err)?
-        .label("CA dynamic viewpoint selection")
-        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLUE.stroke_width(2)));
+        .map_err(err)?;
     chart
         .draw_secondary_series(LineSeries::new(
             points.iter().map(|p| (x(p), p.ca_upper_bound)),
             RED.stroke_width(2),
         ))
-        .map_err(err)?
-        .label("CA upper bound")
-        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RED.stroke_width(2)));
-    // The learned policy: its own colour, dashed, on both axes.
+        .map_err(err)?;
+    // The learned policy: its own colours, dashed, on both axes.
     let learned: Vec<(f64, f64, f64)> = points
         .iter()
         .filter_map(|p| Some((x(p), p.avg_viewpoints_learned?, p.ca_learned?)))
         .collect();
     if !learned.is_empty() {
-        let views = LEARNED_VIEWS.stroke_width(2);
         chart
             .draw_series(DashedLineSeries::new(
                 learned.iter().map(|&(x, v, _)| (x, v)),
                 8,
                 5,
-                views,
+                LEARNED_VIEWS.stroke_width(2),
             ))
-            .map_err(err)?
-            .label("Average number of viewpoints, learned policy")
-            .legend(move |(x, y)| {
-                plotters::element::DashedPathElement::new(vec![(x, y), (x + 20, y)], 6, 3, views)
-            });
-        let ca = LEARNED_CA.stroke_width(2);
+            .map_err(err)?;
         chart
             .draw_secondary_series(DashedLineSeries::new(
                 learned.iter().map(|&(x, _, c)| (x, c)),
                 8,
                 5,
-                ca,
+                LEARNED_CA.stroke_width(2),
             ))
-            .map_err(err)?
-            .label("CA learned policy")
-            .legend(move |(x, y)| {
-                plotters::element::DashedPathElement::new(vec![(x, y), (x + 20, y)], 6, 3, ca)
-            });
+            .map_err(err)?;
+        legend.push((
+            "Average number of viewpoints, learned policy",
+            LEARNED_VIEWS,
+            true,
+        ));
+        legend.push(("CA learned policy", LEARNED_CA, true));
     }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::LowerRight)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .draw()
-        .map_err(err)?;
+    draw_legend(&legend_area, &legend).map_err(err)?;
     root.present().map_err(|e| anyhow::anyhow!("{e}"))?;
+    Ok(())
+}
+
+/// Height of the legend strip under the chart, pixels (two rows).
+const LEGEND_HEIGHT: u32 = 56;
+
+/// The legend: a sample of each line and its label, three to a row, in the
+/// strip under the chart.
+fn draw_legend<DB: DrawingBackend>(
+    area: &DrawingArea<DB, plotters::coord::Shift>,
+    entries: &[(&str, RGBColor, bool)],
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    const COLUMNS: [i32; 3] = [60, 410, 680];
+    for (i, &(label, colour, dashed)) in entries.iter().enumerate() {
+        let (x, y) = (COLUMNS[i % 3], 14 + 22 * (i / 3) as i32);
+        let style = colour.stroke_width(2);
+        let sample = vec![(x, y), (x + 28, y)];
+        if dashed {
+            area.draw(&plotters::element::DashedPathElement::new(
+                sample, 6, 3, style,
+            ))?;
+        } else {
+            area.draw(&PathElement::new(sample, style))?;
+        }
+        area.draw(&Text::new(
+            label,
+            (x + 36, y - 7),
+            ("sans-serif", 13).into_font().color(&BLACK),
+        ))?;
+    }
     Ok(())
 }
 
@@ -362,8 +384,8 @@ fn axes(points: &[SweepPoint]) -> (std::ops::Range<f64>, std::ops::Range<f64>) {
 /// the environment variable `PEPPER_FONT` names another.
 const FONT: &str = "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf";
 
-/// Figure size, pixels.
-const SIZE: (u32, u32) = (900, 560);
+/// Figure size, pixels (the chart, then the legend strip).
+const SIZE: (u32, u32) = (900, 560 + LEGEND_HEIGHT);
 
 /// Registers the figures' font with plotters, once per process.
 fn register_font() -> Result<()> {

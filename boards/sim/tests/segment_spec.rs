@@ -10,10 +10,10 @@
 //!   [`mask_digests_match_the_golden_file`]), so that a change that moved the
 //!   specification and the fast code together shows too.
 
-use pepper_formats::buffers::ScratchBuffers;
-use pepper_formats::dataset::{DatasetSource, VIEWPOINTS, View, write_rgb8};
 use pepper_core::Variety;
 use pepper_core::segment::{MASK_ON, RgbdFrame, SegmentParams, SegmentStats, segment, spec};
+use pepper_formats::buffers::ScratchBuffers;
+use pepper_formats::dataset::{DatasetSource, VIEWPOINTS, View, write_rgb8};
 use pepper_sim::rig::builtin_profile;
 use pepper_sim::{Rig, SimDataset, SimParams};
 use std::fmt::Write as _;
