@@ -12,7 +12,7 @@ use crate::visual::{self, VisualLog};
 use pepper_core::camera::RgbdView;
 use pepper_core::features::FeatureError;
 use pepper_core::perception::PerceptionError;
-use pepper_core::pipeline::PipelineError;
+use pepper_core::cloud::PepperCloudError;
 use pepper_core::policy::learned::colour;
 use pepper_core::policy::{
     Costs, LearnedRule, Observation, PaperRule, Progress, Rule, ViewZeroSeen, ViewpointError,
@@ -46,7 +46,7 @@ pub enum ClassifyError {
 impl From<PerceptionError> for ClassifyError {
     fn from(e: PerceptionError) -> Self {
         match e {
-            PerceptionError::Pipeline(PipelineError::Features(FeatureError::EmptyCloud)) => {
+            PerceptionError::Cloud(PepperCloudError::Features(FeatureError::EmptyCloud)) => {
                 ClassifyError::NoPepper(e.to_string())
             }
             e => ClassifyError::Perception(e),

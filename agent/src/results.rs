@@ -9,7 +9,7 @@ use serde::Serialize;
 use pepper_core::features::Features;
 use pepper_core::model::Classification;
 use pepper_core::perception::ViewStats;
-use pepper_core::pipeline::CloudSummary;
+use pepper_core::cloud::CloudSummary;
 use pepper_core::policy::{Decided, LearnedStep, PaperStep};
 use pepper_core::viewpoint::CANDIDATES;
 
