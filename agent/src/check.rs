@@ -375,7 +375,7 @@ fn camera_and_pipeline(p: &mut Printer<'_>, opts: &CheckOptions, setup: &Setup) 
             p.line(Status::Pass, "camera", opened, Some(t.elapsed()));
         }
         let t = Instant::now();
-        synthetic = SyntheticFrame::render(board, setup.model.parts().variety, pose);
+        synthetic = CheckFrame::render(board, setup.model.parts().variety, pose);
         p.line(
             Status::Pass,
             "frame",
@@ -389,7 +389,7 @@ fn camera_and_pipeline(p: &mut Printer<'_>, opts: &CheckOptions, setup: &Setup) 
             ),
             Some(t.elapsed()),
         );
-        synthetic.frame()
+        synthetic.view()
     } else {
         // (Opened: a failure returned above.)
         let Some(camera) = camera.as_mut() else {
@@ -410,8 +410,8 @@ fn camera_and_pipeline(p: &mut Printer<'_>, opts: &CheckOptions, setup: &Setup) 
                 p.line(Status::Pass, "camera", found, Some(t.elapsed()));
                 // The frame borrows the camera: copy it so the camera's
                 // buffers are free again (and the borrow ends here).
-                synthetic = SyntheticFrame::copy_of(&f);
-                synthetic.frame()
+                synthetic = CheckFrame::copy_of(&f);
+                synthetic.view()
             }
             Err(e) => {
                 let hint = if c.kind == CameraKind::Sim {
@@ -437,7 +437,7 @@ fn camera_and_pipeline(p: &mut Printer<'_>, opts: &CheckOptions, setup: &Setup) 
     };
 
     let t = Instant::now();
-    match classifier.first_view(&frame) {
+    match classifier.first_view(&frame, None) {
         Ok(first) => {
             let took = t.elapsed();
             let l = &first.look;
@@ -530,6 +530,7 @@ fn first_request(
             viewpoint: 0,
         },
         reported_pose: pose,
+        target: None,
     })
 }
 
@@ -616,9 +617,9 @@ async fn listen(
     }
 }
 
-/// A frame owned by `check`: rendered (`--synthetic`) or copied from the
-/// camera.
-struct SyntheticFrame {
+/// A frame owned by `check` (rendered with `--synthetic`, or copied from the
+/// camera), lent as an [`RgbdView`].
+struct CheckFrame {
     camera: DepthCamera,
     rgb: Vec<u8>,
     depth: Vec<u16>,
@@ -626,9 +627,9 @@ struct SyntheticFrame {
     depth_pixels: usize,
 }
 
-impl SyntheticFrame {
+impl CheckFrame {
     fn copy_of(f: &RgbdView<'_>) -> Self {
-        SyntheticFrame {
+        CheckFrame {
             camera: f.camera,
             rgb: f.rgb.to_vec(),
             depth: f.depth.to_vec(),
@@ -685,7 +686,7 @@ impl SyntheticFrame {
                 }
             }
         }
-        SyntheticFrame {
+        CheckFrame {
             camera: DepthCamera {
                 intrinsics: c.intrinsics(),
                 depth_scale: c.depth_scale,
@@ -698,7 +699,8 @@ impl SyntheticFrame {
         }
     }
 
-    fn frame(&self) -> RgbdView<'_> {
+    /// The frame as the core's RGB-D view.
+    fn view(&self) -> RgbdView<'_> {
         RgbdView {
             camera: self.camera,
             rgb: &self.rgb,
@@ -719,7 +721,7 @@ mod tests {
     #[test]
     fn the_synthetic_frame_is_a_pepper_in_the_depth_range() {
         let b = sim_board();
-        let f = SyntheticFrame::render(&b, Variety::Red, initial_pose(&b));
+        let f = CheckFrame::render(&b, Variety::Red, initial_pose(&b));
         assert_eq!(f.rgb.len(), 640 * 480 * 3);
         // An 80 x 90 mm ellipse about 250 mm away at fx = 615 covers roughly
         // pi/4 * 197 * 221 px = 34 000 px; the rim without depth is cut.

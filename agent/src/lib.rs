@@ -15,10 +15,12 @@
 //!   buffers allocated once, and [`classifier::classify_offline`], the same
 //!   decisions without a link; what it concludes is in [`results`];
 //! * [`log`]: the decision log;
+//! * [`target`]: the pepper the controller names (`Classify.target`) as the
+//!   agent sees it;
 //! * [`link`]: the serial and CAN links with the reliability layer;
 //! * [`conversation`]: the conversation with the controller, one driver for
 //!   `run` and `record` (queue, moves, replies, reboots, reconnects);
-//! * [`agent`]: what `run` does with each pepper (classify, verdict, log);
+//! * [`serve`]: what `run` does with each pepper (classify, verdict, log);
 //! * [`backoff`]: opening and reopening links with backoff;
 //! * [`station`]: the link to the controller a board profile names (serial,
 //!   or CAN with the `can` feature);
@@ -37,7 +39,6 @@
 #![warn(missing_docs)]
 #![forbid(unsafe_code)]
 
-pub mod serve;
 pub mod backoff;
 pub mod bench;
 pub mod capture;
@@ -51,6 +52,8 @@ pub mod notify;
 pub mod record;
 pub mod results;
 pub mod run;
+pub mod serve;
 pub mod setup;
 pub mod station;
+pub mod target;
 pub mod visual;

@@ -1,15 +1,15 @@
 //! What the classifier concluded, per view and per pepper: the one set of
 //! result types that the classifier ([`crate::classifier`]) produces and the
-//! conversation ([`crate::agent`]), the decision log ([`crate::log`]) and the
+//! conversation ([`crate::serve`]), the decision log ([`crate::log`]) and the
 //! visual log ([`crate::visual`]) consume. It depends on nothing else of the
 //! agent.
 
 use serde::Serialize;
 
+use pepper_core::cloud::CloudSummary;
 use pepper_core::features::Features;
 use pepper_core::model::Classification;
 use pepper_core::perception::ViewStats;
-use pepper_core::cloud::CloudSummary;
 use pepper_core::policy::{Decided, LearnedStep, PaperStep};
 use pepper_core::viewpoint::CANDIDATES;
 
@@ -53,6 +53,9 @@ pub struct FirstLook {
     pub decided: Decided,
     /// Milliseconds for the entropies and the decision.
     pub decide_ms: f64,
+    /// With a named target: its distance from the centroid of the view-0
+    /// cloud, m (a few cm when the segmented pepper is the one named).
+    pub target_offset_m: Option<f64>,
 }
 
 /// An additional view merged into the cloud, and the decision after it.

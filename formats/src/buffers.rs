@@ -4,8 +4,8 @@
 //! `static`s instead.
 
 use pepper_core::camera::{CameraError, Intrinsics, RayTable};
-use pepper_core::perception::{Perception, PerceptionError};
 use pepper_core::cloud::{AGENT_VOXELS, PepperCloud};
+use pepper_core::perception::{Perception, PerceptionError};
 use pepper_core::segment::{Scratch, SegmentError, pixel_count};
 
 /// Segmentation scratch for one frame size: see [`Scratch`].

@@ -16,12 +16,12 @@ use nalgebra::Isometry3;
 /// The paper's voxel size, metres.
 pub const VOXEL_SIZE_M: f32 = 0.005;
 
-/// Voxel capacity of the agent's pipeline: a whole pepper from six views is
+/// Voxel capacity of the agent's pepper cloud: a whole pepper from six views is
 /// about 2,000 voxels at 5 mm, so this leaves room for what segmentation lets
 /// through.
 pub const AGENT_VOXELS: usize = 8192;
 
-/// Errors from the pipeline.
+/// Errors from the pepper cloud.
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
 pub enum PepperCloudError {
     /// Building the cloud failed.
@@ -35,7 +35,7 @@ pub enum PepperCloudError {
     Features(#[from] FeatureError),
 }
 
-/// What the pipeline derived from the views added so far.
+/// What the pepper cloud derived from the views added so far.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CloudSummary {
     /// Voxels before outlier removal.
@@ -56,7 +56,7 @@ pub struct PepperCloud<const N: usize> {
 }
 
 impl<const N: usize> PepperCloud<N> {
-    /// An empty pipeline with the given voxel size and outlier parameters.
+    /// An empty cloud with the given voxel size and outlier parameters.
     pub fn new(voxel_size: f32, params: OutlierParams) -> Result<Self, PepperCloudError> {
         Ok(PepperCloud {
             grid: VoxelGrid::new(voxel_size)?,
@@ -168,7 +168,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn pipeline_filters_then_computes_features() {
+    fn the_cloud_filters_then_computes_features() {
         let mut p = std::boxed::Box::new(PepperCloud::<1024>::paper());
         // A 20 x 20 grid of points 2.5 mm apart -> 10 x 10 voxels, all red,
         // plus one far green point that outlier removal must drop.

@@ -31,6 +31,11 @@ pub struct CaptureRequest {
     pub key: FrameKey,
     /// The camera pose the arm controller reported (camera to base).
     pub reported_pose: Isometry3<f32>,
+    /// The pepper the controller named in its `Classify` (its centre,
+    /// metres, base frame), the same for every view of the pepper; `None`:
+    /// the pepper nearest the optical axis. Cameras ignore it; it is for
+    /// the classifier.
+    pub target: Option<[f32; 3]>,
 }
 
 /// Why a frame could not be taken.
@@ -396,11 +401,7 @@ impl Camera for RealsenseFrames {
                 board_height: want_height,
             }));
         }
-        Ok(RgbdView {
-            camera: f.depth_camera(request.reported_pose),
-            rgb: &f.rgb,
-            depth: &f.depth,
-        })
+        Ok(f.view(request.reported_pose))
     }
 }
 

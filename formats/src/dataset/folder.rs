@@ -8,6 +8,7 @@ use crate::board::BoardProfile;
 
 use super::{
     DatasetError, DatasetSource, ShotLabel, VIEWPOINTS, View, ViewMeta, png_io, read_labels,
+    read_target_centre,
 };
 
 /// The files of viewpoint `i` in a shot folder.
@@ -301,6 +302,11 @@ pub fn read_recorded_view(
 impl DatasetSource for FolderDataset {
     fn describe(&self) -> String {
         self.root.display().to_string()
+    }
+
+    fn target_centre(&self, shot: &ShotLabel) -> Result<Option<[f32; 3]>, DatasetError> {
+        let json = view_files(&self.root.join(shot.shot_dir()), 0).json;
+        read_target_centre(&json)
     }
 
     fn labels(&self) -> &[ShotLabel] {
