@@ -416,7 +416,7 @@ impl ModelFile {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use pepper_core::model::{Child, DEFAULT_CONVENTIONS, quantise_feature};
 

@@ -14,6 +14,15 @@
 //!   output's folder and a rename, so an interrupted write never leaves half
 //!   a file under the output's name, and an existing file is replaced only
 //!   once the new one is complete.
+//! * [`Guard::check_as`] also refuses an output path that already holds a
+//!   file of another [`FileKind`] than the one the command writes there (a
+//!   JSON report over a model, a PLY over a PNG), naming what it holds,
+//!   unless the command was given `--force` ([`Guard::force`]); a previous
+//!   output of the same kind is replaced.
+
+mod kind;
+
+pub use kind::{Existing, FEATURES_CSV_PREFIX, FileKind, OtherKind, check_replace};
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -47,6 +56,9 @@ pub enum OutputError {
         /// The dataset folder.
         dataset: PathBuf,
     },
+    /// The output holds a file of another kind than the command writes.
+    #[error(transparent)]
+    OtherKind(#[from] OtherKind),
     /// The output is an existing folder.
     #[error("{0}: is a folder; give a file name")]
     IsFolder(PathBuf),
@@ -64,6 +76,8 @@ pub enum OutputError {
 #[derive(Debug, Default, Clone)]
 pub struct Guard {
     inputs: Vec<(PathBuf, PathBuf)>,
+    /// `--force`: outputs may replace files of another kind.
+    force: bool,
 }
 
 impl Guard {
@@ -88,6 +102,34 @@ impl Guard {
             Some(p) => self.input(p),
             None => self,
         }
+    }
+
+    /// With `force` (the command's `--force`), [`Guard::check_as`] lets an
+    /// output replace a file of another kind; inputs stay protected.
+    pub fn force(mut self, force: bool) -> Self {
+        self.force = force;
+        self
+    }
+
+    /// Whether `--force` was given.
+    pub fn forced(&self) -> bool {
+        self.force
+    }
+
+    /// [`Guard::check`], then refuses `out` if it holds a file of another
+    /// kind than `writes` (unless forced).
+    pub fn check_as(&self, out: &Path, writes: FileKind) -> Result<(), OutputError> {
+        self.check(out)?;
+        if self.force {
+            return Ok(());
+        }
+        check_replace(out, writes)
+    }
+
+    /// [`Guard::check_as`], then [`write_atomic`].
+    pub fn write_as(&self, out: &Path, writes: FileKind, bytes: &[u8]) -> Result<(), OutputError> {
+        self.check_as(out, writes)?;
+        write_atomic(out, bytes)
     }
 
     /// Refuses `out` if it is an input, lies inside an input folder or
