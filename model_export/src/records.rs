@@ -471,6 +471,12 @@ mod tests {
             )
         );
         assert!(first.ends_with("entropy_5"));
+        // Outputs tell a feature CSV by this header (issue 24 §3).
+        assert!(first.starts_with(pepper_formats::safe_write::FEATURES_CSV_PREFIX));
+        assert_eq!(
+            pepper_formats::safe_write::FileKind::sniff(&buf, true),
+            Some(pepper_formats::safe_write::FileKind::Features)
+        );
         assert_eq!(text.lines().count(), 1 + 7 * recs.len());
         let mut back = read_csv(&buf[..], "mem").unwrap();
         let mut want = recs.clone();

@@ -326,3 +326,152 @@ fn a_board_of_another_frame_size_names_both() {
     );
     assert!(!csv.exists());
 }
+
+/// Issue 24 §3: an output path holding a file of another kind (a model, a
+/// dataset's labels, a PNG, a feature CSV where JSON goes) is refused before
+/// any work, naming what it holds and leaving it as it was, unless
+/// `--force`; a previous output of the same kind is replaced.
+#[test]
+fn outputs_over_files_of_another_kind_are_refused_unless_forced() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let csv = d.join("synth.csv");
+    let (ok, out) = run(&["synth", "--csv", s(&csv)]);
+    assert!(ok, "{out}");
+    let model = d.join("m.pcm");
+    let train = |out_path: &Path, force: bool| {
+        let mut a = vec![
+            "train",
+            "--features",
+            s(&csv),
+            "--variety",
+            "red",
+            "--trees",
+            "3",
+            "--out",
+            s(out_path),
+        ];
+        if force {
+            a.push("--force");
+        }
+        run(&a)
+    };
+    let (ok, out) = train(&model, false);
+    assert!(ok, "{out}");
+    // Training again over the model: the same kind, replaced.
+    let (ok, out) = train(&model, false);
+    assert!(ok, "{out}");
+    let model_bytes = std::fs::read(&model).unwrap();
+
+    // The issue's case: evaluate's JSON report over the model.
+    let (ok, out) = run(&[
+        "evaluate",
+        "--features",
+        s(&csv),
+        "--variety",
+        "red",
+        "--trees",
+        "3",
+        "--json",
+        s(&model),
+    ]);
+    assert!(
+        !ok && out.contains(&format!(
+            "{}: holds a model file (.pcm, magic `PEPM`), but this command writes a JSON document there; give another output path, or --force to replace it",
+            model.display()
+        )),
+        "{out}"
+    );
+    assert!(!out.contains("folds"), "refused before any work: {out}");
+    assert_eq!(std::fs::read(&model).unwrap(), model_bytes);
+
+    // A model over a JSON report, a feature CSV over a dataset's labels, a
+    // feature CSV over a PNG.
+    let report = d.join("report.json");
+    let (ok, out) = run(&[
+        "evaluate",
+        "--features",
+        s(&csv),
+        "--variety",
+        "red",
+        "--trees",
+        "3",
+        "--json",
+        s(&report),
+    ]);
+    assert!(ok, "{out}");
+    let (ok, out) = train(&report, false);
+    assert!(
+        !ok && out.contains("holds a JSON document, but this command writes a model file"),
+        "{out}"
+    );
+    let labels = d.join("labels.csv");
+    std::fs::write(
+        &labels,
+        "pepper_id,variety,class,mature,coloured_fraction,split,repetition\n",
+    )
+    .unwrap();
+    let (ok, out) = run(&["synth", "--csv", s(&labels)]);
+    assert!(
+        !ok && out.contains("holds a dataset's labels.csv, but this command writes a feature CSV"),
+        "{out}"
+    );
+    let png = d.join("figure8_red.png");
+    std::fs::write(&png, b"\x89PNG\r\n\x1a\n\0\0\0\rIHDR").unwrap();
+    let (ok, out) = run(&["features", "--features", s(&csv), "--csv", s(&png)]);
+    assert!(
+        !ok && out.contains("holds a PNG image, but this command writes a feature CSV"),
+        "{out}"
+    );
+    // sensitivity: the figures' files are checked before any work, by kind.
+    let figs = d.join("figs");
+    std::fs::create_dir(&figs).unwrap();
+    std::fs::copy(&csv, figs.join("figure9_red.svg")).unwrap();
+    let (ok, out) = run(&[
+        "sensitivity",
+        "--features",
+        s(&csv),
+        "--variety",
+        "red",
+        "--trees",
+        "3",
+        "--out-dir",
+        s(&figs),
+    ]);
+    assert!(
+        !ok && out
+            .contains("figure9_red.svg: holds a feature CSV, but this command writes an SVG image"),
+        "{out}"
+    );
+    assert!(!figs.join("figure8_red.png").exists());
+    // pool over a model.
+    let (ok, out) = run(&["pool", s(&report), "--json", s(&model)]);
+    assert!(!ok && out.contains("holds a model file"), "{out}");
+
+    // --force replaces it.
+    let (ok, out) = run(&[
+        "evaluate",
+        "--features",
+        s(&csv),
+        "--variety",
+        "red",
+        "--trees",
+        "3",
+        "--json",
+        s(&model),
+        "--force",
+    ]);
+    assert!(ok, "{out}");
+    let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&model).unwrap()).unwrap();
+    assert!(v.is_array() || v.is_object());
+    // --force never lets an output replace an input.
+    let (ok, out) = run(&[
+        "features",
+        "--features",
+        s(&csv),
+        "--csv",
+        s(&csv),
+        "--force",
+    ]);
+    assert!(!ok && out.contains("this is the input"), "{out}");
+}

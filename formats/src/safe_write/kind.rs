@@ -107,14 +107,14 @@ impl FileKind {
 /// JSON lines when the first line is a whole object followed by a line
 /// break; otherwise a JSON document if it is (or, cut at 64 KiB, may be) one.
 fn json_kind(text: &[u8], complete: bool) -> Option<FileKind> {
-    if let Some(end) = text.iter().position(|&b| b == b'\n') {
-        if let Ok(serde_json::Value::Object(first)) = serde_json::from_slice(&text[..end]) {
-            return Some(if first.contains_key("controller_nonce") {
-                FileKind::DecisionLog
-            } else {
-                FileKind::JsonLines
-            });
-        }
+    if let Some(end) = text.iter().position(|&b| b == b'\n')
+        && let Ok(serde_json::Value::Object(first)) = serde_json::from_slice(&text[..end])
+    {
+        return Some(if first.contains_key("controller_nonce") {
+            FileKind::DecisionLog
+        } else {
+            FileKind::JsonLines
+        });
     }
     if !complete {
         // Too long to parse here: a document starting as one.

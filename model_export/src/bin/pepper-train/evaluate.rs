@@ -1,11 +1,12 @@
 //! `pepper-train evaluate`: leave-one-out evaluation of every method (Tables 3 and 4).
 
-use crate::options::{CacheOpts, Needed, Source, TrainOpts, load, loo, write_json};
+use crate::options::{CacheOpts, ForceArg, Needed, Source, TrainOpts, load, loo, write_json};
 #[cfg(feature = "rerun")]
 use anyhow::Context;
 use anyhow::Result;
 use model_export::report;
 use pepper_formats::VarietyChoice;
+use pepper_formats::safe_write::FileKind;
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -30,6 +31,9 @@ pub struct Args {
     #[cfg(feature = "rerun")]
     #[arg(long, value_name = "FILE.rrd")]
     pub rerun: Option<PathBuf>,
+    /// `--force`: may replace a file of another kind.
+    #[command(flatten)]
+    pub force: ForceArg,
 }
 
 /// Runs `pepper-train evaluate`.
@@ -42,15 +46,25 @@ pub fn run(args: Args) -> Result<()> {
         opts,
         #[cfg(feature = "rerun")]
         rerun,
+        force,
     } = args;
     #[cfg(feature = "rerun")]
     source.check_outputs(
         &cache,
         opts.board.as_deref(),
-        &[json.as_deref(), rerun.as_deref()],
+        force,
+        &[
+            (json.as_deref(), FileKind::Json),
+            (rerun.as_deref(), FileKind::Rerun),
+        ],
     )?;
     #[cfg(not(feature = "rerun"))]
-    source.check_outputs(&cache, opts.board.as_deref(), &[json.as_deref()])?;
+    source.check_outputs(
+        &cache,
+        opts.board.as_deref(),
+        force,
+        &[(json.as_deref(), FileKind::Json)],
+    )?;
     #[cfg(feature = "rerun")]
     let mut visual = match &rerun {
         Some(path) => Some(EvalRerun::open(path, &source, opts.board.as_deref())?),

@@ -1,8 +1,9 @@
 //! `pepper-train features`: writes the per-pepper feature CSV.
 
-use crate::options::{CacheOpts, Needed, Source, load};
+use crate::options::{CacheOpts, ForceArg, Needed, Source, load};
 use anyhow::Result;
 use model_export::records;
+use pepper_formats::safe_write::FileKind;
 use std::path::PathBuf;
 
 /// The arguments of `pepper-train features`.
@@ -19,6 +20,9 @@ pub struct Args {
     /// Output CSV.
     #[arg(long)]
     pub csv: PathBuf,
+    /// `--force`: may replace a file of another kind.
+    #[command(flatten)]
+    pub force: ForceArg,
 }
 
 /// Runs `pepper-train features`.
@@ -28,8 +32,14 @@ pub fn run(args: Args) -> Result<()> {
         cache,
         board,
         csv,
+        force,
     } = args;
-    source.check_outputs(&cache, board.as_deref(), &[Some(csv.as_path())])?;
+    source.check_outputs(
+        &cache,
+        board.as_deref(),
+        force,
+        &[(Some(csv.as_path()), FileKind::Features)],
+    )?;
     let recs = load(&source, &cache, board.as_deref(), Needed::all())?;
     records::write_csv_file(&csv, &recs)?;
     let rows = if recs.iter().all(|r| r.policy.is_some()) {

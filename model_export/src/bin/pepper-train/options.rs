@@ -19,7 +19,7 @@ use pepper_formats::board::BoardProfile;
 use pepper_formats::dataset::{DatasetSource, DatasetSpec, ShotLabel, Subset};
 use pepper_formats::policy_section::CostSemantics;
 use pepper_formats::ranges;
-use pepper_formats::safe_write::{self, Guard};
+use pepper_formats::safe_write::{self, FileKind, Guard};
 use std::path::Path;
 use std::path::PathBuf;
 use std::time::Instant;
@@ -441,15 +441,36 @@ pub fn loo(
     Ok((preds, secs))
 }
 
+/// `--force` of every command that writes a file.
+#[derive(Args, Clone, Copy, Debug, Default)]
+pub struct ForceArg {
+    /// Replace an output path that already holds a file of another kind
+    /// (a model, a dataset's labels.csv, a PNG, a feature CSV, a decision
+    /// log, ...); without it such a path is refused, naming what it holds.
+    /// A previous output of the same kind is replaced either way; inputs
+    /// never are.
+    #[arg(long)]
+    pub force: bool,
+}
+
+impl ForceArg {
+    /// `guard` with this `--force`.
+    pub fn on(self, guard: Guard) -> Guard {
+        guard.force(self.force)
+    }
+}
+
 impl Source {
     /// Refuses, before any work is done, outputs that would overwrite an
-    /// input (the source, `board`) or lie inside an input dataset; the
-    /// feature cache is an output too.
+    /// input (the source, `board`), lie inside an input dataset, or (unless
+    /// `--force`) replace a file of another kind than the one written there;
+    /// the feature cache is an output too.
     pub fn check_outputs(
         &self,
         cache: &CacheOpts,
         board: Option<&Path>,
-        outputs: &[Option<&Path>],
+        force: ForceArg,
+        outputs: &[(Option<&Path>, FileKind)],
     ) -> Result<()> {
         if self.dataset.is_some()
             && let Some(d) =
@@ -460,9 +481,11 @@ impl Source {
                 .check_dir(&d)
                 .context("--feature-cache")?;
         }
-        let guard = self.guard(board);
-        for out in outputs.iter().flatten() {
-            guard.check(out)?;
+        let guard = force.on(self.guard(board));
+        for (out, kind) in outputs {
+            if let Some(out) = out {
+                guard.check_as(out, *kind)?;
+            }
         }
         Ok(())
     }

@@ -1,9 +1,9 @@
 //! `pepper-train pool`: pools evaluation JSONs (several seeds or datasets) into tables per variety and the paired comparison of the learned policy with the paper's rule.
 
-use crate::options::write_json;
+use crate::options::{ForceArg, write_json};
 use anyhow::{Context, Result};
 use model_export::pool;
-use pepper_formats::safe_write::Guard;
+use pepper_formats::safe_write::{FileKind, Guard};
 use std::path::PathBuf;
 
 /// The arguments of `pepper-train pool`.
@@ -15,14 +15,17 @@ pub struct Args {
     /// Write the pooled JSON report here.
     #[arg(long)]
     pub json: Option<PathBuf>,
+    /// `--force`: may replace a file of another kind.
+    #[command(flatten)]
+    pub force: ForceArg,
 }
 
 /// Runs `pepper-train pool`.
 pub fn run(args: Args) -> Result<()> {
-    let Args { jsons, json } = args;
-    let guard = jsons.iter().fold(Guard::new(), |g, j| g.input(j));
+    let Args { jsons, json, force } = args;
+    let guard = force.on(jsons.iter().fold(Guard::new(), |g, j| g.input(j)));
     if let Some(out) = &json {
-        guard.check(out)?;
+        guard.check_as(out, FileKind::Json)?;
     }
     let mut inputs = Vec::new();
     for p in &jsons {

@@ -1,13 +1,14 @@
 //! `pepper-train repeatability`: CCF and MCA on the repeatability records (Table 5).
 
 use crate::options::{
-    CacheOpts, Needed, Source, TrainOpts, has_view_sets, load, main_set, of_variety,
+    CacheOpts, ForceArg, Needed, Source, TrainOpts, has_view_sets, load, main_set, of_variety,
     train_main_set, write_json,
 };
 use anyhow::{Result, bail};
 use model_export::evaluate::{self, PepperPrediction};
 use model_export::{repeatability, report};
 use pepper_formats::VarietyChoice;
+use pepper_formats::safe_write::FileKind;
 use std::path::PathBuf;
 
 /// The arguments of `pepper-train repeatability`.
@@ -24,6 +25,9 @@ pub struct Args {
     pub json: Option<PathBuf>,
     #[command(flatten)]
     pub opts: TrainOpts,
+    /// `--force`: may replace a file of another kind.
+    #[command(flatten)]
+    pub force: ForceArg,
 }
 
 /// Runs `pepper-train repeatability`.
@@ -34,8 +38,14 @@ pub fn run(args: Args) -> Result<()> {
         variety,
         json,
         opts,
+        force,
     } = args;
-    source.check_outputs(&cache, opts.board.as_deref(), &[json.as_deref()])?;
+    source.check_outputs(
+        &cache,
+        opts.board.as_deref(),
+        force,
+        &[(json.as_deref(), FileKind::Json)],
+    )?;
     let recs = load(
         &source,
         &cache,

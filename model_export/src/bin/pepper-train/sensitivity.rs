@@ -1,10 +1,11 @@
 //! `pepper-train sensitivity`: sweeps `c_pepper` and `c_robot` (Figures 8 and 9: PNG, SVG, CSV, JSON).
 
-use crate::options::{CacheOpts, Needed, Source, TrainOpts, load, loo, write_json};
+use crate::options::{CacheOpts, ForceArg, Needed, Source, TrainOpts, load, loo, write_json};
 use anyhow::{Context, Result};
 use model_export::report;
 use model_export::sensitivity::{self, Sweep};
 use pepper_formats::VarietyChoice;
+use pepper_formats::safe_write::FileKind;
 use std::path::PathBuf;
 
 /// The arguments of `pepper-train sensitivity`.
@@ -24,6 +25,9 @@ pub struct Args {
     pub json: Option<PathBuf>,
     #[command(flatten)]
     pub opts: TrainOpts,
+    /// `--force`: may replace a file of another kind.
+    #[command(flatten)]
+    pub force: ForceArg,
 }
 
 /// Runs `pepper-train sensitivity`.
@@ -35,9 +39,29 @@ pub fn run(args: Args) -> Result<()> {
         out_dir,
         json,
         opts,
+        force,
     } = args;
-    source.check_outputs(&cache, opts.board.as_deref(), &[json.as_deref()])?;
-    source.guard(opts.board.as_deref()).check_dir(&out_dir)?;
+    source.check_outputs(
+        &cache,
+        opts.board.as_deref(),
+        force,
+        &[(json.as_deref(), FileKind::Json)],
+    )?;
+    let guard = force.on(source.guard(opts.board.as_deref()));
+    guard.check_dir(&out_dir)?;
+    // Every figure's files, before any work.
+    for v in variety.varieties() {
+        for fig in ["figure8", "figure9"] {
+            let stem = out_dir.join(format!("{fig}_{v}"));
+            for (ext, kind) in [
+                ("png", FileKind::Png),
+                ("svg", FileKind::Svg),
+                ("csv", FileKind::Csv),
+            ] {
+                guard.check_as(&stem.with_extension(ext), kind)?;
+            }
+        }
+    }
     let recs = load(
         &source,
         &cache,
@@ -45,7 +69,6 @@ pub fn run(args: Args) -> Result<()> {
         Needed::of(variety.varieties(), false),
     )?;
     std::fs::create_dir_all(&out_dir).with_context(|| format!("creating {}", out_dir.display()))?;
-    let guard = source.guard(opts.board.as_deref());
     let mut out = Vec::new();
     for v in variety.varieties() {
         let (preds, _) = loo(&recs, v, &source, &opts)?;
@@ -71,9 +94,6 @@ pub fn run(args: Args) -> Result<()> {
             (Sweep::CRobot, &cr, "figure9"),
         ] {
             let stem = out_dir.join(format!("{fig}_{v}"));
-            for ext in ["png", "svg", "csv"] {
-                guard.check(&stem.with_extension(ext))?;
-            }
             sensitivity::plot(&stem, v, which, pts)?;
             sensitivity::write_csv(&stem.with_extension("csv"), v, which, pts)?;
             println!("wrote {}.{{png,svg,csv}}", stem.display());

@@ -1,9 +1,10 @@
 //! `pepper-train synth`: writes a synthetic feature CSV (paper-sized, NOT real data) for dry runs.
 
+use crate::options::ForceArg;
 use anyhow::Result;
 use model_export::{records, synth};
 use pepper_core::Variety;
-use pepper_formats::safe_write::Guard;
+use pepper_formats::safe_write::{FileKind, Guard};
 use std::path::PathBuf;
 
 /// The arguments of `pepper-train synth`.
@@ -15,12 +16,15 @@ pub struct Args {
     /// Seed.
     #[arg(long, default_value_t = 7)]
     pub seed: u64,
+    /// `--force`: may replace a file of another kind.
+    #[command(flatten)]
+    pub force: ForceArg,
 }
 
 /// Runs `pepper-train synth`.
 pub fn run(args: Args) -> Result<()> {
-    let Args { csv, seed } = args;
-    Guard::new().check(&csv)?;
+    let Args { csv, seed, force } = args;
+    force.on(Guard::new()).check_as(&csv, FileKind::Features)?;
     let mut recs = synth::dataset(Variety::Red, &synth::SynthSpec::paper(Variety::Red), seed);
     recs.extend(synth::dataset(
         Variety::Yellow,

@@ -1,11 +1,12 @@
 //! `pepper-train train`: trains on all main-dataset peppers of a variety and writes a `.pcm` model.
 
 use crate::options::{
-    CacheOpts, Needed, Source, TrainOpts, has_view_sets, load, main_set, train_main_set,
+    CacheOpts, ForceArg, Needed, Source, TrainOpts, has_view_sets, load, main_set, train_main_set,
 };
 use anyhow::{Result, bail};
 use pepper_core::model::DEFAULT_CONVENTIONS;
 use pepper_formats::VarietyChoice;
+use pepper_formats::safe_write::FileKind;
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -26,6 +27,9 @@ pub struct Args {
     pub conventions: String,
     #[command(flatten)]
     pub opts: TrainOpts,
+    /// `--force`: may replace a file of another kind.
+    #[command(flatten)]
+    pub force: ForceArg,
 }
 
 /// Runs `pepper-train train`.
@@ -37,8 +41,14 @@ pub fn run(args: Args) -> Result<()> {
         out,
         conventions,
         opts,
+        force,
     } = args;
-    source.check_outputs(&cache, opts.board.as_deref(), &[Some(out.as_path())])?;
+    source.check_outputs(
+        &cache,
+        opts.board.as_deref(),
+        force,
+        &[(Some(out.as_path()), FileKind::Model)],
+    )?;
     let [v] = variety.varieties()[..] else {
         bail!("--variety both: train one variety at a time");
     };
