@@ -395,11 +395,8 @@ fn ms(since: Instant) -> f64 {
 /// Writes the report as JSON through a temporary file and a rename.
 pub fn write_json(report: &BenchReport, path: &Path) -> Result<()> {
     let text = serde_json::to_string_pretty(report)?;
-    let mut tmp = path.as_os_str().to_owned();
-    tmp.push(".tmp");
-    let tmp = PathBuf::from(tmp);
-    std::fs::write(&tmp, text + "\n").with_context(|| format!("writing {}", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("writing {}", path.display()))
+    pepper_formats::safe_write::write_atomic(path, (text + "\n").as_bytes())?;
+    Ok(())
 }
 
 #[cfg(test)]

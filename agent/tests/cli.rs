@@ -447,3 +447,79 @@ fn a_cause_is_printed_once() {
         "no colour codes into a pipe: {err}"
     );
 }
+
+/// Issue 24 §3: `cloud --out`, `run --log` and `bench --json` refuse a path
+/// holding a file of another kind (a model, a PNG, a PLY), naming it and
+/// leaving it as it was, unless `--force`; a previous output of the same
+/// kind is replaced.
+#[test]
+fn outputs_over_files_of_another_kind_are_refused_unless_forced() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let input = d.join("in.ply");
+    ply::write(&input, &pepper_cloud(), true).unwrap();
+    let model = d.join("m.pcm");
+    write_small_model(&model);
+    let model_bytes = std::fs::read(&model).unwrap();
+    let png = d.join("photo.png");
+    std::fs::write(&png, b"\x89PNG\r\n\x1a\n\0\0\0\rIHDR").unwrap();
+    let fail = |args: &[&str]| {
+        let o = agent().args(args).output().unwrap();
+        assert!(!o.status.success(), "{args:?} succeeded");
+        String::from_utf8_lossy(&o.stderr).into_owned()
+    };
+    for (over, what) in [
+        (&model, "a model file (.pcm, magic `PEPM`)"),
+        (&png, "a PNG image"),
+    ] {
+        let err = fail(&["cloud", "--in", s(&input), "--out", s(over)]);
+        assert!(
+            err.contains(&format!(
+                "{}: holds {what}, but this command writes a PLY point cloud there; give another output path, or --force to replace it",
+                over.display()
+            )),
+            "{err}"
+        );
+    }
+    assert_eq!(std::fs::read(&model).unwrap(), model_bytes);
+    // Its own previous output is replaced; --force replaces the PNG.
+    let out = d.join("out.ply");
+    run_ok(&["cloud", "--in", s(&input), "--out", s(&out)]);
+    run_ok(&["cloud", "--in", s(&input), "--out", s(&out)]);
+    run_ok(&["cloud", "--in", s(&input), "--out", s(&png), "--force"]);
+    assert_eq!(std::fs::read(&png).unwrap(), std::fs::read(&out).unwrap());
+
+    // The decision log is appended to: a model there is refused before the
+    // board is even read.
+    let board = sim_board();
+    let err = fail(&[
+        "run",
+        "--board",
+        s(&board),
+        "--model",
+        s(&model),
+        "--log",
+        s(&out),
+    ]);
+    assert!(
+        err.contains("holds a PLY point cloud, but this command writes a decision log"),
+        "{err}"
+    );
+    // bench --json over a PLY, before any frame is processed.
+    let err = fail(&[
+        "bench",
+        "--board",
+        s(&board),
+        "--model",
+        s(&model),
+        "--dataset",
+        "sim:1",
+        "--json",
+        s(&out),
+    ]);
+    assert!(
+        err.contains("holds a PLY point cloud, but this command writes a JSON document"),
+        "{err}"
+    );
+    assert_eq!(std::fs::read(&model).unwrap(), model_bytes);
+}

@@ -190,6 +190,26 @@ impl Guard {
     }
 }
 
+/// `--force` of every command that writes a file (the three programs
+/// flatten it into their commands' arguments).
+#[derive(clap::Args, Clone, Copy, Debug, Default)]
+pub struct ForceArg {
+    /// Replace an output path that already holds a file of another kind
+    /// (a model, a dataset's labels.csv, a PNG, a feature CSV, a decision
+    /// log, ...); without it such a path is refused, naming what it holds.
+    /// A previous output of the same kind is replaced either way; inputs
+    /// never are.
+    #[arg(long)]
+    pub force: bool,
+}
+
+impl ForceArg {
+    /// `guard` with this `--force`.
+    pub fn on(self, guard: Guard) -> Guard {
+        guard.force(self.force)
+    }
+}
+
 /// The canonical form of a path that may not exist yet: its folder
 /// canonicalised, joined with its file name.
 fn canonical_output(out: &Path) -> Result<PathBuf, OutputError> {

@@ -1,6 +1,7 @@
 //! `pepper-agent bench`: per-stage timing of the agent on a dataset's frames.
 
 use anyhow::Result;
+use pepper_formats::safe_write::{FileKind, ForceArg, Guard};
 use std::path::PathBuf;
 
 /// The arguments of `pepper-agent bench`.
@@ -26,6 +27,9 @@ pub struct Args {
     /// Also write the report as JSON to this file.
     #[arg(long)]
     pub json: Option<PathBuf>,
+    /// `--force`: may replace a file of another kind.
+    #[command(flatten)]
+    pub force: ForceArg,
 }
 
 /// Runs `pepper-agent bench`.
@@ -37,7 +41,13 @@ pub fn run(args: Args) -> Result<()> {
         views,
         rounds,
         json,
+        force,
     } = args;
+    if let Some(path) = &json {
+        force
+            .on(Guard::new().input(&board).input(&model).input(&dataset))
+            .check_as(path, FileKind::Json)?;
+    }
     use pepper_agent::bench::{BenchOptions, bench, write_json};
     let opts = BenchOptions {
         board,

@@ -4,6 +4,7 @@ use anyhow::{Context, Result};
 use pepper_core::cloud::{AGENT_VOXELS, PepperCloud, VOXEL_SIZE_M};
 use pepper_core::outlier::OutlierParams;
 use pepper_formats::ply;
+use pepper_formats::safe_write::{FileKind, ForceArg, Guard};
 use std::path::{Path, PathBuf};
 
 /// The arguments of `pepper-agent cloud`.
@@ -20,6 +21,9 @@ pub struct Args {
     /// Write ASCII instead of binary little-endian.
     #[arg(long)]
     pub ascii: bool,
+    /// `--force`: may replace a file of another kind.
+    #[command(flatten)]
+    pub force: ForceArg,
 }
 
 /// Runs `pepper-agent cloud`.
@@ -29,10 +33,11 @@ pub fn run(args: Args) -> Result<()> {
         out,
         filter,
         ascii,
+        force,
     } = args;
-    pepper_formats::safe_write::Guard::new()
-        .input(&input)
-        .check(&out)?;
+    force
+        .on(Guard::new().input(&input))
+        .check_as(&out, FileKind::Ply)?;
     let p = pipeline(&input, &filter)?;
     ply::write(&out, p.filtered(), ascii)?;
     eprintln!(

@@ -23,6 +23,10 @@ pub struct Args {
     #[cfg(feature = "rerun")]
     #[command(flatten)]
     pub visual: RerunArgs,
+    /// `--force`: `--rerun` may replace a file of another kind.
+    #[cfg(feature = "rerun")]
+    #[command(flatten)]
+    pub force: pepper_formats::safe_write::ForceArg,
 }
 
 /// Runs `pepper-agent offline`.
@@ -34,12 +38,15 @@ pub fn run(args: Args) -> Result<()> {
         peppers,
         #[cfg(feature = "rerun")]
         visual,
+        #[cfg(feature = "rerun")]
+        force,
     } = args;
     #[cfg(feature = "rerun")]
     let visual = {
         init_tracing("warn");
         visual.target(
-            &pepper_formats::safe_write::Guard::new()
+            &force
+                .on(pepper_formats::safe_write::Guard::new())
                 .input(&board)
                 .input(&model)
                 .input(&dataset),

@@ -65,7 +65,9 @@ impl RerunArgs {
         inputs: &pepper_formats::safe_write::Guard,
     ) -> Result<Option<pepper_visual::RerunTarget>> {
         if let Some(f) = &self.rerun {
-            inputs.check(f).context("--rerun")?;
+            inputs
+                .check_as(f, pepper_formats::safe_write::FileKind::Rerun)
+                .context("--rerun")?;
         }
         Ok(pepper_visual::RerunTarget::from_flags(
             self.rerun,

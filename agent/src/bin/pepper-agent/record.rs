@@ -5,6 +5,7 @@ use crate::options::RerunArgs;
 use crate::options::{StationArgs, init_tracing, runtime, shutdown_signal};
 use anyhow::Result;
 use pepper_agent::record::{RecordOptions, record};
+use pepper_formats::safe_write::{FileKind, ForceArg};
 use std::path::PathBuf;
 
 /// The arguments of `pepper-agent record`.
@@ -25,6 +26,9 @@ pub struct Args {
     pub log: Option<PathBuf>,
     #[command(flatten)]
     pub station: StationArgs,
+    /// `--force`: may replace a file of another kind.
+    #[command(flatten)]
+    pub force: ForceArg,
     /// Keep serving (refusing further peppers) after every labelled shot is recorded.
     #[arg(long)]
     pub keep_serving: bool,
@@ -42,13 +46,21 @@ pub fn run(args: Args) -> Result<()> {
         log,
         station,
         keep_serving,
+        force,
         #[cfg(feature = "rerun")]
         visual,
     } = args;
     init_tracing("info");
+    // The record log is appended to (inside the dataset by default): only
+    // its kind is checked.
+    let log_path = log.clone().unwrap_or_else(|| out.join("record-log.jsonl"));
+    if !force.force {
+        pepper_formats::safe_write::check_replace(&log_path, FileKind::DecisionLog)?;
+    }
     #[cfg(feature = "rerun")]
     let rerun = visual.target(
-        &pepper_formats::safe_write::Guard::new()
+        &force
+            .on(pepper_formats::safe_write::Guard::new())
             .input(&board)
             .input(&labels)
             .input(&out)

@@ -5,6 +5,7 @@ use crate::options::RerunArgs;
 use crate::options::{StationArgs, init_tracing, runtime, shutdown_signal};
 use anyhow::Result;
 use pepper_agent::run::{RunOptions, run as run_agent};
+use pepper_formats::safe_write::{FileKind, ForceArg, Guard};
 use std::path::PathBuf;
 
 /// The arguments of `pepper-agent run`.
@@ -21,6 +22,9 @@ pub struct Args {
     pub log: PathBuf,
     #[command(flatten)]
     pub station: StationArgs,
+    /// `--force`: may replace a file of another kind.
+    #[command(flatten)]
+    pub force: ForceArg,
     #[cfg(feature = "rerun")]
     #[command(flatten)]
     pub visual: RerunArgs,
@@ -33,13 +37,19 @@ pub fn run(args: Args) -> Result<()> {
         model,
         log,
         station,
+        force,
         #[cfg(feature = "rerun")]
         visual,
     } = args;
     init_tracing("info");
+    // The decision log is appended to: it must be one already (or nothing).
+    force
+        .on(Guard::new().input(&board).input(&model))
+        .check_as(&log, FileKind::DecisionLog)?;
     #[cfg(feature = "rerun")]
     let rerun = visual.target(
-        &pepper_formats::safe_write::Guard::new()
+        &force
+            .on(Guard::new())
             .input(&board)
             .input(&model)
             .input(&log),

@@ -19,6 +19,7 @@ use pepper_formats::board::BoardProfile;
 use pepper_formats::dataset::{DatasetSource, DatasetSpec, ShotLabel, Subset};
 use pepper_formats::policy_section::CostSemantics;
 use pepper_formats::ranges;
+pub use pepper_formats::safe_write::ForceArg;
 use pepper_formats::safe_write::{self, FileKind, Guard};
 use std::path::Path;
 use std::path::PathBuf;
@@ -439,25 +440,6 @@ pub fn loo(
         main.len() - 1
     );
     Ok((preds, secs))
-}
-
-/// `--force` of every command that writes a file.
-#[derive(Args, Clone, Copy, Debug, Default)]
-pub struct ForceArg {
-    /// Replace an output path that already holds a file of another kind
-    /// (a model, a dataset's labels.csv, a PNG, a feature CSV, a decision
-    /// log, ...); without it such a path is refused, naming what it holds.
-    /// A previous output of the same kind is replaced either way; inputs
-    /// never are.
-    #[arg(long)]
-    pub force: bool,
-}
-
-impl ForceArg {
-    /// `guard` with this `--force`.
-    pub fn on(self, guard: Guard) -> Guard {
-        guard.force(self.force)
-    }
 }
 
 impl Source {
