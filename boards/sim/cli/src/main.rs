@@ -8,6 +8,7 @@ use clap::{Parser, Subcommand};
 use pepper_formats::VarietyChoice;
 use pepper_formats::dataset::Subset;
 use pepper_formats::dataset::{DatasetSource, write_rgb8};
+use pepper_formats::safe_write::{FileKind, ForceArg};
 use pepper_sim::preview::{contact_sheet, depth_false_colour, mask_overlay};
 use pepper_sim::rig::profile_or_default;
 use pepper_sim::{Rig, SimDataset, SimParams, quality, write_dataset};
@@ -59,6 +60,9 @@ enum Command {
         out: PathBuf,
         #[command(flatten)]
         common: Common,
+        /// `--force`: may replace a file of another kind.
+        #[command(flatten)]
+        force: ForceArg,
     },
     /// Write full-resolution pictures (colour, false-colour depth, mask) of one shot.
     Frames {
@@ -73,6 +77,9 @@ enum Command {
         repetition: Option<u8>,
         #[command(flatten)]
         common: Common,
+        /// `--force`: the pictures may replace files of another kind.
+        #[command(flatten)]
+        force: ForceArg,
     },
     /// Measure the agent's segmentation against the ground-truth masks (IoU).
     Iou {
@@ -158,8 +165,8 @@ fn run(cli: Cli) -> Result<()> {
                 start.elapsed().as_secs_f64()
             );
         }
-        Command::Preview { out, common } => {
-            common.guard().check(&out)?;
+        Command::Preview { out, common, force } => {
+            force.on(common.guard()).check_as(&out, FileKind::Png)?;
             let ds = open(&common)?;
             let sheet = contact_sheet(&ds)?;
             write_rgb8(&out, sheet.width as u32, sheet.height as u32, &sheet.rgb)?;
@@ -170,8 +177,10 @@ fn run(cli: Cli) -> Result<()> {
             pepper,
             repetition,
             common,
+            force,
         } => {
-            common.guard().check_dir(&out)?;
+            let guard = force.on(common.guard());
+            guard.check_dir(&out)?;
             let ds = open(&common)?;
             let Some(label) = ds
                 .labels()
@@ -184,10 +193,18 @@ fn run(cli: Cli) -> Result<()> {
                     common.seed
                 );
             };
+            let name =
+                |viewpoint: u8, s: &str| out.join(format!("p{pepper}_view{viewpoint}_{s}.png"));
+            // Every picture's path, before any is rendered.
+            for viewpoint in 0..pepper_formats::dataset::VIEWPOINTS {
+                for s in ["color", "depth", "mask"] {
+                    guard.check_as(&name(viewpoint, s), FileKind::Png)?;
+                }
+            }
             std::fs::create_dir_all(&out)?;
             for v in ds.load_shot(&label)? {
                 let (w, h) = (v.width, v.height);
-                let name = |s: &str| out.join(format!("p{pepper}_view{}_{s}.png", v.viewpoint));
+                let name = |s: &str| name(v.viewpoint, s);
                 write_rgb8(&name("color"), w, h, &v.rgb)?;
                 write_rgb8(&name("depth"), w, h, &depth_false_colour(&v))?;
                 write_rgb8(&name("mask"), w, h, &mask_overlay(&v))?;

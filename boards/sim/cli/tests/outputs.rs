@@ -114,3 +114,93 @@ fn a_complete_output_is_the_users() {
         .to_string();
     assert!(e.contains("not empty"), "{e}");
 }
+
+/// Issue 24 §3: `preview --out`, the pictures of `frames --out` and `arm
+/// --report` refuse a path holding a file of another kind (a model, a
+/// dataset's labels, a decision log), naming it, before rendering or opening
+/// a port, and leave it as it was, unless `--force`.
+#[test]
+fn outputs_over_files_of_another_kind_are_refused_unless_forced() {
+    let d = tempfile::tempdir().unwrap();
+    let sim = |args: &[&str]| {
+        let o = Command::new(env!("CARGO_BIN_EXE_pepper-sim"))
+            .args(args)
+            .output()
+            .unwrap();
+        (
+            o.status.success(),
+            String::from_utf8_lossy(&o.stderr).into_owned(),
+        )
+    };
+    let model = d.path().join("m.pcm");
+    std::fs::write(&model, b"PEPM\x03\x00rest of a model").unwrap();
+    let labels = d.path().join("labels.csv");
+    std::fs::write(
+        &labels,
+        "pepper_id,variety,class,mature,coloured_fraction,split,repetition\n",
+    )
+    .unwrap();
+    for (over, what) in [
+        (&model, "a model file (.pcm, magic `PEPM`)"),
+        (&labels, "a dataset's labels.csv"),
+    ] {
+        let (ok, err) = sim(&["preview", "--out", over.to_str().unwrap()]);
+        assert!(
+            !ok && err.contains(&format!(
+                "{}: holds {what}, but this command writes a PNG image there",
+                over.display()
+            )),
+            "{err}"
+        );
+    }
+    assert_eq!(
+        std::fs::read(&model).unwrap(),
+        b"PEPM\x03\x00rest of a model"
+    );
+
+    let frames = d.path().join("frames");
+    std::fs::create_dir(&frames).unwrap();
+    let report = frames.join("p1_view3_mask.png");
+    std::fs::write(&report, "{\"pepper_id\": 1}").unwrap();
+    let (ok, err) = sim(&["frames", "--out", frames.to_str().unwrap(), "--pepper", "1"]);
+    assert!(
+        !ok && err.contains(
+            "p1_view3_mask.png: holds a JSON document, but this command writes a PNG image"
+        ),
+        "{err}"
+    );
+    assert!(
+        !frames.join("p1_view0_color.png").exists(),
+        "nothing rendered"
+    );
+
+    let log = d.path().join("pepper-decisions.jsonl");
+    let line = "{\"time_unix_ms\":1,\"controller_nonce\":\"0000000000000005\"}\n";
+    std::fs::write(&log, line).unwrap();
+    let (ok, err) = sim(&[
+        "arm",
+        "--port",
+        d.path().join("no-such-port").to_str().unwrap(),
+        "--spool",
+        d.path().join("spool").to_str().unwrap(),
+        "--dataset",
+        "sim:1",
+        "--report",
+        log.to_str().unwrap(),
+    ]);
+    assert!(
+        !ok && err.contains("--report")
+            && err.contains("holds a decision log (JSON lines with controller_nonce), but this command writes a JSON-lines file"),
+        "{err}"
+    );
+    assert_eq!(std::fs::read_to_string(&log).unwrap(), line);
+
+    // --force replaces the labels with the contact sheet.
+    let (ok, err) = sim(&["preview", "--out", labels.to_str().unwrap(), "--force"]);
+    assert!(ok, "{err}");
+    assert!(
+        std::fs::read(&labels)
+            .unwrap()
+            .starts_with(b"\x89PNG\r\n\x1a\n")
+    );
+}

@@ -7,6 +7,7 @@ use anyhow::{Context, Result};
 use clap::Args;
 use pepper_formats::VarietyChoice;
 use pepper_formats::board::LinkProfile;
+use pepper_formats::safe_write::{FileKind, ForceArg, Guard};
 
 use super::faults::FaultSpec;
 use super::target::{self, Detector};
@@ -76,6 +77,9 @@ pub struct ArmArgs {
     /// Seed of the target errors (one draw per pepper and repetition).
     #[arg(long, default_value_t = 1)]
     target_seed: u64,
+    /// `--force`: the report may replace a file of another kind.
+    #[command(flatten)]
+    force: ForceArg,
 }
 
 fn seconds(name: &str, v: f64) -> Result<Duration> {
@@ -93,6 +97,12 @@ pub fn run(a: ArmArgs) -> Result<()> {
         .with_writer(std::io::stderr)
         .with_ansi(pepper_formats::error_report::use_colour())
         .init();
+    if let Some(report) = &a.report {
+        a.force
+            .on(Guard::new().input_opt(a.board.as_deref()).input(&a.dataset))
+            .check_as(report, FileKind::JsonLines)
+            .context("--report")?;
+    }
     let board = pepper_sim::rig::profile_or_default(a.board.as_deref())?;
     let baud = match &board.link {
         LinkProfile::Serial { baud, .. } => *baud,
