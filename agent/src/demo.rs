@@ -62,6 +62,18 @@ pub struct DemoOptions {
     /// folder under the temp dir, removed after].
     #[arg(long)]
     pub work: Option<PathBuf>,
+    /// `--force`: the decision log may replace a file of another kind.
+    #[command(flatten)]
+    pub force: pepper_formats::safe_write::ForceArg,
+}
+
+impl DemoOptions {
+    /// The decision log the demo appends to.
+    fn log_path(&self) -> PathBuf {
+        self.log
+            .clone()
+            .unwrap_or_else(|| PathBuf::from("pepper-demo-decisions.jsonl"))
+    }
 }
 
 /// One line of the arm's report about a pepper.
@@ -319,6 +331,15 @@ pub const WORK_MARKER: &str = ".pepper-demo";
 /// Runs the demo; returns its summary.
 pub async fn demo(opts: DemoOptions, shutdown: watch::Receiver<bool>) -> Result<DemoSummary> {
     arm_dataset(&opts)?;
+    // The log is appended to: it must be a decision log already (or nothing).
+    opts.force
+        .on(pepper_formats::safe_write::Guard::new()
+            .input_opt(opts.model.as_deref())
+            .input_opt(opts.board.as_deref()))
+        .check_as(
+            &opts.log_path(),
+            pepper_formats::safe_write::FileKind::DecisionLog,
+        )?;
     let fresh_work = opts.work.is_none();
     let work = opts.work.clone().unwrap_or_else(|| {
         std::env::temp_dir().join(format!("pepper-demo-{}", std::process::id()))
@@ -374,10 +395,7 @@ async fn demo_in(
     let tty = work.join("arm.tty");
     let spool = work.join("spool");
     let report = work.join("arm-report.jsonl");
-    let log = opts
-        .log
-        .clone()
-        .unwrap_or_else(|| PathBuf::from("pepper-demo-decisions.jsonl"));
+    let log = opts.log_path();
     let dataset = arm_dataset(opts)?;
     let _ = std::fs::remove_file(&report);
     let mut arm = tokio::process::Command::new(&arm_bin);

@@ -505,6 +505,14 @@ fn outputs_over_files_of_another_kind_are_refused_unless_forced() {
         err.contains("holds a PLY point cloud, but this command writes a decision log"),
         "{err}"
     );
+    // So does the demo's, before it trains or starts the arm.
+    let err = fail(&["demo", "--log", s(&model)]);
+    assert!(
+        err.contains(
+            "holds a model file (.pcm, magic `PEPM`), but this command writes a decision log"
+        ),
+        "{err}"
+    );
     // bench --json over a PLY, before any frame is processed.
     let err = fail(&[
         "bench",
