@@ -1,6 +1,8 @@
 //! Sensitivity to the pepper price and the robot cost (paper section 3.2,
 //! Figures 8 and 9): the average number of viewpoints and the CA of the
-//! dynamic method and the upper bound, as functions of the LOO predictions.
+//! dynamic method and the upper bound, as functions of the LOO predictions;
+//! and, when the predictions carry it, the same two of the learned policy
+//! (the product's own decision), drawn on the same figures.
 
 use crate::evaluate::{Method, PepperPrediction, outcomes};
 use crate::metrics::Confusion;
@@ -230,15 +232,19 @@ where
         }
     );
     let err = |e: DrawingAreaErrorKind<DB::ErrorType>| anyhow::anyhow!("{e}");
-    let mut chart = ChartBuilder::on(&root)
+    // The legend gets a strip of its own under the chart: five series cross
+    // the whole plot, so no corner of it is free.
+    let (plot_area, legend_area) = root.split_vertically(SIZE.1 - LEGEND_HEIGHT);
+    let (y_views, y_ca) = axes(points);
+    let mut chart = ChartBuilder::on(&plot_area)
         .caption(title, ("sans-serif", 22))
         .margin(12)
         .x_label_area_size(45)
         .y_label_area_size(60)
         .right_y_label_area_size(60)
-        .build_cartesian_2d(x0..xs * unit, 1.0f64..2.0f64)
+        .build_cartesian_2d(x0..xs * unit, y_views.clone())
         .map_err(err)?
-        .set_secondary_coord(x0..xs * unit, 0.5f64..1.0f64);
+        .set_secondary_coord(x0..xs * unit, y_ca);
     chart
         .configure_mesh()
         .x_desc(label)
@@ -254,7 +260,7 @@ where
     let green = RGBColor(120, 200, 120).mix(0.25);
     chart
         .draw_series(std::iter::once(Rectangle::new(
-            [(lo * unit, 1.0), (hi * unit, 2.0)],
+            [(lo * unit, y_views.start), (hi * unit, y_views.end)],
             green.filled(),
         )))
         .map_err(err)?;
@@ -262,47 +268,124 @@ where
         Sweep::CPepper => p.c_pepper,
         Sweep::CRobot => p.c_robot * unit,
     };
+    let mut legend: Vec<(&str, RGBColor, bool)> = vec![
+        ("Average number of viewpoints", BLACK, false),
+        ("CA dynamic viewpoint selection", BLUE, false),
+        ("CA upper bound", RED, false),
+    ];
     chart
         .draw_series(LineSeries::new(
             points.iter().map(|p| (x(p), p.avg_viewpoints)),
             BLACK.stroke_width(2),
         ))
-        .map_err(err)?
-        .label("Average number of viewpoints")
-        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.stroke_width(2)));
+        .map_err(err)?;
     chart
         .draw_secondary_series(LineSeries::new(
             points.iter().map(|p| (x(p), p.ca_dynamic)),
             BLUE.stroke_width(2),
         ))
-        .map_err(err)?
-        .label("CA dynamic viewpoint selection")
-        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLUE.stroke_width(2)));
+        .map_err(err)?;
     chart
         .draw_secondary_series(LineSeries::new(
             points.iter().map(|p| (x(p), p.ca_upper_bound)),
             RED.stroke_width(2),
         ))
-        .map_err(err)?
-        .label("CA upper bound")
-        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RED.stroke_width(2)));
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::LowerRight)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .draw()
         .map_err(err)?;
+    // The learned policy: its own colours, dashed, on both axes.
+    let learned: Vec<(f64, f64, f64)> = points
+        .iter()
+        .filter_map(|p| Some((x(p), p.avg_viewpoints_learned?, p.ca_learned?)))
+        .collect();
+    if !learned.is_empty() {
+        chart
+            .draw_series(DashedLineSeries::new(
+                learned.iter().map(|&(x, v, _)| (x, v)),
+                8,
+                5,
+                LEARNED_VIEWS.stroke_width(2),
+            ))
+            .map_err(err)?;
+        chart
+            .draw_secondary_series(DashedLineSeries::new(
+                learned.iter().map(|&(x, _, c)| (x, c)),
+                8,
+                5,
+                LEARNED_CA.stroke_width(2),
+            ))
+            .map_err(err)?;
+        legend.push((
+            "Average number of viewpoints, learned policy",
+            LEARNED_VIEWS,
+            true,
+        ));
+        legend.push(("CA learned policy", LEARNED_CA, true));
+    }
+    draw_legend(&legend_area, &legend).map_err(err)?;
     root.present().map_err(|e| anyhow::anyhow!("{e}"))?;
     Ok(())
+}
+
+/// Height of the legend strip under the chart, pixels (two rows).
+const LEGEND_HEIGHT: u32 = 56;
+
+/// The legend: a sample of each line and its label, three to a row, in the
+/// strip under the chart.
+fn draw_legend<DB: DrawingBackend>(
+    area: &DrawingArea<DB, plotters::coord::Shift>,
+    entries: &[(&str, RGBColor, bool)],
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    const COLUMNS: [i32; 3] = [60, 410, 680];
+    for (i, &(label, colour, dashed)) in entries.iter().enumerate() {
+        let (x, y) = (COLUMNS[i % 3], 14 + 22 * (i / 3) as i32);
+        let style = colour.stroke_width(2);
+        let sample = vec![(x, y), (x + 28, y)];
+        if dashed {
+            area.draw(&plotters::element::DashedPathElement::new(
+                sample, 6, 3, style,
+            ))?;
+        } else {
+            area.draw(&PathElement::new(sample, style))?;
+        }
+        area.draw(&Text::new(
+            label,
+            (x + 36, y - 7),
+            ("sans-serif", 13).into_font().color(&BLACK),
+        ))?;
+    }
+    Ok(())
+}
+
+/// The learned policy's average number of viewpoints (orange) and CA
+/// (purple): apart from the paper's black, blue and red.
+const LEARNED_VIEWS: RGBColor = RGBColor(230, 120, 0);
+const LEARNED_CA: RGBColor = RGBColor(150, 40, 170);
+
+/// The two y ranges: viewpoints from 1 to 2 (the paper's figures), higher in
+/// steps of 0.5 when the learned policy takes more than one extra view on
+/// average; CA from 0.5 to 1, lower in steps of 0.1 when a CA falls below.
+fn axes(points: &[SweepPoint]) -> (std::ops::Range<f64>, std::ops::Range<f64>) {
+    let top = points
+        .iter()
+        .filter_map(|p| p.avg_viewpoints_learned)
+        .chain(points.iter().map(|p| p.avg_viewpoints))
+        .fold(2.0f64, f64::max);
+    let bottom = points
+        .iter()
+        .flat_map(|p| [Some(p.ca_dynamic), Some(p.ca_upper_bound), p.ca_learned])
+        .flatten()
+        .fold(0.5f64, f64::min);
+    (
+        1.0..(top * 2.0).ceil() / 2.0,
+        (bottom * 10.0).floor() / 10.0..1.0,
+    )
 }
 
 /// The TrueType font of the figures' text (Debian's `fonts-dejavu-core`);
 /// the environment variable `PEPPER_FONT` names another.
 const FONT: &str = "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf";
 
-/// Figure size, pixels.
-const SIZE: (u32, u32) = (900, 560);
+/// Figure size, pixels (the chart, then the legend strip).
+const SIZE: (u32, u32) = (900, 560 + LEGEND_HEIGHT);
 
 /// Registers the figures' font with plotters, once per process.
 fn register_font() -> Result<()> {
@@ -346,4 +429,83 @@ pub fn plot(stem: &Path, variety: Variety, which: Sweep, points: &[SweepPoint]) 
     .with_context(|| format!("drawing {}", svg.display()))?;
     pepper_formats::safe_write::write_atomic(&svg, text.as_bytes())?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A sweep of 11 points: the paper's two methods and, if `learned`, the
+    /// learned policy's viewpoints rising to 2.6 and its CA.
+    fn points(learned: bool) -> Vec<SweepPoint> {
+        (0..=10)
+            .map(|k| {
+                let c = f64::from(k) * 0.1;
+                SweepPoint {
+                    c_pepper: c,
+                    c_robot: 4.76e-4,
+                    share_additional: c * 0.5,
+                    avg_viewpoints: 1.0 + c * 0.5,
+                    dynamic: Confusion::default(),
+                    upper_bound: Confusion::default(),
+                    ca_dynamic: 0.8,
+                    ca_upper_bound: 0.9,
+                    learned: learned.then(Confusion::default),
+                    ca_learned: learned.then_some(0.7 + 0.02 * f64::from(k)),
+                    avg_viewpoints_learned: learned.then_some(1.0 + 1.6 * c),
+                }
+            })
+            .collect()
+    }
+
+    fn pixels_of(rgb: &[u8], c: RGBColor) -> usize {
+        rgb.chunks(3).filter(|p| p == &[c.0, c.1, c.2]).count()
+    }
+
+    /// Issue 24: the learned policy's viewpoints and CA are drawn, in their
+    /// own colours and with their legend, when the sweep holds them.
+    #[test]
+    fn the_learned_policy_is_drawn_when_present() {
+        register_font().unwrap();
+        for learned in [false, true] {
+            let pts = points(learned);
+            let mut rgb = vec![0u8; 3 * SIZE.0 as usize * SIZE.1 as usize];
+            draw(
+                BitMapBackend::with_buffer(&mut rgb, SIZE).into_drawing_area(),
+                Variety::Red,
+                Sweep::CPepper,
+                &pts,
+            )
+            .unwrap();
+            let (views, ca) = (pixels_of(&rgb, LEARNED_VIEWS), pixels_of(&rgb, LEARNED_CA));
+            if learned {
+                assert!(views > 500 && ca > 500, "{views} {ca}");
+            } else {
+                assert_eq!((views, ca), (0, 0));
+            }
+            let mut svg = String::new();
+            draw(
+                SVGBackend::with_string(&mut svg, SIZE).into_drawing_area(),
+                Variety::Red,
+                Sweep::CPepper,
+                &pts,
+            )
+            .unwrap();
+            assert_eq!(svg.contains("CA learned policy"), learned);
+            assert_eq!(
+                svg.contains("Average number of viewpoints, learned policy"),
+                learned
+            );
+        }
+    }
+
+    #[test]
+    fn the_axes_hold_every_series() {
+        assert_eq!(axes(&points(false)), (1.0..2.0, 0.5..1.0));
+        // Learned viewpoints up to 2.6: to 3; CA stays above 0.5.
+        assert_eq!(axes(&points(true)), (1.0..3.0, 0.5..1.0));
+        let mut low = points(true);
+        low[3].ca_learned = Some(0.42);
+        assert_eq!(axes(&low).1, 0.4..1.0);
+    }
 }

@@ -233,3 +233,245 @@ fn bad_numbers_are_refused_with_their_flag_before_any_work() {
         );
     }
 }
+
+/// Issue 24: too few peppers of the variety asked for name the input, the
+/// variety and the count, for every command that trains.
+#[test]
+fn too_few_peppers_name_the_file_and_the_variety() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let csv = d.join("synth.csv");
+    let (ok, out) = run(&["synth", "--csv", s(&csv)]);
+    assert!(ok, "{out}");
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let header = text.lines().next().unwrap();
+    let header_only = d.join("header-only.csv");
+    std::fs::write(&header_only, format!("{header}\n")).unwrap();
+    // Only red rows.
+    let red_only = d.join("red-only.csv");
+    let reds: Vec<&str> = text
+        .lines()
+        .skip(1)
+        .filter(|l| l.split(',').nth(1) == Some("red"))
+        .collect();
+    assert!(!reds.is_empty());
+    std::fs::write(&red_only, format!("{header}\n{}\n", reds.join("\n"))).unwrap();
+    let model = d.join("m.pcm");
+    for (file, variety) in [(&header_only, "red"), (&red_only, "yellow")] {
+        let name = file.file_name().unwrap().to_str().unwrap();
+        let (ok, out) = run(&[
+            "train",
+            "--features",
+            s(file),
+            "--variety",
+            variety,
+            "--out",
+            s(&model),
+        ]);
+        assert!(
+            !ok && out.contains(&format!(
+                "{name}: 0 {variety} peppers in the main set (rows without a repetition), training needs at least 2"
+            )),
+            "{out}"
+        );
+        let (ok, out) = run(&["evaluate", "--features", s(file), "--variety", variety]);
+        assert!(
+            !ok && out.contains(&format!("{name}: 0 {variety} peppers"))
+                && out.contains("leave-one-out needs at least 3"),
+            "{out}"
+        );
+        let (ok, out) = run(&["repeatability", "--features", s(file), "--variety", variety]);
+        assert!(
+            !ok && out.contains(&format!("{name}: no {variety} repeatability records")),
+            "{out}"
+        );
+    }
+    assert!(!model.exists());
+}
+
+/// Issue 24: a board whose camera differs from the dataset's frames is
+/// refused naming the board file, the dataset and both sizes.
+#[test]
+fn a_board_of_another_frame_size_names_both() {
+    let dir = tempfile::tempdir().unwrap();
+    let sim =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("../boards/sim.toml"))
+            .unwrap();
+    let board = dir.path().join("small.toml");
+    std::fs::write(
+        &board,
+        sim.replace("width = 640", "width = 320")
+            .replace("height = 480", "height = 240")
+            .replace("ppx = 320.0", "ppx = 160.0")
+            .replace("ppy = 240.0", "ppy = 120.0"),
+    )
+    .unwrap();
+    let csv = dir.path().join("f.csv");
+    let (ok, out) = run(&[
+        "features",
+        "--dataset",
+        "sim:1",
+        "--board",
+        s(&board),
+        "--no-feature-cache",
+        "--csv",
+        s(&csv),
+    ]);
+    assert!(
+        !ok && out.contains(&format!(
+            "sim:1 (rendered by the built-in boards/sim.toml camera): frame is 640x480 (307200 pixels), but the board profile {} has a 320x240 camera (76800 pixels)",
+            board.display()
+        )),
+        "{out}"
+    );
+    assert!(!csv.exists());
+}
+
+/// Issue 24 §3: an output path holding a file of another kind (a model, a
+/// dataset's labels, a PNG, a feature CSV where JSON goes) is refused before
+/// any work, naming what it holds and leaving it as it was, unless
+/// `--force`; a previous output of the same kind is replaced.
+#[test]
+fn outputs_over_files_of_another_kind_are_refused_unless_forced() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let csv = d.join("synth.csv");
+    let (ok, out) = run(&["synth", "--csv", s(&csv)]);
+    assert!(ok, "{out}");
+    let model = d.join("m.pcm");
+    let train = |out_path: &Path, force: bool| {
+        let mut a = vec![
+            "train",
+            "--features",
+            s(&csv),
+            "--variety",
+            "red",
+            "--trees",
+            "3",
+            "--out",
+            s(out_path),
+        ];
+        if force {
+            a.push("--force");
+        }
+        run(&a)
+    };
+    let (ok, out) = train(&model, false);
+    assert!(ok, "{out}");
+    // Training again over the model: the same kind, replaced.
+    let (ok, out) = train(&model, false);
+    assert!(ok, "{out}");
+    let model_bytes = std::fs::read(&model).unwrap();
+
+    // The issue's case: evaluate's JSON report over the model.
+    let (ok, out) = run(&[
+        "evaluate",
+        "--features",
+        s(&csv),
+        "--variety",
+        "red",
+        "--trees",
+        "3",
+        "--json",
+        s(&model),
+    ]);
+    assert!(
+        !ok && out.contains(&format!(
+            "{}: holds a model file (.pcm, magic `PEPM`), but this command writes a JSON document there; give another output path, or --force to replace it",
+            model.display()
+        )),
+        "{out}"
+    );
+    assert!(!out.contains("folds"), "refused before any work: {out}");
+    assert_eq!(std::fs::read(&model).unwrap(), model_bytes);
+
+    // A model over a JSON report, a feature CSV over a dataset's labels, a
+    // feature CSV over a PNG.
+    let report = d.join("report.json");
+    let (ok, out) = run(&[
+        "evaluate",
+        "--features",
+        s(&csv),
+        "--variety",
+        "red",
+        "--trees",
+        "3",
+        "--json",
+        s(&report),
+    ]);
+    assert!(ok, "{out}");
+    let (ok, out) = train(&report, false);
+    assert!(
+        !ok && out.contains("holds a JSON document, but this command writes a model file"),
+        "{out}"
+    );
+    let labels = d.join("labels.csv");
+    std::fs::write(
+        &labels,
+        "pepper_id,variety,class,mature,coloured_fraction,split,repetition\n",
+    )
+    .unwrap();
+    let (ok, out) = run(&["synth", "--csv", s(&labels)]);
+    assert!(
+        !ok && out.contains("holds a dataset's labels.csv, but this command writes a feature CSV"),
+        "{out}"
+    );
+    let png = d.join("figure8_red.png");
+    std::fs::write(&png, b"\x89PNG\r\n\x1a\n\0\0\0\rIHDR").unwrap();
+    let (ok, out) = run(&["features", "--features", s(&csv), "--csv", s(&png)]);
+    assert!(
+        !ok && out.contains("holds a PNG image, but this command writes a feature CSV"),
+        "{out}"
+    );
+    // sensitivity: the figures' files are checked before any work, by kind.
+    let figs = d.join("figs");
+    std::fs::create_dir(&figs).unwrap();
+    std::fs::copy(&csv, figs.join("figure9_red.svg")).unwrap();
+    let (ok, out) = run(&[
+        "sensitivity",
+        "--features",
+        s(&csv),
+        "--variety",
+        "red",
+        "--trees",
+        "3",
+        "--out-dir",
+        s(&figs),
+    ]);
+    assert!(
+        !ok && out
+            .contains("figure9_red.svg: holds a feature CSV, but this command writes an SVG image"),
+        "{out}"
+    );
+    assert!(!figs.join("figure8_red.png").exists());
+    // pool over a model.
+    let (ok, out) = run(&["pool", s(&report), "--json", s(&model)]);
+    assert!(!ok && out.contains("holds a model file"), "{out}");
+
+    // --force replaces it.
+    let (ok, out) = run(&[
+        "evaluate",
+        "--features",
+        s(&csv),
+        "--variety",
+        "red",
+        "--trees",
+        "3",
+        "--json",
+        s(&model),
+        "--force",
+    ]);
+    assert!(ok, "{out}");
+    let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&model).unwrap()).unwrap();
+    assert!(v.is_array() || v.is_object());
+    // --force never lets an output replace an input.
+    let (ok, out) = run(&[
+        "features",
+        "--features",
+        s(&csv),
+        "--csv",
+        s(&csv),
+        "--force",
+    ]);
+    assert!(!ok && out.contains("this is the input"), "{out}");
+}
