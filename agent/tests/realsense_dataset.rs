@@ -173,6 +173,7 @@ fn render(pepper: &Pepper, vp: u8, w: u32, h: u32) -> View {
         rgb,
         depth,
         truth_mask: Some(mask),
+        truth: None,
     }
 }
 

@@ -140,8 +140,8 @@ pub fn key(spec: &DatasetSpec, labels: &[ShotLabel], board: &BoardProfile) -> Re
     hash_file(&mut h, &exe, "executable")?;
     h.field(serde_json::to_string(board)?.as_bytes());
     match spec {
-        DatasetSpec::Sim { seed } => {
-            h.field(b"sim");
+        DatasetSpec::Sim { seed, scene } => {
+            h.field(scene.spec_prefix().as_bytes());
             h.update(&seed.to_le_bytes());
             h.field(format_labels(labels).as_bytes());
         }

@@ -193,6 +193,7 @@ pub fn write_dataset(dir: &Path, peppers: u32, seed: u64) -> Result<Vec<ShotLabe
                 rgb: scene.rgb,
                 depth: scene.depth,
                 truth_mask: None,
+                truth: None,
             };
             write_view(&shot, &view)?;
         }

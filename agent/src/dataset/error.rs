@@ -177,6 +177,15 @@ pub enum DatasetError {
         /// What the RealSense backend reported.
         source: crate::realsense::RealsenseError,
     },
+    /// A label image (`view<i>_labels.png`) disagrees with its codes, the
+    /// view's truth or its mask.
+    #[error("{path}: {message}")]
+    Labels {
+        /// The label image.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
     /// A dataset source specification (such as `sim:SEED`) is not understood.
     #[error("dataset {spec:?}: {message}")]
     BadSpec {

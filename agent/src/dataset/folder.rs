@@ -19,6 +19,8 @@ pub struct ViewFiles {
     pub depth: PathBuf,
     /// `view<i>_mask.png` (optional).
     pub mask: PathBuf,
+    /// `view<i>_labels.png` (optional, simulated greenhouse views).
+    pub labels: PathBuf,
     /// `view<i>.bag` (a RealSense recording in place of the PNGs).
     pub bag: PathBuf,
 }
@@ -31,17 +33,21 @@ pub fn view_files(dir: &Path, viewpoint: u8) -> ViewFiles {
         color: f("_color.png"),
         depth: f("_depth.png"),
         mask: f("_mask.png"),
+        labels: f("_labels.png"),
         bag: f(".bag"),
     }
 }
 
-/// Writes one view (JSON, colour, depth and, if present, the mask) into the
-/// shot folder `dir`, which must exist.
+/// Writes one view (JSON, colour, depth and, if present, the mask and the
+/// truth's label image) into the shot folder `dir`, which must exist.
 pub fn write_view(dir: &Path, view: &View) -> Result<(), DatasetError> {
     let files = view_files(dir, view.viewpoint);
     let (w, h) = (view.width, view.height);
-    std::fs::write(&files.json, view.meta().to_json())
+    std::fs::write(&files.json, view.meta().to_json_with(view.truth.as_ref()))
         .map_err(|e| DatasetError::io(&files.json, e))?;
+    if let Some(labels) = view.truth.as_ref().and_then(|t| t.labels.as_ref()) {
+        png_io::write_gray8(&files.labels, w, h, labels)?;
+    }
     png_io::write_rgb8(&files.color, w, h, &view.rgb)?;
     png_io::write_gray16(&files.depth, w, h, &view.depth)?;
     if let Some(mask) = &view.truth_mask {
@@ -220,7 +226,9 @@ impl DatasetSource for FolderDataset {
                 path: files.json,
             });
         }
-        let meta = ViewMeta::read(&files.json)?;
+        let text =
+            std::fs::read_to_string(&files.json).map_err(|e| DatasetError::io(&files.json, e))?;
+        let (meta, mut truth) = ViewMeta::parse_with_truth(&text, &files.json)?;
         if meta.viewpoint != viewpoint {
             return Err(DatasetError::JsonField {
                 path: files.json.clone(),
@@ -258,6 +266,12 @@ impl DatasetSource for FolderDataset {
         } else {
             None
         };
+        if let Some(t) = truth.as_mut().filter(|_| files.labels.is_file()) {
+            let mut labels = Vec::new();
+            png_io::decode_into(&files.labels, png_io::GRAY8, size, &mut labels)?;
+            t.check_labels(&labels, truth_mask.as_deref(), &files.labels)?;
+            t.labels = Some(labels);
+        }
         Ok(View {
             viewpoint,
             camera,
@@ -266,6 +280,7 @@ impl DatasetSource for FolderDataset {
             rgb,
             depth,
             truth_mask,
+            truth,
         })
     }
 }

@@ -14,6 +14,7 @@ mod folder;
 mod labels;
 mod png_io;
 mod subset;
+mod truth;
 mod view_json;
 
 pub use error::DatasetError;
@@ -29,6 +30,7 @@ pub use png_io::{
     write_gray16, write_rgb8,
 };
 pub use subset::Subset;
+pub use truth::{MAX_NEIGHBOURS, PoseRecord, ViewTruth, label};
 pub use view_json::{ViewMeta, distortion_name};
 
 use std::path::PathBuf;
@@ -55,6 +57,9 @@ pub struct View {
     pub depth: Vec<u16>,
     /// Ground-truth mask of visible pepper pixels (255 = pepper), when known.
     pub truth_mask: Option<Vec<u8>>,
+    /// Further truth (visible fraction, neighbours, labels, true poses) of
+    /// simulated greenhouse views; `None` for the lab and real recordings.
+    pub truth: Option<ViewTruth>,
 }
 
 impl View {
@@ -81,9 +86,65 @@ pub trait DatasetSource: Send + Sync {
     }
 }
 
+/// Which simulated scene a `sim` dataset shows (`docs/simulation.md`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Hash)]
+pub enum SimScene {
+    /// The paper's lab: one pepper on a plant stem in front of a wall.
+    #[default]
+    Lab,
+    /// A glasshouse row: clustered, occluded peppers in sunlight.
+    Greenhouse,
+}
+
+impl SimScene {
+    /// Both scenes.
+    pub const ALL: [SimScene; 2] = [SimScene::Lab, SimScene::Greenhouse];
+
+    /// The scene's name on the command line (`lab`, `greenhouse`).
+    pub fn name(self) -> &'static str {
+        match self {
+            SimScene::Lab => "lab",
+            SimScene::Greenhouse => "greenhouse",
+        }
+    }
+
+    /// The prefix of its `--dataset` specification (`sim`, `sim-greenhouse`).
+    pub fn spec_prefix(self) -> &'static str {
+        match self {
+            SimScene::Lab => "sim",
+            SimScene::Greenhouse => "sim-greenhouse",
+        }
+    }
+
+    /// The `--dataset` specification of seed `seed` (`sim:1`, `sim-greenhouse:1`).
+    pub fn spec(self, seed: u64) -> String {
+        format!("{}:{seed}", self.spec_prefix())
+    }
+
+    /// The scene named `name` (`lab` or `greenhouse`).
+    pub fn from_name(name: &str) -> Option<SimScene> {
+        SimScene::ALL.into_iter().find(|s| s.name() == name)
+    }
+}
+
+impl std::fmt::Display for SimScene {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for SimScene {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        SimScene::from_name(s).ok_or_else(|| format!("{s:?} is not a scene (lab or greenhouse)"))
+    }
+}
+
 /// What a `--dataset` argument names: a folder, or the simulator with a seed
-/// (`sim:SEED`). The simulator itself lives in the `pepper-sim` crate, which
-/// turns a [`DatasetSpec::Sim`] into a source.
+/// (`sim:SEED` for the lab, `sim-greenhouse:SEED` for the greenhouse). The
+/// simulator itself lives in the `pepper-sim` crate, which turns a
+/// [`DatasetSpec::Sim`] into a source.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum DatasetSpec {
     /// A dataset folder with `labels.csv`.
@@ -92,23 +153,34 @@ pub enum DatasetSpec {
     Sim {
         /// The dataset seed.
         seed: u64,
+        /// The scene.
+        scene: SimScene,
     },
 }
 
 impl DatasetSpec {
-    /// Parses `sim:SEED` or a folder path.
+    /// Parses `sim:SEED`, `sim-greenhouse:SEED` or a folder path.
     pub fn parse(spec: &str) -> Result<Self, DatasetError> {
-        match spec.strip_prefix("sim:") {
-            Some(seed) => seed
+        let sim = SimScene::ALL.into_iter().find_map(|scene| {
+            spec.strip_prefix(scene.spec_prefix())
+                .and_then(|rest| rest.strip_prefix(':'))
+                .map(|seed| (scene, seed))
+        });
+        match sim {
+            Some((scene, seed)) => seed
                 .parse()
-                .map(|seed| DatasetSpec::Sim { seed })
+                .map(|seed| DatasetSpec::Sim { seed, scene })
                 .map_err(|_| DatasetError::BadSpec {
                     spec: spec.to_string(),
-                    message: format!("{seed:?} is not a u64 seed (use sim:SEED)"),
+                    message: format!(
+                        "{seed:?} is not a u64 seed (use {}:SEED)",
+                        scene.spec_prefix()
+                    ),
                 }),
             None if spec.is_empty() => Err(DatasetError::BadSpec {
                 spec: spec.to_string(),
-                message: "empty; give a dataset folder or sim:SEED".to_string(),
+                message: "empty; give a dataset folder, sim:SEED or sim-greenhouse:SEED"
+                    .to_string(),
             }),
             None => Ok(DatasetSpec::Folder(PathBuf::from(spec))),
         }

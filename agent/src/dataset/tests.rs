@@ -37,6 +37,7 @@ fn small_view(viewpoint: u8) -> View {
         rgb: (0..n * 3).map(|i| (i * 7 % 256) as u8).collect(),
         depth: (0..n).map(|i| (i as u16) * 1000 + 3).collect(),
         truth_mask: Some((0..n).map(|i| if i % 3 == 0 { 255 } else { 0 }).collect()),
+        truth: None,
     }
 }
 
@@ -279,7 +280,33 @@ fn rosbag2_views_are_named_with_what_is_supported() {
 fn specs_parse() {
     assert_eq!(
         DatasetSpec::parse("sim:42").unwrap(),
-        DatasetSpec::Sim { seed: 42 }
+        DatasetSpec::Sim {
+            seed: 42,
+            scene: SimScene::Lab
+        }
+    );
+    assert_eq!(
+        DatasetSpec::parse("sim-greenhouse:7").unwrap(),
+        DatasetSpec::Sim {
+            seed: 7,
+            scene: SimScene::Greenhouse
+        }
+    );
+    for scene in SimScene::ALL {
+        assert_eq!(
+            DatasetSpec::parse(&scene.spec(9)).unwrap(),
+            DatasetSpec::Sim { seed: 9, scene }
+        );
+        assert_eq!(scene.name().parse::<SimScene>(), Ok(scene));
+    }
+    let e = DatasetSpec::parse("sim-greenhouse:x")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("sim-greenhouse:SEED"), "{e}");
+    // Not a simulator prefix: a folder.
+    assert_eq!(
+        DatasetSpec::parse("sim-greenhouse").unwrap(),
+        DatasetSpec::Folder("sim-greenhouse".into())
     );
     assert_eq!(
         DatasetSpec::parse("data/red").unwrap(),

@@ -8,6 +8,7 @@ use serde::Serialize;
 use serde_json::Value;
 
 use super::DatasetError;
+use super::truth::{JsonTruth, ViewTruth};
 use pepper_core::camera::{DepthCamera, Distortion, Intrinsics};
 
 /// The contents of one `view<i>.json`.
@@ -66,6 +67,8 @@ struct JsonView<'a> {
     intrinsics: JsonIntrinsics<'a>,
     depth_scale: f32,
     camera_pose: JsonPose,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    truth: Option<JsonTruth<'a>>,
 }
 
 impl ViewMeta {
@@ -103,6 +106,12 @@ impl ViewMeta {
 
     /// The JSON text (pretty-printed, deterministic).
     pub fn to_json(&self) -> String {
+        self.to_json_with(None)
+    }
+
+    /// The JSON text with a `truth` object after the pose when `truth` is
+    /// given (the label image is not part of the JSON).
+    pub fn to_json_with(&self, truth: Option<&ViewTruth>) -> String {
         let k = &self.intrinsics;
         let v = JsonView {
             viewpoint: self.viewpoint,
@@ -118,6 +127,7 @@ impl ViewMeta {
                 translation: self.translation,
                 rotation_xyzw: self.rotation_xyzw,
             },
+            truth: truth.map(ViewTruth::json),
         };
         let mut s = serde_json::to_string_pretty(&v).expect("plain structs always serialise");
         s.push('\n');
@@ -126,14 +136,25 @@ impl ViewMeta {
 
     /// Parses JSON text; `path` names the file in errors.
     pub fn parse(text: &str, path: &Path) -> Result<Self, DatasetError> {
-        let root: Value =
-            serde_json::from_str(text).map_err(|source| DatasetError::JsonSyntax {
-                path: path.to_path_buf(),
-                source,
-            })?;
+        Self::from_value(&json_root(text, path)?, path)
+    }
+
+    /// Parses JSON text with its optional `truth` object (checked against
+    /// its ranges and the image size).
+    pub fn parse_with_truth(
+        text: &str,
+        path: &Path,
+    ) -> Result<(Self, Option<ViewTruth>), DatasetError> {
+        let root = json_root(text, path)?;
+        let meta = Self::from_value(&root, path)?;
+        let pixels = u64::from(meta.intrinsics.width) * u64::from(meta.intrinsics.height);
+        Ok((meta, ViewTruth::from_json(&root, path, pixels)?))
+    }
+
+    fn from_value(root: &Value, path: &Path) -> Result<Self, DatasetError> {
         let f = Fields { path };
-        let viewpoint = f.uint(&root, "viewpoint", 5)? as u8;
-        let intr = f.get(&root, "intrinsics")?;
+        let viewpoint = f.uint(root, "viewpoint", 5)? as u8;
+        let intr = f.get(root, "intrinsics")?;
         let width = f.uint(intr, "intrinsics.width", u32::MAX as u64)? as u32;
         let height = f.uint(intr, "intrinsics.height", u32::MAX as u64)? as u32;
         let m: [f32; 9] = f.floats(intr, "intrinsics.intrinsic_matrix")?;
@@ -159,11 +180,11 @@ impl ViewMeta {
                 )
             })?;
         let coeffs: [f32; 5] = f.floats(intr, "intrinsics.distortion_coeffs")?;
-        let depth_scale = f.float(&root, "depth_scale")?;
+        let depth_scale = f.float(root, "depth_scale")?;
         if depth_scale <= 0.0 {
             return Err(f.bad("depth_scale", format!("{depth_scale} must be positive")));
         }
-        let pose = f.get(&root, "camera_pose")?;
+        let pose = f.get(root, "camera_pose")?;
         let translation: [f32; 3] = f.floats(pose, "camera_pose.translation")?;
         let rotation_xyzw: [f32; 4] = f.floats(pose, "camera_pose.rotation_xyzw")?;
         let norm = rotation_xyzw.iter().map(|q| q * q).sum::<f32>().sqrt();
@@ -205,13 +226,20 @@ impl ViewMeta {
     }
 }
 
+fn json_root(text: &str, path: &Path) -> Result<Value, DatasetError> {
+    serde_json::from_str(text).map_err(|source| DatasetError::JsonSyntax {
+        path: path.to_path_buf(),
+        source,
+    })
+}
+
 /// Field extraction with errors that name the field.
-struct Fields<'p> {
-    path: &'p Path,
+pub(super) struct Fields<'p> {
+    pub(super) path: &'p Path,
 }
 
 impl Fields<'_> {
-    fn bad(&self, field: &str, message: String) -> DatasetError {
+    pub(super) fn bad(&self, field: &str, message: String) -> DatasetError {
         DatasetError::JsonField {
             path: self.path.to_path_buf(),
             field: field.to_string(),
@@ -219,20 +247,20 @@ impl Fields<'_> {
         }
     }
 
-    fn get<'v>(&self, obj: &'v Value, field: &str) -> Result<&'v Value, DatasetError> {
+    pub(super) fn get<'v>(&self, obj: &'v Value, field: &str) -> Result<&'v Value, DatasetError> {
         let key = field.rsplit('.').next().unwrap_or(field);
         obj.get(key)
             .ok_or_else(|| self.bad(field, "is missing".to_string()))
     }
 
-    fn uint(&self, obj: &Value, field: &str, max: u64) -> Result<u64, DatasetError> {
+    pub(super) fn uint(&self, obj: &Value, field: &str, max: u64) -> Result<u64, DatasetError> {
         let v = self.get(obj, field)?;
         v.as_u64()
             .filter(|&n| n <= max)
             .ok_or_else(|| self.bad(field, format!("{v} is not an integer in 0..={max}")))
     }
 
-    fn float(&self, obj: &Value, field: &str) -> Result<f32, DatasetError> {
+    pub(super) fn float(&self, obj: &Value, field: &str) -> Result<f32, DatasetError> {
         let v = self.get(obj, field)?;
         v.as_f64()
             .map(|x| x as f32)
@@ -240,7 +268,11 @@ impl Fields<'_> {
             .ok_or_else(|| self.bad(field, format!("{v} is not a finite number")))
     }
 
-    fn floats<const N: usize>(&self, obj: &Value, field: &str) -> Result<[f32; N], DatasetError> {
+    pub(super) fn floats<const N: usize>(
+        &self,
+        obj: &Value,
+        field: &str,
+    ) -> Result<[f32; N], DatasetError> {
         let v = self.get(obj, field)?;
         let arr = v
             .as_array()

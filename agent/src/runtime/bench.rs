@@ -176,7 +176,7 @@ fn open(spec: &DatasetSpec, variety: pepper_core::Variety) -> Result<Opened> {
                 .with_context(|| format!("opening dataset {}", p.display()))?,
             _temp: None,
         }),
-        DatasetSpec::Sim { seed } => {
+        DatasetSpec::Sim { seed, scene } => {
             let sim = crate::runtime::demo::sibling("pepper-sim")?;
             let dir =
                 std::env::temp_dir().join(format!("pepper-bench-{}-{seed}", std::process::id()));
@@ -193,13 +193,18 @@ fn open(spec: &DatasetSpec, variety: pepper_core::Variety) -> Result<Opened> {
                 .arg(&dir)
                 .arg("--seed")
                 .arg(seed.to_string())
+                .arg("--scene")
+                .arg(scene.name())
                 .arg("--variety")
                 .arg(variety.name())
                 .stdout(std::process::Stdio::null())
                 .status()
                 .with_context(|| format!("starting {}", sim.display()))?;
             if !status.success() {
-                bail!("{} dataset --seed {seed} failed: {status}", sim.display());
+                bail!(
+                    "{} dataset --seed {seed} --scene {scene} failed: {status}",
+                    sim.display()
+                );
             }
             Ok(Opened {
                 source: FolderDataset::open(&dir)
@@ -382,7 +387,7 @@ pub fn bench(opts: &BenchOptions) -> Result<BenchReport> {
     Ok(BenchReport {
         dataset: match &opts.dataset {
             DatasetSpec::Folder(p) => p.display().to_string(),
-            DatasetSpec::Sim { seed } => format!("sim:{seed}"),
+            DatasetSpec::Sim { seed, scene } => scene.spec(*seed),
         },
         model: opts.model.display().to_string(),
         trees: model.forest().n_trees(),

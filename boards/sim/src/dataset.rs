@@ -1,20 +1,22 @@
 //! The paper's datasets, simulated: the plan (Table 1's class counts, the
 //! validation subset, the repeatability set), the in-memory source
-//! [`SimDataset`] and the writer of dataset folders.
+//! [`SimDataset`] (in the lab or the greenhouse) and the writer of dataset
+//! folders.
 
 use std::collections::HashMap;
 use std::path::Path;
 
 use indicatif::{ProgressBar, ProgressStyle};
 use pepper_agent::dataset::{
-    DatasetError, DatasetSource, ShotLabel, Split, VIEWPOINTS, View, format_labels, write_labels,
-    write_view,
+    DatasetError, DatasetSource, ShotLabel, SimScene, Split, VIEWPOINTS, View, format_labels,
+    write_labels, write_view,
 };
 use pepper_agent::owned_dir::OwnedDir;
 use pepper_core::Variety;
 use rand::RngExt;
 use rayon::prelude::*;
 
+use crate::greenhouse::{self, GreenhouseScene};
 use crate::params::SimParams;
 use crate::pepper::Pepper;
 use crate::render::{Rendered, ShadowMap, render_view};
@@ -99,6 +101,7 @@ pub fn plan(seed: u64) -> Vec<PlannedPepper> {
 
 /// The simulated paper dataset, rendered on demand.
 pub struct SimDataset {
+    scene: SimScene,
     seed: u64,
     params: SimParams,
     rig: Rig,
@@ -107,9 +110,21 @@ pub struct SimDataset {
 }
 
 impl SimDataset {
-    /// The dataset of `seed`, optionally one variety only (a variety's peppers
-    /// are the same whether or not the other variety is included).
+    /// The lab dataset of `seed`, optionally one variety only (a variety's
+    /// peppers are the same whether or not the other variety is included).
     pub fn new(seed: u64, variety: Option<Variety>, params: SimParams, rig: Rig) -> Self {
+        Self::new_in(SimScene::Lab, seed, variety, params, rig)
+    }
+
+    /// The dataset of `seed` in `scene`. The plan and the target peppers
+    /// (shape, colours, coloured fraction) are the same in both scenes.
+    pub fn new_in(
+        scene: SimScene,
+        seed: u64,
+        variety: Option<Variety>,
+        params: SimParams,
+        rig: Rig,
+    ) -> Self {
         let planned: Vec<PlannedPepper> = plan(seed)
             .into_iter()
             .filter(|p| variety.is_none_or(|v| v == p.variety))
@@ -144,6 +159,7 @@ impl SimDataset {
             }
         }
         Self {
+            scene,
             seed,
             params,
             rig,
@@ -152,10 +168,21 @@ impl SimDataset {
         }
     }
 
-    /// The paper dataset of `seed` with default parameters and the built-in
-    /// `boards/sim.toml` rig.
+    /// The lab paper dataset of `seed` with default parameters and the
+    /// built-in `boards/sim.toml` rig.
     pub fn paper(seed: u64) -> Self {
-        Self::new(seed, None, SimParams::default(), Rig::builtin())
+        Self::paper_in(SimScene::Lab, seed)
+    }
+
+    /// The paper dataset of `seed` in `scene` with default parameters and
+    /// the built-in `boards/sim.toml` rig.
+    pub fn paper_in(scene: SimScene, seed: u64) -> Self {
+        Self::new_in(scene, seed, None, SimParams::default(), Rig::builtin())
+    }
+
+    /// The scene.
+    pub fn scene_kind(&self) -> SimScene {
+        self.scene
     }
 
     /// The dataset seed.
@@ -189,12 +216,27 @@ impl SimDataset {
         }
     }
 
-    /// The scene of a shot (the repetition twists the pepper).
+    /// The lab scene of a shot (the repetition twists the pepper).
     pub fn scene(&self, shot: &ShotLabel) -> Result<Scene, DatasetError> {
         self.check(shot)?;
         let pepper = self.peppers[&shot.pepper_id].clone();
         let twist = shot.repetition.map_or(0.0, |k| TWIST_DEG * k as f64);
         Ok(Scene::build(self.seed, pepper, twist, &self.params))
+    }
+
+    /// The greenhouse scene of a shot (the repetition twists the target;
+    /// its cluster, plant, row and light stay).
+    pub fn greenhouse_scene(&self, shot: &ShotLabel) -> Result<GreenhouseScene, DatasetError> {
+        self.check(shot)?;
+        let pepper = self.peppers[&shot.pepper_id].clone();
+        let twist = shot.repetition.map_or(0.0, |k| TWIST_DEG * k as f64);
+        Ok(GreenhouseScene::build(
+            self.seed,
+            pepper,
+            twist,
+            &self.params,
+            &self.rig,
+        ))
     }
 
     fn shot_index(shot: &ShotLabel) -> u64 {
@@ -207,31 +249,54 @@ impl SimDataset {
         shot: &ShotLabel,
         viewpoints: &[u8],
     ) -> Result<Vec<Rendered>, DatasetError> {
-        let scene = self.scene(shot)?;
-        let shadow = ShadowMap::new(&scene);
-        viewpoints
-            .iter()
-            .map(|&v| {
-                if v >= VIEWPOINTS {
-                    return Err(DatasetError::BadViewpoint(v));
-                }
-                Ok(render_view(
-                    &scene,
-                    &shadow,
-                    &self.rig,
-                    v,
-                    self.seed,
-                    Self::shot_index(shot),
-                    &self.params,
-                ))
-            })
-            .collect()
+        if let Some(&v) = viewpoints.iter().find(|&&v| v >= VIEWPOINTS) {
+            return Err(DatasetError::BadViewpoint(v));
+        }
+        let shot_index = Self::shot_index(shot);
+        match self.scene {
+            SimScene::Lab => {
+                let scene = self.scene(shot)?;
+                let shadow = ShadowMap::new(&scene);
+                Ok(viewpoints
+                    .iter()
+                    .map(|&v| {
+                        render_view(
+                            &scene,
+                            &shadow,
+                            &self.rig,
+                            v,
+                            self.seed,
+                            shot_index,
+                            &self.params,
+                        )
+                    })
+                    .collect())
+            }
+            SimScene::Greenhouse => {
+                let scene = self.greenhouse_scene(shot)?;
+                let maps = greenhouse::light_maps(&scene);
+                Ok(viewpoints
+                    .iter()
+                    .map(|&v| {
+                        greenhouse::render_view(
+                            &scene,
+                            &maps,
+                            &self.rig,
+                            v,
+                            self.seed,
+                            shot_index,
+                            &self.params,
+                        )
+                    })
+                    .collect())
+            }
+        }
     }
 }
 
 impl DatasetSource for SimDataset {
     fn describe(&self) -> String {
-        format!("sim:{}", self.seed)
+        self.scene.spec(self.seed)
     }
 
     fn labels(&self) -> &[ShotLabel] {

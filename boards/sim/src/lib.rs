@@ -1,12 +1,14 @@
-//! The simulated board: synthetic bell peppers on a plant in a lab, rendered
-//! as a RealSense D435 on a robot arm sees them from the paper's six
-//! viewpoints, and written as datasets the trainer and agent read exactly as
-//! they read real recordings (`docs/simulation.md`, `docs/dataset-format.md`).
+//! The simulated board: synthetic bell peppers on a plant in a lab (or in
+//! a cluster on a glasshouse row), rendered as a RealSense D435 on a robot
+//! arm sees them from the paper's six viewpoints, and written as datasets
+//! the trainer and agent read exactly as they read real recordings
+//! (`docs/simulation.md`, `docs/dataset-format.md`).
 //!
 //! * [`SimDataset`] is the paper's dataset (Table 1) as an in-memory
-//!   [`pepper_agent::dataset::DatasetSource`]; [`write_dataset`] writes it.
-//! * [`open_dataset`] turns a `--dataset` argument (`sim:SEED` or a folder)
-//!   into a source.
+//!   [`pepper_agent::dataset::DatasetSource`], in the lab or the greenhouse
+//!   ([`SimScene`]); [`write_dataset`] writes it.
+//! * [`open_dataset`] turns a `--dataset` argument (`sim:SEED`,
+//!   `sim-greenhouse:SEED` or a folder) into a source.
 //! * [`SimParams`] holds the difficulty knobs and the physical parameters.
 #![warn(missing_docs)]
 
@@ -14,6 +16,7 @@
 pub mod arm;
 pub mod colour;
 pub mod dataset;
+pub mod greenhouse;
 pub mod mesh;
 pub mod params;
 pub mod pepper;
@@ -27,15 +30,17 @@ pub mod scene;
 
 pub use dataset::{SimDataset, plan, write_dataset, write_shots};
 pub use params::{Difficulty, Physical, SimParams};
+pub use pepper_agent::dataset::SimScene;
 pub use rig::Rig;
 
 use pepper_agent::dataset::{DatasetError, DatasetSource, DatasetSpec, FolderDataset};
 
-/// Opens a `--dataset` argument: `sim:SEED` (the simulated paper dataset with
-/// default parameters and the built-in `boards/sim.toml` rig) or a folder.
+/// Opens a `--dataset` argument: `sim:SEED` or `sim-greenhouse:SEED` (the
+/// simulated paper dataset in the lab or the greenhouse, with default
+/// parameters and the built-in `boards/sim.toml` rig) or a folder.
 pub fn open_dataset(spec: &str) -> Result<Box<dyn DatasetSource>, DatasetError> {
     match DatasetSpec::parse(spec)? {
-        DatasetSpec::Sim { seed } => Ok(Box::new(SimDataset::paper(seed))),
+        DatasetSpec::Sim { seed, scene } => Ok(Box::new(SimDataset::paper_in(scene, seed))),
         DatasetSpec::Folder(path) => Ok(Box::new(FolderDataset::open(path)?)),
     }
 }

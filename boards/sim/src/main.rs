@@ -8,14 +8,16 @@ use clap::{Parser, Subcommand};
 use pepper_agent::VarietyChoice;
 use pepper_agent::dataset::Subset;
 use pepper_agent::dataset::{DatasetSource, write_rgb8};
-use pepper_sim::preview::{contact_sheet, depth_false_colour, mask_overlay};
+use pepper_sim::preview::{
+    contact_sheet, depth_false_colour, labels_overlay, mask_overlay, side_by_side,
+};
 use pepper_sim::rig::profile_or_default;
-use pepper_sim::{Rig, SimDataset, SimParams, quality, write_dataset};
+use pepper_sim::{Rig, SimDataset, SimParams, SimScene, quality, write_dataset};
 
 #[derive(Parser)]
 #[command(
     name = "pepper-sim",
-    about = "Simulated pepper lab: datasets and previews"
+    about = "Simulated pepper lab and greenhouse: datasets and previews"
 )]
 struct Cli {
     #[command(subcommand)]
@@ -38,6 +40,27 @@ struct Common {
     /// Which varieties.
     #[arg(long, value_enum, default_value = "both")]
     variety: VarietyChoice,
+    /// The scene [default: lab; `preview` without it shows both side by side].
+    #[arg(long, value_enum)]
+    scene: Option<SceneArg>,
+}
+
+/// `--scene` values.
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum SceneArg {
+    /// The paper's lab (`sim:SEED`).
+    Lab,
+    /// A glasshouse row (`sim-greenhouse:SEED`).
+    Greenhouse,
+}
+
+impl From<SceneArg> for SimScene {
+    fn from(s: SceneArg) -> Self {
+        match s {
+            SceneArg::Lab => SimScene::Lab,
+            SceneArg::Greenhouse => SimScene::Greenhouse,
+        }
+    }
 }
 
 #[derive(Subcommand)]
@@ -52,7 +75,8 @@ enum Command {
         #[command(flatten)]
         common: Common,
     },
-    /// Write a contact sheet (one pepper per variety and class).
+    /// Write a contact sheet (one pepper per variety and class; without
+    /// `--scene`, the lab and the greenhouse side by side).
     Preview {
         /// Output PNG.
         #[arg(long)]
@@ -60,7 +84,8 @@ enum Command {
         #[command(flatten)]
         common: Common,
     },
-    /// Write full-resolution pictures (colour, false-colour depth, mask) of one shot.
+    /// Write full-resolution pictures (colour, false-colour depth, mask or
+    /// labels) of one shot.
     Frames {
         /// Output folder.
         #[arg(long)]
@@ -94,6 +119,10 @@ impl Common {
 }
 
 fn open(c: &Common) -> Result<SimDataset> {
+    open_in(c, c.scene.map_or(SimScene::Lab, SimScene::from))
+}
+
+fn open_in(c: &Common, scene: SimScene) -> Result<SimDataset> {
     let rig = Rig::from_profile(&profile_or_default(c.board.as_deref())?);
     let params = match &c.params {
         Some(p) => {
@@ -104,7 +133,7 @@ fn open(c: &Common) -> Result<SimDataset> {
         None => SimParams::default(),
     };
     let variety = c.variety.only();
-    Ok(SimDataset::new(c.seed, variety, params, rig))
+    Ok(SimDataset::new_in(scene, c.seed, variety, params, rig))
 }
 
 fn main() -> std::process::ExitCode {
@@ -160,8 +189,13 @@ fn run(cli: Cli) -> Result<()> {
         }
         Command::Preview { out, common } => {
             common.guard().check(&out)?;
-            let ds = open(&common)?;
-            let sheet = contact_sheet(&ds)?;
+            let sheet = match common.scene {
+                Some(scene) => contact_sheet(&open_in(&common, scene.into())?)?,
+                None => side_by_side(
+                    &open_in(&common, SimScene::Lab)?,
+                    &open_in(&common, SimScene::Greenhouse)?,
+                )?,
+            };
             write_rgb8(&out, sheet.width as u32, sheet.height as u32, &sheet.rgb)?;
             eprintln!("wrote {}", out.display());
         }
@@ -180,8 +214,8 @@ fn run(cli: Cli) -> Result<()> {
                 .copied()
             else {
                 bail!(
-                    "no shot of pepper {pepper} repetition {repetition:?} in sim:{}",
-                    common.seed
+                    "no shot of pepper {pepper} repetition {repetition:?} in {}",
+                    ds.describe()
                 );
             };
             std::fs::create_dir_all(&out)?;
@@ -191,6 +225,18 @@ fn run(cli: Cli) -> Result<()> {
                 write_rgb8(&name("color"), w, h, &v.rgb)?;
                 write_rgb8(&name("depth"), w, h, &depth_false_colour(&v))?;
                 write_rgb8(&name("mask"), w, h, &mask_overlay(&v))?;
+                if let Some(t) = &v.truth {
+                    write_rgb8(&name("labels"), w, h, &labels_overlay(&v))?;
+                    eprintln!(
+                        "  view {}: visible fraction {:.3} ({} of {} px), neighbours {:?}, drawn occlusion {:.3}",
+                        v.viewpoint,
+                        t.visible_fraction,
+                        t.target_pixels,
+                        t.silhouette_pixels,
+                        t.neighbour_classes,
+                        t.occlusion_drawn
+                    );
+                }
             }
             eprintln!(
                 "pepper {pepper}: {} class {}, coloured fraction {:.3}",

@@ -13,6 +13,14 @@ pub enum Material {
     Stem,
     /// A leaf, by index into the scene's leaf colours.
     Leaf(u8),
+    /// A neighbouring fruit's wall (greenhouse), neighbour 0..=3.
+    Neighbour(u8),
+    /// A neighbouring fruit's calyx or peduncle (greenhouse), neighbour 0..=3.
+    NeighbourCalyx(u8),
+    /// The target's peduncle (greenhouse; the lab draws it as `Stem`).
+    Peduncle,
+    /// Greenhouse structure on the floor (heating-pipe rails).
+    Structure,
 }
 
 /// A triangle mesh. Each vertex carries one scalar attribute (the ripening
@@ -126,8 +134,19 @@ pub fn add_tube(
     centre: impl Fn(f64) -> Vector3<f64>,
     radius: impl Fn(f64) -> f64,
 ) {
-    const RING: usize = 12;
-    mesh.add_grid(RING, segments, true, material, |u, t| {
+    add_tube_ring(mesh, 12, segments, material, centre, radius);
+}
+
+/// [`add_tube`] with `ring` vertices around (fewer for thin or far stalks).
+pub fn add_tube_ring(
+    mesh: &mut Mesh,
+    ring: usize,
+    segments: usize,
+    material: Material,
+    centre: impl Fn(f64) -> Vector3<f64>,
+    radius: impl Fn(f64) -> f64,
+) {
+    mesh.add_grid(ring, segments, true, material, |u, t| {
         let c = centre(t);
         let dt = 1e-3;
         let tangent = (centre((t + dt).min(1.0)) - centre((t - dt).max(0.0))).normalize();

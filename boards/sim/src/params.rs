@@ -4,6 +4,8 @@
 
 use serde::{Deserialize, Serialize};
 
+pub use crate::greenhouse::params::Greenhouse;
+
 /// The difficulty knobs: how hard maturity is to judge from one viewpoint.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -133,6 +135,8 @@ pub struct SimParams {
     pub difficulty: Difficulty,
     /// Physical parameters.
     pub physical: Physical,
+    /// The greenhouse scene (unused by the lab).
+    pub greenhouse: Greenhouse,
 }
 
 impl SimParams {
@@ -148,6 +152,7 @@ impl SimParams {
         ph.arm_translation_sigma_m = 0.0;
         ph.arm_rotation_sigma_deg = 0.0;
         p.difficulty.colour_noise_scale = 0.0;
+        p.greenhouse.ideal();
         p
     }
 
@@ -371,7 +376,7 @@ impl SimParams {
                 why: "the first value must not exceed the second".into(),
             });
         }
-        Ok(())
+        self.greenhouse.validate()
     }
 }
 

@@ -227,7 +227,7 @@ pub struct Pepper {
     pub id: u32,
     /// Variety.
     pub variety: Variety,
-    /// Maturity class (2..=4).
+    /// Maturity class (2..=4; 1..=4 for a greenhouse neighbour).
     pub class: u8,
     /// The true coloured fraction of the body surface.
     pub coloured_fraction: f64,
@@ -243,10 +243,12 @@ pub struct Pepper {
     pub look: PepperLook,
 }
 
-/// The coloured-fraction range of a maturity class (paper Table 1), with a
-/// 0.5 % margin inside the class boundaries.
+/// The coloured-fraction range of a maturity class (paper Table 1; class 1,
+/// more than 95 % green, from the paper's section 4), with a 0.5 % margin
+/// inside the class boundaries.
 pub fn class_fraction_range(class: u8) -> (f64, f64) {
     match class {
+        1 => (0.0, 0.045),
         2 => (0.055, 0.495),
         3 => (0.505, 0.945),
         _ => (0.955, 1.0),

@@ -1,7 +1,8 @@
-//! Pictures for people: depth as false colour, masks as overlays, and a
-//! contact sheet of the dataset's peppers.
+//! Pictures for people: depth as false colour, masks and truth labels as
+//! overlays, and contact sheets of the dataset's peppers (one scene, or the
+//! lab and the greenhouse side by side).
 
-use pepper_agent::dataset::{DatasetError, DatasetSource, Split, View};
+use pepper_agent::dataset::{DatasetError, DatasetSource, ShotLabel, Split, View, label};
 use pepper_core::Variety;
 
 use crate::colour::hsv_to_linear;
@@ -80,10 +81,53 @@ pub fn mask_overlay(view: &View) -> Vec<u8> {
     out
 }
 
-/// A contact sheet: one row per (variety, class) with the first such pepper,
-/// columns = viewpoints 0..=5 colour, viewpoint 0 depth, viewpoint 0 mask
-/// (all at half resolution).
-pub fn contact_sheet(ds: &SimDataset) -> Result<Picture, DatasetError> {
+/// The truth labels as colours over the darkened image: the target red,
+/// neighbours orange to yellow, the calyces and peduncles magenta, leaves
+/// green, stems cyan; the target's unoccluded silhouette outlined in white.
+/// The mask overlay when the view has no labels.
+pub fn labels_overlay(view: &View) -> Vec<u8> {
+    let Some(labels) = view.truth.as_ref().and_then(|t| t.labels.as_ref()) else {
+        return mask_overlay(view);
+    };
+    let w = view.width as usize;
+    let mut out = Vec::with_capacity(labels.len() * 3);
+    for (i, &l) in labels.iter().enumerate() {
+        let code = l & !label::SILHOUETTE;
+        let tint: [u8; 3] = match code {
+            label::TARGET => [255, 40, 40],
+            2..=5 => [255, 120 + 40 * (code - 2), 0],
+            label::TARGET_CALYX | label::NEIGHBOUR_CALYX => [230, 0, 230],
+            label::LEAF => [0, 200, 0],
+            label::STEM => [0, 200, 220],
+            _ => [0, 0, 0],
+        };
+        let inside = |j: usize| labels[j] & label::SILHOUETTE != 0;
+        let (x, y) = (i % w, i / w);
+        let edge = inside(i)
+            && (x == 0
+                || y == 0
+                || x + 1 == w
+                || i + w >= labels.len()
+                || !inside(i - 1)
+                || !inside(i + 1)
+                || !inside(i - w)
+                || !inside(i + w));
+        for (c, &t) in tint.iter().enumerate() {
+            let px = view.rgb[i * 3 + c] as u32;
+            out.push(if edge {
+                255
+            } else if code == label::OTHER {
+                (px / 3) as u8
+            } else {
+                ((px + 2 * t as u32) / 3) as u8
+            });
+        }
+    }
+    out
+}
+
+/// The first shot of each (variety, class) outside the repeatability set.
+fn one_per_class(ds: &SimDataset) -> Vec<ShotLabel> {
     let mut rows = Vec::new();
     for v in Variety::ALL {
         for class in 2..=4 {
@@ -96,6 +140,14 @@ pub fn contact_sheet(ds: &SimDataset) -> Result<Picture, DatasetError> {
             }
         }
     }
+    rows
+}
+
+/// A contact sheet: one row per (variety, class) with the first such pepper,
+/// columns = viewpoints 0..=5 colour, viewpoint 0 depth, viewpoint 0 mask
+/// (greenhouse: labels) (all at half resolution).
+pub fn contact_sheet(ds: &SimDataset) -> Result<Picture, DatasetError> {
+    let rows = one_per_class(ds);
     let (tw, th) = (320usize, 240usize);
     let mut sheet = Picture::new(tw * 8, th * rows.len().max(1));
     for (r, label) in rows.iter().enumerate() {
@@ -105,7 +157,32 @@ pub fn contact_sheet(ds: &SimDataset) -> Result<Picture, DatasetError> {
             sheet.blit_half(&view.rgb, w, h, c * tw, r * th);
         }
         sheet.blit_half(&depth_false_colour(&views[0]), w, h, 6 * tw, r * th);
-        sheet.blit_half(&mask_overlay(&views[0]), w, h, 7 * tw, r * th);
+        sheet.blit_half(&labels_overlay(&views[0]), w, h, 7 * tw, r * th);
+    }
+    Ok(sheet)
+}
+
+/// The lab and the greenhouse side by side: one row per (variety, class)
+/// with the same target pepper in both (the scenes share the plan and the
+/// peppers); columns = lab viewpoints 0 and 3, a gap, greenhouse viewpoints
+/// 0..=5, greenhouse viewpoint 0 depth and labels (half resolution).
+pub fn side_by_side(lab: &SimDataset, greenhouse: &SimDataset) -> Result<Picture, DatasetError> {
+    let rows = one_per_class(greenhouse);
+    let (tw, th, gap) = (320usize, 240usize, 16usize);
+    let mut sheet = Picture::new(tw * 10 + gap, th * rows.len().max(1));
+    for (r, label) in rows.iter().enumerate() {
+        for (c, vp) in [0u8, 3].into_iter().enumerate() {
+            let v = lab.load_view(label, vp)?;
+            sheet.blit_half(&v.rgb, v.width as usize, v.height as usize, c * tw, r * th);
+        }
+        let views = greenhouse.load_shot(label)?;
+        let (w, h) = (views[0].width as usize, views[0].height as usize);
+        let x0 = 2 * tw + gap;
+        for (c, view) in views.iter().enumerate() {
+            sheet.blit_half(&view.rgb, w, h, x0 + c * tw, r * th);
+        }
+        sheet.blit_half(&depth_false_colour(&views[0]), w, h, x0 + 6 * tw, r * th);
+        sheet.blit_half(&labels_overlay(&views[0]), w, h, x0 + 7 * tw, r * th);
     }
     Ok(sheet)
 }

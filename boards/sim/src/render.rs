@@ -8,7 +8,7 @@ use pepper_core::camera::{DepthCamera, Distortion};
 use pepper_core::viewpoint::camera_pose;
 
 use crate::colour::SrgbLut;
-use crate::mesh::Material;
+use crate::mesh::{Material, Mesh};
 use crate::params::SimParams;
 use crate::pepper::ripeness;
 use crate::raster::{NO_TRIANGLE, ZBuffer};
@@ -23,6 +23,7 @@ pub struct ShadowMap {
     l: Vector3<f64>,
     centre: Vector3<f64>,
     scale: f64,
+    res: usize,
     z: ZBuffer,
 }
 
@@ -33,7 +34,24 @@ const SHADOW_BIAS_M: f32 = 0.003;
 impl ShadowMap {
     /// Renders the scene's geometry as seen from the key light.
     pub fn new(scene: &Scene) -> Self {
-        let l = scene.light.dir;
+        Self::covering(
+            &[&scene.mesh],
+            scene.light.dir,
+            scene.target.coords,
+            SHADOW_RES,
+            SHADOW_HALF_M,
+        )
+    }
+
+    /// Renders `meshes` as seen from a light in direction `l` (unit, towards
+    /// the light) into a `res`² map covering `half_m` around `centre`.
+    pub fn covering(
+        meshes: &[&Mesh],
+        l: Vector3<f64>,
+        centre: Vector3<f64>,
+        res: usize,
+        half_m: f64,
+    ) -> Self {
         let helper = if l.z.abs() < 0.9 {
             Vector3::z()
         } else {
@@ -41,27 +59,37 @@ impl ShadowMap {
         };
         let e1 = l.cross(&helper).normalize();
         let e2 = l.cross(&e1);
-        let centre = scene.target.coords;
-        let scale = SHADOW_RES as f64 / (2.0 * SHADOW_HALF_M);
+        let scale = res as f64 / (2.0 * half_m);
         let mut map = Self {
             e1,
             e2,
             l,
             centre,
             scale,
-            z: ZBuffer::new(SHADOW_RES, SHADOW_RES, false),
+            res,
+            z: ZBuffer::new(res, res, false),
         };
-        let verts: Vec<[f32; 3]> = scene.mesh.pos.iter().map(|p| map.project(p)).collect();
-        for (t, tri) in scene.mesh.tris.iter().enumerate() {
-            let v = tri.map(|i| verts[i as usize]);
-            map.z.draw(v, t as u32, false);
+        for mesh in meshes {
+            let verts: Vec<[f32; 3]> = mesh.pos.iter().map(|p| map.project(p)).collect();
+            for (t, tri) in mesh.tris.iter().enumerate() {
+                let v = tri.map(|i| verts[i as usize]);
+                map.z.draw(v, t as u32, false);
+            }
         }
         map
     }
 
+    /// Where `p` falls in the map: its distance along the light from the
+    /// map's centre plane (m) and whether it is inside the map's square.
+    pub fn along_light(&self, p: &Vector3<f64>) -> (f64, bool) {
+        let [x, y, _] = self.project(p);
+        let inside = x >= 0.0 && y >= 0.0 && x < self.res as f32 && y < self.res as f32;
+        ((p - self.centre).dot(&self.l), inside)
+    }
+
     fn project(&self, p: &Vector3<f64>) -> [f32; 3] {
         let d = p - self.centre;
-        let h = SHADOW_RES as f64 / 2.0;
+        let h = self.res as f64 / 2.0;
         [
             (d.dot(&self.e1) * self.scale + h) as f32,
             (d.dot(&self.e2) * self.scale + h) as f32,
@@ -83,14 +111,38 @@ impl ShadowMap {
             let (u, v) = (x0 + dx, y0 + dy);
             if u < 0
                 || v < 0
-                || u >= SHADOW_RES as i64
-                || v >= SHADOW_RES as i64
-                || self.z.key[v as usize * SHADOW_RES + u as usize] <= key + bias
+                || u >= self.res as i64
+                || v >= self.res as i64
+                || self.z.key[v as usize * self.res + u as usize] <= key + bias
             {
                 lit += 1;
             }
         }
         lit as f64 / 4.0
+    }
+
+    /// Fraction of the light reaching `p` over a `(2 radius + 1)²`-texel
+    /// percentage-closer filter with depth bias `bias_m`: a soft shadow (the
+    /// greenhouse's sky light from above the aisle).
+    pub fn lit_soft(&self, p: &Vector3<f64>, radius: i64, bias_m: f32) -> f64 {
+        let [x, y, key] = self.project(p);
+        let (x0, y0) = (x.floor() as i64, y.floor() as i64);
+        let (mut lit, mut all) = (0u32, 0u32);
+        for dy in -radius..=radius {
+            for dx in -radius..=radius {
+                let (u, v) = (x0 + dx, y0 + dy);
+                all += 1;
+                if u < 0
+                    || v < 0
+                    || u >= self.res as i64
+                    || v >= self.res as i64
+                    || self.z.key[v as usize * self.res + u as usize] <= key + bias_m
+                {
+                    lit += 1;
+                }
+            }
+        }
+        f64::from(lit) / f64::from(all)
     }
 }
 
@@ -103,8 +155,22 @@ pub fn camera_poses(
     noise_seed: (u64, u32, u64),
     params: &SimParams,
 ) -> (DepthCamera, Isometry3<f64>) {
+    let (seed, id, shot) = noise_seed;
+    let mut rng = stream(seed, id, Purpose::View, shot * 16 + viewpoint as u64 + 1000);
+    arm_camera(scene.target, rig, viewpoint, &mut rng, params)
+}
+
+/// The commanded camera at `viewpoint` around the aim point `t` (what the
+/// robot reports) and the true pose: commanded pose times the arm's error
+/// (drawn from `rng`).
+pub fn arm_camera(
+    t: Point3<f64>,
+    rig: &Rig,
+    viewpoint: u8,
+    rng: &mut impl rand::Rng,
+    params: &SimParams,
+) -> (DepthCamera, Isometry3<f64>) {
     let vp = rig.viewpoints[viewpoint as usize];
-    let t = scene.target;
     let commanded = camera_pose(
         Point3::new(t.x as f32, t.y as f32, t.z as f32),
         vp.azimuth_deg,
@@ -120,12 +186,9 @@ pub fn camera_poses(
         },
     );
     let reported = meta.camera();
-    let (seed, id, shot) = noise_seed;
-    let mut rng = stream(seed, id, Purpose::View, shot * 16 + viewpoint as u64 + 1000);
     let ph = &params.physical;
-    let dt = Vector3::new(normal(&mut rng), normal(&mut rng), normal(&mut rng))
-        * ph.arm_translation_sigma_m;
-    let dr = Vector3::new(normal(&mut rng), normal(&mut rng), normal(&mut rng))
+    let dt = Vector3::new(normal(rng), normal(rng), normal(rng)) * ph.arm_translation_sigma_m;
+    let dr = Vector3::new(normal(rng), normal(rng), normal(rng))
         * (ph.arm_rotation_sigma_deg.to_radians() / 3f64.sqrt());
     let error = Isometry3::from_parts(Translation3::from(dt), UnitQuaternion::from_scaled_axis(dr));
     let truth: Isometry3<f64> = nalgebra::convert(reported.pose);
@@ -249,6 +312,11 @@ pub fn render_view(
                         }
                         (a, 0.12, 25.0, 0.3)
                     }
+                    // Greenhouse parts; lab scenes have none.
+                    Material::Neighbour(_)
+                    | Material::NeighbourCalyx(_)
+                    | Material::Peduncle
+                    | Material::Structure => (scene.stem, 0.05, 15.0, 0.0),
                 };
                 let ndl = n.dot(&light.dir);
                 let lit = shadow.lit(&p, ndl);
@@ -288,6 +356,7 @@ pub fn render_view(
         rig.depth_scale,
         &mut noise,
         params,
+        None,
     );
 
     let view = View {
@@ -298,12 +367,13 @@ pub fn render_view(
         rgb,
         depth,
         truth_mask: Some(mask),
+        truth: None,
     };
     Rendered { view, true_pose }
 }
 
 /// The colour optics' blur: a separable [1 2 1]/4 kernel (edges clamped).
-fn blur(img: &mut [[f32; 3]], w: usize, h: usize) {
+pub(crate) fn blur(img: &mut [[f32; 3]], w: usize, h: usize) {
     let mut tmp = img.to_vec();
     for y in 0..h {
         for x in 0..w {
@@ -328,7 +398,11 @@ fn blur(img: &mut [[f32; 3]], w: usize, h: usize) {
 }
 
 /// Shot and read noise on linear values, clipping, sRGB, 8-bit quantisation.
-fn colour_sensor(radiance: &[[f32; 3]], noise: &mut PixelNoise, params: &SimParams) -> Vec<u8> {
+pub(crate) fn colour_sensor(
+    radiance: &[[f32; 3]],
+    noise: &mut PixelNoise,
+    params: &SimParams,
+) -> Vec<u8> {
     let lut = SrgbLut::shared();
     let ph = &params.physical;
     let fw = ph.full_well_electrons as f32;
@@ -346,10 +420,22 @@ fn colour_sensor(radiance: &[[f32; 3]], noise: &mut PixelNoise, params: &SimPara
     out
 }
 
+/// Per-pixel conditions beyond the lab's that change the depth (the
+/// greenhouse's sunlight and thin structures).
+pub(crate) struct DepthConditions {
+    /// A further chance of no depth per pixel (combined with the
+    /// grazing-angle holes as independent causes).
+    pub hole: Vec<f32>,
+    /// Multiplier on the noise standard deviation per pixel.
+    pub sigma_scale: Vec<f32>,
+}
+
 /// Depth: stereo occlusion, grazing-angle holes, flying pixels, noise that
 /// grows with z^2, the minimum range, quantisation to depth units. `z` and
-/// `cos_incidence` are per pixel, `w` pixels a row.
-fn depth_sensor(
+/// `cos_incidence` are per pixel, `w` pixels a row; `extra` adds holes and
+/// noise per pixel (the lab has none).
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn depth_sensor(
     z: &[f32],
     cos_incidence: &[f32],
     w: usize,
@@ -357,6 +443,7 @@ fn depth_sensor(
     depth_scale: f32,
     noise: &mut PixelNoise,
     params: &SimParams,
+    extra: Option<&DepthConditions>,
 ) -> Vec<u16> {
     let ph = &params.physical;
     let h = z.len() / w;
@@ -373,13 +460,16 @@ fn depth_sensor(
                 continue;
             }
             let c = cos_incidence[i];
-            let p_hole = if c <= c0 {
+            let mut p_hole = if c <= c0 {
                 1.0
             } else if c >= c1 {
                 0.0
             } else {
                 (c1 - c) / (c1 - c0)
             };
+            if let Some(e) = extra {
+                p_hole = 1.0 - (1.0 - p_hole) * (1.0 - e.hole[i]);
+            }
             let n_hole = noise.uniform();
             if n_hole < p_hole || (zi > 1.0 && n_hole < ph.background_dropout as f32) {
                 continue;
@@ -410,7 +500,11 @@ fn depth_sensor(
                 zi += (0.15 + 0.7 * noise.uniform()) * (other - zi);
             }
             let r = zi / 0.25;
-            zi += sigma25 * r * r * noise.normal();
+            let sigma = match extra {
+                Some(e) => sigma25 * e.sigma_scale[i],
+                None => sigma25,
+            };
+            zi += sigma * r * r * noise.normal();
             let d = zi / depth_scale + 0.5;
             if d >= 1.0 && d <= u16::MAX as f32 && zi >= ph.min_depth_m as f32 {
                 out[i] = d as u16;
@@ -423,7 +517,13 @@ fn depth_sensor(
 /// Pixels the right imager (at +x, `fb` = focal length x baseline) cannot see
 /// because something nearer hides them: the D435's invalid band beside
 /// foreground edges.
-fn stereo_occlusion(z: &[f32], w: usize, h: usize, fb: f64, min_depth: f64) -> Vec<bool> {
+pub(crate) fn stereo_occlusion(
+    z: &[f32],
+    w: usize,
+    h: usize,
+    fb: f64,
+    min_depth: f64,
+) -> Vec<bool> {
     let mut occ = vec![false; w * h];
     if fb <= 0.0 {
         return occ;

@@ -21,6 +21,16 @@ pub enum Purpose {
     Light = 4,
     /// Arm error and sensor noise of one view of one shot.
     View = 5,
+    /// Greenhouse: the row around a target (stems, leaves, canopy, other rows).
+    GhPlant = 6,
+    /// Greenhouse: neighbour k's pepper and where it hangs.
+    GhNeighbour = 7,
+    /// Greenhouse: the session's sun, sky, roof and hand-eye error.
+    GhLight = 8,
+    /// Greenhouse: the drawn occlusion and the occluders placed for it.
+    GhOcclusion = 9,
+    /// Greenhouse: arm error, plant sway and sensor noise of one view.
+    GhView = 10,
 }
 
 fn splitmix(mut z: u64) -> u64 {
@@ -49,6 +59,48 @@ pub fn normal(rng: &mut (impl Rng + ?Sized)) -> f64 {
     let u1 = 1.0 - rng.random::<f64>();
     let u2 = rng.random::<f64>();
     (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+}
+
+/// A Gamma(`shape`, 1) sample (Marsaglia and Tsang's method; shapes below
+/// 1 through `Gamma(shape + 1) * U^(1/shape)`).
+pub fn gamma(rng: &mut (impl Rng + ?Sized), shape: f64) -> f64 {
+    if shape < 1.0 {
+        let u = 1.0 - rng.random::<f64>();
+        return gamma(rng, shape + 1.0) * u.powf(1.0 / shape);
+    }
+    let d = shape - 1.0 / 3.0;
+    let c = 1.0 / (9.0 * d).sqrt();
+    loop {
+        let x = normal(rng);
+        let v = (1.0 + c * x).powi(3);
+        if v <= 0.0 {
+            continue;
+        }
+        let u = 1.0 - rng.random::<f64>();
+        if u.ln() < 0.5 * x * x + d - d * v + d * v.ln() {
+            return d * v;
+        }
+    }
+}
+
+/// A Beta(`a`, `b`) sample in 0..=1.
+pub fn beta(rng: &mut (impl Rng + ?Sized), a: f64, b: f64) -> f64 {
+    let x = gamma(rng, a);
+    let y = gamma(rng, b);
+    if x + y > 0.0 { x / (x + y) } else { 0.5 }
+}
+
+/// An index drawn with probability proportional to `weights` (not all zero).
+pub fn weighted(rng: &mut (impl Rng + ?Sized), weights: &[f64]) -> usize {
+    let total: f64 = weights.iter().sum();
+    let mut x = rng.random::<f64>() * total;
+    for (i, w) in weights.iter().enumerate() {
+        if x < *w {
+            return i;
+        }
+        x -= w;
+    }
+    weights.iter().rposition(|w| *w > 0.0).unwrap_or(0)
 }
 
 /// Inverse normal CDF (Acklam's rational approximation, |error| < 1.2e-9).
@@ -171,6 +223,30 @@ mod tests {
         assert_ne!(a, stream(1, 3, Purpose::Pepper, 0).next_u64());
         assert_ne!(a, stream(1, 2, Purpose::Plant, 0).next_u64());
         assert_ne!(a, stream(1, 2, Purpose::Pepper, 1).next_u64());
+    }
+
+    #[test]
+    fn beta_and_weighted_draws_have_their_moments() {
+        let mut rng = stream(5, 0, Purpose::GhOcclusion, 0);
+        for (a, b) in [(1.5, 1.5), (2.0, 5.0), (0.5, 0.8)] {
+            let n = 40_000;
+            let xs: Vec<f64> = (0..n).map(|_| beta(&mut rng, a, b)).collect();
+            let mean = xs.iter().sum::<f64>() / n as f64;
+            let var = xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n as f64;
+            let (m, v) = (a / (a + b), a * b / ((a + b).powi(2) * (a + b + 1.0)));
+            assert!((mean - m).abs() < 0.01, "Beta({a}, {b}) mean {mean} vs {m}");
+            assert!((var - v).abs() < 0.1 * v, "Beta({a}, {b}) var {var} vs {v}");
+            assert!(xs.iter().all(|x| (0.0..=1.0).contains(x)));
+        }
+        let mut counts = [0usize; 4];
+        for _ in 0..40_000 {
+            counts[weighted(&mut rng, &[0.4, 0.2, 0.0, 0.4])] += 1;
+        }
+        assert_eq!(counts[2], 0);
+        assert!(
+            (counts[0] as f64 / 40_000.0 - 0.4).abs() < 0.01,
+            "{counts:?}"
+        );
     }
 
     #[test]

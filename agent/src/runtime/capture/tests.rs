@@ -46,6 +46,7 @@ fn view(viewpoint: u8, salt: usize) -> View {
         rgb: (0..3 * n).map(|i| ((i * 11 + salt) % 256) as u8).collect(),
         depth: (0..n).map(|i| (i * 997 + salt) as u16).collect(),
         truth_mask: None,
+        truth: None,
     }
 }
 

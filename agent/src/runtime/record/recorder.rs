@@ -161,6 +161,7 @@ fn take_view(
         rgb: frame.rgb.to_vec(),
         depth: frame.depth.to_vec(),
         truth_mask: None,
+        truth: None,
     };
     write_view(dir, &view).map_err(|e: DatasetError| format!("writing the view: {e}"))
 }

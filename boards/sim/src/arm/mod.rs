@@ -82,15 +82,16 @@ pub struct ArmConfig {
     pub report: Option<PathBuf>,
 }
 
-/// Opens a `--dataset` argument: `sim:SEED` renders the simulated paper
-/// dataset on demand with the arm's own board (camera and viewpoints), a
-/// folder is read as recorded.
+/// Opens a `--dataset` argument: `sim:SEED` (the lab) or
+/// `sim-greenhouse:SEED` renders the simulated paper dataset on demand with
+/// the arm's own board (camera and viewpoints), a folder is read as recorded.
 pub fn open_source(spec: &str, board: &BoardProfile) -> Result<Box<dyn DatasetSource>> {
     match DatasetSpec::parse(spec)? {
         DatasetSpec::Folder(dir) => Ok(Box::new(
             FolderDataset::open(&dir).with_context(|| format!("dataset {}", dir.display()))?,
         )),
-        DatasetSpec::Sim { seed } => Ok(Box::new(crate::SimDataset::new(
+        DatasetSpec::Sim { seed, scene } => Ok(Box::new(crate::SimDataset::new_in(
+            scene,
             seed,
             None,
             crate::SimParams::default(),
