@@ -121,16 +121,17 @@ impl ShadowMap {
         lit as f64 / 4.0
     }
 
-    /// Fraction of the light reaching `p` over a `(2 radius + 1)²`-texel
-    /// percentage-closer filter with depth bias `bias_m`: a soft shadow (the
-    /// greenhouse's sky light from above the aisle).
-    pub fn lit_soft(&self, p: &Vector3<f64>, radius: i64, bias_m: f32) -> f64 {
+    /// Fraction of the light reaching `p` over a percentage-closer filter
+    /// of `(2 radius + 1)²` samples `step` texels apart with depth bias
+    /// `bias_m`: a soft shadow (the greenhouse's sky light from above the
+    /// aisle).
+    pub fn lit_soft(&self, p: &Vector3<f64>, radius: i64, step: i64, bias_m: f32) -> f64 {
         let [x, y, key] = self.project(p);
         let (x0, y0) = (x.floor() as i64, y.floor() as i64);
         let (mut lit, mut all) = (0u32, 0u32);
         for dy in -radius..=radius {
             for dx in -radius..=radius {
-                let (u, v) = (x0 + dx, y0 + dy);
+                let (u, v) = (x0 + dx * step, y0 + dy * step);
                 all += 1;
                 if u < 0
                     || v < 0

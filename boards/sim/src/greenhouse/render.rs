@@ -102,7 +102,41 @@ struct Surface {
     label: u8,
 }
 
-fn surface(scene: &GreenhouseScene, mat: Material, attr: f64, front: bool) -> Surface {
+/// A smooth 3-D value noise in -1..1 (cells of `cell` metres): the
+/// mottling of a leaf blade's colour.
+fn mottle(p: &Vector3<f64>, cell: f64) -> f64 {
+    let q = p / cell;
+    let (i, j, k) = (q.x.floor(), q.y.floor(), q.z.floor());
+    let (fx, fy, fz) = (q.x - i, q.y - j, q.z - k);
+    let s = |t: f64| t * t * (3.0 - 2.0 * t);
+    let (sx, sy, sz) = (s(fx), s(fy), s(fz));
+    let hash = |a: i64, b: i64, c: i64| {
+        let mut z = (a as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
+            ^ (b as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F)
+            ^ (c as u64).wrapping_mul(0x1656_67B1_9E37_79F9);
+        z = (z ^ (z >> 31)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z ^= z >> 29;
+        (z >> 11) as f64 / (1u64 << 52) as f64 - 1.0
+    };
+    let (i, j, k) = (i as i64, j as i64, k as i64);
+    let lerp = |a: f64, b: f64, t: f64| a + (b - a) * t;
+    let plane = |k: i64| {
+        lerp(
+            lerp(hash(i, j, k), hash(i + 1, j, k), sx),
+            lerp(hash(i, j + 1, k), hash(i + 1, j + 1, k), sx),
+            sy,
+        )
+    };
+    lerp(plane(k), plane(k + 1), sz)
+}
+
+fn surface(
+    scene: &GreenhouseScene,
+    mat: Material,
+    attr: f64,
+    front: bool,
+    rest: &Vector3<f64>,
+) -> Surface {
     let pepper_wall = |p: &crate::pepper::Pepper, label: u8| {
         let r = ripeness(attr, p.threshold, p.band);
         Surface {
@@ -149,6 +183,10 @@ fn surface(scene: &GreenhouseScene, mat: Material, attr: f64, front: bool) -> Su
             if attr.abs() < 0.05 {
                 a *= 1.3;
             }
+            // Blades are lighter along the midrib, darker towards the
+            // margin, and mottled (±12 % over 1.5 cm, ±6 % over 5 mm).
+            a *= (1.0 - 0.15 * attr * attr)
+                * (1.0 + 0.12 * mottle(rest, 0.015) + 0.06 * mottle(rest, 0.005));
             Surface {
                 albedo: a,
                 specular: if front { look.specular } else { 0.03 },
@@ -346,7 +384,7 @@ pub fn render_view(
             }
             let attr =
                 mesh.attr[ia] as f64 * b0 + mesh.attr[ib] as f64 * b1 + mesh.attr[ic] as f64 * b2;
-            let surf = surface(scene, mesh.mat[tri], attr, front);
+            let surf = surface(scene, mesh.mat[tri], attr, front, &rest);
             labels[i] |= surf.label;
             let ndl = n.dot(&s);
             // Direct sun: the explicit leaves' shadow (looked up where the
@@ -365,8 +403,8 @@ pub fn render_view(
                 _ => 0.0,
             };
             // Skylight, shaded by the leaves between the point and the sky
-            // above the aisle (soft: a 9 x 9 texel filter, 4 cm).
-            let sky_seen = 0.2 + 0.8 * maps.sky.lit_soft(&rest, 4, 0.01);
+            // above the aisle (soft: 5 x 5 samples over 9 x 9 texels, 4 cm).
+            let sky_seen = 0.2 + 0.8 * maps.sky.lit_soft(&rest, 2, 2, 0.01);
             // Light scattered by the canopy comes mostly from the sunlit
             // leaves above, and is shaded by the near leaves too.
             let from_above = 0.35 + 0.65 * (0.5 + 0.5 * n.z);

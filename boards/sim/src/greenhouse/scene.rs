@@ -762,3 +762,22 @@ fn grow_leaves(
         z += uniform(rng, g.internode_m[0], g.internode_m[1]);
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn canopy_density_by_hand() {
+        // Leaves 10-25 cm: E[L^2] = (0.01 + 0.025 + 0.0625) / 3 = 0.0325,
+        // blade 0.70 x 0.475 x 0.0325 = 0.010806 m2, two per node every 7 cm:
+        // 0.30875 m2 per stem metre; 8 stems per metre of double row.
+        let g = crate::params::Greenhouse::default();
+        let (lai, extinction) = canopy_density(&g, 2.5);
+        let per_row_metre = 0.30875 * 8.0 * 2.5;
+        assert!((lai - per_row_metre / 1.6).abs() < 0.01, "{lai}");
+        assert!((extinction - 0.5 * per_row_metre / (0.72 * 2.5)).abs() < 0.01);
+        // Sweet-pepper crops in Dutch glasshouses: LAI 3-4.
+        assert!((3.0..4.5).contains(&lai), "{lai}");
+    }
+}
