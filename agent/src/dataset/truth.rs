@@ -31,10 +31,12 @@ pub mod label {
     pub const LEAF: u8 = 8;
     /// A main stem or a petiole.
     pub const STEM: u8 = 9;
+    /// Another fruit of the row, outside the cluster (wall, calyx or peduncle).
+    pub const OTHER_FRUIT: u8 = 10;
     /// Bit set where the unoccluded target would show its fruit wall.
     pub const SILHOUETTE: u8 = 128;
     /// The largest code of the low seven bits.
-    pub const MAX_CODE: u8 = 9;
+    pub const MAX_CODE: u8 = 10;
 }
 
 /// Most neighbours a target has.
@@ -424,6 +426,7 @@ mod tests {
         let mut l8 = view_with_truth(0).truth.unwrap().labels.unwrap();
         for (i, code, why) in [
             (9usize, 77u8, "code 77"),
+            (9, 11, "code 11"),
             (9, label::NEIGHBOUR + 1, "code 3"),
             (
                 9,

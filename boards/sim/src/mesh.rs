@@ -21,6 +21,11 @@ pub enum Material {
     Peduncle,
     /// Greenhouse structure on the floor (heating-pipe rails).
     Structure,
+    /// The wall of another fruit of the row, outside the cluster
+    /// (greenhouse), by index.
+    Fruit(u8),
+    /// That fruit's calyx or peduncle.
+    FruitCalyx(u8),
 }
 
 /// A triangle mesh. Each vertex carries one scalar attribute (the ripening

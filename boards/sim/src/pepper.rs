@@ -355,8 +355,13 @@ impl Pepper {
     /// The body mesh in the pepper frame (centre at the origin, z up); the
     /// attribute is the standardised ripening field.
     pub fn body_mesh(&self) -> Mesh {
+        self.body_mesh_with(BODY_GRID)
+    }
+
+    /// [`Pepper::body_mesh`] on a `(around, along)` grid (coarser for fruit
+    /// far from the camera).
+    pub fn body_mesh_with(&self, (nt, np): (usize, usize)) -> Mesh {
         let mut m = Mesh::default();
-        let (nt, np) = BODY_GRID;
         m.add_grid(nt, np, true, Material::Pepper, |u, v| {
             let theta = u * TAU;
             let phi = -FRAC_PI_2 + v * PI;
@@ -369,11 +374,17 @@ impl Pepper {
 
     /// Body plus calyx, in the pepper frame.
     pub fn mesh(&self) -> Mesh {
-        let mut m = self.body_mesh();
+        self.mesh_with(BODY_GRID, (40, 6))
+    }
+
+    /// Body plus calyx on the given grids (body as in
+    /// [`Pepper::body_mesh_with`], calyx around and out).
+    pub fn mesh_with(&self, body: (usize, usize), (ct, cr): (usize, usize)) -> Mesh {
+        let mut m = self.body_mesh_with(body);
         let s = &self.shape;
         let sepals = s.calyx_sepals as f64;
         let mut calyx = Mesh::default();
-        calyx.add_grid(40, 6, true, Material::Calyx, |u, v| {
+        calyx.add_grid(ct, cr, true, Material::Calyx, |u, v| {
             let theta = u * TAU;
             let lobe = 0.7 + 0.3 * (0.5 + 0.5 * (sepals * theta).cos()).powf(0.6);
             let r = s.calyx_radius * lobe * v;

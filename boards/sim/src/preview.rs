@@ -83,7 +83,8 @@ pub fn mask_overlay(view: &View) -> Vec<u8> {
 
 /// The truth labels as colours over the darkened image: the target red,
 /// neighbours orange to yellow, the calyces and peduncles magenta, leaves
-/// green, stems cyan; the target's unoccluded silhouette outlined in white.
+/// green, stems cyan, the row's other fruit violet; the target's unoccluded
+/// silhouette outlined in white.
 /// The mask overlay when the view has no labels.
 pub fn labels_overlay(view: &View) -> Vec<u8> {
     let Some(labels) = view.truth.as_ref().and_then(|t| t.labels.as_ref()) else {
@@ -99,6 +100,7 @@ pub fn labels_overlay(view: &View) -> Vec<u8> {
             label::TARGET_CALYX | label::NEIGHBOUR_CALYX => [230, 0, 230],
             label::LEAF => [0, 200, 0],
             label::STEM => [0, 200, 220],
+            label::OTHER_FRUIT => [120, 60, 255],
             _ => [0, 0, 0],
         };
         let inside = |j: usize| labels[j] & label::SILHOUETTE != 0;

@@ -122,28 +122,43 @@ impl ShadowMap {
     }
 
     /// Fraction of the light reaching `p` over a percentage-closer filter
-    /// of `(2 radius + 1)²` samples `step` texels apart with depth bias
-    /// `bias_m`: a soft shadow (the greenhouse's sky light from above the
-    /// aisle).
+    /// of `(2 radius + 2)²` samples `step` texels apart with depth bias
+    /// `bias_m`, the outer rows and columns weighted by where `p` falls
+    /// between texels (so the result varies smoothly): a soft shadow (the
+    /// greenhouse's sky light from above the aisle).
     pub fn lit_soft(&self, p: &Vector3<f64>, radius: i64, step: i64, bias_m: f32) -> f64 {
         let [x, y, key] = self.project(p);
-        let (x0, y0) = (x.floor() as i64, y.floor() as i64);
-        let (mut lit, mut all) = (0u32, 0u32);
-        for dy in -radius..=radius {
-            for dx in -radius..=radius {
-                let (u, v) = (x0 + dx * step, y0 + dy * step);
-                all += 1;
+        let (gx, gy) = (x / step as f32 - 0.5, y / step as f32 - 0.5);
+        let (x0, y0) = (gx.floor(), gy.floor());
+        let (fx, fy) = (gx - x0, gy - y0);
+        let n = 2 * radius + 1;
+        let weight = |i: i64, f: f32| {
+            if i == 0 {
+                1.0 - f
+            } else if i == n {
+                f
+            } else {
+                1.0
+            }
+        };
+        let (mut lit, mut all) = (0f32, 0f32);
+        for j in 0..=n {
+            for i in 0..=n {
+                let wgt = weight(i, fx) * weight(j, fy);
+                let u = (x0 as i64 - radius + i) * step + step / 2;
+                let v = (y0 as i64 - radius + j) * step + step / 2;
+                all += wgt;
                 if u < 0
                     || v < 0
                     || u >= self.res as i64
                     || v >= self.res as i64
                     || self.z.key[v as usize * self.res + u as usize] <= key + bias_m
                 {
-                    lit += 1;
+                    lit += wgt;
                 }
             }
         }
-        f64::from(lit) / f64::from(all)
+        f64::from(lit / all.max(1e-6))
     }
 }
 
@@ -317,7 +332,9 @@ pub fn render_view(
                     Material::Neighbour(_)
                     | Material::NeighbourCalyx(_)
                     | Material::Peduncle
-                    | Material::Structure => (scene.stem, 0.05, 15.0, 0.0),
+                    | Material::Structure
+                    | Material::Fruit(_)
+                    | Material::FruitCalyx(_) => (scene.stem, 0.05, 15.0, 0.0),
                 };
                 let ndl = n.dot(&light.dir);
                 let lit = shadow.lit(&p, ndl);

@@ -169,6 +169,12 @@ fn surface(
             label::NEIGHBOUR_CALYX,
         ),
         Material::Stem => matte(scene.stem, 0.05, label::STEM),
+        Material::Fruit(k) => pepper_wall(&scene.others[k as usize].pepper, label::OTHER_FRUIT),
+        Material::FruitCalyx(k) => matte(
+            scene.others[k as usize].pepper.look.calyx,
+            0.08,
+            label::OTHER_FRUIT,
+        ),
         Material::Structure => Surface {
             albedo: Vector3::repeat(0.4),
             specular: 0.35,
@@ -403,7 +409,7 @@ pub fn render_view(
                 _ => 0.0,
             };
             // Skylight, shaded by the leaves between the point and the sky
-            // above the aisle (soft: 5 x 5 samples over 9 x 9 texels, 4 cm).
+            // above the aisle (soft: 6 x 6 samples 2 texels apart, 5 cm).
             let sky_seen = 0.2 + 0.8 * maps.sky.lit_soft(&rest, 2, 2, 0.01);
             // Light scattered by the canopy comes mostly from the sunlit
             // leaves above, and is shaded by the near leaves too.

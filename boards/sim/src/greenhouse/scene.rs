@@ -54,6 +54,19 @@ pub struct Neighbour {
     pub pose: Isometry3<f64>,
 }
 
+/// Another fruit of the row, outside the cluster (on a stem of the row,
+/// at least 25 cm from the target).
+#[derive(Debug, Clone)]
+pub struct RowFruit {
+    /// The fruit.
+    pub pepper: Pepper,
+    /// Pepper frame to world.
+    pub pose: Isometry3<f64>,
+}
+
+/// Most other fruits of the row in one scene.
+const MAX_ROW_FRUITS: usize = 64;
+
 /// Everything in one greenhouse shot.
 #[derive(Debug, Clone)]
 pub struct GreenhouseScene {
@@ -65,6 +78,8 @@ pub struct GreenhouseScene {
     pub pepper_pose: Isometry3<f64>,
     /// The cluster's other fruits.
     pub neighbours: Vec<Neighbour>,
+    /// The row's other fruits (label `OTHER_FRUIT`).
+    pub others: Vec<RowFruit>,
     /// What sways with the target (its stem, peduncle, leaves, the
     /// neighbours and the occluding leaves); the first `target_tris`
     /// triangles are the target's body and calyx.
@@ -451,7 +466,7 @@ impl GreenhouseScene {
             g,
             &NodeLeaves {
                 stem: &target_stem,
-                first_z: floor_z + 0.35,
+                first_z: floor_z + LEAF_FLOOR_M,
                 top_z: canopy_top,
             },
             &frusta,
@@ -463,6 +478,12 @@ impl GreenhouseScene {
 
         // The rest of the double row and the next one.
         let mut rrng = stream(seed, id, Purpose::GhPlant, 2);
+        let mut others: Vec<RowFruit> = Vec::new();
+        let cluster: Vec<(Vector3<f64>, f64)> = fruits
+            .placed
+            .iter()
+            .map(|f| (f.pose.translation.vector, f.hull.max_radius()))
+            .collect();
         let lines = [
             (stem_x, -1.0, 3.0),
             (stem_x + LINE_GAP_M, 1.0, 3.0),
@@ -510,6 +531,117 @@ impl GreenhouseScene {
                     continue;
                 }
                 let mut srng = stream(seed, id, Purpose::GhPlant, 1000 * (li as u64 + 1) + ordinal);
+                // Fruit on the lines nearest the cameras: 0-2 a stem in the
+                // fruit zone, each from its own stream.
+                let first_fruit = others.len();
+                if li < 3 {
+                    let count = weighted(&mut srng, &[0.5, 0.35, 0.15]);
+                    for j in 0..count {
+                        let k = others.len();
+                        if k >= MAX_ROW_FRUITS {
+                            break;
+                        }
+                        let mut prng = stream(
+                            seed,
+                            id,
+                            Purpose::GhNeighbour,
+                            1000 * (li as u64 + 1) + 10 * ordinal + j as u64,
+                        );
+                        let z = centre.z + uniform(&mut srng, -0.5, 0.6);
+                        let side = uniform(&mut srng, 0.0, TAU);
+                        let yaw = uniform(&mut srng, 0.0, TAU);
+                        let tilt = uniform(&mut srng, 0.0, 10f64.to_radians());
+                        let class = weighted(&mut prng, &g.neighbour_class_weights) as u8 + 1;
+                        let fruit = Pepper::sample(&mut prng, id, pepper.variety, class, params);
+                        let bound = fruit.shape.radius.max(fruit.shape.half_height) * 1.1;
+                        let c = stem.at(z)
+                            + Vector3::new(side.cos(), side.sin(), 0.0)
+                                * (stem.radius + bound + 0.01);
+                        let probes: Vec<Vector3<f64>> = [
+                            Vector3::zeros(),
+                            Vector3::x(),
+                            -Vector3::x(),
+                            Vector3::y(),
+                            -Vector3::y(),
+                            Vector3::z(),
+                            -Vector3::z(),
+                        ]
+                        .iter()
+                        .map(|d| c + d * bound)
+                        .collect();
+                        let clear = (c - centre).norm() > 0.25
+                            && frusta.sees(&c, bound)
+                            && cluster
+                                .iter()
+                                .chain(
+                                    others
+                                        .iter()
+                                        .map(|o| (o.pose.translation.vector, 0.06))
+                                        .collect::<Vec<_>>()
+                                        .iter(),
+                                )
+                                .all(|(q, r)| (c - q).norm() > bound + r + 0.01)
+                            && !probes.iter().any(|p| {
+                                view0.in_front(p, depth0, 12.0)
+                                    || lenses
+                                        .iter()
+                                        .any(|w| near_lens(&(w * Point3::from(*p)), tan_x, tan_y))
+                            });
+                        if !clear {
+                            continue;
+                        }
+                        let pose = Isometry3::from_parts(
+                            Translation3::from(c),
+                            UnitQuaternion::from_axis_angle(
+                                &Unit::new_normalize(Vector3::new(side.sin(), -side.cos(), 1e-9)),
+                                tilt,
+                            ) * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw),
+                        );
+                        let near = (c - local_centre).norm() < 0.8;
+                        let mut m = if near {
+                            fruit.mesh_with((60, 30), (20, 3))
+                        } else {
+                            fruit.mesh_with((30, 15), (10, 2))
+                        };
+                        for mat in &mut m.mat {
+                            *mat = match mat {
+                                Material::Pepper => Material::Fruit(k as u8),
+                                _ => Material::FruitCalyx(k as u8),
+                            };
+                        }
+                        m.transform(&pose);
+                        let top = pose * Point3::new(0.0, 0.0, fruit.shape.top_z() + 0.002);
+                        let node = stem.at(top.z + uniform(&mut srng, 0.03, 0.06));
+                        add_stalk(
+                            &mut m,
+                            top.coords,
+                            node,
+                            (-0.01, 0.0035),
+                            Material::FruitCalyx(k as u8),
+                            near,
+                        );
+                        row.append(&m);
+                        others.push(RowFruit {
+                            pepper: fruit,
+                            pose,
+                        });
+                    }
+                }
+                let stem_fruit: Vec<(Vector3<f64>, f64)> = others[first_fruit..]
+                    .iter()
+                    .map(|o| {
+                        (
+                            o.pose.translation.vector,
+                            o.pepper.shape.half_height.max(o.pepper.shape.radius) * 1.1,
+                        )
+                    })
+                    .collect();
+                let clear_of_fruit = |pts: &[Vector3<f64>]| {
+                    keep_out(pts)
+                        && pts
+                            .iter()
+                            .all(|p| stem_fruit.iter().all(|(c, r)| (p - c).norm() > r + 0.004))
+                };
                 grow_leaves(
                     &mut srng,
                     g,
@@ -520,7 +652,7 @@ impl GreenhouseScene {
                     },
                     &frusta,
                     &local_centre,
-                    &keep_out,
+                    &clear_of_fruit,
                     &mut row,
                 );
                 let near = (stem.at(centre.z) - local_centre).norm() < 1.0;
@@ -584,6 +716,7 @@ impl GreenhouseScene {
             aim,
             pepper_pose,
             neighbours,
+            others,
             plant,
             target_tris,
             row,
