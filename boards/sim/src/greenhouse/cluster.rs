@@ -1,11 +1,21 @@
 //! Fruits of a cluster side by side: each pepper's outline as a table of
 //! its radius by direction (a pepper is star-shaped about its centre), the
-//! clearance between two placed peppers, and the centre distance that gives
-//! a wanted gap (touching or up to 10 cm apart).
+//! clearance between two placed peppers, the centre distance that gives a
+//! wanted gap (touching or up to 10 cm apart), and the neighbours hung
+//! beside the target that way.
 
-use nalgebra::{Isometry3, Point3, Vector3};
+use std::f64::consts::TAU;
 
-use crate::mesh::Mesh;
+use nalgebra::{Isometry3, Point3, Translation3, Unit, UnitQuaternion, Vector3};
+use rand::{Rng, RngExt};
+
+use super::occlusion::TargetView;
+use super::plant::Stem;
+use super::scene::{Neighbour, Site};
+use crate::mesh::{Material, Mesh, add_tube};
+use crate::params::{Greenhouse, SimParams};
+use crate::pepper::Pepper;
+use crate::rng::{Purpose, normal, stream, uniform, weighted};
 
 /// Bins per cube face side: directions are binned on the faces of a cube
 /// (no trigonometry), 24 x 24 per face, about 4 degrees.
@@ -175,6 +185,173 @@ pub fn distance_for_gap(
         }
     }
     hi
+}
+
+/// The fruits placed so far: the target first, then its neighbours.
+pub struct Fruits<'a> {
+    /// Hull and pose of each.
+    pub placed: Vec<Placed<'a>>,
+}
+
+impl Fruits<'_> {
+    /// Whether every point lies more than `margin` outside every fruit.
+    pub fn clear_of(&self, points: &[Vector3<f64>], margin: f64) -> bool {
+        points
+            .iter()
+            .all(|p| self.placed.iter().all(|f| f.outside(p) > margin))
+    }
+}
+
+/// Hangs the drawn neighbours (`candidates`, from [`sample_neighbours`])
+/// beside the target with their peduncles to `stem`: each mesh goes into
+/// `plant` and counts in `view0`'s occlusion, each placed fruit joins
+/// `fruits`. Returns the neighbours kept.
+#[allow(clippy::too_many_arguments)]
+pub fn hang_neighbours<'a>(
+    seed: u64,
+    id: u32,
+    g: &Greenhouse,
+    site: &Site,
+    candidates: &'a [(Pepper, Hull)],
+    stem: &Stem,
+    drawn: f64,
+    view0: &mut TargetView,
+    fruits: &mut Fruits<'a>,
+    plant: &mut Mesh,
+) -> Vec<Neighbour> {
+    let mut neighbours = Vec::new();
+    for (k_n, (npep, nhull)) in candidates.iter().enumerate() {
+        let mut nrng = stream(seed, id, Purpose::GhNeighbour, 16 + k_n as u64);
+        let index = neighbours.len() as u8;
+        let Some(pose) = place_neighbour(
+            &mut nrng,
+            g,
+            fruits,
+            nhull,
+            stem,
+            drawn,
+            view0,
+            &|p: &Vector3<f64>| site.at_lens(p),
+            |pose| neighbour_mesh(npep, pose, index),
+        ) else {
+            continue;
+        };
+        let mut m = neighbour_mesh(npep, &pose, index);
+        // Its peduncle to the target's stem.
+        let ntop = pose * Point3::new(0.0, 0.0, npep.shape.top_z() + 0.002);
+        let nattach = stem.at(ntop.z + uniform(&mut nrng, 0.03, 0.08));
+        let q0 = ntop.coords;
+        let q1 = q0 + Vector3::new(0.0, 0.0, uniform(&mut nrng, 0.02, 0.035));
+        let nr = uniform(&mut nrng, 0.003, 0.0045);
+        add_tube(
+            &mut m,
+            12,
+            Material::NeighbourCalyx(index),
+            |t| q0 * (1.0 - t) * (1.0 - t) + q1 * 2.0 * t * (1.0 - t) + nattach * t * t,
+            |t| nr * (1.0 + 0.3 * (1.0 - t)),
+        );
+        view0.commit(&m);
+        plant.append(&m);
+        fruits.placed.push(Placed { hull: nhull, pose });
+        neighbours.push(Neighbour {
+            pepper: npep.clone(),
+            pose,
+        });
+    }
+    neighbours
+}
+
+/// The neighbours' peppers (count and classes from their weights), each
+/// from its own stream, with their hulls.
+pub fn sample_neighbours(seed: u64, target: &Pepper, params: &SimParams) -> Vec<(Pepper, Hull)> {
+    let g = &params.greenhouse;
+    let id = target.id;
+    let mut crng = stream(seed, id, Purpose::GhNeighbour, 0);
+    let count = weighted(&mut crng, &g.neighbour_count_weights);
+    (0..count)
+        .map(|k| {
+            let class = weighted(&mut crng, &g.neighbour_class_weights) as u8 + 1;
+            let mut prng = stream(seed, id, Purpose::GhNeighbour, 1 + k as u64);
+            let p = Pepper::sample(&mut prng, id, target.variety, class, params);
+            let hull = Hull::new(&[&p.body_mesh()]);
+            (p, hull)
+        })
+        .collect()
+}
+
+/// A neighbour's body and calyx in the world, as neighbour `index`.
+fn neighbour_mesh(p: &Pepper, pose: &Isometry3<f64>, index: u8) -> Mesh {
+    let mut m = p.mesh();
+    for mat in &mut m.mat {
+        *mat = match mat {
+            Material::Pepper => Material::Neighbour(index),
+            _ => Material::NeighbourCalyx(index),
+        };
+    }
+    m.transform(pose);
+    m
+}
+
+/// Where a neighbour hangs: beside the target (touching, or a gap up to
+/// 10 cm), clear of the other fruits, the target's stem and the cameras,
+/// and hiding no more of the target from viewpoint 0 than the drawn
+/// occlusion allows. `None` after ten tries.
+#[allow(clippy::too_many_arguments)]
+fn place_neighbour(
+    rng: &mut impl Rng,
+    g: &Greenhouse,
+    fruits: &Fruits,
+    hull: &Hull,
+    stem: &Stem,
+    drawn: f64,
+    view0: &TargetView,
+    at_lens: &dyn Fn(&Vector3<f64>) -> bool,
+    mesh_at: impl Fn(&Isometry3<f64>) -> Mesh,
+) -> Option<Isometry3<f64>> {
+    let target = &fruits.placed[0];
+    let centre = target.pose.translation.vector;
+    for _ in 0..10 {
+        let az = uniform(rng, 0.0, TAU);
+        let el = uniform(rng, -35f64, 35.0).to_radians();
+        let dir = Vector3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin());
+        let yaw = uniform(rng, 0.0, TAU);
+        let tilt_axis = Vector3::new(normal(rng), normal(rng), 1e-9);
+        let tilt = uniform(rng, 0.0, 15f64.to_radians());
+        let rot = UnitQuaternion::from_axis_angle(&Unit::new_normalize(tilt_axis), tilt)
+            * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw);
+        let gap = if rng.random::<f64>() < g.touching_probability {
+            uniform(rng, 0.0005, 0.002)
+        } else {
+            uniform(rng, g.neighbour_gap_m[0], g.neighbour_gap_m[1])
+        };
+        let d = distance_for_gap(target, hull, &rot, &dir, gap);
+        let pose = Isometry3::from_parts(Translation3::from(centre + dir * d), rot);
+        let me = Placed { hull, pose };
+        if fruits.placed[1..]
+            .iter()
+            .any(|f| clearance(f, &me) < 0.0005)
+        {
+            continue;
+        }
+        // Clear of the stem (a vertical-ish line near the fruit).
+        let c = pose.translation.vector;
+        let s = stem.at(c.z);
+        let horizontal = Vector3::new(c.x - s.x, c.y - s.y, 0.0).norm();
+        if horizontal < hull.max_radius() + stem.radius + 0.003 {
+            continue;
+        }
+        if hull
+            .points()
+            .any(|p| at_lens(&(pose * Point3::from(*p)).coords))
+        {
+            continue;
+        }
+        if view0.occlusion_with(&mesh_at(&pose)) > drawn + 0.02 {
+            continue;
+        }
+        return Some(pose);
+    }
+    None
 }
 
 #[cfg(test)]

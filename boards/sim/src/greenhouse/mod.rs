@@ -8,11 +8,14 @@
 
 mod cluster;
 pub mod light;
+mod occluders;
 mod occlusion;
 pub mod params;
 pub mod plant;
 pub mod render;
+pub mod row;
 pub mod scene;
 
 pub use render::{LightMaps, light_maps, render_view};
-pub use scene::{GreenhouseScene, Neighbour, canopy_density};
+pub use row::canopy_density;
+pub use scene::{GreenhouseScene, Neighbour, RowFruit};

@@ -84,7 +84,7 @@ pub struct Greenhouse {
     /// infrared imagers and leaves no depth.
     pub saturation_hole_level: f64,
     /// Hand-eye calibration error: standard deviation of the camera position
-    /// error per axis (m), fixed over the views of a shot.
+    /// error per axis (m), fixed over a session (a pepper's shots).
     pub hand_eye_translation_sigma_m: f64,
     /// Hand-eye calibration error: RMS rotation error (degrees).
     pub hand_eye_rotation_sigma_deg: f64,
