@@ -409,8 +409,8 @@ pub fn render_view(
                 _ => 0.0,
             };
             // Skylight, shaded by the leaves between the point and the sky
-            // above the aisle (soft: 6 x 6 samples 2 texels apart, 5 cm).
-            let sky_seen = 0.2 + 0.8 * maps.sky.lit_soft(&rest, 2, 2, 0.01);
+            // above the aisle (soft: 4 x 4 samples 3 texels apart, 5 cm).
+            let sky_seen = 0.2 + 0.8 * maps.sky.lit_soft(&rest, 1, 3, 0.01);
             // Light scattered by the canopy comes mostly from the sunlit
             // leaves above, and is shaded by the near leaves too.
             let from_above = 0.35 + 0.65 * (0.5 + 0.5 * n.z);

@@ -206,9 +206,10 @@ pub fn grow_rows(
                     let side = uniform(&mut srng, 0.0, TAU);
                     let yaw = uniform(&mut srng, 0.0, TAU);
                     let tilt = uniform(&mut srng, 0.0, 10f64.to_radians());
-                    let class = weighted(&mut prng, &g.neighbour_class_weights) as u8 + 1;
-                    let fruit = Pepper::sample(&mut prng, id, target.variety, class, params);
-                    let bound = fruit.shape.radius.max(fruit.shape.half_height) * 1.1;
+                    // Room for the largest fruit; the fruit is drawn once
+                    // there is room.
+                    let ph = &params.physical;
+                    let bound = 0.55 * ph.pepper_width_m[1].max(ph.pepper_height_m[1]);
                     let c = stem.at(z)
                         + Vector3::new(side.cos(), side.sin(), 0.0) * (stem.radius + bound + 0.01);
                     let probes: Vec<Vector3<f64>> = [
@@ -239,6 +240,8 @@ pub fn grow_rows(
                     if !clear {
                         continue;
                     }
+                    let class = weighted(&mut prng, &g.neighbour_class_weights) as u8 + 1;
+                    let fruit = Pepper::sample(&mut prng, id, target.variety, class, params);
                     let pose = Isometry3::from_parts(
                         Translation3::from(c),
                         UnitQuaternion::from_axis_angle(
