@@ -13,7 +13,7 @@ use pepper_agent::buffers::PerceptionBuffers;
 use pepper_agent::dataset::{DatasetError, DatasetSource, ShotLabel, Split, View};
 use pepper_core::features::FEATURE_COUNT;
 use pepper_core::perception::{Perception, PerceptionError};
-use pepper_core::pipeline::AGENT_VOXELS;
+use pepper_core::cloud::AGENT_VOXELS;
 use pepper_core::policy::{VIEW_SETS, ViewColour, colour};
 use pepper_core::viewpoint::CANDIDATES;
 use rayon::prelude::*;

@@ -26,7 +26,7 @@ use crate::dataset::{DatasetSource, DatasetSpec, FolderDataset, VIEWPOINTS, View
 use crate::runtime::setup::Setup;
 use pepper_core::camera::{DepthCamera, RayTable};
 use pepper_core::model::dynamic_decision;
-use pepper_core::pipeline::{AGENT_VOXELS, CloudPipeline};
+use pepper_core::cloud::{AGENT_VOXELS, PepperCloud};
 use pepper_core::segment::{RgbdFrame, segment};
 
 /// Stage names, in the order they run and are reported.
@@ -217,7 +217,7 @@ fn open(spec: &DatasetSpec, variety: pepper_core::Variety) -> Result<Opened> {
 
 /// Working memory of one bench run, allocated once.
 struct Work {
-    pipeline: Box<CloudPipeline<AGENT_VOXELS>>,
+    pipeline: Box<PepperCloud<AGENT_VOXELS>>,
     scratch: ScratchBuffers,
     mask: Vec<u8>,
     /// The per-pixel rays, built once per intrinsics as the agent does.
@@ -272,7 +272,7 @@ pub fn bench(opts: &BenchOptions) -> Result<BenchReport> {
         bail!("dataset {}: views of different sizes", source.describe());
     }
     let mut work = Work {
-        pipeline: Box::new(CloudPipeline::paper()),
+        pipeline: Box::new(PepperCloud::paper()),
         scratch: ScratchBuffers::new(w, h)?,
         mask: vec![0; (w as usize) * (h as usize)],
         rays: RayTable::new(vec![[0.0; 2]; (w as usize) * (h as usize)]),

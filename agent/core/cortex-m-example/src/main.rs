@@ -1,6 +1,6 @@
 //! The pepper core on a Cortex-M4F: the model file lies in flash
 //! (`include_bytes!`), is checked in place by
-//! [`pepper_core::model::file::ModelView::parse`] (envelope, CRC, every
+//! [`pepper_core::model::file::ModelBytes::parse`] (envelope, CRC, every
 //! field, the forest's bounds) without copying or allocating, and classifies
 //! one pre-computed feature vector (a red pepper's 12 colour features).
 //! The verdict is left in `VERDICT`: 0 = the model was refused, 1 =
@@ -13,7 +13,7 @@ use core::sync::atomic::{AtomicU32, Ordering};
 use cortex_m_rt::entry;
 use panic_halt as _;
 use pepper_core::model::N_FEATURES;
-use pepper_core::model::file::ModelView;
+use pepper_core::model::file::ModelBytes;
 
 /// The model file, in flash.
 static MODEL: &[u8] = include_bytes!(env!("PEPPER_MODEL"));
@@ -33,7 +33,7 @@ static MATURE_VOTES: AtomicU32 = AtomicU32::new(0);
 fn main() -> ! {
     let model = core::hint::black_box(MODEL);
     let features = core::hint::black_box(&FEATURES);
-    if let Ok(view) = ModelView::parse(model) {
+    if let Ok(view) = ModelBytes::parse(model) {
         let c = view.model().classify(features);
         MATURE_VOTES.store(c.votes[1], Ordering::Relaxed);
         VERDICT.store(if c.mature { 2 } else { 1 }, Ordering::Relaxed);
