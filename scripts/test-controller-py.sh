@@ -6,7 +6,9 @@
 # edge cases, the reliability layer on a fake clock, the threaded controller
 # against a scripted agent, and the real `pepper-agent run` over ptys (a clean
 # run against `pepper-agent offline`, and the fault kinds of the Rust bench
-# tests). Builds the release programs it needs. About a minute here.
+# tests). Builds the release programs it needs. About a minute here. With
+# PEPPER_OLD_AGENT=.../pepper-agent (a build from before protocol revision 2)
+# it also checks that such an agent is recognised when a target is named.
 #   scripts/test-controller-py.sh
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -15,7 +17,7 @@ target="${CARGO_TARGET_DIR:-$root/target}"
 
 # The same set as the bench tests build (tests/src/lib.rs), so that after
 # `cargo test --workspace` this builds nothing.
-cargo build -q --release -p pepper-agent -p pepper-sim -p model-export -p pepper-bench-tests --bins
+cargo build -q --release -p pepper-agent -p pepper-sim-cli -p model-export -p pepper-bench-tests --bins
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
 # Private copies: the shared target directory may be rebuilt meanwhile.

@@ -32,13 +32,13 @@ timeout 600 "$py" -m pip install -q --disable-pip-version-check "rerun-sdk==$ver
 say "rerun-sdk $version installed"
 
 # Release programs for the data (the same set test-controller-py.sh builds).
-cargo build -q --release -p pepper-agent -p pepper-sim -p model-export -p pepper-bench-tests --bins
+cargo build -q --release -p pepper-agent -p pepper-sim-cli -p model-export -p pepper-bench-tests --bins
 b=$(date +%s)
 cargo build -q -p pepper-agent --features rerun --bin pepper-agent
 cargo build -q -p model-export --features rerun --bin pepper-train
 say "built with --features rerun in $(($(date +%s) - b)) s"
 # The log's unit tests (times on any thread: `run` logs from tokio's threads).
-cargo test -q -p pepper-agent --features rerun --lib rerun_log
+cargo test -q -p pepper-visual
 say "unit tests of the log passed"
 mkdir "$work/bin"
 cp "$target/debug/pepper-agent" "$work/bin/pepper-agent-rerun"

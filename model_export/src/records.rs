@@ -20,7 +20,8 @@ use anyhow::{Context, Result, anyhow, bail};
 use pepper_core::Variety;
 pub use pepper_core::features::Features;
 use pepper_core::model::{FEATURE_NAMES, N_FEATURES};
-use pepper_core::policy::{VIEW_SETS, ViewColour, ViewSet};
+use pepper_core::policy::learned::ViewColour;
+use pepper_core::policy::{VIEW_SETS, ViewSet};
 use pepper_core::viewpoint::CANDIDATES;
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -231,7 +232,7 @@ pub fn write_csv<W: std::io::Write>(out: W, records: &[PepperFeatures]) -> Resul
 pub fn write_csv_file(path: &Path, records: &[PepperFeatures]) -> Result<()> {
     let mut bytes = Vec::new();
     write_csv(&mut bytes, records).with_context(|| format!("writing {}", path.display()))?;
-    pepper_agent::safe_write::write_atomic(path, &bytes)?;
+    pepper_formats::safe_write::write_atomic(path, &bytes)?;
     Ok(())
 }
 

@@ -9,11 +9,11 @@ use std::sync::OnceLock;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
-use pepper_agent::board::BoardProfile;
-use pepper_agent::dataset::{ShotLabel, Split, View, write_labels, write_view};
 use pepper_core::Variety;
 use pepper_core::camera::{DepthCamera, Intrinsics};
 use pepper_core::viewpoint::{PAPER_VIEWPOINTS, camera_pose};
+use pepper_formats::board::BoardProfile;
+use pepper_formats::dataset::{ShotLabel, Split, View, write_labels, write_view};
 use serde_json::Value;
 
 #[allow(dead_code, missing_docs)]
@@ -100,7 +100,7 @@ pub fn binaries() -> &'static Binaries {
             "-p",
             "pepper-agent",
             "-p",
-            "pepper-sim",
+            "pepper-sim-cli",
             "-p",
             "model-export",
             "-p",
@@ -208,7 +208,7 @@ pub fn write_dataset(dir: &Path, peppers: u32, seed: u64) -> Result<Vec<ShotLabe
 /// with seed `seed`, default parameters, the built-in `boards/sim.toml`
 /// rig: 640x480), interleaved; returns their labels.
 pub fn write_sim_dataset(dir: &Path, seed: u64, per_class: usize) -> Result<Vec<ShotLabel>> {
-    use pepper_agent::dataset::DatasetSource;
+    use pepper_formats::dataset::DatasetSource;
     let ds = pepper_sim::SimDataset::new(
         seed,
         Some(Variety::Red),
@@ -379,6 +379,11 @@ pub struct RunSpec {
     /// The agent's program and leading arguments instead of the x86 build,
     /// e.g. `["qemu-aarch64", "-L", "/usr/aarch64-linux-gnu", ".../pepper-agent"]`.
     pub agent_command: Option<Vec<String>>,
+    /// More arguments of `pepper-sim arm` (e.g. `--target-sigma-m 0`).
+    pub arm_args: Vec<String>,
+    /// The emulated arm's program instead of this build's `pepper-sim`
+    /// (another build's, for the compatibility tests).
+    pub arm_program: Option<PathBuf>,
 }
 
 impl Default for RunSpec {
@@ -400,6 +405,8 @@ impl Default for RunSpec {
             board: None,
             model: None,
             agent_command: None,
+            arm_args: Vec::new(),
+            arm_program: None,
         }
     }
 }
@@ -553,7 +560,7 @@ impl ArmProcess {
         let spool = dir.join("spool");
         let report = dir.join("report.jsonl");
         let stderr = dir.join("arm.stderr");
-        let mut arm = Command::new(&binaries().sim);
+        let mut arm = Command::new(spec.arm_program.as_ref().unwrap_or(&binaries().sim));
         arm.arg("arm")
             .arg("--port")
             .arg(&tty)
@@ -584,6 +591,7 @@ impl ArmProcess {
         for fault in &spec.faults {
             arm.arg("--fault").arg(fault);
         }
+        arm.args(&spec.arm_args);
         let child = arm.spawn().context("starting pepper-sim arm")?;
         Ok(ArmProcess {
             child,

@@ -7,12 +7,12 @@ use std::collections::HashMap;
 use std::path::Path;
 
 use indicatif::{ProgressBar, ProgressStyle};
-use pepper_agent::dataset::{
+use pepper_core::Variety;
+use pepper_formats::dataset::{
     DatasetError, DatasetSource, ShotLabel, SimScene, Split, VIEWPOINTS, View, format_labels,
     write_labels, write_view,
 };
-use pepper_agent::owned_dir::OwnedDir;
-use pepper_core::Variety;
+use pepper_formats::owned_dir::OwnedDir;
 use rand::RngExt;
 use rayon::prelude::*;
 
@@ -306,6 +306,13 @@ impl DatasetSource for SimDataset {
     fn load_view(&self, shot: &ShotLabel, viewpoint: u8) -> Result<View, DatasetError> {
         let mut r = self.render(shot, &[viewpoint])?;
         Ok(r.remove(0).view)
+    }
+
+    /// The pepper's true centre: the origin of its frame in the scene (the
+    /// aim point plus the placement error).
+    fn target_centre(&self, shot: &ShotLabel) -> Result<Option<[f32; 3]>, DatasetError> {
+        let c = self.scene(shot)?.pepper_pose.translation.vector;
+        Ok(Some([c.x as f32, c.y as f32, c.z as f32]))
     }
 
     fn load_shot(&self, shot: &ShotLabel) -> Result<Vec<View>, DatasetError> {

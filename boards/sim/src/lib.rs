@@ -5,15 +5,13 @@
 //! (`docs/simulation.md`, `docs/dataset-format.md`).
 //!
 //! * [`SimDataset`] is the paper's dataset (Table 1) as an in-memory
-//!   [`pepper_agent::dataset::DatasetSource`], in the lab or the greenhouse
+//!   [`pepper_formats::dataset::DatasetSource`], in the lab or the greenhouse
 //!   ([`SimScene`]); [`write_dataset`] writes it.
 //! * [`open_dataset`] turns a `--dataset` argument (`sim:SEED`,
 //!   `sim-greenhouse:SEED` or a folder) into a source.
 //! * [`SimParams`] holds the difficulty knobs and the physical parameters.
 #![warn(missing_docs)]
 
-#[cfg(feature = "arm")]
-pub mod arm;
 pub mod colour;
 pub mod dataset;
 pub mod greenhouse;
@@ -30,10 +28,10 @@ pub mod scene;
 
 pub use dataset::{SimDataset, plan, write_dataset, write_shots};
 pub use params::{Difficulty, Physical, SimParams};
-pub use pepper_agent::dataset::SimScene;
+pub use pepper_formats::dataset::SimScene;
 pub use rig::Rig;
 
-use pepper_agent::dataset::{DatasetError, DatasetSource, DatasetSpec, FolderDataset};
+use pepper_formats::dataset::{DatasetError, DatasetSource, DatasetSpec, FolderDataset};
 
 /// Opens a `--dataset` argument: `sim:SEED` or `sim-greenhouse:SEED` (the
 /// simulated paper dataset in the lab or the greenhouse, with default

@@ -2,8 +2,8 @@
 //! overlays, and contact sheets of the dataset's peppers (one scene, or the
 //! lab and the greenhouse side by side).
 
-use pepper_agent::dataset::{DatasetError, DatasetSource, ShotLabel, Split, View, label};
 use pepper_core::Variety;
+use pepper_formats::dataset::{DatasetError, DatasetSource, ShotLabel, Split, View, label};
 
 use crate::colour::hsv_to_linear;
 use crate::dataset::SimDataset;

@@ -5,7 +5,7 @@
 use std::path::Path;
 
 use nalgebra::{Isometry3, Point3, Vector3};
-use pepper_agent::dataset::{
+use pepper_formats::dataset::{
     DatasetSource, FolderDataset, MAX_NEIGHBOURS, ShotLabel, SimScene, Split, View, label,
 };
 use pepper_sim::{Rig, SimDataset, SimParams, write_shots};

@@ -5,7 +5,7 @@
 //! whole dataset against that binary's is empty). A change to any lab
 //! draw, shading or sensor step changes them.
 
-use pepper_agent::dataset::{DatasetSource, View};
+use pepper_formats::dataset::{DatasetSource, View};
 use pepper_sim::SimDataset;
 
 /// FNV-1a over a view's colour, depth (little-endian), mask and JSON.

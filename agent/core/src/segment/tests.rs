@@ -8,9 +8,11 @@ use super::canny::{CannyThresholds, DepthRange, canny_depth};
 use super::components::Chooser;
 use super::test_scene::{Scene, SceneConfig, render};
 use super::*;
+use crate::camera::{DepthCamera, Intrinsics, RgbdView};
+use proptest::prelude::*;
 
 /// Heap scratch for one frame size (the std crate's owned twin is
-/// `pepper_agent::buffers::ScratchBuffers`).
+/// `pepper_formats::buffers::ScratchBuffers`).
 struct ScratchBuffers {
     grad: Vec<u16>,
     edges: Vec<u8>,
@@ -33,13 +35,7 @@ impl ScratchBuffers {
 }
 
 fn run(scene: &Scene, params: &SegmentParams) -> (Vec<u8>, SegmentStats) {
-    let frame = RgbdFrame {
-        width: scene.width,
-        height: scene.height,
-        rgb: &scene.rgb,
-        depth: &scene.depth,
-        depth_scale: 0.001,
-    };
+    let frame = frame_of(scene.width, scene.height, &scene.rgb, &scene.depth, 0.001);
     let mut buffers = ScratchBuffers::new(scene.width, scene.height).unwrap();
     let mut mask = vec![7u8; scene.rgb.len() / 3];
     let stats = segment(&frame, params, &mut buffers.scratch(), &mut mask).unwrap();
@@ -204,15 +200,10 @@ fn segment_rgbd(
     depth: &[u16],
     params: &SegmentParams,
 ) -> (Vec<u8>, SegmentStats) {
-    let frame = RgbdFrame {
-        width: w,
-        height: h,
-        rgb,
-        depth,
-        depth_scale: 0.001,
-    };
+    let frame = frame_of(w, h, rgb, depth, 0.001);
     let mut buffers = ScratchBuffers::new(w, h).unwrap();
-    let mut mask = vec![0; (w * h) as usize];
+    // Not 0: the segmentation must write every pixel.
+    let mut mask = vec![7; (w * h) as usize];
     let stats = segment(&frame, params, &mut buffers.scratch(), &mut mask).unwrap();
     (mask, stats)
 }
@@ -514,18 +505,12 @@ fn wrong_sizes_and_parameters_are_errors() {
     let (w, h) = (16u32, 12u32);
     let n = (w * h) as usize;
     let (rgb, depth) = flat_frame(w, h, |_, _| 250);
-    let frame = RgbdFrame {
-        width: w,
-        height: h,
-        rgb: &rgb,
-        depth: &depth,
-        depth_scale: 0.001,
-    };
+    let frame = frame_of(w, h, &rgb, &depth, 0.001);
     let p = SegmentParams::DEFAULT;
     let mut buffers = ScratchBuffers::new(w, h).unwrap();
     let mut mask = vec![0u8; n];
 
-    let short = RgbdFrame {
+    let short = RgbdView {
         rgb: &rgb[1..],
         ..frame
     };
@@ -537,7 +522,7 @@ fn wrong_sizes_and_parameters_are_errors() {
             actual: n * 3 - 1
         })
     );
-    let short = RgbdFrame {
+    let short = RgbdView {
         depth: &depth[..n - 1],
         ..frame
     };
@@ -553,13 +538,7 @@ fn wrong_sizes_and_parameters_are_errors() {
         segment(&frame, &p, &mut buffers.scratch(), &mut long_mask),
         Err(SegmentError::BufferSize { buffer: "mask", expected, actual }) if expected == n && actual == n + 1
     ));
-    let tiny = RgbdFrame {
-        width: 2,
-        height: 2,
-        rgb: &rgb[..12],
-        depth: &depth[..4],
-        ..frame
-    };
+    let tiny = frame_of(2, 2, &rgb[..12], &depth[..4], 0.001);
     assert_eq!(
         segment(&tiny, &p, &mut buffers.scratch(), &mut mask[..4]),
         Err(SegmentError::BadFrameSize {
@@ -567,10 +546,8 @@ fn wrong_sizes_and_parameters_are_errors() {
             height: 2
         })
     );
-    let bad_scale = RgbdFrame {
-        depth_scale: 0.0,
-        ..frame
-    };
+    let mut bad_scale = frame;
+    bad_scale.camera.depth_scale = 0.0;
     assert_eq!(
         segment(&bad_scale, &p, &mut buffers.scratch(), &mut mask),
         Err(SegmentError::BadDepthScale(0.0))
@@ -851,29 +828,26 @@ fn a_component_without_a_core_is_kept_whole() {
     assert_eq!(s0, s1);
 }
 
-/// Runs [`segment`] and the pre-issue-13 [`reference::segment`] on one frame
-/// and asserts that masks, statistics and result agree bit for bit.
-fn assert_parity(w: u32, h: u32, rgb: &[u8], depth: &[u16], params: &SegmentParams, what: &str) {
-    let frame = RgbdFrame {
-        width: w,
-        height: h,
-        rgb,
-        depth,
-        depth_scale: 0.001,
-    };
-    let (mut a, mut b) = (
-        ScratchBuffers::new(w, h).unwrap(),
-        ScratchBuffers::new(w, h).unwrap(),
-    );
-    let (mut ma, mut mb) = (vec![7u8; depth.len()], vec![9u8; depth.len()]);
-    let sa = segment(&frame, params, &mut a.scratch(), &mut ma);
-    let sb = reference::segment(&frame, params, &mut b.scratch(), &mut mb);
-    assert_eq!(sa, sb, "{what}: stats");
-    assert!(ma == mb, "{what}: masks differ");
+/// Runs [`segment`] and its specification [`spec::segment`] on one frame and
+/// asserts that masks, statistics and result agree bit for bit.
+fn assert_meets_spec(
+    w: u32,
+    h: u32,
+    rgb: &[u8],
+    depth: &[u16],
+    params: &SegmentParams,
+    what: &str,
+) -> SegmentStats {
+    let (mask, stats) = segment_rgbd(w, h, rgb, depth, params);
+    let frame = frame_of(w, h, rgb, depth, 0.001);
+    let (want_mask, want) = spec::segment(&frame, params).unwrap();
+    assert_eq!(stats, want, "{what}: stats");
+    assert!(mask == want_mask, "{what}: masks differ");
+    stats
 }
 
 #[test]
-fn masks_equal_the_reference_on_rendered_scenes() {
+fn masks_meet_the_spec_on_rendered_scenes() {
     let mut checked_nonempty = 0;
     for seed in 0..12u64 {
         for (k, params) in [
@@ -918,9 +892,7 @@ fn masks_equal_the_reference_on_rendered_scenes() {
                 c.pepper_rgb = [200.0, 170.0, 20.0];
             }
             let s = render(&c);
-            let (mask, _) = run(&s, params);
-            checked_nonempty += usize::from(mask.contains(&MASK_ON));
-            assert_parity(
+            let stats = assert_meets_spec(
                 s.width,
                 s.height,
                 &s.rgb,
@@ -928,52 +900,92 @@ fn masks_equal_the_reference_on_rendered_scenes() {
                 params,
                 &std::format!("seed {seed} params {k}"),
             );
+            checked_nonempty += usize::from(stats.pixel_count > 0);
         }
     }
     assert!(checked_nonempty >= 40, "{checked_nonempty} non-empty masks");
 }
 
-#[test]
-fn masks_equal_the_reference_on_random_frames() {
-    // Blocky random depth and colour: many components, edges, holes.
-    use rand::{RngExt, SeedableRng};
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(13);
-    for trial in 0..40 {
-        let (w, h) = (rng.random_range(3..90u32), rng.random_range(3..70u32));
-        let block = rng.random_range(1..6u32);
+/// Segmentation parameters over their useful ranges: the morphology on and
+/// off, wrapping and plain hue bands, any aim point and centre weighting.
+fn any_params() -> impl Strategy<Value = SegmentParams> {
+    (
+        (1u32..30, 0u8..6, 0u8..3, 0u32..50),
+        (0u8..120, 0u8..60, 0u8..180, 0u8..180),
+        (0u8..4, 0u8..4, 1.0f32..10.0, 0.0f32..20.0),
+        (0.0f32..=1.0, 0.0f32..=1.0, 0.05f32..2.0),
+    )
+        .prop_map(|(morph, colour, edges, aim)| SegmentParams {
+            min_component_px: morph.0,
+            open_radius_px: morph.1,
+            close_radius_px: morph.2,
+            max_hole_px: morph.3,
+            min_saturation: colour.0,
+            min_value: colour.1,
+            hue_min: colour.2,
+            hue_max: colour.3,
+            edge_dilation_px: edges.0,
+            regrow_px: edges.1,
+            canny_low_mm: edges.2,
+            canny_high_mm: edges.2 + edges.3,
+            aim_u: aim.0,
+            aim_v: aim.1,
+            center_sigma_frac: aim.2,
+            ..SegmentParams::DEFAULT
+        })
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(300))]
+
+    /// Blocky random depth and colour (many components, edges, holes, parts
+    /// on the image border), with random parameters.
+    #[test]
+    fn masks_meet_the_spec_on_random_frames(
+        w in 3u32..90,
+        h in 3u32..70,
+        block in 1u32..8,
+        cells in proptest::collection::vec((0u8..6, 150u16..400, any::<[u8; 3]>()), 1..400),
+        noise in proptest::collection::vec(0u16..3, 1..97),
+        params in any_params(),
+    ) {
         let n = (w * h) as usize;
-        let (bw, bh) = (w.div_ceil(block), h.div_ceil(block));
-        let cells: Vec<(u16, [u8; 3])> = (0..bw * bh)
-            .map(|_| {
-                let d = match rng.random_range(0..6) {
-                    0 => 0,
-                    1 => 900,
-                    _ => rng.random_range(150..400u16),
-                };
-                (d, [rng.random(), rng.random(), rng.random()])
-            })
-            .collect();
+        let bw = w.div_ceil(block);
         let (mut rgb, mut depth) = (vec![0u8; 3 * n], vec![0u16; n]);
         for v in 0..h {
             for u in 0..w {
-                let (d, c) = cells[((v / block) * bw + u / block) as usize];
+                let (kind, d, colour) = cells[((v / block) * bw + u / block) as usize % cells.len()];
                 let i = (v * w + u) as usize;
-                depth[i] = if d > 0 && d < 900 {
-                    d + rng.random_range(0..3u16)
-                } else {
-                    d
+                depth[i] = match kind {
+                    0 => 0,
+                    1 => 900,
+                    _ => d + noise[i % noise.len()],
                 };
-                rgb[3 * i..3 * i + 3].copy_from_slice(&c);
+                rgb[3 * i..3 * i + 3].copy_from_slice(&colour);
             }
         }
-        let params = SegmentParams {
-            min_component_px: rng.random_range(1..30),
-            open_radius_px: rng.random_range(0..5),
-            close_radius_px: rng.random_range(0..3),
-            max_hole_px: rng.random_range(0..50),
-            min_saturation: rng.random_range(0..120),
-            ..SegmentParams::DEFAULT
-        };
-        assert_parity(w, h, &rgb, &depth, &params, &std::format!("trial {trial}"));
+        assert_meets_spec(w, h, &rgb, &depth, &params, "random frame");
+    }
+}
+
+/// A view of `width x height` pixels from a D435-like pinhole camera at the
+/// base frame's origin (segmentation reads only its size and depth unit).
+fn frame_of<'a>(
+    width: u32,
+    height: u32,
+    rgb: &'a [u8],
+    depth: &'a [u16],
+    depth_scale: f32,
+) -> RgbdView<'a> {
+    let f = 615.0 * width as f32 / 640.0;
+    let (cx, cy) = ((width as f32 - 1.0) / 2.0, (height as f32 - 1.0) / 2.0);
+    RgbdView {
+        camera: DepthCamera {
+            intrinsics: Intrinsics::pinhole(width, height, f, f, cx, cy),
+            depth_scale,
+            pose: nalgebra::Isometry3::identity(),
+        },
+        rgb,
+        depth,
     }
 }

@@ -6,7 +6,7 @@
 //! truth (labels, visible fraction, neighbours, true poses).
 
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
-use pepper_agent::dataset::{PoseRecord, View, ViewTruth, label};
+use pepper_formats::dataset::{PoseRecord, View, ViewTruth, label};
 use pepper_core::camera::Distortion;
 
 use super::scene::{GreenhouseScene, LOCAL_RADIUS_M};
