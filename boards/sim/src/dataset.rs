@@ -309,9 +309,25 @@ impl DatasetSource for SimDataset {
     }
 
     /// The pepper's true centre: the origin of its frame in the scene (the
-    /// aim point plus the placement error).
+    /// aim point plus the placement error); in the greenhouse where the
+    /// plant's sway has it at viewpoint 0 (the `target_centre_m` of the
+    /// shot's `view0.json`).
     fn target_centre(&self, shot: &ShotLabel) -> Result<Option<[f32; 3]>, DatasetError> {
-        let c = self.scene(shot)?.pepper_pose.translation.vector;
+        let c = match self.scene {
+            SimScene::Lab => self.scene(shot)?.pepper_pose.translation.vector,
+            SimScene::Greenhouse => {
+                let scene = self.greenhouse_scene(shot)?;
+                let rest = nalgebra::Point3::from(scene.pepper_pose.translation.vector);
+                let motion = greenhouse::render::view_motion(
+                    &scene,
+                    self.seed,
+                    Self::shot_index(shot),
+                    0,
+                    &self.params,
+                );
+                (motion * rest).coords
+            }
+        };
         Ok(Some([c.x as f32, c.y as f32, c.z as f32]))
     }
 

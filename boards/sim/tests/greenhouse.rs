@@ -76,6 +76,11 @@ fn same_seed_same_bytes_and_files_read_back_equal_the_views() {
             );
             assert!(f == m, "view {}", f.viewpoint);
         }
+        // The target the emulated arm names: view 0's centre, the same from
+        // memory and from the files.
+        let centre = in_memory[0].truth.as_ref().unwrap().target_centre;
+        assert_eq!(a.target_centre(shot).unwrap(), Some(centre));
+        assert_eq!(folder.target_centre(shot).unwrap(), Some(centre));
         // One view alone renders the same as in the shot.
         assert_eq!(a.load_view(shot, 4).unwrap(), in_memory[4]);
     }

@@ -11,7 +11,7 @@ use serde::Serialize;
 use serde_json::Value;
 
 use super::DatasetError;
-use super::view_json::Fields;
+use super::view_json::{Fields, TARGET_CENTRE};
 
 /// The codes of `view<i>_labels.png`: the low seven bits say what the pixel
 /// sees, [`label::SILHOUETTE`] is set where the target alone (its fruit wall
@@ -104,7 +104,6 @@ pub struct ViewTruth {
 /// The `truth` object as written.
 #[derive(Serialize)]
 pub(super) struct JsonTruth<'a> {
-    target_centre: [f32; 3],
     target_pixels: u32,
     silhouette_pixels: u32,
     visible_fraction: f32,
@@ -126,7 +125,6 @@ impl ViewTruth {
 
     pub(super) fn json(&self) -> JsonTruth<'_> {
         JsonTruth {
-            target_centre: self.target_centre,
             target_pixels: self.target_pixels,
             silhouette_pixels: self.silhouette_pixels,
             visible_fraction: self.visible_fraction,
@@ -148,7 +146,8 @@ impl ViewTruth {
         if !t.is_object() {
             return Err(f.bad("truth", format!("{t} is not an object")));
         }
-        let target_centre: [f32; 3] = f.floats(t, "truth.target_centre")?;
+        // The centre is the view's `target_centre_m`, required with a truth.
+        let target_centre: [f32; 3] = f.floats(root, TARGET_CENTRE)?;
         let target_pixels = f.uint(t, "truth.target_pixels", pixels)? as u32;
         let silhouette_pixels = f.uint(t, "truth.silhouette_pixels", pixels)? as u32;
         if target_pixels > silhouette_pixels {
@@ -356,6 +355,12 @@ mod tests {
         let l = shot(tmp.path());
         let ds = FolderDataset::open(tmp.path()).unwrap();
         assert_eq!(ds.load_view(&l, 2).unwrap(), view_with_truth(2));
+        // The centre is written once, as the view's `target_centre_m`, which
+        // names the target to the emulated arm.
+        let json = std::fs::read_to_string(tmp.path().join(l.shot_dir()).join("view0.json"))
+            .unwrap();
+        assert_eq!(json.matches("target_centre").count(), 1, "{json}");
+        assert_eq!(ds.target_centre(&l).unwrap(), Some([0.6, 0.01, 0.9]));
         let mut lab = view_with_truth(0);
         lab.truth = None;
         assert!(!lab.meta().to_json().contains("truth"));
@@ -410,6 +415,10 @@ mod tests {
             (
                 good.replace("\"plant_motion\"", "\"plant_moved\""),
                 "truth.plant_motion",
+            ),
+            (
+                good.replace("\"target_centre_m\"", "\"target_center_m\""),
+                "target_centre_m",
             ),
         ] {
             assert_ne!(bad, good, "{field}: the replacement must apply");

@@ -69,6 +69,8 @@ struct JsonView<'a> {
     depth_scale: f32,
     camera_pose: JsonPose,
     #[serde(skip_serializing_if = "Option::is_none")]
+    target_centre_m: Option<[f32; 3]>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     truth: Option<JsonTruth<'a>>,
 }
 
@@ -110,8 +112,9 @@ impl ViewMeta {
         self.to_json_with(None)
     }
 
-    /// The JSON text with a `truth` object after the pose when `truth` is
-    /// given (the label image is not part of the JSON).
+    /// The JSON text with, when `truth` is given, the target's centre
+    /// (`target_centre_m`, [`read_target_centre`]) and a `truth` object after
+    /// the pose (the label image is not part of the JSON).
     pub fn to_json_with(&self, truth: Option<&ViewTruth>) -> String {
         let k = &self.intrinsics;
         let v = JsonView {
@@ -128,6 +131,7 @@ impl ViewMeta {
                 translation: self.translation,
                 rotation_xyzw: self.rotation_xyzw,
             },
+            target_centre_m: truth.map(|t| t.target_centre),
             truth: truth.map(ViewTruth::json),
         };
         let mut s = serde_json::to_string_pretty(&v).expect("plain structs always serialise");

@@ -92,6 +92,24 @@ pub fn sway(
     ) * Isometry3::from_parts(Translation3::from(-p), UnitQuaternion::identity())
 }
 
+/// The plant's motion at viewpoint `viewpoint` of acquisition `shot` (0
+/// for the main set, 1 + k for repetition k): a point of the plant at rest
+/// at `p` is at `motion * p` in that view.
+pub fn view_motion(
+    scene: &GreenhouseScene,
+    seed: u64,
+    shot: u64,
+    viewpoint: u8,
+    params: &SimParams,
+) -> Isometry3<f64> {
+    let index = shot * 16 + viewpoint as u64;
+    sway(
+        scene,
+        &mut stream(seed, scene.pepper.id, Purpose::GhView, index + 2000),
+        params,
+    )
+}
+
 /// What a pixel's surface is made of.
 struct Surface {
     albedo: Vector3<f64>,
@@ -272,11 +290,7 @@ pub fn render_view(
     let mut arm = stream(seed, id, Purpose::GhView, index + 1000);
     let (reported, arm_pose) = arm_camera(scene.aim, rig, viewpoint, &mut arm, params);
     let true_pose = arm_pose * scene.hand_eye;
-    let motion = sway(
-        scene,
-        &mut stream(seed, id, Purpose::GhView, index + 2000),
-        params,
-    );
+    let motion = view_motion(scene, seed, shot, viewpoint, params);
     let k = rig.intrinsics;
     let (w, h) = (k.width as usize, k.height as usize);
     let world_to_cam = true_pose.inverse();
