@@ -205,6 +205,17 @@ fn occlusion_from_viewpoint_0_follows_the_documented_distribution() {
         "{close} of {}: {drawn:?} vs {measured:?}",
         shots.len()
     );
+    // Spread over 0-80 %: every 20 % band holds shots (Beta(1.5, 1.5) on
+    // 0..0.8 puts 16 % of them in each outer band and 34 % in each inner
+    // one, so 3 of 48 is far below the expected 7.8 and 16.3).
+    let mut bands = [0usize; 4];
+    for &m in &measured {
+        bands[((m / 0.2).floor().max(0.0) as usize).min(3)] += 1;
+    }
+    assert!(
+        bands.iter().all(|&n| n >= 3),
+        "bands {bands:?}: {measured:?}"
+    );
     // Empirical CDFs near Beta(a, b) scaled to occlusion_max (Kolmogorov-
     // Smirnov distance; 0.24 is the 1 % critical value for 48 samples).
     let [a, b] = g.occlusion_beta;

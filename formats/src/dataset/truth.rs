@@ -357,8 +357,8 @@ mod tests {
         assert_eq!(ds.load_view(&l, 2).unwrap(), view_with_truth(2));
         // The centre is written once, as the view's `target_centre_m`, which
         // names the target to the emulated arm.
-        let json = std::fs::read_to_string(tmp.path().join(l.shot_dir()).join("view0.json"))
-            .unwrap();
+        let json =
+            std::fs::read_to_string(tmp.path().join(l.shot_dir()).join("view0.json")).unwrap();
         assert_eq!(json.matches("target_centre").count(), 1, "{json}");
         assert_eq!(ds.target_centre(&l).unwrap(), Some([0.6, 0.01, 0.9]));
         let mut lab = view_with_truth(0);

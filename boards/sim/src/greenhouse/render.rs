@@ -6,8 +6,8 @@
 //! truth (labels, visible fraction, neighbours, true poses).
 
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
-use pepper_formats::dataset::{PoseRecord, View, ViewTruth, label};
 use pepper_core::camera::Distortion;
+use pepper_formats::dataset::{PoseRecord, View, ViewTruth, label};
 
 use super::scene::{GreenhouseScene, LOCAL_RADIUS_M};
 use crate::mesh::{Material, Mesh};
