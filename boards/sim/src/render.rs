@@ -102,8 +102,7 @@ impl ShadowMap {
     /// depth bias grows at grazing light to avoid shadow acne.
     pub fn lit(&self, p: &Vector3<f64>, ndl: f64) -> f64 {
         let [x, y, key] = self.project(p);
-        let c = ndl.abs().clamp(0.05, 1.0);
-        let bias = (SHADOW_BIAS_M as f64 * (1.0 + 2.0 * (1.0 - c * c).sqrt() / c)).min(0.02) as f32;
+        let bias = slope_bias(ndl);
         // 2x2 percentage-closer filter around the sample point.
         let (x0, y0) = ((x - 0.5).floor() as i64, (y - 0.5).floor() as i64);
         let mut lit = 0;
@@ -119,6 +118,15 @@ impl ShadowMap {
             }
         }
         lit as f64 / 4.0
+    }
+
+    /// As [`ShadowMap::lit`], but the 2x2 samples weighted by where `p`
+    /// falls between texels (bilinear), so that a shadow's edge is a ramp
+    /// one texel wide instead of a staircase where the map's texels project
+    /// long on the surface (the greenhouse's sun on leaves at grazing
+    /// incidence).
+    pub fn lit_bilinear(&self, p: &Vector3<f64>, ndl: f64) -> f64 {
+        self.lit_soft(p, 0, 1, slope_bias(ndl))
     }
 
     /// Fraction of the light reaching `p` over a percentage-closer filter
@@ -160,6 +168,14 @@ impl ShadowMap {
         }
         f64::from(lit / all.max(1e-6))
     }
+}
+
+/// The depth bias of a shadow-map lookup on a surface at `ndl` (the cosine
+/// between its normal and the light): [`SHADOW_BIAS_M`], more at grazing
+/// incidence, at most 2 cm.
+fn slope_bias(ndl: f64) -> f32 {
+    let c = ndl.abs().clamp(0.05, 1.0);
+    (SHADOW_BIAS_M as f64 * (1.0 + 2.0 * (1.0 - c * c).sqrt() / c)).min(0.02) as f32
 }
 
 /// The commanded camera (what the robot reports, written to the JSON) and

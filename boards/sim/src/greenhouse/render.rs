@@ -412,7 +412,7 @@ pub fn render_view(
             // explicit leaves.
             let sun = match &maps.sun {
                 Some(map) if ndl > 0.0 || surf.transmit.x > 0.0 => {
-                    let lit = map.lit(&rest, ndl);
+                    let lit = map.lit_bilinear(&rest, ndl);
                     if lit > 0.0 {
                         let skip = sphere_span(&p, &s, &centre, LOCAL_RADIUS_M);
                         light.sun_at(&p, skip, lit)
