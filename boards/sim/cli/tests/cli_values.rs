@@ -59,6 +59,41 @@ fn bad_flags_and_params_are_refused() {
         "{err}"
     );
     assert!(!d.path().join("x.png").exists());
+    // The greenhouse's keys are named with their table, its scene by name.
+    std::fs::write(&params, "[greenhouse]\nocclusion_max = 0.99\n").unwrap();
+    let o = sim(&[
+        "preview",
+        "--params",
+        params.to_str().unwrap(),
+        "--out",
+        d.path().join("x.png").to_str().unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && err.contains("greenhouse.occlusion_max") && err.contains("0.95"),
+        "{err}"
+    );
+    let o = sim(&["dataset", "--out", "x", "--scene", "forest"]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && err.contains("--scene") && err.contains("greenhouse"),
+        "{err}"
+    );
+    let o = sim(&[
+        "arm",
+        "--port",
+        "p",
+        "--dataset",
+        "sim-greenhouse:two",
+        "--spool",
+        "s",
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && err.contains("sim-greenhouse:SEED"),
+        "{err}"
+    );
+    assert!(!d.path().join("x.png").exists());
     // A profile the agent refuses is refused here too.
     let board = d.path().join("b.toml");
     let text = include_str!("../../../sim.toml").replace("height = 480", "height = 2");
