@@ -227,7 +227,7 @@ pub struct Pepper {
     pub id: u32,
     /// Variety.
     pub variety: Variety,
-    /// Maturity class (2..=4).
+    /// Maturity class (2..=4; 1..=4 for a greenhouse neighbour).
     pub class: u8,
     /// The true coloured fraction of the body surface.
     pub coloured_fraction: f64,
@@ -243,10 +243,12 @@ pub struct Pepper {
     pub look: PepperLook,
 }
 
-/// The coloured-fraction range of a maturity class (paper Table 1), with a
-/// 0.5 % margin inside the class boundaries.
+/// The coloured-fraction range of a maturity class (paper Table 1; class 1,
+/// more than 95 % green, from the paper's section 4), with a 0.5 % margin
+/// inside the class boundaries.
 pub fn class_fraction_range(class: u8) -> (f64, f64) {
     match class {
+        1 => (0.0, 0.045),
         2 => (0.055, 0.495),
         3 => (0.505, 0.945),
         _ => (0.955, 1.0),
@@ -353,8 +355,13 @@ impl Pepper {
     /// The body mesh in the pepper frame (centre at the origin, z up); the
     /// attribute is the standardised ripening field.
     pub fn body_mesh(&self) -> Mesh {
+        self.body_mesh_with(BODY_GRID)
+    }
+
+    /// [`Pepper::body_mesh`] on a `(around, along)` grid (coarser for fruit
+    /// far from the camera).
+    pub fn body_mesh_with(&self, (nt, np): (usize, usize)) -> Mesh {
         let mut m = Mesh::default();
-        let (nt, np) = BODY_GRID;
         m.add_grid(nt, np, true, Material::Pepper, |u, v| {
             let theta = u * TAU;
             let phi = -FRAC_PI_2 + v * PI;
@@ -367,11 +374,17 @@ impl Pepper {
 
     /// Body plus calyx, in the pepper frame.
     pub fn mesh(&self) -> Mesh {
-        let mut m = self.body_mesh();
+        self.mesh_with(BODY_GRID, (40, 6))
+    }
+
+    /// Body plus calyx on the given grids (body as in
+    /// [`Pepper::body_mesh_with`], calyx around and out).
+    pub fn mesh_with(&self, body: (usize, usize), (ct, cr): (usize, usize)) -> Mesh {
+        let mut m = self.body_mesh_with(body);
         let s = &self.shape;
         let sepals = s.calyx_sepals as f64;
         let mut calyx = Mesh::default();
-        calyx.add_grid(40, 6, true, Material::Calyx, |u, v| {
+        calyx.add_grid(ct, cr, true, Material::Calyx, |u, v| {
             let theta = u * TAU;
             let lobe = 0.7 + 0.3 * (0.5 + 0.5 * (sepals * theta).cos()).powf(0.6);
             let r = s.calyx_radius * lobe * v;

@@ -9,14 +9,16 @@ use pepper_formats::VarietyChoice;
 use pepper_formats::dataset::Subset;
 use pepper_formats::dataset::{DatasetSource, write_rgb8};
 use pepper_formats::safe_write::{FileKind, ForceArg};
-use pepper_sim::preview::{contact_sheet, depth_false_colour, mask_overlay};
+use pepper_sim::preview::{
+    contact_sheet, depth_false_colour, labels_overlay, mask_overlay, side_by_side,
+};
 use pepper_sim::rig::profile_or_default;
-use pepper_sim::{Rig, SimDataset, SimParams, quality, write_dataset};
+use pepper_sim::{Rig, SimDataset, SimParams, SimScene, quality, write_dataset};
 
 #[derive(Parser)]
 #[command(
     name = "pepper-sim",
-    about = "Simulated pepper lab: datasets and previews"
+    about = "Simulated pepper lab and greenhouse: datasets and previews"
 )]
 struct Cli {
     #[command(subcommand)]
@@ -39,6 +41,27 @@ struct Common {
     /// Which varieties.
     #[arg(long, value_enum, default_value = "both")]
     variety: VarietyChoice,
+    /// The scene [default: lab; `preview` without it shows both side by side].
+    #[arg(long, value_enum)]
+    scene: Option<SceneArg>,
+}
+
+/// `--scene` values.
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum SceneArg {
+    /// The paper's lab (`sim:SEED`).
+    Lab,
+    /// A glasshouse row (`sim-greenhouse:SEED`).
+    Greenhouse,
+}
+
+impl From<SceneArg> for SimScene {
+    fn from(s: SceneArg) -> Self {
+        match s {
+            SceneArg::Lab => SimScene::Lab,
+            SceneArg::Greenhouse => SimScene::Greenhouse,
+        }
+    }
 }
 
 #[derive(Subcommand)]
@@ -53,7 +76,8 @@ enum Command {
         #[command(flatten)]
         common: Common,
     },
-    /// Write a contact sheet (one pepper per variety and class).
+    /// Write a contact sheet (one pepper per variety and class; without
+    /// `--scene`, the lab and the greenhouse side by side).
     Preview {
         /// Output PNG.
         #[arg(long)]
@@ -64,7 +88,8 @@ enum Command {
         #[command(flatten)]
         force: ForceArg,
     },
-    /// Write full-resolution pictures (colour, false-colour depth, mask) of one shot.
+    /// Write full-resolution pictures (colour, false-colour depth, mask or
+    /// labels) of one shot.
     Frames {
         /// Output folder.
         #[arg(long)]
@@ -101,6 +126,10 @@ impl Common {
 }
 
 fn open(c: &Common) -> Result<SimDataset> {
+    open_in(c, c.scene.map_or(SimScene::Lab, SimScene::from))
+}
+
+fn open_in(c: &Common, scene: SimScene) -> Result<SimDataset> {
     let rig = Rig::from_profile(&profile_or_default(c.board.as_deref())?);
     let params = match &c.params {
         Some(p) => {
@@ -111,7 +140,7 @@ fn open(c: &Common) -> Result<SimDataset> {
         None => SimParams::default(),
     };
     let variety = c.variety.only();
-    Ok(SimDataset::new(c.seed, variety, params, rig))
+    Ok(SimDataset::new_in(scene, c.seed, variety, params, rig))
 }
 
 fn main() -> std::process::ExitCode {
@@ -167,8 +196,13 @@ fn run(cli: Cli) -> Result<()> {
         }
         Command::Preview { out, common, force } => {
             force.on(common.guard()).check_as(&out, FileKind::Png)?;
-            let ds = open(&common)?;
-            let sheet = contact_sheet(&ds)?;
+            let sheet = match common.scene {
+                Some(scene) => contact_sheet(&open_in(&common, scene.into())?)?,
+                None => side_by_side(
+                    &open_in(&common, SimScene::Lab)?,
+                    &open_in(&common, SimScene::Greenhouse)?,
+                )?,
+            };
             write_rgb8(&out, sheet.width as u32, sheet.height as u32, &sheet.rgb)?;
             eprintln!("wrote {}", out.display());
         }
@@ -189,15 +223,15 @@ fn run(cli: Cli) -> Result<()> {
                 .copied()
             else {
                 bail!(
-                    "no shot of pepper {pepper} repetition {repetition:?} in sim:{}",
-                    common.seed
+                    "no shot of pepper {pepper} repetition {repetition:?} in {}",
+                    ds.describe()
                 );
             };
             let name =
                 |viewpoint: u8, s: &str| out.join(format!("p{pepper}_view{viewpoint}_{s}.png"));
-            // Every picture's path, before any is rendered.
+            // Every picture's path (labels: greenhouse shots), before any is rendered.
             for viewpoint in 0..pepper_formats::dataset::VIEWPOINTS {
-                for s in ["color", "depth", "mask"] {
+                for s in ["color", "depth", "mask", "labels"] {
                     guard.check_as(&name(viewpoint, s), FileKind::Png)?;
                 }
             }
@@ -208,6 +242,18 @@ fn run(cli: Cli) -> Result<()> {
                 write_rgb8(&name("color"), w, h, &v.rgb)?;
                 write_rgb8(&name("depth"), w, h, &depth_false_colour(&v))?;
                 write_rgb8(&name("mask"), w, h, &mask_overlay(&v))?;
+                if let Some(t) = &v.truth {
+                    write_rgb8(&name("labels"), w, h, &labels_overlay(&v))?;
+                    eprintln!(
+                        "  view {}: visible fraction {:.3} ({} of {} px), neighbours {:?}, drawn occlusion {:.3}",
+                        v.viewpoint,
+                        t.visible_fraction,
+                        t.target_pixels,
+                        t.silhouette_pixels,
+                        t.neighbour_classes,
+                        t.occlusion_drawn
+                    );
+                }
             }
             eprintln!(
                 "pepper {pepper}: {} class {}, coloured fraction {:.3}",
