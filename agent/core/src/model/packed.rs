@@ -730,12 +730,12 @@ mod tests {
                 let got = Forest::new(&bytes, &s0);
                 assert_eq!(got.is_ok(), pre_order, "{links:?}: {got:?}");
                 // Next combination.
-                for i in 0..size as usize {
-                    idx[i] += 1;
-                    if idx[i] < choices(i as u32).len() {
+                for (i, d) in idx.iter_mut().enumerate().take(size as usize) {
+                    *d += 1;
+                    if *d < choices(i as u32).len() {
                         continue 'all;
                     }
-                    idx[i] = 0;
+                    *d = 0;
                 }
                 break;
             }
