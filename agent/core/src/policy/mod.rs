@@ -13,12 +13,16 @@
 //! trainer's evaluation and the Cortex-M example from their tables
 //! ([`Rule::run`]). What a rule sees of a view is an [`Observation`]; what it
 //! concluded, a [`Decided`]; what it keeps of a pepper between views, a
-//! [`Progress`].
+//! [`Progress`]. Both price a view by its move time, the board's `t_av` or
+//! the estimate of what the arm's moves take ([`move_times`]), through
+//! [`PaperRule::move_times`].
 
 pub mod learned;
+pub mod move_times;
 pub mod paper;
 
 pub use learned::{LearnedRule, LearnedStep};
+pub use move_times::{MoveTimeSettings, MoveTimes};
 pub use paper::{Costs, Eq1, PaperRule, PaperStep};
 
 use crate::model::{Classification, N_COMPONENTS};
