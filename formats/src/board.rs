@@ -5,8 +5,12 @@
 //! a whole (the six viewpoints of the paper, positive focal lengths, finite
 //! non-negative costs and times) before anything uses it.
 
-use crate::ranges::{FPS, FRAME_SIDE, FRAME_TIMEOUT_S, MOVE_TIME_S, SETTLE_TIME_S};
+use crate::ranges::{
+    FPS, FRAME_SIDE, FRAME_TIMEOUT_S, MOVE_TIME_S, MOVES_DEAD_BAND, MOVES_MAX_RATIO,
+    MOVES_MIN_RATIO, MOVES_OUTLIER_RATIO, MOVES_PRIOR_WEIGHT, MOVES_WINDOW, SETTLE_TIME_S,
+};
 use pepper_core::camera::{Distortion, Intrinsics};
+use pepper_core::policy::move_times::MoveTimeSettings;
 use pepper_core::policy::paper::Costs;
 use pepper_core::protocol::CanIds;
 use pepper_core::segment::SegmentParams;
@@ -40,6 +44,10 @@ pub struct BoardProfile {
     /// How the agent decides on additional views (`[decision]`, optional).
     #[serde(default)]
     pub decision: DecisionProfile,
+    /// How the agent estimates the move times the arm reports (`[moves]`,
+    /// optional; `pepper_core::policy::move_times`, `docs/runtime.md`).
+    #[serde(default)]
+    pub moves: MoveTimeSettings,
 }
 
 /// The `[decision]` section.
@@ -486,6 +494,29 @@ impl BoardProfile {
                 format!("{m} is not in 0..=5"),
             );
         }
+        let mv = &self.moves;
+        for (key, v, range) in [
+            ("prior_weight", mv.prior_weight, MOVES_PRIOR_WEIGHT),
+            ("outlier_ratio", mv.outlier_ratio, MOVES_OUTLIER_RATIO),
+            ("dead_band", mv.dead_band, MOVES_DEAD_BAND),
+            ("min_ratio", mv.min_ratio, MOVES_MIN_RATIO),
+            ("max_ratio", mv.max_ratio, MOVES_MAX_RATIO),
+        ] {
+            if let Err(why) = crate::ranges::within(v, &range, key) {
+                return bad(format!("moves.{key}"), why);
+            }
+        }
+        if !MOVES_WINDOW.contains(&mv.window) {
+            return bad(
+                "moves.window".into(),
+                format!(
+                    "{} must lie in {}..={}",
+                    mv.window,
+                    MOVES_WINDOW.start(),
+                    MOVES_WINDOW.end()
+                ),
+            );
+        }
         for v in Variety::ALL {
             if let Err(e) = self.segment.for_variety(v).validate() {
                 return bad(format!("segment.{v}"), e.to_string());
@@ -580,6 +611,26 @@ mod tests {
     }
 
     #[test]
+    fn move_time_settings_default_and_read() {
+        let b = BoardProfile::load(&repo_file("sim.toml")).unwrap();
+        assert_eq!(b.moves, MoveTimeSettings::default());
+        let text = sim_text().replace(
+            "[link]",
+            "[moves]\nestimate = false\nprior_weight = 10\nwindow = 5\n\n[link]",
+        );
+        let m = BoardProfile::from_toml(&text, Path::new("x.toml"))
+            .unwrap()
+            .moves;
+        assert!(!m.estimate && m.prior_weight == 10.0 && m.window == 5);
+        assert_eq!(m.dead_band, MoveTimeSettings::default().dead_band);
+        let bad = text.replace("window = 5", "windw = 5");
+        let e = BoardProfile::from_toml(&bad, Path::new("x.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("x.toml") && e.contains("windw"), "{e}");
+    }
+
+    #[test]
     fn sawyer_profile_loads_with_unmeasured_times() {
         let b = BoardProfile::load(&repo_file("sawyer-d435.toml")).unwrap();
         assert!(
@@ -668,6 +719,32 @@ mod tests {
                 "move_time_s = 6.5",
                 "move_time_s = inf",
                 "viewpoints[1].move_time_s",
+            ),
+            (
+                "[link]",
+                "[moves]\nprior_weight = -1\n\n[link]",
+                "moves.prior_weight",
+            ),
+            ("[link]", "[moves]\nwindow = 0\n\n[link]", "moves.window"),
+            (
+                "[link]",
+                "[moves]\noutlier_ratio = 0.5\n\n[link]",
+                "moves.outlier_ratio",
+            ),
+            (
+                "[link]",
+                "[moves]\ndead_band = nan\n\n[link]",
+                "moves.dead_band",
+            ),
+            (
+                "[link]",
+                "[moves]\nmin_ratio = 1.5\n\n[link]",
+                "moves.min_ratio",
+            ),
+            (
+                "[link]",
+                "[moves]\nmax_ratio = 1e9\n\n[link]",
+                "moves.max_ratio",
             ),
         ];
         for (from, to, key) in cases {
