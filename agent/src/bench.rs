@@ -235,7 +235,7 @@ pub fn bench(opts: &BenchOptions) -> Result<BenchReport> {
     let params = setup.segment_params();
     let config = crate::classifier::ClassifierConfig::from_setup(&setup);
     let policy = setup.model.policy();
-    let rule = config.decision(&setup.model, &policy)?;
+    let rule = config.decision(&setup.model, &policy, config.move_times)?;
     let opened = open(&opts.dataset, variety)?;
     let source = &opened.source;
     let shots: Vec<_> = source

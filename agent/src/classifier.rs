@@ -62,7 +62,7 @@ pub struct ClassifierConfig {
     pub segment: SegmentParams,
     /// Costs for the model's variety.
     pub costs: Costs,
-    /// Move times `t_av` of viewpoints 1..=5, s.
+    /// The board's move times `t_av` of viewpoints 1..=5, s.
     pub move_times: [f64; CANDIDATES],
     /// The rule that decides on additional views.
     pub rule: DecisionRule,
@@ -70,16 +70,20 @@ pub struct ClassifierConfig {
 
 impl ClassifierConfig {
     /// The core's decision rule this configuration names, over `model`'s
-    /// regression and `policy` (the model's policy section, borrowed).
+    /// regression and `policy` (the model's policy section, borrowed), with
+    /// views priced at `move_times` (s, viewpoints 1..=5: the board's
+    /// [`ClassifierConfig::move_times`], or what the arm's moves take,
+    /// `pepper_core::policy::move_times`).
     pub fn decision<'m>(
         &self,
         model: &ModelFile,
         policy: &'m Option<pepper_core::policy::learned::Policy<'m>>,
+        move_times: [f64; CANDIDATES],
     ) -> Result<Rule<'m>, ClassifyError> {
         let paper = PaperRule {
             regression: model.model().regression(),
             costs: self.costs,
-            move_times: self.move_times,
+            move_times,
         };
         Ok(match self.rule {
             DecisionRule::Paper => Rule::Paper(paper),
@@ -119,6 +123,9 @@ pub struct PepperClassifier {
     buffers: PerceptionBuffers,
     /// The rule's memory of the pepper in progress (none before its view 0).
     progress: Option<Progress>,
+    /// The move times views are priced at, s (the board's unless
+    /// [`PepperClassifier::price_moves`] said otherwise).
+    move_times: [f64; CANDIDATES],
 }
 
 impl PepperClassifier {
@@ -136,7 +143,23 @@ impl PepperClassifier {
             config,
             buffers: PerceptionBuffers::new(width, height)?,
             progress: None,
+            move_times: config.move_times,
         })
+    }
+
+    /// Prices the views of the peppers that follow at `move_times` (s,
+    /// viewpoints 1..=5) instead of the board's: `run` passes what the
+    /// arm's moves take (`pepper_core::policy::MoveTimes::priced`) with each
+    /// view. Set it before a pepper's view 0 and keep it for its later views:
+    /// the learned policy's plan and the robot time it reports assume one
+    /// price per viewpoint for the pepper.
+    pub fn price_moves(&mut self, move_times: [f64; CANDIDATES]) {
+        self.move_times = move_times;
+    }
+
+    /// The move times views are priced at, s.
+    pub fn move_times(&self) -> [f64; CANDIDATES] {
+        self.move_times
     }
 
     /// The segmentation mask of the last frame classified (`width *
@@ -221,7 +244,9 @@ impl PepperClassifier {
             colour,
         };
         let policy = self.model.policy();
-        let rule = self.config.decision(&self.model, &policy)?;
+        let rule = self
+            .config
+            .decision(&self.model, &policy, self.move_times)?;
         let (first, progress) = rule.first(&seen, &view0);
         self.progress = Some(progress);
         let first = FirstLook {
@@ -257,7 +282,9 @@ impl PepperClassifier {
             coloured_share: colour::coloured_share(self.buffers.filtered(), variety),
         };
         let policy = self.model.policy();
-        let rule = self.config.decision(&self.model, &policy)?;
+        let rule = self
+            .config
+            .decision(&self.model, &policy, self.move_times)?;
         let decided = rule.next(&mut progress, viewpoint, &seen)?;
         self.progress = Some(progress);
         let later = LaterLook {

@@ -428,6 +428,8 @@ async fn demo_in(
         arrival_timeout: Some(Duration::from_secs_f64(
             (2.0 * 11.29 * opts.time_scale).max(0.5) + 2.0,
         )),
+        // The emulated arm's clock (0: instant moves, not timed).
+        arm_time_scale: opts.time_scale,
         #[cfg(feature = "rerun")]
         rerun: None,
     };

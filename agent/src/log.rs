@@ -77,12 +77,49 @@ pub struct LaterView {
     pub viewpoint: u8,
     /// From sending MoveTo to Arrived (or giving up).
     pub move_ms: Option<f64>,
+    /// The move time this view was priced at, s of the arm's clock (the
+    /// pepper's [`LoggedMoveTimes::priced_s`] for the viewpoint).
+    pub priced_s: Option<f64>,
+    /// The time the move took, s of the arm's clock (`move_ms` divided by
+    /// the arm's time scale; none when it did not arrive).
+    pub took_s: Option<f64>,
     /// Reading the frame (none when the move failed).
     pub capture_ms: Option<f64>,
     /// The merged cloud's perception and vote (none when it failed).
     pub view: Option<ViewTimings>,
     /// The decision after it.
     pub decide_ms: Option<f64>,
+}
+
+/// The move times a pepper was priced at, and what they rest on (at the
+/// pepper's start; viewpoints 1..=5).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct LoggedMoveTimes {
+    /// The times both rules priced, s: the board's, or the estimate where it
+    /// lies outside the dead band (`pepper_core::policy::move_times`).
+    pub priced_s: [f64; 5],
+    /// The running estimates, s.
+    pub estimate_s: [f64; 5],
+    /// The moves each estimate rests on.
+    pub moves: [u32; 5],
+}
+
+impl LoggedMoveTimes {
+    /// The time `viewpoint` (1..=5) was priced at; none for another id.
+    pub fn priced_at(&self, viewpoint: u8) -> Option<f64> {
+        let i = usize::from(viewpoint).checked_sub(1)?;
+        self.priced_s.get(i).copied()
+    }
+}
+
+impl From<&pepper_core::policy::MoveTimes> for LoggedMoveTimes {
+    fn from(t: &pepper_core::policy::MoveTimes) -> Self {
+        LoggedMoveTimes {
+            priced_s: t.priced(),
+            estimate_s: t.estimate(),
+            moves: t.moves(),
+        }
+    }
 }
 
 /// One step of the learned policy, as logged.
@@ -183,6 +220,8 @@ pub struct LogRecord {
     pub entropies: Option<[f64; 5]>,
     /// The learned policy's step after each view (empty for the paper's rule).
     pub steps: Vec<LoggedStep>,
+    /// The move times the pepper was priced at, and their estimates.
+    pub move_times: LoggedMoveTimes,
     /// The verdict, when one was sent.
     pub verdict: Option<LoggedVerdict>,
     /// A move was decided but did not complete.
@@ -258,6 +297,11 @@ mod tests {
             chosen_box: Some(2),
             entropies: Some([0.0; 5]),
             steps: Vec::new(),
+            move_times: LoggedMoveTimes {
+                priced_s: [6.5, 11.29, 8.5, 11.29, 6.5],
+                estimate_s: [6.5, 11.29, 8.5, 11.29, 6.5],
+                moves: [0; 5],
+            },
             verdict: Some(LoggedVerdict {
                 mature: true,
                 certainty: 0.75,

@@ -32,6 +32,9 @@ pub struct RunOptions {
     pub spool: Option<PathBuf>,
     /// Arrival timeout for every move, overriding twice the move time + 5 s.
     pub arrival_timeout: Option<Duration>,
+    /// The arm's moves take this multiple of the real time they stand for
+    /// (`--arm-time-scale`, 1 for a real arm; [`SessionConfig::arm_time_scale`]).
+    pub arm_time_scale: f64,
     /// The visual log (`--rerun`, `--rerun-connect`), if any.
     #[cfg(feature = "rerun")]
     pub rerun: Option<pepper_visual::RerunTarget>,
@@ -77,6 +80,7 @@ pub async fn run(opts: RunOptions, mut shutdown: watch::Receiver<bool>) -> Resul
     };
     let mut cfg = SessionConfig::with_nonce(fresh_nonce());
     cfg.arrival_timeout = opts.arrival_timeout;
+    cfg.arm_time_scale = opts.arm_time_scale;
     let server = Server::new(
         link,
         Worker {

@@ -1,6 +1,9 @@
 //! The agent's side of `run`: classify each presented pepper (viewpoint 0,
 //! eq. 1, the chosen viewpoint if it pays), answer with a `Verdict`, and log
-//! one line per pepper. The [`Conversation`] does the talking.
+//! one line per pepper. The [`Conversation`] does the talking. Each move the
+//! arm makes updates the estimate of its viewpoint's move time
+//! ([`MoveTimes`]); a pepper's views are priced at the estimates as they
+//! stood when it started.
 
 use std::time::Instant as StdInstant;
 
@@ -14,16 +17,17 @@ use super::conversation::{
     unix_ms,
 };
 use super::log::{
-    DecisionLog, LaterView, LogRecord, LoggedStep, LoggedTarget, LoggedVerdict, Outcome,
-    PepperTimings,
+    DecisionLog, LaterView, LogRecord, LoggedMoveTimes, LoggedStep, LoggedTarget, LoggedVerdict,
+    Outcome, PepperTimings,
 };
 use super::results::{Classified, FirstLook, LaterLook};
 use super::visual::{self, VisualLog};
 use crate::link::Reconnect;
 use crate::link::endpoint::Endpoint;
 use nalgebra::Isometry3;
-use pepper_core::policy::Decided;
+use pepper_core::policy::{Decided, MoveTimes};
 use pepper_core::protocol::{Classify, ErrorCode, ErrorReport, Message, Verdict, Viewpoints};
+use pepper_core::viewpoint::CANDIDATES;
 use pepper_formats::board::BoardProfile;
 
 /// What a session did.
@@ -90,6 +94,15 @@ pub enum StepResult {
     Extra(Result<LaterLook, StepError>),
 }
 
+/// What the blocking task is given for one view.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ViewInput {
+    /// The viewpoint to take (0: a new pepper).
+    pub viewpoint: u8,
+    /// The move times the pepper's views are priced at, s (viewpoints 1..=5).
+    pub move_times: [f64; CANDIDATES],
+}
+
 /// What the blocking task returns for one view.
 pub struct StepOutcome {
     capture_ms: f64,
@@ -108,6 +121,9 @@ pub struct Job {
     certainties: Vec<f64>,
     /// The learned policy's step after each view, when it decides.
     steps: Vec<LoggedStep>,
+    /// The move times its views are priced at (the estimates when it
+    /// started).
+    move_times: LoggedMoveTimes,
     timings: PepperTimings,
 }
 
@@ -118,10 +134,14 @@ pub struct Classifying {
     /// `paper` or `learned`.
     policy: &'static str,
     stats: SessionStats,
+    /// What the arm's moves take, per viewpoint.
+    moves: MoveTimes,
+    /// Measured move times are divided by this ([`SessionConfig::arm_time_scale`]).
+    arm_time_scale: f64,
 }
 
 impl Classifying {
-    fn new_job(classify: Classify, controller_nonce: u64) -> Job {
+    fn new_job(&self, classify: Classify, controller_nonce: u64) -> Job {
         Job {
             classify,
             controller_nonce,
@@ -131,8 +151,35 @@ impl Classifying {
             views: Vec::new(),
             certainties: Vec::new(),
             steps: Vec::new(),
+            move_times: LoggedMoveTimes::from(&self.moves),
             timings: PepperTimings::default(),
         }
+    }
+
+    /// A move to `viewpoint` arrived after `move_ms` of real time: the
+    /// estimate of its move time learns it. Returns the time on the arm's
+    /// clock, s.
+    fn moved(&mut self, viewpoint: u8, move_ms: f64) -> Option<f64> {
+        // An arm whose moves are instant (time scale 0) tells nothing.
+        if self.arm_time_scale <= 0.0 {
+            return None;
+        }
+        let took_s = move_ms / 1e3 / self.arm_time_scale;
+        let before = self.moves.priced();
+        let estimate = self.moves.observe(viewpoint, took_s)?;
+        let i = usize::from(viewpoint) - 1;
+        let priced = self.moves.priced()[i];
+        tracing::debug!(viewpoint, took_s, estimate, priced, "move time");
+        if priced != before[i] {
+            tracing::info!(
+                viewpoint,
+                board_s = self.moves.board()[i],
+                priced_s = priced,
+                moves = self.moves.moves()[i],
+                "move time priced anew"
+            );
+        }
+        Some(took_s)
     }
 
     /// The reply with the last decision (`degraded` when a decided view was
@@ -227,6 +274,7 @@ impl Classifying {
             chosen_box: job.first.map(|f| f.paper.viewpoint),
             entropies: job.first.map(|f| f.entropies),
             steps: job.steps.clone(),
+            move_times: job.move_times,
             verdict,
             degraded,
             reason,
@@ -241,8 +289,7 @@ impl Classifying {
 impl Handler for Classifying {
     type Worker = Worker;
     type Job = Job;
-    /// The viewpoint to take (0: a new pepper).
-    type StepInput = u8;
+    type StepInput = ViewInput;
     type Step = StepOutcome;
 
     fn role(&self) -> &'static str {
@@ -254,7 +301,7 @@ impl Handler for Classifying {
         c: &Classify,
         controller_nonce: u64,
     ) -> Result<(Job, Isometry3<f32>), ErrorReport> {
-        let job = Self::new_job(c.clone(), controller_nonce);
+        let job = self.new_job(c.clone(), controller_nonce);
         let checked = c
             .camera
             .to_isometry()
@@ -274,11 +321,19 @@ impl Handler for Classifying {
         }
     }
 
-    fn step_input(&self, job: &Job, viewpoint: u8) -> u8 {
-        if job.first.is_none() { 0 } else { viewpoint }
+    fn step_input(&self, job: &Job, viewpoint: u8) -> ViewInput {
+        ViewInput {
+            viewpoint: if job.first.is_none() { 0 } else { viewpoint },
+            move_times: job.move_times.priced_s,
+        }
     }
 
-    fn step(worker: &mut Worker, viewpoint: u8, request: &CaptureRequest) -> StepOutcome {
+    fn step(worker: &mut Worker, input: ViewInput, request: &CaptureRequest) -> StepOutcome {
+        let ViewInput {
+            viewpoint,
+            move_times,
+        } = input;
+        worker.classifier.price_moves(move_times);
         let first = viewpoint == 0;
         let t = StdInstant::now();
         let frame = worker.camera.capture(request);
@@ -337,9 +392,12 @@ impl Handler for Classifying {
                 self.decided(job, first.decided)
             }
             StepResult::Extra(result) => {
+                let took_s = move_ms.and_then(|ms| self.moved(viewpoint, ms));
                 let mut later = LaterView {
                     viewpoint,
                     move_ms,
+                    priced_s: job.move_times.priced_at(viewpoint),
+                    took_s,
                     capture_ms: Some(step.capture_ms),
                     view: None,
                     decide_ms: None,
@@ -374,6 +432,10 @@ impl Handler for Classifying {
         job.timings.record_later(LaterView {
             viewpoint,
             move_ms,
+            priced_s: job.move_times.priced_at(viewpoint),
+            // It did not arrive: how long it would have taken is unknown,
+            // and the estimate does not learn from it.
+            took_s: None,
             capture_ms: None,
             view: None,
             decide_ms: None,
@@ -402,7 +464,7 @@ impl Handler for Classifying {
     }
 
     fn abandon_queued(&mut self, c: &Classify, controller_nonce: u64, why: Abandon) {
-        let job = Self::new_job(c.clone(), controller_nonce);
+        let job = self.new_job(c.clone(), controller_nonce);
         self.abandon(job, why);
     }
 }
@@ -430,6 +492,8 @@ impl<L: Reconnect> Server<L> {
             variety: worker.classifier.model().parts().variety.to_string(),
             policy: config.rule.name(),
             stats: SessionStats::default(),
+            moves: MoveTimes::new(config.move_times, board.moves),
+            arm_time_scale: cfg.arm_time_scale,
         };
         Server {
             conversation: Conversation::new(link, handler, board, cfg),

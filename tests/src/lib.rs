@@ -363,6 +363,13 @@ pub struct RunSpec {
     pub fault_seed: u64,
     /// Arm time scale.
     pub time_scale: f64,
+    /// Tell the agent the arm's time scale (`--arm-time-scale`), so that its
+    /// move-time estimate reads the arm's moves in board seconds; `false`
+    /// for an agent from before move-time estimates (no such flag).
+    pub agent_knows_time_scale: bool,
+    /// What the agent is told instead of `time_scale`: with `time_scale`
+    /// twice this, an arm twice as slow as the board profile says.
+    pub agent_time_scale: Option<f64>,
     /// Agent arrival timeout, s.
     pub arrival_timeout_s: f64,
     /// Arm delay for `delay`, s.
@@ -393,6 +400,8 @@ impl Default for RunSpec {
             faults: Vec::new(),
             fault_seed: 1,
             time_scale: 0.01,
+            agent_knows_time_scale: true,
+            agent_time_scale: None,
             arrival_timeout_s: 1.0,
             delay_s: 1.5,
             // A hang guard, not a speed target: a lost verdict costs the
@@ -486,12 +495,12 @@ impl AgentProcess {
         board: &Path,
         model: &Path,
     ) -> Result<Self> {
-        Self::start_command(dir, port, arrival_timeout_s, board, model, None)
+        Self::start_command(dir, port, arrival_timeout_s, board, model, None, None)
     }
 
     /// As [`AgentProcess::start_with`], with `command` (program and leading
     /// arguments, e.g. an emulator and a cross-built agent) instead of the
-    /// release build of this machine.
+    /// release build of this machine, and `--arm-time-scale` if given.
     pub fn start_command(
         dir: &Path,
         port: &Path,
@@ -499,6 +508,7 @@ impl AgentProcess {
         board: &Path,
         model: &Path,
         command: Option<&[String]>,
+        arm_time_scale: Option<f64>,
     ) -> Result<Self> {
         let stderr = dir.join("agent.stderr");
         let mut cmd = match command {
@@ -509,8 +519,11 @@ impl AgentProcess {
             }
             _ => Command::new(&binaries().agent),
         };
+        cmd.arg("run");
+        if let Some(scale) = arm_time_scale {
+            cmd.arg("--arm-time-scale").arg(scale.to_string());
+        }
         let child = cmd
-            .arg("run")
             .arg("--board")
             .arg(board)
             .arg("--model")
@@ -645,6 +658,8 @@ pub fn run_bench(spec: &RunSpec) -> Result<RunResult> {
         &board,
         &model,
         spec.agent_command.as_deref(),
+        spec.agent_knows_time_scale
+            .then(|| spec.agent_time_scale.unwrap_or(spec.time_scale)),
     )?;
     let status = wait_for(&mut arm, spec.timeout);
     let agent_stderr = agent.stop();

@@ -274,6 +274,7 @@ fn the_compatibility_matrix_with_a_revision_1_build() {
     let e = run_bench(&RunSpec {
         peppers: 2,
         agent_command: Some(old_agent.clone()),
+        agent_knows_time_scale: false,
         ..RunSpec::default()
     })
     .unwrap_err()
@@ -296,6 +297,7 @@ fn the_compatibility_matrix_with_a_revision_1_build() {
     let r = run_bench(&RunSpec {
         peppers: 3,
         agent_command: Some(old_agent),
+        agent_knows_time_scale: false,
         arm_args: vec!["--no-target".into()],
         ..RunSpec::default()
     })

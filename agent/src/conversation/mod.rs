@@ -62,6 +62,12 @@ pub struct SessionConfig {
     /// Classify requests queued while busy before further ones are refused
     /// with `busy`.
     pub queue_limit: usize,
+    /// The arm's clock: its moves take this multiple of the real time they
+    /// stand for (1 for a real arm; an emulated arm's `--time-scale`).
+    /// A measured move time is divided by it before it updates the move-time
+    /// estimate; 0: the moves are instant and not timed (`--arm-time-scale`,
+    /// 0..=100).
+    pub arm_time_scale: f64,
 }
 
 impl SessionConfig {
@@ -72,6 +78,7 @@ impl SessionConfig {
             arrival_timeout: None,
             backoff: Backoff::default(),
             queue_limit: 8,
+            arm_time_scale: 1.0,
         }
     }
 

@@ -21,6 +21,12 @@ pub struct Args {
     pub log: PathBuf,
     #[command(flatten)]
     pub station: StationArgs,
+    /// The arm's moves take this multiple of real time, 0..=100: an emulated
+    /// arm's `--time-scale` (measured move times are divided by it before
+    /// they update the move-time estimate; 0: moves are not timed, the
+    /// board's times are priced; docs/runtime.md).
+    #[arg(long, default_value_t = 1.0, value_parser = pepper_formats::ranges::time_scale)]
+    pub arm_time_scale: f64,
     #[cfg(feature = "rerun")]
     #[command(flatten)]
     pub visual: RerunArgs,
@@ -33,6 +39,7 @@ pub fn run(args: Args) -> Result<()> {
         model,
         log,
         station,
+        arm_time_scale,
         #[cfg(feature = "rerun")]
         visual,
     } = args;
@@ -51,6 +58,7 @@ pub fn run(args: Args) -> Result<()> {
         model,
         log,
         arrival_timeout: station.arrival_timeout()?,
+        arm_time_scale,
         port: station.port,
         spool: station.spool,
     };

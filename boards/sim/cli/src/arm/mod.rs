@@ -9,7 +9,11 @@
 //! the frame (see `pepper_formats::spool`). On `MoveTo` it waits the board's move time
 //! for that viewpoint (scaled by `--time-scale`), spools that viewpoint's view
 //! and answers `Arrived` with the pose reached: the view's own pose, which
-//! includes the arm's repeatability error. It counts how often each move
+//! includes the arm's repeatability error. The view is loaded (or rendered)
+//! and spooled while the arm moves, so that `Arrived` comes after the move
+//! time, not after the move time plus the emulation's own work (the agent
+//! measures move times: `docs/runtime.md`); only a view that takes longer to
+//! prepare than the scaled move makes the arrival late. It counts how often each move
 //! request is executed, retries a pepper whose request failed (after a
 //! disconnect or a reboot), injects the faults of [`faults`], and writes a
 //! report with the truth, the verdicts and the counts ([`report`]).
@@ -125,10 +129,16 @@ fn roll(plan: &SharedPlan, kind: FaultKind) -> bool {
 
 struct PendingMove {
     seq: u32,
-    agent_nonce: u64,
     viewpoint: u8,
     due: Instant,
+    /// Its view, being loaded and spooled: an index into the pepper's
+    /// [`Prepared`] list.
+    view: usize,
 }
+
+/// A view loaded and spooled while the arm moves: its spool folder and the
+/// pose reached.
+type Prepared = tokio::task::JoinHandle<Result<(PathBuf, Pose)>>;
 
 enum SessionFault {
     Reboot,
@@ -359,6 +369,9 @@ impl Arm {
         }
         let target = record.target.as_ref().map(|t| t.sent_m);
         let mut spooled: Vec<PathBuf> = Vec::new();
+        // Views of moves being made (taken at arrival; a move the pepper
+        // ended before is awaited at its end, so its frame is removed).
+        let mut preparing: Vec<Option<Prepared>> = Vec::new();
         'attempt: loop {
             record.attempts += 1;
             if record.attempts > self.cfg.max_attempts {
@@ -490,11 +503,20 @@ impl Arm {
                             if fault.is_some() {
                                 fault_at = Some(Instant::now());
                             }
+                            let key = FrameKey {
+                                request: FrameRequest::MoveTo,
+                                nonce: agent_nonce,
+                                seq: m.seq,
+                                pepper_id: shot.pepper_id,
+                                viewpoint: m.viewpoint,
+                            };
+                            let due = Instant::now() + t;
+                            preparing.push(Some(self.prepare_view(shot, key)));
                             moving = Some(PendingMove {
                                 seq: m.seq,
-                                agent_nonce,
                                 viewpoint: m.viewpoint,
-                                due: Instant::now() + t,
+                                due,
+                                view: preparing.len() - 1,
                             });
                         }
                         Event::Request(other) => {
@@ -555,16 +577,12 @@ impl Arm {
                     },
                     Wake::MoveDue => {
                         let Some(m) = moving.take() else { continue };
-                        let view = self.load(shot, m.viewpoint).await?;
-                        let reached = Pose::from(&view.camera.pose);
-                        let key = FrameKey {
-                            request: FrameRequest::MoveTo,
-                            nonce: m.agent_nonce,
-                            seq: m.seq,
-                            pepper_id: shot.pepper_id,
-                            viewpoint: m.viewpoint,
+                        let Some(view) = preparing.get_mut(m.view).and_then(Option::take) else {
+                            continue;
                         };
-                        spooled.push(self.spool_view(key, view).await?);
+                        let (dir, reached) = view.await.context("view preparation")??;
+                        spooled.push(dir);
+                        tracing::debug!(seq = m.seq, viewpoint = m.viewpoint, "arm: arrived");
                         self.endpoint
                             .reply(Message::Arrived(Arrived {
                                 seq: m.seq,
@@ -595,10 +613,32 @@ impl Arm {
                 }
             }
         }
+        for view in preparing.into_iter().flatten() {
+            if let Ok(Ok((dir, _))) = view.await {
+                spooled.push(dir);
+            }
+        }
         for dir in spooled {
             let _ = std::fs::remove_dir_all(dir);
         }
         Ok(record)
+    }
+
+    /// Loads (or renders) `key`'s view of `shot` and spools it, off the
+    /// executor, while the arm moves.
+    fn prepare_view(&self, shot: ShotLabel, key: FrameKey) -> Prepared {
+        let source = self.source.clone();
+        let spool = self.cfg.spool.clone();
+        tokio::task::spawn_blocking(move || {
+            let viewpoint = key.viewpoint;
+            let view = source
+                .load_view(&shot, viewpoint)
+                .with_context(|| format!("pepper {} viewpoint {viewpoint}", shot.pepper_id))?;
+            let reached = Pose::from(&view.camera.pose);
+            let dir = spool::write_frame(&spool, &key, &view)
+                .with_context(|| format!("spool {}", spool.display()))?;
+            Ok((dir, reached))
+        })
     }
 
     /// A link on a throwaway pty, to hold the endpoint's place while the
