@@ -31,14 +31,11 @@ pub const MOVES_DEAD_BAND: RangeInclusive<f64> = 0.0..=1.0;
 pub const MOVES_MIN_RATIO: RangeInclusive<f64> = 0.0..=1.0;
 /// `[moves] max_ratio`: the largest estimate, as a multiple of the board's time.
 pub const MOVES_MAX_RATIO: RangeInclusive<f64> = 1.0..=100.0;
-/// `--arm-time-scale` of `pepper-agent run`: the arm's moves take this
-/// multiple of real time (an emulated arm's `--time-scale`); 0 would make
-/// every measured time infinite.
-pub const ARM_TIME_SCALE: RangeInclusive<f64> = 0.001..=100.0;
 /// `--arrival-timeout-s`, seconds.
 pub const ARRIVAL_TIMEOUT_S: RangeInclusive<f64> = 0.001..=3600.0;
 /// `--time-scale` of the emulated arm and the demo (move times are
-/// multiplied by it).
+/// multiplied by it), and `--arm-time-scale` of `pepper-agent run` (0: the
+/// arm's moves are instant and say nothing of its move times).
 pub const TIME_SCALE: RangeInclusive<f64> = 0.0..=100.0;
 
 /// Checks that `value` (seconds) lies in `range` and converts it; the error
@@ -104,12 +101,6 @@ pub fn time_scale(s: &str) -> Result<f64, String> {
     within(v, &TIME_SCALE, "time scale")
 }
 
-/// Value parser: `--arm-time-scale`, in [`ARM_TIME_SCALE`].
-pub fn arm_time_scale(s: &str) -> Result<f64, String> {
-    let v = parse_f64(s)?;
-    within(v, &ARM_TIME_SCALE, "arm time scale")
-}
-
 /// Value parser: `--arrival-timeout-s`, in [`ARRIVAL_TIMEOUT_S`].
 pub fn arrival_timeout_s(s: &str) -> Result<f64, String> {
     let v = parse_f64(s)?;
@@ -160,7 +151,6 @@ mod tests {
         assert_eq!(positive("0.5"), Ok(0.5));
         assert!(non_negative("-0.1").is_err() && non_negative("0") == Ok(0.0));
         assert!(time_scale("1e300").is_err() && time_scale("0.02").is_ok());
-        assert!(arm_time_scale("0").is_err() && arm_time_scale("0.01") == Ok(0.01));
         assert!(arrival_timeout_s("1e300").is_err() && arrival_timeout_s("2").is_ok());
         assert!(at_least_one("0").is_err() && at_least_one("3") == Ok(3));
     }
