@@ -25,6 +25,12 @@ pub struct Args {
     /// `--force`: may replace a file of another kind.
     #[command(flatten)]
     pub force: ForceArg,
+    /// The arm's moves take this multiple of real time, 0..=100: an emulated
+    /// arm's `--time-scale` (measured move times are divided by it before
+    /// they update the move-time estimate; 0: moves are not timed, the
+    /// board's times are priced; docs/runtime.md).
+    #[arg(long, default_value_t = 1.0, value_parser = pepper_formats::ranges::time_scale)]
+    pub arm_time_scale: f64,
     #[cfg(feature = "rerun")]
     #[command(flatten)]
     pub visual: RerunArgs,
@@ -38,6 +44,7 @@ pub fn run(args: Args) -> Result<()> {
         log,
         station,
         force,
+        arm_time_scale,
         #[cfg(feature = "rerun")]
         visual,
     } = args;
@@ -61,6 +68,7 @@ pub fn run(args: Args) -> Result<()> {
         model,
         log,
         arrival_timeout: station.arrival_timeout()?,
+        arm_time_scale,
         port: station.port,
         spool: station.spool,
     };
