@@ -103,7 +103,7 @@ for cmd in run record; do
   if [ "$cmd" = run ]; then
     # Serves until stopped: TERM once the 20 peppers are answered.
     "$bin/pepper-agent-rerun" run --board "$work/learned.toml" --model "$work/model.pcm" \
-      --port "$work/run/tty" --spool "$work/run/spool" --log "$work/run/decisions.jsonl" \
+      --port "$work/run/tty" --spool "$work/run/spool" --log "$work/run/decisions.jsonl" --arm-time-scale 0.01 \
       --rerun "$work/run.rrd" 2> "$work/run/agent.log" &
     agent=$!
     for _ in $(seq 900); do

@@ -274,15 +274,20 @@ class NullModem:
 class AgentProcess:
     """``pepper-agent run`` on the cable's agent port, the folder camera."""
 
-    def __init__(self, fx, directory, port, arrival_timeout_s=1.0, program=None):
+    def __init__(self, fx, directory, port, arrival_timeout_s=1.0, program=None,
+                 arm_time_scale=0.01):
+        """``arm_time_scale``: the simulated arm's clock (``run_bench``'s
+        ``time_scale``), told to the agent so that it prices the moves it
+        times at real-time seconds; None for an agent without the flag."""
         self.stderr_path = pathlib.Path(directory) / f"agent-{time.monotonic_ns()}.stderr"
         self.log = pathlib.Path(directory) / "decisions.jsonl"
         program = program or fx.bins / "pepper-agent"
+        scale = [] if arm_time_scale is None else ["--arm-time-scale", str(arm_time_scale)]
         with open(self.stderr_path, "w") as err:
             self.proc = subprocess.Popen(
                 [str(program), "run", "--board", str(fx.board), "--model", str(fx.model),
                  "--log", str(self.log), "--port", str(port),
-                 "--arrival-timeout-s", str(arrival_timeout_s)],
+                 "--arrival-timeout-s", str(arrival_timeout_s)] + scale,
                 stdout=subprocess.DEVNULL,
                 stderr=err,
                 env=dict(os.environ, RUST_LOG="info"),
@@ -386,7 +391,7 @@ def run_bench(
     d = pathlib.Path(tmp.name)
     modem = NullModem(d, wire, seed)
     bench.modem = modem
-    agents = [AgentProcess(fx, d, modem.agent_port)]
+    agents = [AgentProcess(fx, d, modem.agent_port, arm_time_scale=time_scale)]
     arm = SimulatedArm(time_scale=time_scale, seed=seed)
     state = {"attempt": None, "ctl": None, "armed": None}
     timers = []  # armed per-pepper faults; joined before the counters are read
@@ -416,7 +421,7 @@ def run_bench(
             old = ctl.agent_nonce
             agents[-1].kill()
             modem.clear_agent_exclusive()
-            agents.append(AgentProcess(fx, d, modem.agent_port))
+            agents.append(AgentProcess(fx, d, modem.agent_port, arm_time_scale=time_scale))
             bench.agent_restarts += 1
             # One crash at a time: the next may strike only once the
             # controller has heard the new boot (its hello), else two

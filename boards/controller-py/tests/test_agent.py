@@ -148,7 +148,8 @@ class Targets(unittest.TestCase):
         target = pepper.camera_pose.transform((0.0, 0.0, 0.25))
         with tempfile.TemporaryDirectory() as d:
             modem = harness.NullModem(d)
-            agent = harness.AgentProcess(FX, d, modem.agent_port, program=os.environ["PEPPER_OLD_AGENT"])
+            agent = harness.AgentProcess(FX, d, modem.agent_port, program=os.environ["PEPPER_OLD_AGENT"],
+                                           arm_time_scale=None)
             try:
                 with Controller(str(modem.controller_port), lambda vp, t: t) as ctl:
                     with self.assertRaises(TargetNotUnderstood):
