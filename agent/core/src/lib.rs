@@ -6,6 +6,7 @@
 //!
 //! [`camera`] (RealSense intrinsics, back-projection) ->
 //! [`segment`] (colour and depth thresholds, Canny on depth, components) ->
+//! [`registration`] (a later view fitted to viewpoint 0 by ICP) ->
 //! [`voxel_grid`] (5 mm world-aligned voxel grid) ->
 //! [`outlier`] over [`kdtree`] (statistical outlier removal) ->
 //! [`hue`] and [`features`] (the 12 colour features) ->
@@ -42,6 +43,7 @@ pub mod perception;
 pub mod pipeline;
 pub mod policy;
 pub mod protocol;
+pub mod registration;
 pub mod reliable;
 pub mod segment;
 pub mod variety;
