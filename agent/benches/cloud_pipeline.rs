@@ -16,7 +16,7 @@
 //! limits it to one input.
 
 use criterion::{BenchmarkId, Criterion};
-use pepper_core::pipeline::{AGENT_VOXELS, CloudPipeline};
+use pepper_core::cloud::{AGENT_VOXELS, PepperCloud};
 use pepper_core::voxel_grid::ColoredPoint;
 use std::hint::black_box;
 use std::time::{Duration, Instant};
@@ -150,7 +150,7 @@ fn brute_sor(points: &[[f32; 3]], k: usize) -> usize {
 }
 
 #[inline(never)]
-fn run_pipeline(pipe: &mut CloudPipeline<AGENT_VOXELS>, cloud: &[ColoredPoint]) -> usize {
+fn run_pipeline(pipe: &mut PepperCloud<AGENT_VOXELS>, cloud: &[ColoredPoint]) -> usize {
     pipe.clear();
     for p in cloud {
         pipe.add_point(*p).unwrap();
@@ -169,7 +169,7 @@ fn inputs() -> [(&'static str, Vec<ColoredPoint>); 2] {
 }
 
 fn bench(c: &mut Criterion) {
-    let mut pipe = Box::new(CloudPipeline::<AGENT_VOXELS>::paper());
+    let mut pipe = Box::new(PepperCloud::<AGENT_VOXELS>::paper());
     for (name, cloud) in inputs() {
         pipe.clear();
         for p in &cloud {
@@ -217,7 +217,7 @@ fn bench(c: &mut Criterion) {
 /// Times `iterations` runs of the pipeline per input, without criterion.
 fn loop_mode(iterations: usize) {
     let only = std::env::var("CLOUD_BENCH_INPUT").ok();
-    let mut pipe = Box::new(CloudPipeline::<AGENT_VOXELS>::paper());
+    let mut pipe = Box::new(PepperCloud::<AGENT_VOXELS>::paper());
     for (name, cloud) in inputs() {
         if only.as_deref().is_some_and(|o| o != name) {
             continue;

@@ -24,7 +24,7 @@ use serde::Serialize;
 use crate::setup::Setup;
 use pepper_core::camera::{DepthCamera, RayTable};
 use pepper_core::model::dynamic_decision;
-use pepper_core::pipeline::{AGENT_VOXELS, CloudPipeline};
+use pepper_core::cloud::{AGENT_VOXELS, PepperCloud};
 use pepper_core::segment::{RgbdFrame, segment};
 use pepper_formats::buffers::ScratchBuffers;
 use pepper_formats::dataset::{DatasetSource, DatasetSpec, FolderDataset, VIEWPOINTS, View};
@@ -212,7 +212,7 @@ fn open(spec: &DatasetSpec, variety: pepper_core::Variety) -> Result<Opened> {
 
 /// Working memory of one bench run, allocated once.
 struct Work {
-    pipeline: Box<CloudPipeline<AGENT_VOXELS>>,
+    pipeline: Box<PepperCloud<AGENT_VOXELS>>,
     scratch: ScratchBuffers,
     mask: Vec<u8>,
     /// The per-pixel rays, built once per intrinsics as the agent does.
@@ -267,7 +267,7 @@ pub fn bench(opts: &BenchOptions) -> Result<BenchReport> {
         bail!("dataset {}: views of different sizes", source.describe());
     }
     let mut work = Work {
-        pipeline: Box::new(CloudPipeline::paper()),
+        pipeline: Box::new(PepperCloud::paper()),
         scratch: ScratchBuffers::new(w, h)?,
         mask: vec![0; (w as usize) * (h as usize)],
         rays: RayTable::new(vec![[0.0; 2]; (w as usize) * (h as usize)]),

@@ -16,7 +16,7 @@ use pepper_core::features::FeatureError;
 use pepper_core::features::Features;
 use pepper_core::model::{Classification, dynamic_decision};
 use pepper_core::perception::{PerceptionError, ViewStats};
-use pepper_core::pipeline::{CloudSummary, PipelineError};
+use pepper_core::cloud::{CloudSummary, PepperCloudError};
 use pepper_core::policy::model::Standing;
 use pepper_core::policy::{
     DecisionCosts, Policy, Step, ViewSet, ViewZero, colour, has_view, with_view,
@@ -47,7 +47,7 @@ pub enum ClassifyError {
 impl From<PerceptionError> for ClassifyError {
     fn from(e: PerceptionError) -> Self {
         match e {
-            PerceptionError::Pipeline(PipelineError::Features(FeatureError::EmptyCloud)) => {
+            PerceptionError::Cloud(PepperCloudError::Features(FeatureError::EmptyCloud)) => {
                 ClassifyError::NoPepper(e.to_string())
             }
             e => ClassifyError::Perception(e),

@@ -35,7 +35,7 @@
 #![warn(missing_docs)]
 #![forbid(unsafe_code)]
 
-pub mod agent;
+pub mod serve;
 pub mod backoff;
 pub mod bench;
 pub mod capture;

@@ -7,7 +7,7 @@ use pepper_agent::record::{RecordOptions, record};
 use pepper_agent::run::{RunOptions, run as run_agent};
 use pepper_core::features::{self, FEATURE_NAMES};
 use pepper_core::outlier::OutlierParams;
-use pepper_core::pipeline::{AGENT_VOXELS, CloudPipeline, VOXEL_SIZE_M};
+use pepper_core::cloud::{AGENT_VOXELS, PepperCloud, VOXEL_SIZE_M};
 use pepper_core::viewpoint;
 use pepper_formats::ply;
 use std::path::{Path, PathBuf};
@@ -292,14 +292,14 @@ fn init_tracing(default: &str) {
         .try_init();
 }
 
-fn pipeline(input: &Path, f: &FilterArgs) -> Result<Box<CloudPipeline<AGENT_VOXELS>>> {
+fn pipeline(input: &Path, f: &FilterArgs) -> Result<Box<PepperCloud<AGENT_VOXELS>>> {
     let points = ply::read(input)?;
     let params = OutlierParams {
         k: f.sor_k,
         std_ratio: f.sor_std,
     };
     let mut p = Box::new(
-        CloudPipeline::<AGENT_VOXELS>::new(f.voxel, params).context("bad filter settings")?,
+        PepperCloud::<AGENT_VOXELS>::new(f.voxel, params).context("bad filter settings")?,
     );
     for q in points {
         p.add_point(q)

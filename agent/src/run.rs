@@ -7,7 +7,7 @@ use std::time::Duration;
 use anyhow::{Context, Result};
 use tokio::sync::watch;
 
-use super::agent::{Agent, SessionStats, Worker};
+use super::serve::{Agent, SessionStats, Worker};
 use super::backoff::Backoff;
 use super::capture;
 use super::classifier::{ClassifierConfig, PepperClassifier};

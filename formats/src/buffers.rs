@@ -5,7 +5,7 @@
 
 use pepper_core::camera::{CameraError, Intrinsics, RayTable};
 use pepper_core::perception::{Perception, PerceptionError};
-use pepper_core::pipeline::{AGENT_VOXELS, CloudPipeline};
+use pepper_core::cloud::{AGENT_VOXELS, PepperCloud};
 use pepper_core::segment::{Scratch, SegmentError, pixel_count};
 
 /// Segmentation scratch for one frame size: see [`Scratch`].
@@ -35,7 +35,7 @@ impl ScratchBuffers {
 
 /// Memory for one [`Perception`] at a given frame size, allocated once.
 pub struct PerceptionBuffers {
-    pipeline: Box<CloudPipeline<AGENT_VOXELS>>,
+    pipeline: Box<PepperCloud<AGENT_VOXELS>>,
     scratch: ScratchBuffers,
     mask: Vec<u8>,
     rays: RayTable<Vec<[f32; 2]>>,
@@ -49,7 +49,7 @@ impl PerceptionBuffers {
     pub fn new(width: u32, height: u32) -> Result<Self, PerceptionError> {
         let scratch = ScratchBuffers::new(width, height)?;
         Ok(PerceptionBuffers {
-            pipeline: Box::new(CloudPipeline::paper()),
+            pipeline: Box::new(PepperCloud::paper()),
             mask: vec![0; scratch.grad.len()],
             rays: RayTable::new(vec![[0.0; 2]; scratch.grad.len()]),
             scratch,

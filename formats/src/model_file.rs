@@ -8,7 +8,7 @@
 //! | n-4..n | CRC-32/ISO-HDLC (crc catalogue `CRC_32_ISO_HDLC`, the zlib CRC) of bytes 0..n-4, little endian |
 //!
 //! Version 3 (written today) holds the forest in the 4-byte node layout and
-//! is read by the core's in-place reader [`pepper_core::model::file::ModelView`]
+//! is read by the core's in-place reader [`pepper_core::model::file::ModelBytes`]
 //! (one place for the checks); versions 1 and 2 (a postcard node table, and
 //! the policy section after it in version 2) are still read and converted.
 //!
@@ -18,7 +18,7 @@
 use crate::forest_table::ForestTable;
 use crate::policy_section::{PolicySection, PolicySectionError};
 use pepper_core::Variety;
-use pepper_core::model::file::{BodyV3, CRC, FileError, ModelView, check_conventions, envelope};
+use pepper_core::model::file::{BodyV3, CRC, FileError, ModelBytes, check_conventions, envelope};
 pub use pepper_core::model::file::{
     FORMAT_VERSION, FORMAT_VERSION_1, FORMAT_VERSION_2, MAGIC, MAX_CONVENTIONS_LEN, TrainingInfo,
 };
@@ -272,14 +272,14 @@ impl ModelFile {
     pub fn from_bytes(bytes: &[u8]) -> Result<Self, ModelFileError> {
         let (version, body) = envelope(bytes)?;
         if version == FORMAT_VERSION {
-            return Self::from_view(&ModelView::parse(bytes)?);
+            return Self::from_view(&ModelBytes::parse(bytes)?);
         }
         Self::from_legacy(version, body)
     }
 
     /// Copies a checked in-place view into an owned model, decoding and
     /// checking its policy section.
-    fn from_view(v: &ModelView<'_>) -> Result<Self, ModelFileError> {
+    fn from_view(v: &ModelBytes<'_>) -> Result<Self, ModelFileError> {
         let b = v.body();
         let policy = match v.policy_bytes() {
             None => None,
@@ -524,7 +524,7 @@ mod tests {
         let x = [31.0; N_FEATURES];
         assert_eq!(m.classify(&x), f.model().classify(&x));
         // 4 bytes a node in the file: the node run is 20 bytes, in place.
-        let v = ModelView::parse(&bytes).unwrap();
+        let v = ModelBytes::parse(&bytes).unwrap();
         assert_eq!(v.forest().node_bytes().len(), 20);
         assert_eq!(v.forest().node_bytes(), f.parts().forest.node_bytes());
         let w = ModelFile::new(with_policy()).unwrap();
@@ -579,7 +579,7 @@ mod tests {
         fix_crc(&mut b);
         assert!(err(&b).contains("policy section"), "{}", err(&b));
         // The in-place reader names the std reader for older files.
-        let e = ModelView::parse(&b1).unwrap_err().to_string();
+        let e = ModelBytes::parse(&b1).unwrap_err().to_string();
         assert!(
             e.contains("format version 1") && e.contains("std reader"),
             "{e}"
@@ -588,7 +588,7 @@ mod tests {
 
     /// The version 3 bytes of `small_parts` with a policy, the body edited.
     fn v3_edited<'x>(good: &'x [u8], edit: impl FnOnce(&mut BodyV3<'x>)) -> Vec<u8> {
-        let view = ModelView::parse(good).unwrap();
+        let view = ModelBytes::parse(good).unwrap();
         let mut body = *view.body();
         edit(&mut body);
         let mut out = good[..6].to_vec();
@@ -683,7 +683,7 @@ mod tests {
                             // Valid mutants must still classify without panicking.
                             let _ = m.model().classify(&[12.0; N_FEATURES]);
                         }
-                        if let Ok(m) = ModelView::parse(&b) {
+                        if let Ok(m) = ModelBytes::parse(&b) {
                             let _ = m.model().classify(&[12.0; N_FEATURES]);
                         }
                     }
@@ -745,7 +745,7 @@ mod tests {
         macro_rules! e {
             ($edit:expr) => {{
                 let b = v3_edited(&with, $edit);
-                let core = ModelView::parse(&b).unwrap_err().to_string();
+                let core = ModelBytes::parse(&b).unwrap_err().to_string();
                 let std = err(&b);
                 // One place for the checks: the std reader says what the core says.
                 assert_eq!(core, std);

@@ -10,7 +10,7 @@
 use crate::records::{PepperFeatures, PolicyRecord};
 use pepper_core::features::FEATURE_COUNT;
 use pepper_core::perception::{Perception, PerceptionError};
-use pepper_core::pipeline::AGENT_VOXELS;
+use pepper_core::cloud::AGENT_VOXELS;
 use pepper_core::policy::{VIEW_SETS, ViewColour, colour};
 use pepper_core::viewpoint::CANDIDATES;
 use pepper_formats::board::BoardProfile;

@@ -9,7 +9,7 @@
 use std::sync::Arc;
 use std::time::Duration;
 
-use pepper_agent::agent::{Agent, Worker};
+use pepper_agent::serve::{Agent, Worker};
 use pepper_agent::capture::FolderCamera;
 use pepper_agent::classifier::{ClassifierConfig, PepperClassifier};
 use pepper_agent::conversation::SessionConfig;

@@ -40,7 +40,7 @@ pub mod kdtree;
 pub mod model;
 pub mod outlier;
 pub mod perception;
-pub mod pipeline;
+pub mod cloud;
 pub mod policy;
 pub mod protocol;
 pub mod registration;

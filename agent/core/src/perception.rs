@@ -8,7 +8,7 @@
 
 use crate::camera::{DepthCamera, Rays};
 use crate::features::Features;
-use crate::pipeline::{CloudPipeline, CloudSummary, PipelineError};
+use crate::cloud::{PepperCloud, CloudSummary, PepperCloudError};
 use crate::segment::{self, RgbdFrame, Scratch, SegmentError, SegmentParams, SegmentStats};
 use crate::viewpoint::CANDIDATES;
 
@@ -20,7 +20,7 @@ pub enum PerceptionError {
     Segment(#[from] SegmentError),
     /// The cloud could not be built, filtered or described.
     #[error(transparent)]
-    Pipeline(#[from] PipelineError),
+    Pipeline(#[from] PepperCloudError),
 }
 
 /// What one view contributed.
@@ -44,7 +44,7 @@ pub struct Description {
 /// Segmentation + cloud pipeline over borrowed memory, for clouds of up to `N`
 /// voxels.
 pub struct Perception<'a, const N: usize> {
-    pipeline: &'a mut CloudPipeline<N>,
+    pipeline: &'a mut PepperCloud<N>,
     scratch: Scratch<'a>,
     mask: &'a mut [u8],
     rays: Option<Rays<'a>>,
@@ -54,7 +54,7 @@ impl<'a, const N: usize> Perception<'a, N> {
     /// Perception over a pipeline, segmentation scratch and a mask buffer of at
     /// least the frame's pixel count.
     pub fn new(
-        pipeline: &'a mut CloudPipeline<N>,
+        pipeline: &'a mut PepperCloud<N>,
         scratch: Scratch<'a>,
         mask: &'a mut [u8],
     ) -> Self {

@@ -1,7 +1,7 @@
 //! Protocol framing: round trips, golden byte vectors, and recovery from bad
 //! input (garbage, overlong frames, flipped bits, arbitrary chunking).
 
-use pepper_core::protocol::frame::MAX_ENCODED_LEN;
+use pepper_core::protocol::framing::MAX_ENCODED_LEN;
 use pepper_core::protocol::*;
 use proptest::prelude::*;
 use std::fmt::Write as _;

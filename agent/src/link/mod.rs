@@ -5,7 +5,7 @@
 //! logic does not know which link it has.
 //!
 //! A link sends and receives [`Message`]s; it frames them
-//! ([`protocol::frame`](pepper_core::protocol::frame)), drops bad frames and counts
+//! ([`protocol::framing`](pepper_core::protocol::framing)), drops bad frames and counts
 //! them ([`LinkStats`]). Errors are typed: a [`LinkError::Disconnected`] (EOF,
 //! EIO, a closed channel) is recoverable by reopening the link.
 

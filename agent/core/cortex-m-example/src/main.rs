@@ -1,6 +1,6 @@
 //! The pepper core on a Cortex-M4F: the model file lies in flash
 //! (`include_bytes!`), is checked in place by
-//! [`pepper_core::model::file::ModelView::parse`] (envelope, CRC, every
+//! [`pepper_core::model::file::ModelBytes::parse`] (envelope, CRC, every
 //! field, the forest's bounds) without copying or allocating, and classifies
 //! the inputs compiled in (a few feature vectors and the golden frames'
 //! features), deciding on an extra viewpoint for each frame with eq. 1.

@@ -12,7 +12,7 @@ use pepper_core::Variety;
 use pepper_core::decision::{
     C_PEPPER_RED_EUR, C_PEPPER_YELLOW_EUR, C_ROBOT_EUR_PER_S, Costs, Decision,
 };
-use pepper_core::model::file::ModelView;
+use pepper_core::model::file::ModelBytes;
 use pepper_core::model::{Classification, Model, N_COMPONENTS, N_FEATURES};
 
 /// One input's PCA codes and vote.
@@ -90,10 +90,10 @@ pub fn paper_costs(variety: Variety) -> Costs {
     }
 }
 
-/// Reads the model in place (every check of [`ModelView::parse`]) and
+/// Reads the model in place (every check of [`ModelBytes::parse`]) and
 /// checks that it is for the golden frames' variety.
-pub fn open(model_file: &[u8]) -> Result<ModelView<'_>, RunError> {
-    let view = ModelView::parse(model_file)?;
+pub fn open(model_file: &[u8]) -> Result<ModelBytes<'_>, RunError> {
+    let view = ModelBytes::parse(model_file)?;
     let variety = view.model().variety();
     if variety != GOLDEN_VARIETY {
         return Err(RunError::Variety {
@@ -123,7 +123,7 @@ pub fn decide(model: &Model, frame: &GoldenFrame) -> FrameOutcome {
 }
 
 /// Classifies every input.
-pub fn classify_all(view: &ModelView) -> Outcomes {
+pub fn classify_all(view: &ModelBytes) -> Outcomes {
     let model = view.model();
     Outcomes {
         vectors: VECTORS.each_ref().map(|v| Vote::of(&model, &v.features)),
@@ -155,7 +155,7 @@ impl fmt::Display for Vote {
 /// summary. Numbers are printed in full (the shortest decimal that reads
 /// back to the same `f64`), so that two targets agree only if their values
 /// are bit for bit the same.
-pub fn write_report(out: &mut impl Write, view: &ModelView, outcomes: &Outcomes) -> fmt::Result {
+pub fn write_report(out: &mut impl Write, view: &ModelBytes, outcomes: &Outcomes) -> fmt::Result {
     let model = view.model();
     let costs = paper_costs(model.variety());
     writeln!(

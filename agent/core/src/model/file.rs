@@ -2,7 +2,7 @@
 //! zero-copy, allocation-free reader over `&[u8]` (a model in flash via
 //! `include_bytes!`, or a file's bytes in memory), with every check the
 //! `std` reader makes. The `std` reader (`pepper_formats::model_file`) reads
-//! version 3 through [`ModelView::parse`] and converts versions 1 and 2
+//! version 3 through [`ModelBytes::parse`] and converts versions 1 and 2
 //! (whose forest is a postcard node table, see `docs/model-format.md`).
 //!
 //! | bytes | content |
@@ -216,13 +216,13 @@ pub struct BodyV3<'a> {
 
 /// A version 3 model file, validated, borrowing its bytes.
 #[derive(Debug, Clone, Copy)]
-pub struct ModelView<'a> {
+pub struct ModelBytes<'a> {
     body: BodyV3<'a>,
     pca: Pca,
     forest: Forest<'a>,
 }
 
-impl<'a> ModelView<'a> {
+impl<'a> ModelBytes<'a> {
     /// Checks everything (envelope, CRC, body, every field's range, the
     /// forest's bounds) and borrows the bytes; never panics, never allocates.
     pub fn parse(bytes: &'a [u8]) -> Result<Self, FileError> {
@@ -250,7 +250,7 @@ impl<'a> ModelView<'a> {
             body.viewpoints,
         )?;
         body.training.validate()?;
-        Ok(ModelView { body, pca, forest })
+        Ok(ModelBytes { body, pca, forest })
     }
 
     /// The decoded body.

@@ -24,7 +24,7 @@
 //! one), then only fragment `i + 1` of the same transfer; anything else drops
 //! the unfinished transfer and waits for the next fragment 0.
 
-use super::frame::{DELIMITER, FrameDecoder, FrameError, MAX_FRAME_LEN};
+use super::framing::{DELIMITER, FrameDecoder, FrameError, MAX_FRAME_LEN};
 use super::messages::Message;
 
 /// Data bytes in a classic CAN frame.
@@ -270,7 +270,7 @@ impl Reassembler {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::protocol::frame::encode;
+    use crate::protocol::framing::encode;
     use crate::protocol::messages::*;
 
     fn verdict() -> Message {

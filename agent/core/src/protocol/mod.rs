@@ -8,11 +8,11 @@
 //! `docs/protocol.md` is the specification for the controller side.
 
 pub mod fragment;
-pub mod frame;
+pub mod framing;
 pub mod messages;
 
 pub use fragment::{CanIds, CanPiece, Fragmenter, Reassembler, ReassemblyError, ReassemblyStats};
-pub use frame::{
+pub use framing::{
     DecoderStats, EncodeError, FRAME_CRC, FrameDecoder, FrameError, MAX_FRAME_LEN, MAX_MESSAGE_LEN,
     WireFrame, decode_frame, encode,
 };

@@ -1,7 +1,7 @@
 //! From masked RGB-D views to the pepper's features: voxel grid, outlier
 //! removal, colour features and box entropies, in fixed memory.
 //!
-//! [`CloudPipeline`] owns every buffer it needs for clouds of up to `N` voxels,
+//! [`PepperCloud`] owns every buffer it needs for clouds of up to `N` voxels,
 //! so one instance, allocated once, serves every pepper (`clear` between
 //! peppers). It is the one code path for the agent and the trainer.
 
@@ -23,7 +23,7 @@ pub const AGENT_VOXELS: usize = 8192;
 
 /// Errors from the pipeline.
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
-pub enum PipelineError {
+pub enum PepperCloudError {
     /// Building the cloud failed.
     #[error(transparent)]
     Cloud(#[from] CloudError),
@@ -45,7 +45,7 @@ pub struct CloudSummary {
 }
 
 /// Voxel grid, outlier removal and features over fixed buffers of `N` voxels.
-pub struct CloudPipeline<const N: usize> {
+pub struct PepperCloud<const N: usize> {
     grid: VoxelGrid<N>,
     params: OutlierParams,
     scratch: OutlierScratch<N>,
@@ -55,10 +55,10 @@ pub struct CloudPipeline<const N: usize> {
     filtered: Vec<ColoredPoint, N>,
 }
 
-impl<const N: usize> CloudPipeline<N> {
+impl<const N: usize> PepperCloud<N> {
     /// An empty pipeline with the given voxel size and outlier parameters.
-    pub fn new(voxel_size: f32, params: OutlierParams) -> Result<Self, PipelineError> {
-        Ok(CloudPipeline {
+    pub fn new(voxel_size: f32, params: OutlierParams) -> Result<Self, PepperCloudError> {
+        Ok(PepperCloud {
             grid: VoxelGrid::new(voxel_size)?,
             params,
             scratch: OutlierScratch::new(),
@@ -93,7 +93,7 @@ impl<const N: usize> CloudPipeline<N> {
         rgb: &[u8],
         depth: &[u16],
         mask: &[u8],
-    ) -> Result<usize, PipelineError> {
+    ) -> Result<usize, PepperCloudError> {
         Ok(self.grid.add_view(camera, rgb, depth, mask)?)
     }
 
@@ -106,20 +106,20 @@ impl<const N: usize> CloudPipeline<N> {
         rgb: &[u8],
         depth: &[u16],
         mask: &[u8],
-    ) -> Result<usize, PipelineError> {
+    ) -> Result<usize, PepperCloudError> {
         Ok(self
             .grid
             .add_view_with_rays(camera, rays, rgb, depth, mask)?)
     }
 
     /// Adds one point (already in the base frame).
-    pub fn add_point(&mut self, p: ColoredPoint) -> Result<(), PipelineError> {
+    pub fn add_point(&mut self, p: ColoredPoint) -> Result<(), PepperCloudError> {
         Ok(self.grid.add(p)?)
     }
 
     /// Voxelises what was added and removes outliers; the result is in
     /// [`filtered`](Self::filtered).
-    pub fn filter(&mut self) -> Result<CloudSummary, PipelineError> {
+    pub fn filter(&mut self) -> Result<CloudSummary, PepperCloudError> {
         self.voxels.clear();
         self.xyz.clear();
         self.filtered.clear();
@@ -152,7 +152,7 @@ impl<const N: usize> CloudPipeline<N> {
     }
 
     /// The 12 colour features of the filtered cloud.
-    pub fn features(&self) -> Result<Features, PipelineError> {
+    pub fn features(&self) -> Result<Features, PepperCloudError> {
         Ok(features::compute(self.filtered.iter())?)
     }
 
@@ -169,7 +169,7 @@ mod tests {
 
     #[test]
     fn pipeline_filters_then_computes_features() {
-        let mut p = std::boxed::Box::new(CloudPipeline::<1024>::paper());
+        let mut p = std::boxed::Box::new(PepperCloud::<1024>::paper());
         // A 20 x 20 grid of points 2.5 mm apart -> 10 x 10 voxels, all red,
         // plus one far green point that outlier removal must drop.
         for i in 0..20 {
