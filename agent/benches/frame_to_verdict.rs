@@ -9,16 +9,15 @@
 //! run, is segmentation alone; the report prints both medians and their ratio.
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use pepper_agent::capture::CapturedFrame;
 use pepper_agent::classifier::{ClassifierConfig, PepperClassifier};
 use pepper_agent::setup::DecisionRule;
 use pepper_core::Variety;
-use pepper_core::camera::{DepthCamera, Intrinsics};
-use pepper_core::decision::Costs;
+use pepper_core::camera::{DepthCamera, Intrinsics, RgbdView};
 use pepper_core::model::{
     Child, DEFAULT_CONVENTIONS, N_COMPONENTS, N_FEATURES, Node, Pca, Regression, ViewpointTime,
 };
-use pepper_core::segment::{RgbdFrame, SegmentParams, segment};
+use pepper_core::policy::paper::Costs;
+use pepper_core::segment::{SegmentParams, segment};
 use pepper_core::viewpoint::camera_pose;
 use pepper_formats::buffers::ScratchBuffers;
 use pepper_formats::forest_table::ForestTable;
@@ -110,7 +109,7 @@ fn bench(c: &mut Criterion) {
         depth_scale: 0.001,
         pose: camera_pose(nalgebra::Point3::new(0.6, 0.0, 1.0), 0.0, 0.0, 0.285),
     };
-    let frame = CapturedFrame {
+    let frame = RgbdView {
         camera,
         rgb: &scene.rgb,
         depth: &scene.depth,
@@ -127,16 +126,10 @@ fn bench(c: &mut Criterion) {
     };
     let mut classifier =
         PepperClassifier::new(Arc::new(model()), config, 640, 480).expect("classifier");
-    let first = classifier.first_view(&frame).expect("first view");
+    let first = classifier.first_view(&frame, None).expect("first view");
     assert!(first.look.view.segment.pixel_count > 20_000, "{first:?}");
 
-    let rgbd = RgbdFrame {
-        width: 640,
-        height: 480,
-        rgb: &scene.rgb,
-        depth: &scene.depth,
-        depth_scale: 0.001,
-    };
+    let rgbd = frame;
     let mut scratch = ScratchBuffers::new(640, 480).expect("scratch");
     let mut mask = vec![0u8; 640 * 480];
     let mut segment_only = || {
@@ -156,7 +149,7 @@ fn bench(c: &mut Criterion) {
     g.bench_function("first_view_640x480", |b| {
         b.iter(|| {
             classifier
-                .first_view(black_box(&frame))
+                .first_view(black_box(&frame), None)
                 .expect("first view")
         })
     });
@@ -170,7 +163,7 @@ fn bench(c: &mut Criterion) {
     );
     let full = median_ms(
         || {
-            black_box(classifier.first_view(&frame).expect("first view"));
+            black_box(classifier.first_view(&frame, None).expect("first view"));
         },
         101,
     );

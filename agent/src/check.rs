@@ -31,11 +31,12 @@ use pepper_core::camera::DepthCamera;
 use pepper_core::protocol::Message;
 use pepper_core::viewpoint::camera_pose;
 
-use super::capture::{self, CaptureRequest, CapturedFrame};
+use super::capture::{self, CaptureRequest};
 use super::classifier::{ClassifierConfig, PepperClassifier};
 use super::setup::{Setup, load_model};
 use super::station::StationTarget;
 use crate::link::{Link, SerialLink};
+use pepper_core::camera::RgbdView;
 use pepper_formats::board::{BoardProfile, CameraKind};
 use pepper_formats::dataset::read_labels;
 use pepper_formats::model_file::ModelFile;
@@ -366,7 +367,7 @@ fn camera_and_pipeline(p: &mut Printer<'_>, opts: &CheckOptions, setup: &Setup) 
         let opened = format!("{} opened", camera.name());
         p.line(Status::Pass, "camera", opened, Some(t.elapsed()));
         let t = Instant::now();
-        synthetic = SyntheticFrame::render(board, setup.model.parts().variety, pose);
+        synthetic = CheckFrame::render(board, setup.model.parts().variety, pose);
         p.line(
             Status::Pass,
             "frame",
@@ -380,7 +381,7 @@ fn camera_and_pipeline(p: &mut Printer<'_>, opts: &CheckOptions, setup: &Setup) 
             ),
             Some(t.elapsed()),
         );
-        synthetic.frame()
+        synthetic.view()
     } else {
         let Some(request) = first_request(p, board, pose) else {
             return;
@@ -397,8 +398,8 @@ fn camera_and_pipeline(p: &mut Printer<'_>, opts: &CheckOptions, setup: &Setup) 
                 p.line(Status::Pass, "camera", found, Some(t.elapsed()));
                 // The frame borrows the camera: copy it so the camera's
                 // buffers are free again (and the borrow ends here).
-                synthetic = SyntheticFrame::copy_of(&f);
-                synthetic.frame()
+                synthetic = CheckFrame::copy_of(&f);
+                synthetic.view()
             }
             Err(e) => {
                 let hint = if c.kind == CameraKind::Sim {
@@ -424,7 +425,7 @@ fn camera_and_pipeline(p: &mut Printer<'_>, opts: &CheckOptions, setup: &Setup) 
     };
 
     let t = Instant::now();
-    match classifier.first_view(&frame) {
+    match classifier.first_view(&frame, None) {
         Ok(first) => {
             let took = t.elapsed();
             let l = &first.look;
@@ -433,10 +434,10 @@ fn camera_and_pipeline(p: &mut Printer<'_>, opts: &CheckOptions, setup: &Setup) 
             } else {
                 "immature"
             };
-            let decision = if first.rule.add_view {
-                format!("eq. 1 takes viewpoint {}", first.viewpoint)
+            let decision = if first.paper.eq1.add_view {
+                format!("eq. 1 takes viewpoint {}", first.paper.viewpoint)
             } else {
-                format!("eq. 1 stays (best extra view {})", first.viewpoint)
+                format!("eq. 1 stays (best extra view {})", first.paper.viewpoint)
             };
             p.line(
                 Status::Pass,
@@ -517,6 +518,7 @@ fn first_request(
             viewpoint: 0,
         },
         reported_pose: pose,
+        target: None,
     })
 }
 
@@ -603,9 +605,9 @@ async fn listen(
     }
 }
 
-/// A frame owned by `check`: rendered (`--synthetic`) or copied from the
-/// camera.
-struct SyntheticFrame {
+/// A frame owned by `check` (rendered with `--synthetic`, or copied from the
+/// camera), lent as an [`RgbdView`].
+struct CheckFrame {
     camera: DepthCamera,
     rgb: Vec<u8>,
     depth: Vec<u16>,
@@ -613,9 +615,9 @@ struct SyntheticFrame {
     depth_pixels: usize,
 }
 
-impl SyntheticFrame {
-    fn copy_of(f: &CapturedFrame<'_>) -> Self {
-        SyntheticFrame {
+impl CheckFrame {
+    fn copy_of(f: &RgbdView<'_>) -> Self {
+        CheckFrame {
             camera: f.camera,
             rgb: f.rgb.to_vec(),
             depth: f.depth.to_vec(),
@@ -672,7 +674,7 @@ impl SyntheticFrame {
                 }
             }
         }
-        SyntheticFrame {
+        CheckFrame {
             camera: DepthCamera {
                 intrinsics: c.intrinsics(),
                 depth_scale: c.depth_scale,
@@ -685,8 +687,9 @@ impl SyntheticFrame {
         }
     }
 
-    fn frame(&self) -> CapturedFrame<'_> {
-        CapturedFrame {
+    /// The frame as the core's RGB-D view.
+    fn view(&self) -> RgbdView<'_> {
+        RgbdView {
             camera: self.camera,
             rgb: &self.rgb,
             depth: &self.depth,
@@ -706,7 +709,7 @@ mod tests {
     #[test]
     fn the_synthetic_frame_is_a_pepper_in_the_depth_range() {
         let b = sim_board();
-        let f = SyntheticFrame::render(&b, Variety::Red, initial_pose(&b));
+        let f = CheckFrame::render(&b, Variety::Red, initial_pose(&b));
         assert_eq!(f.rgb.len(), 640 * 480 * 3);
         // An 80 x 90 mm ellipse about 250 mm away at fx = 615 covers roughly
         // pi/4 * 197 * 221 px = 34 000 px; the rim without depth is cut.

@@ -29,11 +29,11 @@ pub use png_io::{
     write_gray16, write_rgb8,
 };
 pub use subset::Subset;
-pub use view_json::{ViewMeta, distortion_name};
+pub use view_json::{TARGET_CENTRE, ViewMeta, distortion_name, read_target_centre};
 
 use std::path::PathBuf;
 
-use pepper_core::camera::DepthCamera;
+use pepper_core::camera::{DepthCamera, RgbdView};
 
 /// Number of viewpoints per shot (paper section 2.1).
 pub const VIEWPOINTS: u8 = 6;
@@ -62,6 +62,25 @@ impl View {
     pub fn meta(&self) -> ViewMeta {
         ViewMeta::from_camera(self.viewpoint, &self.camera)
     }
+
+    /// The colour and depth images with [`View::camera`].
+    pub fn rgbd(&self) -> RgbdView<'_> {
+        RgbdView {
+            camera: self.camera,
+            rgb: &self.rgb,
+            depth: &self.depth,
+        }
+    }
+
+    /// The images with the camera as `view<i>.json` records it: what the
+    /// agent gets from a spooled or recorded frame.
+    pub fn as_recorded(&self) -> RgbdView<'_> {
+        RgbdView {
+            camera: self.meta().camera(),
+            rgb: &self.rgb,
+            depth: &self.depth,
+        }
+    }
 }
 
 /// A source of labelled pepper shots: a folder of recordings, or the simulator.
@@ -78,6 +97,15 @@ pub trait DatasetSource: Send + Sync {
     /// Loads all six views of one shot, in viewpoint order.
     fn load_shot(&self, shot: &ShotLabel) -> Result<Vec<View>, DatasetError> {
         (0..VIEWPOINTS).map(|v| self.load_view(shot, v)).collect()
+    }
+
+    /// The true centre of the shot's pepper (metres, robot base frame), when
+    /// the source knows it: the simulator does; a folder does when the
+    /// shot's `view0.json` has the optional `target_centre_m`. The emulated
+    /// arm names its target from it (`pepper-sim arm`).
+    fn target_centre(&self, shot: &ShotLabel) -> Result<Option<[f32; 3]>, DatasetError> {
+        let _ = shot;
+        Ok(None)
     }
 }
 
