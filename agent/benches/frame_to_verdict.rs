@@ -123,6 +123,7 @@ fn bench(c: &mut Criterion) {
         move_times: [6.5, 11.29, 8.5, 11.29, 6.5],
         // The model built here has no policy: the paper's eq. 1 decides.
         rule: DecisionRule::Paper,
+        registration: pepper_core::registration::RegistrationParams::DEFAULT,
     };
     let mut classifier =
         PepperClassifier::new(Arc::new(model()), config, 640, 480).expect("classifier");

@@ -15,7 +15,11 @@
 //! sum, frame to verdict. `merged_six_views` is the cost of a pepper's merged
 //! cloud of all six views from their masks (back-projection of six views,
 //! outlier removal, features and vote), measured on the first
-//! [`MERGED_SHOTS`] shots.
+//! [`MERGED_SHOTS`] shots. On the same shots, with the board's
+//! `[registration]` parameters but always turned on (so its cost is on the
+//! table whatever the board's default): `registration_reference`, viewpoint
+//! 0's filtered cloud made the reference (its normals), once per pepper, and
+//! `registration_view`, one later view sampled and fitted to it (per view).
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -28,12 +32,13 @@ use pepper_core::camera::{DepthCamera, RayTable, RgbdView};
 use pepper_core::cloud::{AGENT_VOXELS, PepperCloud};
 use pepper_core::policy::learned::colour;
 use pepper_core::policy::{Observation, ViewZeroSeen};
+use pepper_core::registration::{Registrar, RegistrationParams};
 use pepper_core::segment::segment;
 use pepper_formats::buffers::ScratchBuffers;
 use pepper_formats::dataset::{DatasetSource, DatasetSpec, FolderDataset, VIEWPOINTS, View};
 
 /// Stage names, in the order they run and are reported.
-pub const STAGES: [&str; 9] = [
+pub const STAGES: [&str; 11] = [
     "segmentation",
     "backprojection_voxel",
     "outlier_removal",
@@ -43,6 +48,8 @@ pub const STAGES: [&str; 9] = [
     "decision",
     "frame_to_verdict",
     "merged_six_views",
+    "registration_reference",
+    "registration_view",
 ];
 /// Shots whose six views are loaded for the `merged_six_views` stage.
 pub const MERGED_SHOTS: usize = 10;
@@ -276,6 +283,11 @@ pub fn bench(opts: &BenchOptions) -> Result<BenchReport> {
         mask: vec![0; (w as usize) * (h as usize)],
         rays: RayTable::new(vec![[0.0; 2]; (w as usize) * (h as usize)]),
     };
+    let mut registrar = Box::new(Registrar::<AGENT_VOXELS>::new());
+    let registration = RegistrationParams {
+        enabled: true,
+        ..config.registration
+    };
     let model = setup.model.model();
     let cameras: Vec<DepthCamera> = frames.iter().map(|v| v.meta().camera()).collect();
     let mut samples: Vec<Vec<f64>> = vec![Vec::new(); STAGES.len()];
@@ -364,6 +376,41 @@ pub fn bench(opts: &BenchOptions) -> Result<BenchReport> {
             }
             if timed {
                 samples[8].push(ms(s));
+            }
+            // Registration: viewpoint 0's filtered cloud as the reference,
+            // then each later view fitted to it.
+            let (camera0, mask0) = &masks[0];
+            work.cloud.clear();
+            work.cloud.add_view_with_rays(
+                camera0,
+                work.rays.rays(),
+                &shot[0].rgb,
+                &shot[0].depth,
+                mask0,
+            )?;
+            work.cloud.filter()?;
+            let eye = camera0.pose.translation.vector;
+            let s = Instant::now();
+            registrar.set_reference(
+                work.cloud.filtered().iter().map(|p| p.xyz),
+                [eye.x, eye.y, eye.z],
+            )?;
+            if timed {
+                samples[9].push(ms(s));
+            }
+            for (v, (camera, mask)) in shot.iter().zip(&masks).skip(1) {
+                let s = Instant::now();
+                registrar.load_view(
+                    camera,
+                    work.rays.rays(),
+                    &v.depth,
+                    mask,
+                    registration.source_points as usize,
+                )?;
+                std::hint::black_box(registrar.register(&registration)?);
+                if timed {
+                    samples[10].push(ms(s));
+                }
             }
         }
     }

@@ -13,11 +13,12 @@ use crate::visual::{self, VisualLog};
 use pepper_core::camera::RgbdView;
 use pepper_core::cloud::PepperCloudError;
 use pepper_core::features::FeatureError;
-use pepper_core::perception::PerceptionError;
+use pepper_core::perception::{PerceptionError, ViewStats};
 use pepper_core::policy::learned::colour;
 use pepper_core::policy::{
     Costs, LearnedRule, Observation, PaperRule, Progress, Rule, ViewZeroSeen, ViewpointError,
 };
+use pepper_core::registration::RegistrationParams;
 use pepper_core::segment::SegmentParams;
 use pepper_core::viewpoint::CANDIDATES;
 use pepper_formats::buffers::PerceptionBuffers;
@@ -66,6 +67,8 @@ pub struct ClassifierConfig {
     pub move_times: [f64; CANDIDATES],
     /// The rule that decides on additional views.
     pub rule: DecisionRule,
+    /// How later views are registered to viewpoint 0 before they are merged.
+    pub registration: RegistrationParams,
 }
 
 impl ClassifierConfig {
@@ -104,6 +107,7 @@ impl ClassifierConfig {
             costs: setup.costs(),
             move_times: setup.move_times(),
             rule: setup.decision_rule(),
+            registration: setup.registration(),
         }
     }
 }
@@ -131,10 +135,12 @@ impl PepperClassifier {
         width: u32,
         height: u32,
     ) -> Result<Self, PerceptionError> {
+        let mut buffers = PerceptionBuffers::new(width, height)?;
+        buffers.set_registration(config.registration);
         Ok(PepperClassifier {
             model,
             config,
-            buffers: PerceptionBuffers::new(width, height)?,
+            buffers,
             progress: None,
         })
     }
@@ -168,13 +174,26 @@ impl PepperClassifier {
         let _ = self.buffers.prepare_rays(&frame.camera.intrinsics);
         let mut p = self.buffers.perception();
         let t = Instant::now();
-        let view = p.add_view(frame, &params)?;
-        let segment_ms = ms(t);
-        if view.segment.pixel_count == 0 {
+        let segment = p.segment(frame, &params)?;
+        if segment.pixel_count == 0 {
             return Err(ClassifyError::NoPepper(
                 "segmentation found no pepper pixels".into(),
             ));
         }
+        let mut segment_ms = ms(t);
+        // A later view is fitted to viewpoint 0 (when registration is on;
+        // the first view sets the reference below).
+        let t = Instant::now();
+        let registration = p.register_last(frame)?;
+        let register_ms = registration.map(|_| ms(t));
+        let t = Instant::now();
+        let points = p.merge_last(frame, registration.as_ref())?;
+        segment_ms += ms(t);
+        let view = ViewStats {
+            segment,
+            points,
+            registration,
+        };
         let t = Instant::now();
         let d = p.describe()?;
         let features_ms = ms(t);
@@ -188,6 +207,7 @@ impl PepperClassifier {
             cloud: d.cloud,
             timings: ViewTimings {
                 segment_ms,
+                register_ms,
                 features_ms,
                 classify_ms,
             },
@@ -207,6 +227,7 @@ impl PepperClassifier {
         self.buffers.perception().clear();
         self.progress = None;
         let look = self.look(frame)?;
+        self.buffers.perception().set_reference(&frame.camera)?;
         let t = Instant::now();
         let entropies = self.buffers.perception().box_entropies(&frame.camera);
         let variety = self.model.parts().variety;

@@ -12,6 +12,7 @@ use super::results::ViewTimings;
 use pepper_core::policy::learned::{CandidateSaving, Verdict as PolicyVerdict};
 use pepper_core::policy::{Eq1, LearnedStep, has_view};
 use pepper_core::protocol::Classify;
+use pepper_core::registration::Registration;
 
 /// How a pepper request ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -83,6 +84,52 @@ pub struct LaterView {
     pub view: Option<ViewTimings>,
     /// The decision after it.
     pub decide_ms: Option<f64>,
+    /// Its registration to viewpoint 0 (none when registration is off or
+    /// the view was not classified).
+    pub registration: Option<LoggedRegistration>,
+}
+
+/// A later view's registration to viewpoint 0, as logged.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct LoggedRegistration {
+    /// Whether the fit was applied; false: the view was merged at its
+    /// reported pose.
+    pub accepted: bool,
+    /// Why it fell back (`too_few_points`, `too_few_pairs`, `degenerate`,
+    /// `out_of_bounds`, `low_overlap`, `residual_too_large`), none when
+    /// accepted.
+    pub fallback: Option<&'static str>,
+    /// The correction the fit found (applied only when accepted): how far
+    /// it moves the view's centroid, mm, base frame ...
+    pub translation_mm: [f32; 3],
+    /// ... its length, mm ...
+    pub translation_norm_mm: f32,
+    /// ... and its rotation, degrees.
+    pub rotation_deg: f32,
+    /// ICP iterations run.
+    pub iterations: u32,
+    /// RMS point-to-plane residual at the reported pose and after the fit, mm.
+    pub rms_before_mm: f32,
+    /// See `rms_before_mm`.
+    pub rms_after_mm: f32,
+    /// Share of the view's sampled points paired with viewpoint 0's cloud.
+    pub overlap: f32,
+}
+
+impl From<&Registration> for LoggedRegistration {
+    fn from(r: &Registration) -> Self {
+        LoggedRegistration {
+            accepted: r.accepted(),
+            fallback: r.fallback.map(|f| f.name()),
+            translation_mm: r.translation_m.map(|t| t * 1e3),
+            translation_norm_mm: r.translation_norm_m() * 1e3,
+            rotation_deg: r.rotation_deg,
+            iterations: r.iterations,
+            rms_before_mm: r.rms_before_m * 1e3,
+            rms_after_mm: r.rms_m * 1e3,
+            overlap: r.overlap,
+        }
+    }
 }
 
 /// One step of the learned policy, as logged.

@@ -18,6 +18,9 @@ use pepper_core::viewpoint::CANDIDATES;
 pub struct ViewTimings {
     /// Segmentation and back-projection into the voxel grid.
     pub segment_ms: f64,
+    /// Registration of a later view to viewpoint 0 (none when registration
+    /// is off and for the first view).
+    pub register_ms: Option<f64>,
     /// Outlier removal and the 12 features.
     pub features_ms: f64,
     /// PCA and forest vote.

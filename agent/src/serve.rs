@@ -343,11 +343,20 @@ impl Handler for Classifying {
                     capture_ms: Some(step.capture_ms),
                     view: None,
                     decide_ms: None,
+                    registration: None,
                 };
                 match result {
                     Ok(look) => {
                         later.view = Some(look.look.timings);
                         later.decide_ms = Some(look.decide_ms);
+                        later.registration = look.look.view.registration.as_ref().map(Into::into);
+                        if let Some(why) = later.registration.and_then(|r| r.fallback) {
+                            tracing::info!(
+                                pepper = job.classify.pepper_id,
+                                viewpoint,
+                                "registration fell back to the reported pose: {why}"
+                            );
+                        }
                         job.timings.record_later(later);
                         job.views.push(viewpoint);
                         job.certainties.push(look.look.classification.certainty);
@@ -377,6 +386,7 @@ impl Handler for Classifying {
             capture_ms: None,
             view: None,
             decide_ms: None,
+            registration: None,
         });
         if let MoveFailure::Failed(why) = &failure {
             tracing::warn!(pepper = job.classify.pepper_id, "{why}: degraded verdict");

@@ -176,4 +176,9 @@ impl Setup {
     pub fn segment_params(&self) -> SegmentParams {
         *self.board.segment.for_variety(self.model.parts().variety)
     }
+
+    /// How later views are registered (`[registration]`).
+    pub fn registration(&self) -> pepper_core::registration::RegistrationParams {
+        self.board.registration
+    }
 }

@@ -9,6 +9,7 @@ use crate::ranges::{FPS, FRAME_SIDE, FRAME_TIMEOUT_S, MOVE_TIME_S, SETTLE_TIME_S
 use pepper_core::camera::{Distortion, Intrinsics};
 use pepper_core::policy::paper::Costs;
 use pepper_core::protocol::CanIds;
+use pepper_core::registration::RegistrationParams;
 use pepper_core::segment::SegmentParams;
 use pepper_core::variety::Variety;
 use serde::{Deserialize, Serialize};
@@ -40,6 +41,12 @@ pub struct BoardProfile {
     /// How the agent decides on additional views (`[decision]`, optional).
     #[serde(default)]
     pub decision: DecisionProfile,
+    /// Registration of later views to viewpoint 0 before they are merged
+    /// (`[registration]`; absent: off, views merge at their reported poses).
+    /// Keys and ranges: `pepper_core::registration::RegistrationParams`,
+    /// docs/runtime.md.
+    #[serde(default)]
+    pub registration: RegistrationParams,
 }
 
 /// The `[decision]` section.
@@ -491,6 +498,9 @@ impl BoardProfile {
                 return bad(format!("segment.{v}"), e.to_string());
             }
         }
+        if let Err(e) = self.registration.validate() {
+            return bad(format!("registration.{}", e.field), e.to_string());
+        }
         match &self.link {
             LinkProfile::Serial { path, baud } => {
                 if path.is_empty() {
@@ -735,6 +745,51 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(err.contains("`segment.red`"), "{err}");
+    }
+
+    #[test]
+    fn registration_is_off_unless_the_profile_turns_it_on() {
+        let b = BoardProfile::load(&repo_file("sim.toml")).unwrap();
+        assert!(!b.registration.enabled);
+        assert_eq!(b.registration, RegistrationParams::DEFAULT);
+        let on = format!(
+            "{}
+[registration]
+enabled = true
+max_iterations = 12
+",
+            sim_text()
+        );
+        let b = BoardProfile::from_toml(&on, Path::new("x.toml")).unwrap();
+        assert!(b.registration.enabled);
+        assert_eq!(b.registration.max_iterations, 12);
+        assert_eq!(
+            b.registration.max_rms_m,
+            RegistrationParams::DEFAULT.max_rms_m
+        );
+        let bad = format!(
+            "{}
+[registration]
+max_rotation_deg = 45
+",
+            sim_text()
+        );
+        let err = BoardProfile::from_toml(&bad, Path::new("x.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("`registration.max_rotation_deg`"), "{err}");
+        assert!(err.contains("0.1..=20"), "{err}");
+        let unknown = format!(
+            "{}
+[registration]
+max_iteration = 12
+",
+            sim_text()
+        );
+        let err = BoardProfile::from_toml(&unknown, Path::new("x.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("max_iteration"), "{err}");
     }
 
     #[test]

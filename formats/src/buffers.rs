@@ -6,6 +6,7 @@
 use pepper_core::camera::{CameraError, Intrinsics, RayTable};
 use pepper_core::cloud::{AGENT_VOXELS, PepperCloud};
 use pepper_core::perception::{Perception, PerceptionError};
+use pepper_core::registration::{Registrar, RegistrationParams};
 use pepper_core::segment::{Scratch, SegmentError, pixel_count};
 
 /// Segmentation scratch for one frame size: see [`Scratch`].
@@ -39,10 +40,13 @@ pub struct PerceptionBuffers {
     scratch: ScratchBuffers,
     mask: Vec<u8>,
     rays: RayTable<Vec<[f32; 2]>>,
+    registrar: Box<Registrar<AGENT_VOXELS>>,
+    registration: RegistrationParams,
 }
 
 impl PerceptionBuffers {
-    /// Buffers for `width x height` frames with the paper's cloud settings.
+    /// Buffers for `width x height` frames with the paper's cloud settings
+    /// and registration off ([`set_registration`](Self::set_registration)).
     ///
     /// The pipeline is about a megabyte: call this on a thread with a large
     /// stack in debug builds (see the `pepper-agent` binary).
@@ -52,8 +56,16 @@ impl PerceptionBuffers {
             pipeline: Box::new(PepperCloud::paper()),
             mask: vec![0; scratch.grad.len()],
             rays: RayTable::new(vec![[0.0; 2]; scratch.grad.len()]),
+            registrar: Box::new(Registrar::new()),
+            registration: RegistrationParams::DEFAULT,
             scratch,
         })
+    }
+
+    /// How later [`perception`](Self::perception)s register views (the
+    /// board profile's `[registration]`).
+    pub fn set_registration(&mut self, params: RegistrationParams) {
+        self.registration = params;
     }
 
     /// Builds the ray table for `intrinsics` unless it holds them already
@@ -70,6 +82,7 @@ impl PerceptionBuffers {
     pub fn perception(&mut self) -> Perception<'_, AGENT_VOXELS> {
         Perception::new(&mut self.pipeline, self.scratch.scratch(), &mut self.mask)
             .with_rays(self.rays.rays())
+            .with_registration(&mut self.registrar, self.registration)
     }
 
     /// The segmentation mask of the last view added (255 on pepper pixels;

@@ -8,6 +8,7 @@
 //! masked views.
 
 use crate::records::{PepperFeatures, PolicyRecord};
+use pepper_core::camera::RgbdView;
 use pepper_core::cloud::AGENT_VOXELS;
 use pepper_core::features::FEATURE_COUNT;
 use pepper_core::perception::{Perception, PerceptionError};
@@ -111,6 +112,7 @@ pub fn shot_record(
     if let Some(v) = views.first() {
         let _ = buffers.prepare_rays(&v.camera.intrinsics);
     }
+    buffers.set_registration(board.registration);
     let mut p = buffers.perception();
 
     // Segment every view once; keep the masks.
@@ -120,11 +122,36 @@ pub fn shot_record(
         p.add_view(&v.rgbd(), params).map_err(err(v.viewpoint))?;
         masks.push(p.last_mask()[..v.rgb.len() / 3].to_vec());
     }
+    // Each later view registered once to viewpoint 0's cloud (when the
+    // board turns registration on), as the agent registers it before merging:
+    // the correction depends on the view and viewpoint 0 only, so every view
+    // set merges the views at the same poses.
+    let mut cameras: Vec<_> = views.iter().map(|v| v.camera).collect();
+    if board.registration.enabled && !views.is_empty() {
+        p.clear();
+        p.add_masked_view(&views[0].rgbd(), &masks[0])
+            .map_err(err(views[0].viewpoint))?;
+        p.describe().map_err(err(views[0].viewpoint))?;
+        p.set_reference(&views[0].camera)
+            .map_err(err(views[0].viewpoint))?;
+        for (i, v) in views.iter().enumerate().skip(1) {
+            if let Some(r) = p
+                .register_masked(&v.rgbd(), &masks[i])
+                .map_err(err(v.viewpoint))?
+            {
+                cameras[i] = r.corrected(&v.camera);
+            }
+        }
+    }
     let describe = |p: &mut Perception<'_, AGENT_VOXELS>, ids: &[usize]| {
         p.clear();
         for &i in ids {
             let v = &views[i];
-            p.add_masked_view(&v.rgbd(), &masks[i])
+            let view = RgbdView {
+                camera: cameras[i],
+                ..v.rgbd()
+            };
+            p.add_masked_view(&view, &masks[i])
                 .map_err(err(v.viewpoint))?;
         }
         p.describe()

@@ -9,7 +9,7 @@
 //!   two CRC-64s of format v1 took a second of CPU on a 0.7 GB dataset) of:
 //!   a format tag; the running `pepper-train` executable's
 //!   bytes (a rebuilt trainer, whose perception may differ, never reads old
-//!   entries); the board profile (camera and segmentation thresholds, as
+//!   entries); the board profile (camera, segmentation thresholds, registration, as
 //!   JSON); and the shots, in order: each label row and, for a dataset
 //!   folder, the name, length and content of every file in the shot's
 //!   folder (for `sim:SEED`, the seed: the renderer is part of the

@@ -141,7 +141,11 @@ pub const CONVERGED_TRANSLATION_M: f64 = 1.0e-5;
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct RegistrationParams {
-    /// Register later views before merging them (default `true`).
+    /// Register later views before merging them (default `false`: views
+    /// merge at their reported poses, as before registration existed, so a
+    /// board profile without a `[registration]` table keeps its verdicts
+    /// and features bit for bit; a rig with hand-eye error or plant motion
+    /// sets `enabled = true`).
     pub enabled: bool,
     /// Most ICP iterations, `1..=100` (default 30; the simulated lab's
     /// views converge in 4-10).
@@ -204,9 +208,9 @@ pub struct BadParam {
 }
 
 impl RegistrationParams {
-    /// The defaults (see each field).
+    /// The defaults (see each field): registration off.
     pub const DEFAULT: Self = Self {
-        enabled: true,
+        enabled: false,
         max_iterations: 30,
         max_pair_distance_m: 0.012,
         max_normal_angle_deg: 45.0,
@@ -219,9 +223,9 @@ impl RegistrationParams {
         prior_translation_m: 0.005,
     };
 
-    /// Registration turned off (views merge at their reported poses).
-    pub const DISABLED: Self = Self {
-        enabled: false,
+    /// The defaults with registration turned on.
+    pub const ENABLED: Self = Self {
+        enabled: true,
         ..Self::DEFAULT
     };
 

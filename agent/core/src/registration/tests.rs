@@ -398,7 +398,7 @@ fn a_view_that_misses_the_reference_has_too_few_pairs() {
 #[test]
 fn parameters_out_of_range_are_named() {
     RegistrationParams::DEFAULT.validate().unwrap();
-    RegistrationParams::DISABLED.validate().unwrap();
+    RegistrationParams::ENABLED.validate().unwrap();
     for (p, field) in [
         (
             RegistrationParams {
