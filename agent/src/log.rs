@@ -373,4 +373,51 @@ mod tests {
         let t = LoggedTarget::new(&c, None).unwrap();
         assert_eq!((t.base_m, t.camera_m), ([0.0, 0.0, 0.9], None));
     }
+
+    #[test]
+    fn a_later_views_registration_is_logged_in_mm_and_degrees() {
+        use pepper_core::registration::Fallback;
+        let fit = Registration {
+            correction: nalgebra::Isometry3::identity(),
+            fallback: None,
+            translation_m: [0.003, -0.004, 0.0],
+            rotation_deg: 0.6,
+            rms_m: 0.0009,
+            rms_before_m: 0.0021,
+            pairs: 300,
+            source_points: 500,
+            overlap: 0.6,
+            iterations: 7,
+            converged: true,
+            conditioning: 0.01,
+        };
+        let later = |r: &Registration| LaterView {
+            viewpoint: 2,
+            move_ms: Some(1.0),
+            capture_ms: Some(2.0),
+            view: Some(ViewTimings::default()),
+            decide_ms: Some(0.1),
+            registration: Some(r.into()),
+        };
+        let mut line = record(5);
+        line.timings.record_later(later(&fit));
+        let refused = Registration {
+            fallback: Some(Fallback::OutOfBounds),
+            ..fit
+        };
+        line.timings.record_later(later(&refused));
+        let v = serde_json::to_value(&line).unwrap();
+        let r = &v["timings"]["later_views"][0]["registration"];
+        assert_eq!(r["accepted"], true);
+        assert_eq!(r["fallback"], serde_json::Value::Null);
+        assert_eq!(r["iterations"], 7);
+        let mm = |x: &serde_json::Value| x.as_f64().unwrap();
+        assert!((mm(&r["translation_norm_mm"]) - 5.0).abs() < 1e-4, "{r}");
+        assert!((mm(&r["translation_mm"][1]) + 4.0).abs() < 1e-4, "{r}");
+        assert!((mm(&r["rotation_deg"]) - 0.6).abs() < 1e-6, "{r}");
+        assert!((mm(&r["rms_before_mm"]) - 2.1).abs() < 1e-4, "{r}");
+        let r = &v["timings"]["later_views"][1]["registration"];
+        assert_eq!(r["accepted"], false);
+        assert_eq!(r["fallback"], "out_of_bounds");
+    }
 }
