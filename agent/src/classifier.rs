@@ -344,6 +344,7 @@ pub fn classify_offline<'v>(
         viewpoints: vec![0],
         first,
         later: Vec::new(),
+        registrations: Vec::new(),
     };
     let mut next = first.decided.next;
     while let Some(j) = next {
@@ -361,6 +362,7 @@ pub fn classify_offline<'v>(
         out.certainty = later.decided.certainty;
         out.viewpoints.push(j);
         out.later.push(later.decided);
+        out.registrations.extend(later.look.view.registration);
         next = later.decided.next;
     }
     Ok(out)

@@ -11,6 +11,7 @@ use pepper_core::features::Features;
 use pepper_core::model::Classification;
 use pepper_core::perception::ViewStats;
 use pepper_core::policy::{Decided, LearnedStep, PaperStep};
+use pepper_core::registration::Registration;
 use pepper_core::viewpoint::CANDIDATES;
 
 /// Milliseconds spent in each stage of one view.
@@ -87,6 +88,9 @@ pub struct OfflineVerdict {
     pub first: FirstLook,
     /// The decision after each additional view, in order.
     pub later: Vec<Decided>,
+    /// Each additional view's registration to viewpoint 0, in order (empty
+    /// when registration is off).
+    pub registrations: Vec<Registration>,
 }
 
 impl OfflineVerdict {

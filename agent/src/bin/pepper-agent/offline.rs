@@ -91,7 +91,7 @@ fn classify(
     peppers: Option<usize>,
 ) -> Result<()> {
     use pepper_agent::classifier::classify_offline;
-    use pepper_agent::log::LoggedStep;
+    use pepper_agent::log::{LoggedRegistration, LoggedStep};
     use pepper_formats::dataset::{DatasetSource, FolderDataset};
     let source = FolderDataset::open(dataset)?;
     let variety = classifier.model().parts().variety;
@@ -105,7 +105,7 @@ fn classify(
     for shot in shots {
         printed += 1;
         let v = classify_offline(&mut classifier, &source, shot, visual.as_deref_mut())?;
-        let line = serde_json::json!({
+        let mut line = serde_json::json!({
             "pepper_id": v.pepper_id,
             "truth_mature": shot.mature,
             "mature": v.mature,
@@ -121,6 +121,16 @@ fn classify(
                 .map(LoggedStep::from)
                 .collect::<Vec<_>>(),
         });
+        // Only with registration on: a profile without it prints what it
+        // always printed.
+        if !v.registrations.is_empty() {
+            line["registration"] = serde_json::json!(
+                v.registrations
+                    .iter()
+                    .map(LoggedRegistration::from)
+                    .collect::<Vec<_>>()
+            );
+        }
         println!("{line}");
     }
     if printed == 0 {
