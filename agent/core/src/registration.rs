@@ -926,7 +926,7 @@ fn fit(
             });
         let conditioning = if hi > 0.0 { lo / hi } else { 0.0 };
         out.conditioning = conditioning as f32;
-        if !(conditioning >= MIN_CONDITIONING) {
+        if conditioning.is_nan() || conditioning < MIN_CONDITIONING {
             report(&mut out, &m, &sys);
             out.fallback = Some(Fallback::Degenerate);
             return out;

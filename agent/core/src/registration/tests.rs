@@ -155,14 +155,13 @@ fn worst_error(fit: &Registration, truth: &Isometry3<f64>, points: &[[f32; 3]]) 
 fn closed_form_eigenvectors_match_nalgebra() {
     let mut rng = ChaCha8Rng::seed_from_u64(7);
     for _ in 0..200 {
-        let mut m = [[0.0f64; 3]; 3];
-        for i in 0..3 {
-            for j in i..3 {
-                let v = rng.random_range(-1.0..1.0);
-                m[i][j] = v;
-                m[j][i] = v;
-            }
-        }
+        // A random symmetric matrix: the upper triangle drawn, mirrored.
+        let upper: [f64; 6] = std::array::from_fn(|_| rng.random_range(-1.0..1.0));
+        let m = [
+            [upper[0], upper[1], upper[2]],
+            [upper[1], upper[3], upper[4]],
+            [upper[2], upper[4], upper[5]],
+        ];
         let (values, v) = smallest_eigenvector(&m).unwrap();
         let nm = nalgebra::Matrix3::from_fn(|i, j| m[i][j]);
         let eig = nalgebra::SymmetricEigen::new(nm);
