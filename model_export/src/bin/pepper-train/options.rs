@@ -19,7 +19,8 @@ use pepper_formats::board::BoardProfile;
 use pepper_formats::dataset::{DatasetSource, DatasetSpec, ShotLabel, Subset};
 use pepper_formats::policy_section::CostSemantics;
 use pepper_formats::ranges;
-use pepper_formats::safe_write::{self, Guard};
+pub use pepper_formats::safe_write::ForceArg;
+use pepper_formats::safe_write::{self, FileKind, Guard};
 use std::path::Path;
 use std::path::PathBuf;
 use std::time::Instant;
@@ -151,7 +152,7 @@ pub fn load(
         (Some(csv), _) => records::read_csv_file(csv),
         (None, Some(spec)) => {
             let board = board(board_path)?;
-            let all = open_dataset(spec)?;
+            let all = open_dataset(spec, &board)?;
             let source: Box<dyn DatasetSource> = if all.labels().iter().all(|l| needed.keeps(l)) {
                 all
             } else {
@@ -174,15 +175,22 @@ pub fn load(
                     };
                     let e = key.map(|k| feature_cache::entry(d, k));
                     if let Some(e) = e.as_ref().filter(|e| e.is_file()) {
-                        let recs = feature_cache::read(e, source.labels())?;
-                        eprintln!(
-                            "{}: features of {} shots from the cache {} in {:.1} s",
-                            source.describe(),
-                            recs.len(),
-                            e.display(),
-                            t0.elapsed().as_secs_f64()
-                        );
-                        return Ok(recs);
+                        match feature_cache::read(e, source.labels()) {
+                            Ok(recs) => {
+                                eprintln!(
+                                    "{}: features of {} shots from the cache {} in {:.1} s",
+                                    source.describe(),
+                                    recs.len(),
+                                    e.display(),
+                                    t0.elapsed().as_secs_f64()
+                                );
+                                return Ok(recs);
+                            }
+                            // A cache only saves time: extract afresh and replace the entry.
+                            Err(err) => eprintln!(
+                                "feature cache entry ignored (extracted afresh and replaced): {err:#}"
+                            ),
+                        }
                     }
                     e
                 }
@@ -216,8 +224,9 @@ pub fn load(
     }
 }
 
-pub fn open_dataset(spec: &str) -> Result<Box<dyn DatasetSource>> {
-    Ok(pepper_sim::open_dataset(spec)?)
+/// The dataset `spec`, its views refused unless they fit `board`'s camera.
+pub fn open_dataset(spec: &str, board: &BoardProfile) -> Result<Box<dyn DatasetSource>> {
+    Ok(pepper_sim::open_dataset_for(spec, board)?)
 }
 
 impl TrainOpts {
@@ -337,6 +346,26 @@ pub fn of_variety(recs: &[PepperFeatures], v: Variety, repetitions: bool) -> Vec
         .collect()
 }
 
+/// The main-set peppers of `v` in `recs` read from `source`, refused (naming
+/// the input, the variety and the count) unless `what` has the `min` it needs.
+pub fn main_set(
+    recs: &[PepperFeatures],
+    v: Variety,
+    source: &Source,
+    min: usize,
+    what: &str,
+) -> Result<Vec<PepperFeatures>> {
+    let main = of_variety(recs, v, false);
+    if main.len() < min {
+        bail!(
+            "{}: {} {v} peppers in the main set (rows without a repetition), {what} needs at least {min}",
+            source.describe(),
+            main.len()
+        );
+    }
+    Ok(main)
+}
+
 pub fn write_json<T: serde::Serialize>(path: &Path, value: &T) -> Result<()> {
     let bytes =
         serde_json::to_vec_pretty(value).with_context(|| format!("writing {}", path.display()))?;
@@ -346,6 +375,15 @@ pub fn write_json<T: serde::Serialize>(path: &Path, value: &T) -> Result<()> {
 }
 
 impl Source {
+    /// The input, for messages: the feature CSV or the dataset.
+    pub fn describe(&self) -> String {
+        match (&self.features, &self.dataset) {
+            (Some(f), _) => f.display().to_string(),
+            (None, Some(d)) => d.clone(),
+            (None, None) => "no input".into(),
+        }
+    }
+
     /// The inputs that outputs must not overwrite.
     pub fn guard(&self, board: Option<&Path>) -> Guard {
         Guard::new()
@@ -378,12 +416,11 @@ pub fn has_view_sets(recs: &[PepperFeatures]) -> bool {
 pub fn loo(
     recs: &[PepperFeatures],
     v: Variety,
+    source: &Source,
     opts: &TrainOpts,
 ) -> Result<(Vec<PepperPrediction>, f64)> {
-    let main = of_variety(recs, v, false);
-    if main.is_empty() {
-        bail!("no {v} peppers in the input");
-    }
+    // Each fold trains on the other peppers: at least 2 of them.
+    let main = main_set(recs, v, source, 3, "leave-one-out")?;
     let tests = main.iter().filter(|r| !r.validation).count();
     let learned = if has_view_sets(&main) {
         Some(opts.policy_options(v)?)
@@ -407,13 +444,15 @@ pub fn loo(
 
 impl Source {
     /// Refuses, before any work is done, outputs that would overwrite an
-    /// input (the source, `board`) or lie inside an input dataset; the
-    /// feature cache is an output too.
+    /// input (the source, `board`), lie inside an input dataset, or (unless
+    /// `--force`) replace a file of another kind than the one written there;
+    /// the feature cache is an output too.
     pub fn check_outputs(
         &self,
         cache: &CacheOpts,
         board: Option<&Path>,
-        outputs: &[Option<&Path>],
+        force: ForceArg,
+        outputs: &[(Option<&Path>, FileKind)],
     ) -> Result<()> {
         if self.dataset.is_some()
             && let Some(d) =
@@ -424,9 +463,11 @@ impl Source {
                 .check_dir(&d)
                 .context("--feature-cache")?;
         }
-        let guard = self.guard(board);
-        for out in outputs.iter().flatten() {
-            guard.check(out)?;
+        let guard = force.on(self.guard(board));
+        for (out, kind) in outputs {
+            if let Some(out) = out {
+                guard.check_as(out, *kind)?;
+            }
         }
         Ok(())
     }
