@@ -11,6 +11,7 @@ use pepper_core::features::Features;
 use pepper_core::model::Classification;
 use pepper_core::perception::ViewStats;
 use pepper_core::policy::{Decided, LearnedStep, PaperStep};
+use pepper_core::registration::Registration;
 use pepper_core::viewpoint::CANDIDATES;
 
 /// Milliseconds spent in each stage of one view.
@@ -18,6 +19,9 @@ use pepper_core::viewpoint::CANDIDATES;
 pub struct ViewTimings {
     /// Segmentation and back-projection into the voxel grid.
     pub segment_ms: f64,
+    /// Registration of a later view to viewpoint 0 (none when registration
+    /// is off and for the first view).
+    pub register_ms: Option<f64>,
     /// Outlier removal and the 12 features.
     pub features_ms: f64,
     /// PCA and forest vote.
@@ -84,6 +88,9 @@ pub struct OfflineVerdict {
     pub first: FirstLook,
     /// The decision after each additional view, in order.
     pub later: Vec<Decided>,
+    /// Each additional view's registration to viewpoint 0, in order (empty
+    /// when registration is off).
+    pub registrations: Vec<Registration>,
 }
 
 impl OfflineVerdict {
