@@ -61,6 +61,9 @@ pub struct PepperPrediction {
     pub regression: Regression,
     /// What the learned method needs (with view-set records and a policy).
     pub policy: Option<LearnedInput>,
+    /// Visible fraction of the target in viewpoint 0 by the dataset's truth
+    /// (for the occlusion bands, [`crate::occlusion`]); `None` without truth.
+    pub visible_fraction: Option<f32>,
 }
 
 /// The `learned` method's costs: overrides of the paper's `c_pepper` for the
@@ -167,6 +170,7 @@ pub fn predict_with(
         all: c[6],
         regression: model.regression,
         policy,
+        visible_fraction: p.visible_fraction,
     }
 }
 

@@ -200,5 +200,7 @@ pub fn shot_record(
             coloured,
             colour0,
         }),
+        // The truth's, for the evaluation's occlusion bands only.
+        visible_fraction: views[0].truth.as_ref().map(|t| t.visible_fraction),
     })
 }

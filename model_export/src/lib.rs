@@ -9,6 +9,7 @@ pub mod extract;
 pub mod feature_cache;
 pub mod forest_train;
 pub mod metrics;
+pub mod occlusion;
 pub mod pca_fit;
 pub mod policy_fit;
 pub mod pool;

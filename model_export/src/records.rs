@@ -11,7 +11,11 @@
 //! * `viewpoints` is `0`, `0+1` .. `0+5` or `0+1+2+3+4+5`;
 //! * the features are named by [`FEATURE_NAMES`];
 //! * `entropy_i` is the hue entropy of box `i` of viewpoint 0 (the same on all
-//!   7 rows of a pepper).
+//!   7 rows of a pepper);
+//! * the last column, `visible_fraction`, is the share of the target's
+//!   silhouette visible in viewpoint 0 by the dataset's truth (simulated
+//!   greenhouse shots; the same on all rows of a pepper), empty without truth.
+//!   A file without the column (written before it) reads as all empty.
 //!
 //! A header line is required; columns are found by name, so readers such as
 //! pandas (`pd.read_csv`) and R (`read.csv`) can use the file as it is.
@@ -65,7 +69,14 @@ pub struct PepperFeatures {
     pub entropies: [f64; CANDIDATES],
     /// Every view set, for the learned policy (`None` in a 7-row file).
     pub policy: Option<PolicyRecord>,
+    /// Visible fraction of the target in viewpoint 0 by the dataset's truth
+    /// (visible / unoccluded projected fruit-wall pixels, 0..=1); `None`
+    /// without truth (lab and real shots).
+    pub visible_fraction: Option<f32>,
 }
+
+/// The name of the last CSV column, [`PepperFeatures::visible_fraction`].
+pub const VISIBLE_FRACTION: &str = "visible_fraction";
 
 /// A viewpoint combination of a CSV row.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
@@ -183,8 +194,14 @@ pub fn write_csv<W: std::io::Write>(out: W, records: &[PepperFeatures]) -> Resul
         h.push("coloured_share".into());
         h.extend(box_columns());
     }
+    h.push(VISIBLE_FRACTION.into());
     w.write_record(h)?;
     for r in records {
+        // `{}` of an f32 is the shortest string that parses back exactly.
+        let visible = r
+            .visible_fraction
+            .map(|v| v.to_string())
+            .unwrap_or_default();
         if let Some(pr) = &r.policy {
             let order = PAPER_SETS
                 .into_iter()
@@ -204,6 +221,7 @@ pub fn write_csv<W: std::io::Write>(out: W, records: &[PepperFeatures]) -> Resul
                 row.push(format!("{}", pr.coloured[usize::from(m)]));
                 row.extend(pr.colour0.boxes.coloured.iter().map(|x| format!("{x}")));
                 row.extend(pr.colour0.boxes.share.iter().map(|x| format!("{x}")));
+                row.push(visible.clone());
                 w.write_record(&row)?;
             }
             continue;
@@ -221,6 +239,7 @@ pub fn write_csv<W: std::io::Write>(out: W, records: &[PepperFeatures]) -> Resul
             // `{}` of an f64 is the shortest string that parses back exactly.
             row.extend(r.features(c).iter().map(|x| format!("{x}")));
             row.extend(r.entropies.iter().map(|x| format!("{x}")));
+            row.push(visible.clone());
             w.write_record(&row)?;
         }
     }
@@ -245,12 +264,16 @@ struct Partial {
     validation: bool,
     entropies: [f64; CANDIDATES],
     boxes: [f64; 2 * CANDIDATES],
+    visible_fraction: Option<f32>,
     rows: BTreeMap<ViewSet, (Features, f64)>,
 }
 
 /// Reads records from CSV; `source` names the input in errors. Every pepper
-/// must have all 7 combinations once, with consistent class, split and
-/// entropies; `mature` must be `class >= 3`; values must be finite.
+/// must have all 7 combinations once, with consistent class, split,
+/// entropies and visible fraction; `mature` must be `class >= 3`; values must
+/// be finite, a visible fraction empty or in 0..=1. The `visible_fraction`
+/// column may be missing (files written before it): every pepper then has
+/// none.
 pub fn read_csv<R: std::io::Read>(input: R, source: &str) -> Result<Vec<PepperFeatures>> {
     let mut rd = csv::ReaderBuilder::new()
         .trim(csv::Trim::All)
@@ -271,6 +294,7 @@ pub fn read_csv<R: std::io::Read>(input: R, source: &str) -> Result<Vec<PepperFe
         names.extend(box_columns());
     }
     let idx: Vec<usize> = names.iter().map(|n| col(n)).collect::<Result<_>>()?;
+    let visible_col = hdr.iter().position(|h| h == VISIBLE_FRACTION);
     let n_paper = 7 + N_FEATURES + CANDIDATES;
     let mut peppers: BTreeMap<Key, Partial> = BTreeMap::new();
     for rec in rd.records() {
@@ -351,6 +375,19 @@ pub fn read_csv<R: std::io::Read>(input: R, source: &str) -> Result<Vec<PepperFe
                 *b = num(n_paper + 1 + j)?;
             }
         }
+        let visible_fraction = match visible_col.map(|k| rec.get(k).unwrap_or("")) {
+            None | Some("") => None,
+            Some(s) => Some(
+                s.parse::<f32>()
+                    .ok()
+                    .filter(|v| (0.0..=1.0).contains(v))
+                    .ok_or_else(|| {
+                        anyhow!(
+                            "{source} line {line} column {VISIBLE_FRACTION}: {s:?} is not empty or a number in 0..=1"
+                        )
+                    })?,
+            ),
+        };
         let key = (variety, pepper_id, repetition);
         let p = peppers.entry(key).or_insert(Partial {
             line,
@@ -359,6 +396,7 @@ pub fn read_csv<R: std::io::Read>(input: R, source: &str) -> Result<Vec<PepperFe
             validation,
             entropies: ent,
             boxes,
+            visible_fraction,
             rows: BTreeMap::new(),
         });
         if (p.class, p.validation) != (class, validation) {
@@ -376,6 +414,12 @@ pub fn read_csv<R: std::io::Read>(input: R, source: &str) -> Result<Vec<PepperFe
         if p.boxes != boxes {
             bail!(
                 "{source} line {line}: pepper {pepper_id} has box colours different from line {}",
+                p.line
+            );
+        }
+        if p.visible_fraction.map(f32::to_bits) != visible_fraction.map(f32::to_bits) {
+            bail!(
+                "{source} line {line}: pepper {pepper_id} has a visible fraction different from line {}",
                 p.line
             );
         }
@@ -442,6 +486,7 @@ pub fn read_csv<R: std::io::Read>(input: R, source: &str) -> Result<Vec<PepperFe
             all: get(Combination::All)?,
             entropies: p.entropies,
             policy,
+            visible_fraction: p.visible_fraction,
         });
     }
     Ok(out)
@@ -470,7 +515,7 @@ mod tests {
                 "pepper_id,variety,class,mature,split,repetition,viewpoints,hue_mean,"
             )
         );
-        assert!(first.ends_with("entropy_5"));
+        assert!(first.ends_with("entropy_5,visible_fraction"));
         // Outputs tell a feature CSV by this header (issue 24 §3).
         assert!(first.starts_with(pepper_formats::safe_write::FEATURES_CSV_PREFIX));
         assert_eq!(
@@ -484,6 +529,66 @@ mod tests {
         back.sort_by_key(key);
         want.sort_by_key(key);
         assert_eq!(back, want);
+    }
+
+    #[test]
+    fn visible_fraction_column_with_and_without() {
+        let mut recs = synth::dataset(Variety::Red, &synth::SynthSpec::small(), 5);
+        recs.truncate(3);
+        // 2/3 has a long shortest text (0.6666667), which must read back exactly.
+        recs[0].visible_fraction = Some(2.0 / 3.0);
+        recs[1].visible_fraction = Some(0.0);
+        let mut buf = Vec::new();
+        write_csv(&mut buf, &recs).unwrap();
+        let text = String::from_utf8(buf).unwrap();
+        let lines: Vec<&str> = text.lines().collect();
+        assert!(lines[0].ends_with(",entropy_5,visible_fraction"));
+        // The f32 as its shortest text, on every row of the pepper; empty
+        // for the third pepper (no truth).
+        let last = |i: usize| lines[i].rsplit(',').next().unwrap();
+        for (pepper, want) in ["0.6666667", "0", ""].into_iter().enumerate() {
+            for row in 1 + 7 * pepper..8 + 7 * pepper {
+                assert_eq!(last(row), want, "{}", lines[row]);
+            }
+        }
+        let key = |r: &PepperFeatures| (r.variety, r.pepper_id, r.repetition);
+        let mut back = read_csv(text.as_bytes(), "mem").unwrap();
+        back.sort_by_key(key);
+        let mut want = recs.clone();
+        want.sort_by_key(key);
+        assert_eq!(back, want);
+        // A file written before the column: every pepper has none.
+        let old: Vec<String> = lines
+            .iter()
+            .map(|l| l[..l.rfind(',').unwrap()].to_string())
+            .collect();
+        assert!(old[0].ends_with(",entropy_5"));
+        let mut back = read_csv(old.join("\n").as_bytes(), "old.csv").unwrap();
+        back.sort_by_key(key);
+        for r in &mut want {
+            r.visible_fraction = None;
+        }
+        assert_eq!(back, want);
+        // Out of range, not a number, or different on a pepper's rows.
+        let edit = |line: usize, val: &str| {
+            let mut l: Vec<String> = lines.iter().map(|s| s.to_string()).collect();
+            let cut = l[line].rfind(',').unwrap();
+            l[line] = format!("{},{val}", &l[line][..cut]);
+            read_csv(l.join("\n").as_bytes(), "v.csv")
+                .unwrap_err()
+                .to_string()
+        };
+        let e = edit(1, "1.5");
+        assert!(
+            e.contains("v.csv line 2 column visible_fraction") && e.contains("0..=1"),
+            "{e}"
+        );
+        let e = edit(2, "abc");
+        assert!(e.contains("line 3 column visible_fraction"), "{e}");
+        let e = edit(3, "0.5");
+        assert!(e.contains("visible fraction different from line 2"), "{e}");
+        let e = edit(16, "0.5");
+        assert!(e.contains("visible fraction different from line 16"), "{e}");
     }
 
     #[test]

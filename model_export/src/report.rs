@@ -2,6 +2,7 @@
 
 use crate::evaluate::{self, LearnedSettings, Method, MethodResult, PepperPrediction, outcomes};
 use crate::metrics::ratio;
+use crate::occlusion::{self, BandEvaluation};
 use crate::repeatability::{METHODS, RepeatabilityRow};
 use crate::sensitivity::SweepPoint;
 use pepper_core::Variety;
@@ -75,6 +76,10 @@ pub struct PredictionRecord {
     /// viewpoint `i`), absent without the learned method.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub set_votes: Option<Vec<[u32; 2]>>,
+    /// Visible fraction of the target in viewpoint 0 by the dataset's truth,
+    /// absent without truth (lab and real datasets).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub visible_fraction: Option<f32>,
 }
 
 /// The evaluation of one variety.
@@ -88,6 +93,10 @@ pub struct VarietyEvaluation {
     pub settings: Settings,
     /// Methods in table order.
     pub methods: Vec<MethodResult>,
+    /// The methods per occlusion band of the target from viewpoint 0
+    /// ([`crate::occlusion`]); absent unless every test pepper has truth.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub occlusion_bands: Option<Vec<BandEvaluation>>,
     /// Share of fired peppers where dynamic picked the upper bound's viewpoint.
     pub dynamic_matches_upper_bound: f64,
     /// Mean regression over the folds.
@@ -219,11 +228,14 @@ pub fn variety_evaluation(
         ..
     } = settings;
     let n = preds.len().max(1) as f64;
+    let methods = evaluate::all_methods(preds, costs, &mt, seed);
+    let names: Vec<Method> = methods.iter().map(|m| m.method).collect();
     VarietyEvaluation {
         variety,
         n_test_peppers: preds.len(),
         settings,
-        methods: evaluate::all_methods(preds, costs, &mt, seed),
+        occlusion_bands: occlusion::band_evaluations(preds, &names, costs, &mt, seed),
+        methods,
         dynamic_matches_upper_bound: evaluate::dynamic_matches_upper_bound(preds, costs, &mt),
         mean_regression: Regression {
             intercept: preds.iter().map(|p| p.regression.intercept).sum::<f64>() / n,
@@ -266,6 +278,7 @@ pub fn prediction_records(preds: &[PepperPrediction], settings: Settings) -> Vec
             learned_mature: p.policy.as_ref().map(|_| l.predicted_mature),
             learned_p_mature: l.p_mature,
             set_votes: p.policy.as_ref().map(|l| l.record.votes.to_vec()),
+            visible_fraction: p.visible_fraction,
         })
         .collect()
 }

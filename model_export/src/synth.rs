@@ -117,6 +117,7 @@ fn pepper(
         all: features(variety, all, noise, rng),
         entropies: std::array::from_fn(|i| entropy_of(sides[i + 1], rng)),
         policy: None,
+        visible_fraction: None,
     }
 }
 

@@ -287,6 +287,7 @@ fn hand_pred(id: u32) -> PepperPrediction {
             slope: 0.6,
         },
         policy: None,
+        visible_fraction: None,
     }
 }
 

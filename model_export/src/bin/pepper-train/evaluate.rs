@@ -91,6 +91,12 @@ pub fn run(args: Args) -> Result<()> {
             println!("{}", report::ece_table(rows));
         }
         println!("\n{}\n{}", report::table3(&e), report::table4(&e));
+        if let Some(bands) = &e.occlusion_bands {
+            println!(
+                "{}",
+                model_export::occlusion::band_table(v, bands, &e.methods)
+            );
+        }
         out.push(e);
     }
     println!(
