@@ -1,10 +1,12 @@
 //! `pepper-agent demo`: the simulated board end to end.
 //!
 //! 1. a model: `--model`, or one trained once with `pepper-train train
-//!    --dataset sim:SEED` (cached next to the executable);
+//!    --dataset sim:SEED` (`sim-greenhouse:SEED` with `--scene greenhouse`;
+//!    cached next to the executable);
 //! 2. the emulated arm, `pepper-sim arm --create-pty`, as a second process on
 //!    a pty it publishes in a work directory, rendering the peppers of
-//!    `sim:SEED+1` (peppers the model has not seen) and spooling frames;
+//!    `sim:SEED+1` (`sim-greenhouse:SEED+1`: peppers the model has not seen)
+//!    and spooling frames;
 //! 3. the agent's session ([`super::run::run`]) in this process on that pty;
 //! 4. the arm's report (truth and verdicts) read back: every verdict, then
 //!    the accuracy, the share of peppers with an extra view and the cost of
@@ -21,6 +23,7 @@ use tokio::sync::watch;
 use super::run::{RunOptions, run};
 use pepper_core::Variety;
 use pepper_formats::board::BoardProfile;
+use pepper_formats::dataset::SimScene;
 
 /// The simulated board's profile, built in so the demo runs from anywhere.
 pub const SIM_BOARD: &str = include_str!("../../boards/sim.toml");
@@ -34,6 +37,11 @@ pub struct DemoOptions {
     /// Seed: the model trains on sim:SEED, the arm shows sim:SEED+1.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// The simulated scene of both datasets: `lab` (sim:SEED) or
+    /// `greenhouse` (sim-greenhouse:SEED, clustered, occluded peppers in
+    /// sunlight).
+    #[arg(long, default_value = "lab")]
+    pub scene: SimScene,
     /// Variety.
     #[arg(long, value_parser = pepper_formats::variety_choice::variety_parser(), default_value = "red")]
     pub variety: Variety,
@@ -52,7 +60,8 @@ pub struct DemoOptions {
     /// Trees of the trained model.
     #[arg(long, default_value_t = 300)]
     pub trees: usize,
-    /// Peppers shown by the arm (default sim:SEED+1).
+    /// Peppers shown by the arm (default sim:SEED+1, or
+    /// sim-greenhouse:SEED+1 with `--scene greenhouse`).
     #[arg(long)]
     pub dataset: Option<String>,
     /// Faults for the emulated arm, KIND[=RATE] (see `pepper-sim arm --help`).
@@ -277,10 +286,10 @@ fn print_summary(s: &DemoSummary) {
 async fn train(model: &Path, board: &Path, opts: &DemoOptions) -> Result<()> {
     let trainer = sibling("pepper-train")?;
     eprintln!(
-        "demo: training a {}-tree {} model on sim:{} (once; cached at {})",
+        "demo: training a {}-tree {} model on {} (once; cached at {})",
         opts.trees,
         opts.variety,
-        opts.seed,
+        opts.scene.spec(opts.seed),
         model.display()
     );
     if let Some(dir) = model.parent() {
@@ -290,7 +299,7 @@ async fn train(model: &Path, board: &Path, opts: &DemoOptions) -> Result<()> {
     let status = tokio::process::Command::new(&trainer)
         .arg("train")
         .arg("--dataset")
-        .arg(format!("sim:{}", opts.seed))
+        .arg(opts.scene.spec(opts.seed))
         .arg("--variety")
         .arg(opts.variety.name())
         .arg("--trees")
@@ -310,19 +319,33 @@ async fn train(model: &Path, board: &Path, opts: &DemoOptions) -> Result<()> {
     Ok(())
 }
 
-/// The peppers the arm shows: `--dataset`, else sim:SEED+1.
+/// The peppers the arm shows: `--dataset`, else sim:SEED+1 of the scene.
 fn arm_dataset(opts: &DemoOptions) -> Result<String> {
     match &opts.dataset {
         Some(d) => Ok(d.clone()),
         None => match opts.seed.checked_add(1) {
-            Some(s) => Ok(format!("sim:{s}")),
+            Some(s) => Ok(opts.scene.spec(s)),
             None => bail!(
-                "--seed {}: the arm shows sim:SEED+1, so the seed must be below {}",
+                "--seed {}: the arm shows {}:SEED+1, so the seed must be below {}",
                 opts.seed,
+                opts.scene.spec_prefix(),
                 u64::MAX
             ),
         },
     }
+}
+
+/// The file name of the demo's cached model (the lab's as before the
+/// greenhouse, which is prefixed with its scene).
+fn model_cache_name(opts: &DemoOptions) -> String {
+    let scene = match opts.scene {
+        SimScene::Lab => String::new(),
+        other => format!("{other}-"),
+    };
+    format!(
+        "{scene}{}-seed{}-trees{}.pcm",
+        opts.variety, opts.seed, opts.trees
+    )
 }
 
 /// The marker of a demo's work folder.
@@ -381,10 +404,7 @@ async fn demo_in(
                 .parent()
                 .unwrap_or(Path::new("."))
                 .join("pepper-demo-cache")
-                .join(format!(
-                    "{}-seed{}-trees{}.pcm",
-                    opts.variety, opts.seed, opts.trees
-                ));
+                .join(model_cache_name(opts));
             if !cache.is_file() {
                 train(&cache, &board_path, opts).await?;
             }
@@ -540,6 +560,44 @@ mod tests {
         // (8.5 s) at EUR 4.76e-4 per second: 15 * 4.76e-4 = 0.00714.
         assert!((s.misclassification_eur - 0.392).abs() < 1e-12);
         assert!((s.sensing_eur - 0.00714).abs() < 1e-12);
+    }
+
+    fn options(args: &[&str]) -> DemoOptions {
+        use clap::Parser;
+        #[derive(clap::Parser)]
+        struct Cli {
+            #[command(flatten)]
+            demo: DemoOptions,
+        }
+        let argv = std::iter::once("demo").chain(args.iter().copied());
+        Cli::try_parse_from(argv).unwrap().demo
+    }
+
+    #[test]
+    fn the_scene_names_both_datasets_and_the_cached_model() {
+        let lab = options(&["--seed", "3"]);
+        assert_eq!(lab.scene, SimScene::Lab);
+        assert_eq!(arm_dataset(&lab).unwrap(), "sim:4");
+        assert_eq!(model_cache_name(&lab), "red-seed3-trees300.pcm");
+        let gh = options(&[
+            "--seed",
+            "3",
+            "--scene",
+            "greenhouse",
+            "--variety",
+            "yellow",
+        ]);
+        assert_eq!(gh.scene.spec(gh.seed), "sim-greenhouse:3");
+        assert_eq!(arm_dataset(&gh).unwrap(), "sim-greenhouse:4");
+        assert_eq!(
+            model_cache_name(&gh),
+            "greenhouse-yellow-seed3-trees300.pcm"
+        );
+        let shown = options(&["--scene", "greenhouse", "--dataset", "sim:9"]);
+        assert_eq!(arm_dataset(&shown).unwrap(), "sim:9");
+        let max = options(&["--scene", "greenhouse", "--seed", "18446744073709551615"]);
+        let e = arm_dataset(&max).unwrap_err().to_string();
+        assert!(e.contains("sim-greenhouse:SEED+1"), "{e}");
     }
 
     /// Issue 24: peppers with extra views and views are counted apart (the

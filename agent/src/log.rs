@@ -259,6 +259,12 @@ pub struct LogRecord {
     pub views: Vec<u8>,
     /// The certainty after each of those views.
     pub certainties: Vec<f64>,
+    /// The target's visible fraction in each of those views by the frame's
+    /// truth (simulated greenhouse frames, `truth.visible_fraction` of the
+    /// view's JSON; null for a frame without); absent when no frame had
+    /// truth (the lab, a real camera). Logged, never used to decide.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub visible_fractions: Option<Vec<Option<f32>>>,
     /// The eq. 1 inputs and outcome, once viewpoint 0 was classified.
     pub rule: Option<Eq1>,
     /// The next-best viewpoint (eq. 3), once viewpoint 0 was classified.
@@ -340,6 +346,7 @@ mod tests {
             outcome: Outcome::Verdict,
             views: vec![0],
             certainties: vec![0.75],
+            visible_fractions: None,
             rule: None,
             chosen_box: Some(2),
             entropies: Some([0.0; 5]),

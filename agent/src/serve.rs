@@ -107,6 +107,8 @@ pub struct ViewInput {
 pub struct StepOutcome {
     capture_ms: f64,
     result: StepResult,
+    /// The frame's truth: the target's visible fraction (simulated frames).
+    visible_fraction: Option<f32>,
 }
 
 /// One pepper in progress.
@@ -119,6 +121,8 @@ pub struct Job {
     last: Option<Decided>,
     views: Vec<u8>,
     certainties: Vec<f64>,
+    /// The frames' truth for `views`: the target's visible fraction.
+    visible_fractions: Vec<Option<f32>>,
     /// The learned policy's step after each view, when it decides.
     steps: Vec<LoggedStep>,
     /// The move times its views are priced at (the estimates when it
@@ -150,6 +154,7 @@ impl Classifying {
             last: None,
             views: Vec::new(),
             certainties: Vec::new(),
+            visible_fractions: Vec::new(),
             steps: Vec::new(),
             move_times: LoggedMoveTimes::from(&self.moves),
             timings: PepperTimings::default(),
@@ -270,6 +275,11 @@ impl Classifying {
             outcome,
             views: job.views.clone(),
             certainties: job.certainties.clone(),
+            visible_fractions: job
+                .visible_fractions
+                .iter()
+                .any(Option::is_some)
+                .then(|| job.visible_fractions.clone()),
             rule: job.first.map(|f| f.paper.eq1),
             chosen_box: job.first.map(|f| f.paper.viewpoint),
             entropies: job.first.map(|f| f.entropies),
@@ -365,7 +375,11 @@ impl Handler for Classifying {
                 StepResult::Extra(look.map_err(StepError::Classify))
             }
         };
-        StepOutcome { capture_ms, result }
+        StepOutcome {
+            capture_ms,
+            result,
+            visible_fraction: worker.camera.truth_visible_fraction(),
+        }
     }
 
     fn after_step(
@@ -388,6 +402,7 @@ impl Handler for Classifying {
                 job.timings.decide_ms = first.decide_ms;
                 job.views.push(0);
                 job.certainties.push(first.look.classification.certainty);
+                job.visible_fractions.push(step.visible_fraction);
                 job.first = Some(first);
                 self.decided(job, first.decided)
             }
@@ -418,6 +433,7 @@ impl Handler for Classifying {
                         job.timings.record_later(later);
                         job.views.push(viewpoint);
                         job.certainties.push(look.look.classification.certainty);
+                        job.visible_fractions.push(step.visible_fraction);
                         self.decided(job, look.decided)
                     }
                     Err(e) => {

@@ -88,6 +88,15 @@ pub trait Camera: Send {
     /// The frame answering `request`. Blocks until the frame is there (at
     /// most the camera's frame timeout), so call it off the async executor.
     fn capture(&mut self, request: &CaptureRequest) -> Result<RgbdView<'_>, CaptureError>;
+
+    /// The visible fraction of the target in the last frame captured, from
+    /// the frame's truth (`truth.visible_fraction` of its `view<i>.json`),
+    /// when its source records truth: simulated greenhouse frames, spooled
+    /// by the emulated arm or in a dataset folder. For the decision log
+    /// only, never for a decision; a real camera has none.
+    fn truth_visible_fraction(&self) -> Option<f32> {
+        None
+    }
 }
 
 /// Frame memory at a fixed size, allocated once.
@@ -100,6 +109,8 @@ pub struct FrameBuffers {
     rgb: Vec<u8>,
     depth: Vec<u16>,
     raw16: Vec<u8>,
+    /// The last view's `truth.visible_fraction`, if it had a truth.
+    visible_fraction: Option<f32>,
 }
 
 impl FrameBuffers {
@@ -113,6 +124,7 @@ impl FrameBuffers {
             rgb: vec![0; 3 * n],
             depth: vec![0; n],
             raw16: vec![0; 2 * n],
+            visible_fraction: None,
         }
     }
 
@@ -123,13 +135,19 @@ impl FrameBuffers {
     /// [`pepper_formats::dataset::ViewFiles::images`]). Returns the camera of the
     /// view: for PNGs that of its JSON; for a recording the recording's
     /// intrinsics and depth scale with the JSON's pose, as
-    /// [`pepper_formats::dataset::FolderDataset`] reads it.
+    /// [`pepper_formats::dataset::FolderDataset`] reads it. The JSON's
+    /// optional `truth` is checked as the dataset reader checks it; its
+    /// visible fraction is kept ([`FrameBuffers::visible_fraction`]).
     pub fn read_view(&mut self, dir: &Path, viewpoint: u8) -> Result<DepthCamera, CaptureError> {
         let files = view_files(dir, viewpoint);
-        let meta = ViewMeta::read(&files.json).map_err(|e| CaptureError::File {
+        self.visible_fraction = None;
+        let bad = |e: DatasetError| CaptureError::File {
             path: files.json.clone(),
             message: e.to_string(),
-        })?;
+        };
+        let text = std::fs::read_to_string(&files.json)
+            .map_err(|e| bad(DatasetError::io(&files.json, e)))?;
+        let (meta, truth) = ViewMeta::parse_with_truth(&text, &files.json).map_err(bad)?;
         if meta.viewpoint != viewpoint {
             return Err(CaptureError::File {
                 path: files.json,
@@ -150,6 +168,24 @@ impl FrameBuffers {
                 board_height: self.height,
             }));
         }
+        let visible_fraction = truth.map(|t| t.visible_fraction);
+        let camera = self.read_images(&files, &meta, viewpoint)?;
+        self.visible_fraction = visible_fraction;
+        Ok(camera)
+    }
+
+    /// The last view's `truth.visible_fraction` ([`Camera::truth_visible_fraction`]).
+    pub fn visible_fraction(&self) -> Option<f32> {
+        self.visible_fraction
+    }
+
+    fn read_images(
+        &mut self,
+        files: &pepper_formats::dataset::ViewFiles,
+        meta: &ViewMeta,
+        viewpoint: u8,
+    ) -> Result<DepthCamera, CaptureError> {
+        let (w, h) = (meta.intrinsics.width, meta.intrinsics.height);
         match files.images(viewpoint)? {
             ViewImages::Png => {
                 let size = ExpectedSize {
@@ -164,10 +200,10 @@ impl FrameBuffers {
             }
             ViewImages::Bag => {
                 // The recording has the JSON's size, which is the board's.
-                let r = read_recorded_view(&files, &meta)?;
+                let r = read_recorded_view(files, meta)?;
                 if r.rgb.len() != self.rgb.len() || r.depth.len() != self.depth.len() {
                     return Err(CaptureError::File {
-                        path: files.bag,
+                        path: files.bag.clone(),
                         message: format!(
                             "frame has {} colour bytes and {} depth pixels, expected {} and {}",
                             r.rgb.len(),
@@ -257,6 +293,10 @@ impl Camera for SpoolCamera {
         }
         Ok(self.buffers.frame(camera))
     }
+
+    fn truth_visible_fraction(&self) -> Option<f32> {
+        self.buffers.visible_fraction()
+    }
 }
 
 /// The `folder` camera: a recording in the dataset format, looked up by
@@ -314,6 +354,10 @@ impl Camera for FolderCamera {
         let dir = self.root.join(label.shot_dir());
         let camera = self.buffers.read_view(&dir, request.key.viewpoint)?;
         Ok(self.buffers.frame(camera))
+    }
+
+    fn truth_visible_fraction(&self) -> Option<f32> {
+        self.buffers.visible_fraction()
     }
 }
 

@@ -131,6 +131,12 @@ fn classify(
                 .map(LoggedStep::from)
                 .collect::<Vec<_>>(),
         });
+        // Only for views with truth (simulated greenhouse shots): a lab
+        // dataset's lines are unchanged.
+        let fractions = truth_visible_fractions(dataset, shot, &v.viewpoints)?;
+        if fractions.iter().any(Option::is_some) {
+            line["visible_fractions"] = serde_json::json!(fractions);
+        }
         // Only with registration on: a profile without it prints what it
         // always printed.
         if !v.registrations.is_empty() {
@@ -152,4 +158,26 @@ fn classify(
         );
     }
     Ok(())
+}
+
+/// The target's visible fraction in each of `viewpoints` of `shot` by the
+/// views' truth (`truth.visible_fraction` of `view<i>.json`, checked as the
+/// dataset reader checks it), `None` for a view without truth.
+fn truth_visible_fractions(
+    dataset: &Path,
+    shot: &pepper_formats::dataset::ShotLabel,
+    viewpoints: &[u8],
+) -> Result<Vec<Option<f32>>> {
+    use pepper_formats::dataset::{ViewMeta, view_files};
+    let dir = dataset.join(shot.shot_dir());
+    viewpoints
+        .iter()
+        .map(|&i| {
+            let json = view_files(&dir, i).json;
+            let text = std::fs::read_to_string(&json)
+                .map_err(|e| anyhow::anyhow!("{}: {e}", json.display()))?;
+            let (_, truth) = ViewMeta::parse_with_truth(&text, &json)?;
+            Ok(truth.map(|t| t.visible_fraction))
+        })
+        .collect()
 }
