@@ -632,6 +632,21 @@ fn span_fill<const EIGHT: bool>(
     }
 }
 
+/// [`span_fill`], 4-connected, over the pixels equal to `member`.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn span_fill_4(
+    mask: &mut [u8],
+    w: usize,
+    region: BoundingBox,
+    seed: usize,
+    member: u8,
+    label: u8,
+    queue: &mut [u32],
+    on_run: impl FnMut(usize, usize, usize),
+) {
+    span_fill::<false>(mask, w, region, seed, |m| m == member, label, queue, on_run);
+}
+
 /// How many leading pixels of `row` equal `code`.
 #[inline(always)]
 fn run_len(row: &[u8], code: u8) -> usize {

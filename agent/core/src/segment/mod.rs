@@ -46,6 +46,7 @@ mod frame;
 mod opening;
 mod params;
 mod scratch;
+mod target;
 
 /// A naive specification of [`segment`], the oracle of the tests (feature
 /// `segment-spec` for other crates' tests).
@@ -126,6 +127,31 @@ pub fn segment(
     scratch: &mut Scratch<'_>,
     mask: &mut [u8],
 ) -> Result<SegmentStats, SegmentError> {
+    segment_with(frame, params, None, scratch, mask)
+}
+
+/// [`segment`] for the pepper the controller named: `target` is its centre
+/// in the robot base frame (metres, a few centimetres off, as a detector
+/// gives it), and step 4 chooses and assembles the pepper around it in 3D
+/// ([`target`] module) instead of by the centre weighting. `None`, or a
+/// target that does not project into the view, is [`segment`] itself.
+pub fn segment_target(
+    frame: &RgbdView<'_>,
+    params: &SegmentParams,
+    target: Option<[f32; 3]>,
+    scratch: &mut Scratch<'_>,
+    mask: &mut [u8],
+) -> Result<SegmentStats, SegmentError> {
+    segment_with(frame, params, target, scratch, mask)
+}
+
+fn segment_with(
+    frame: &RgbdView<'_>,
+    params: &SegmentParams,
+    target: Option<[f32; 3]>,
+    scratch: &mut Scratch<'_>,
+    mask: &mut [u8],
+) -> Result<SegmentStats, SegmentError> {
     let n = validate(frame)?;
     check_len("mask", mask.len(), n, true)?;
     scratch.check(n)?;
@@ -168,12 +194,24 @@ pub fn segment(
     // 4. Choose the pepper and regrow it.
     let short = frame.width().min(frame.height()) as f32;
     let sigma = params.center_sigma_frac * short;
-    let rule = components::Chooser {
+    let mut rule = components::Chooser {
         min_area: params.min_component_px.max(1),
         aim: (params.aim_u * (w - 1) as f32, params.aim_v * (h - 1) as f32),
         inv_sigma2: 1.0 / (sigma * sigma),
     };
-    let (kept, count) = components::choose(mask, w, h, cand_box, &rule, scratch.queue);
+    let named = target.and_then(|c| target::Projected::new(frame, c));
+    let chosen = match &named {
+        Some(p) => {
+            // The opening's core blobs are weighed around the target too.
+            rule.aim = (p.u, p.v);
+            target::choose(frame, range, mask, cand_box, p, &rule, scratch.queue)
+        }
+        None => {
+            let (kept, count) = components::choose(mask, w, h, cand_box, &rule, scratch.queue);
+            (kept, count, None)
+        }
+    };
+    let (kept, count, pieces) = chosen;
     stats.component_count = count;
     let Some(mut kept) = kept else {
         mask.fill(0);
@@ -202,6 +240,10 @@ pub fn segment(
         ) {
             kept = b;
         }
+    }
+    // 5b. With a target: the pieces a leaf cut off the pepper rejoin it.
+    if let Some(pieces) = &pieces {
+        kept = target::join_pieces(frame, mask, kept, pieces, scratch.queue);
     }
     // 6. Regrow into the cut band and close.
     let kept = components::regrow(mask, w, h, kept, params.regrow_px, scratch.queue);
