@@ -82,6 +82,18 @@ impl<'a, const N: usize> Perception<'a, N> {
         view: &RgbdView<'_>,
         params: &SegmentParams,
     ) -> Result<ViewStats, PerceptionError> {
+        self.add_view_of(view, params, None)
+    }
+
+    /// [`add_view`](Self::add_view) for the pepper the controller named:
+    /// `target` is its centre in the base frame
+    /// ([`segment::segment_target`]); `None` is `add_view`.
+    pub fn add_view_of(
+        &mut self,
+        view: &RgbdView<'_>,
+        params: &SegmentParams,
+        target: Option<[f32; 3]>,
+    ) -> Result<ViewStats, PerceptionError> {
         let n = (view.width() as usize) * (view.height() as usize);
         let actual = self.mask.len();
         let mask = self.mask.get_mut(..n).ok_or(SegmentError::BufferSize {
@@ -89,7 +101,7 @@ impl<'a, const N: usize> Perception<'a, N> {
             expected: n,
             actual,
         })?;
-        let stats = segment::segment(view, params, &mut self.scratch, mask)?;
+        let stats = segment::segment_target(view, params, target, &mut self.scratch, mask)?;
         let points =
             self.cloud
                 .add_view_with_rays(&view.camera, self.rays, view.rgb, view.depth, mask)?;

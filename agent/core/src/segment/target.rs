@@ -19,14 +19,15 @@
 //!    expected ([`SURFACE_DEPTH_M`] in front of the centre), with spreads
 //!    [`LATERAL_SPREAD_M`] across the view and [`DEPTH_SPREAD_M`] in depth.
 //!    A leaf hanging in front of the pepper lies centimetres nearer, a
-//!    neighbour a pepper's width across, the canopy behind farther. The
-//!    best weighed component of at least `min_component_px` pixels is the
-//!    pepper.
-//! 3. **Fit a sphere** to the chosen component: the algebraic least-squares
-//!    fit of Kåsa, `|q|^2 = 2 c . q + k`, from fifteen running sums. It is
+//!    neighbour a pepper's width across, the canopy behind farther.
+//! 3. **Shape**: each component's sphere, the algebraic least-squares fit
+//!    of Kåsa, `|q|^2 = 2 c . q + k`, from fifteen running sums. It is
 //!    pepper-like (a closed, convex-ish surface) when its radius is within
 //!    [`PEPPER_RADIUS_M`], its points' RMS distance to it under
-//!    [`PEPPER_RMS_M`] and its centre behind them.
+//!    [`PEPPER_RMS_M`] and its centre behind them; a component that is not
+//!    (a flat sheet, a stem, a fragment) weighs [`NOT_PEPPER_FACTOR`]. The
+//!    best weighed component of at least `min_component_px` pixels is the
+//!    pepper.
 //! 4. **Join** (after the opening, [`join_pieces`]): every other component
 //!    near the target whose points lie on a pepper-like chosen sphere's
 //!    shell (RMS distance under [`JOIN_RMS_M`], or 1.5 times the chosen
@@ -66,6 +67,9 @@ pub const LATERAL_SPREAD_M: f64 = 0.035;
 /// Spread of its mean depth, metres: the detector's error and the pepper's
 /// size. A leaf hanging 1-4 cm in front of the fruit lies 2-4 spreads off.
 pub const DEPTH_SPREAD_M: f64 = 0.025;
+/// Weight of a component that does not fit a pepper-like sphere (a flat or
+/// concave sheet, a thin stem, a piece too small to fit).
+pub const NOT_PEPPER_FACTOR: f64 = 0.25;
 /// Exponent of the area in the score: large components count more, but a
 /// partly hidden pepper near the target outweighs a large leaf off it.
 pub const AREA_EXPONENT: f64 = 0.25;
@@ -341,7 +345,12 @@ fn score(p: &Piece) -> f64 {
     let dz = m[2] + SURFACE_DEPTH_M;
     let e = (m[0] * m[0] + m[1] * m[1]) / (2.0 * LATERAL_SPREAD_M * LATERAL_SPREAD_M)
         + dz * dz / (2.0 * DEPTH_SPREAD_M * DEPTH_SPREAD_M);
-    libm::pow(f64::from(p.area), AREA_EXPONENT) * libm::exp(-e)
+    let shape = if pepper_sphere(&p.sums).is_some() {
+        1.0
+    } else {
+        NOT_PEPPER_FACTOR
+    };
+    shape * libm::pow(f64::from(p.area), AREA_EXPONENT) * libm::exp(-e)
 }
 
 /// Labels the components of `CAND` pixels in the target's window (within

@@ -989,3 +989,114 @@ fn frame_of<'a>(
         depth,
     }
 }
+
+/// Depth (mm) along the ray of pixel `(u, v)` of [`frame_of`]'s camera to
+/// the nearest of `spheres` (centre, radius; metres, camera frame), 0 when
+/// it meets none.
+fn sphere_depth(w: u32, h: u32, u: u32, v: u32, spheres: &[([f64; 3], f64)]) -> u16 {
+    let f = 615.0 * f64::from(w) / 640.0;
+    let (cx, cy) = ((f64::from(w) - 1.0) / 2.0, (f64::from(h) - 1.0) / 2.0);
+    let d = [(f64::from(u) - cx) / f, (f64::from(v) - cy) / f, 1.0];
+    let dd: f64 = d.iter().map(|x| x * x).sum();
+    let mut best = f64::INFINITY;
+    for &(c, r) in spheres {
+        let dc: f64 = d.iter().zip(&c).map(|(a, b)| a * b).sum();
+        let cc: f64 = c.iter().map(|x| x * x).sum();
+        let disc = dc * dc - dd * (cc - r * r);
+        if disc >= 0.0 {
+            best = best.min((dc - disc.sqrt()) / dd);
+        }
+    }
+    if best.is_finite() {
+        (best * 1000.0).round() as u16
+    } else {
+        0
+    }
+}
+
+/// Segments with a named target (camera frame = base frame).
+fn segment_named(
+    w: u32,
+    h: u32,
+    depth_at: impl Fn(u32, u32) -> u16,
+    target: Option<[f32; 3]>,
+) -> Vec<u8> {
+    let (rgb, depth) = flat_frame(w, h, depth_at);
+    let frame = frame_of(w, h, &rgb, &depth, 0.001);
+    let mut buffers = ScratchBuffers::new(w, h).unwrap();
+    let mut mask = vec![7; (w * h) as usize];
+    segment_target(
+        &frame,
+        &SegmentParams::default(),
+        target,
+        &mut buffers.scratch(),
+        &mut mask,
+    )
+    .unwrap();
+    mask
+}
+
+#[test]
+fn the_named_pepper_is_chosen_over_the_one_nearer_the_axis() {
+    // 320x240 (f = 307.5 px). A 3 cm pepper 6 cm left of the axis and one
+    // 2 cm right of it, both 25 cm away: without a target the one nearer the
+    // axis is the pepper; named (2 cm off, as a detector would), the left one.
+    let (w, h) = (320, 240);
+    let (a, b) = (([-0.06, 0.0, 0.25], 0.03), ([0.02, 0.0, 0.25], 0.03));
+    let depth = |u, v| sphere_depth(w, h, u, v, &[a, b]);
+    let on = |s: ([f64; 3], f64)| -> Vec<bool> {
+        (0..h)
+            .flat_map(|v| (0..w).map(move |u| (u, v)))
+            .map(|(u, v)| sphere_depth(w, h, u, v, &[s]) > 0)
+            .collect()
+    };
+    let (on_a, on_b) = (on(a), on(b));
+    let plain = segment_named(w, h, depth, None);
+    assert!(covered(&plain, &on_b) > 0.9);
+    assert_eq!(covered(&plain, &on_a), 0.0);
+    // Masks without a target are segment()'s, bit for bit.
+    assert_eq!(
+        plain,
+        segment_flat(w, h, &SegmentParams::default(), depth).0
+    );
+    let named = segment_named(w, h, depth, Some([-0.05, 0.015, 0.26]));
+    assert!(covered(&named, &on_a) > 0.9, "{}", covered(&named, &on_a));
+    assert_eq!(covered(&named, &on_b), 0.0);
+    // A target that projects behind the camera is no target.
+    assert_eq!(segment_named(w, h, depth, Some([0.0, 0.0, -0.3])), plain);
+}
+
+#[test]
+fn a_leaf_across_the_named_pepper_leaves_one_pepper_and_no_leaf() {
+    // A 3.5 cm pepper on the axis at 25 cm behind a flat 2.4 cm wide leaf
+    // strip at 19 cm across the whole view: two halves of pepper, one target.
+    let (w, h) = (320, 240);
+    let pepper = ([0.0, 0.0, 0.25], 0.035);
+    let in_leaf = |v: u32| (108..132).contains(&v);
+    let depth = |u, v| {
+        if in_leaf(v) {
+            190
+        } else {
+            sphere_depth(w, h, u, v, &[pepper])
+        }
+    };
+    let pixels = || (0..h).flat_map(|v| (0..w).map(move |u| (u, v)));
+    let half = |upper: bool| -> Vec<bool> {
+        pixels()
+            .map(|(u, v)| {
+                !in_leaf(v) && (v < 120) == upper && sphere_depth(w, h, u, v, &[pepper]) > 0
+            })
+            .collect()
+    };
+    let leaf: Vec<bool> = pixels().map(|(_, v)| in_leaf(v)).collect();
+    let named = segment_named(w, h, depth, Some([0.01, -0.01, 0.24]));
+    // Each half loses the rows along the leaf's depth edge (as segment()
+    // does for a lone pepper's border with a leaf).
+    let (upper, lower) = (covered(&named, &half(true)), covered(&named, &half(false)));
+    assert!(upper > 0.85 && lower > 0.85, "upper {upper}, lower {lower}");
+    assert_eq!(covered(&named, &leaf), 0.0);
+    // Without the target one half (or the leaf) is all there is.
+    let plain = segment_named(w, h, depth, None);
+    let (upper, lower) = (covered(&plain, &half(true)), covered(&plain, &half(false)));
+    assert!(upper < 0.05 || lower < 0.05, "upper {upper}, lower {lower}");
+}
