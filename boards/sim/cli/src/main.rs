@@ -13,6 +13,7 @@ use pepper_sim::preview::{
 };
 use pepper_sim::rig::profile_or_default;
 use pepper_sim::{Rig, SimDataset, SimParams, SimScene, quality, write_dataset};
+use pepper_sim_cli::arm::target;
 
 #[derive(Parser)]
 #[command(
@@ -100,10 +101,26 @@ enum Command {
         common: Common,
     },
     /// Measure the agent's segmentation against the ground-truth masks (IoU).
+    /// Each shot's pepper is named as the emulated arm names it (its true
+    /// centre plus the detector's error, `--target-sigma-m`) unless
+    /// `--no-target`; with a greenhouse truth, one line per occlusion band
+    /// (IoU median and 10th percentile, wrong-pepper and miss rates) comes
+    /// first.
     Iou {
         /// At most this many shots of each variety, class and split (at least 1).
         #[arg(long, default_value_t = 4, value_parser = pepper_formats::ranges::at_least_one)]
         per_class: usize,
+        /// Name no target: segmentation takes the pepper nearest the optical
+        /// axis (what an agent without a target, or a revision-1 Classify, does).
+        #[arg(long, conflicts_with_all = ["target_sigma_m", "target_seed"])]
+        no_target: bool,
+        /// Standard deviation of the named target's error on each base-frame
+        /// axis, metres, 0..=0.1 (as `pepper-sim arm --target-sigma-m`).
+        #[arg(long, default_value_t = target::DEFAULT_SIGMA_M, value_parser = target::sigma_m)]
+        target_sigma_m: f64,
+        /// Seed of the target errors (as `pepper-sim arm --target-seed`).
+        #[arg(long, default_value_t = 1)]
+        target_seed: u64,
         #[command(flatten)]
         common: Common,
     },
@@ -136,6 +153,30 @@ fn open_in(c: &Common, scene: SimScene) -> Result<SimDataset> {
     Ok(SimDataset::new_in(scene, c.seed, variety, params, rig))
 }
 
+/// The target `pepper-sim arm` would name for `shot` (the dataset's true
+/// centre plus the detector's error); `None` with `no_target` or when the
+/// dataset knows no centre.
+fn named_target(
+    source: &dyn DatasetSource,
+    detector: &target::Detector,
+    shot: &pepper_formats::dataset::ShotLabel,
+    no_target: bool,
+) -> Result<Option<[f32; 3]>> {
+    if no_target {
+        return Ok(None);
+    }
+    let Some(truth) = source
+        .target_centre(shot)
+        .with_context(|| format!("the true centre of pepper {}", shot.pepper_id))?
+    else {
+        return Ok(None);
+    };
+    let e = detector.error(shot);
+    Ok(Some(std::array::from_fn(|i| {
+        (f64::from(truth[i]) + e[i]) as f32
+    })))
+}
+
 fn main() -> std::process::ExitCode {
     match run(Cli::parse()) {
         Ok(()) => std::process::ExitCode::SUCCESS,
@@ -152,12 +193,39 @@ fn main() -> std::process::ExitCode {
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Arm(args) => pepper_sim_cli::arm::cli::run(args)?,
-        Command::Iou { per_class, common } => {
+        Command::Iou {
+            per_class,
+            no_target,
+            target_sigma_m,
+            target_seed,
+            common,
+        } => {
             let ds = open(&common)?;
             let board = profile_or_default(common.board.as_deref())?;
             let shots = Subset::first_per_class(&ds, per_class);
             let t0 = Instant::now();
-            let ious = quality::segmentation_iou(&shots, &board, shots.labels())?;
+            let detector = target::Detector {
+                sigma_m: target_sigma_m,
+                seed: target_seed,
+            };
+            let targets = shots
+                .labels()
+                .iter()
+                .map(|shot| named_target(&shots, &detector, shot, no_target))
+                .collect::<Result<Vec<_>>>()?;
+            let ious = quality::segmentation_iou_named(&shots, &board, shots.labels(), &targets)?;
+            for b in quality::bands(&ious).iter().filter(|b| b.views > 0) {
+                println!(
+                    "  occlusion {:>2}-{:<2} %: {:4} views, IoU median {:.3}, p10 {:.3}, wrong pepper {:.1} %, missed {:.1} %",
+                    (b.range.0 * 100.0).round(),
+                    (b.range.1 * 100.0).round(),
+                    b.views,
+                    b.median,
+                    b.p10,
+                    100.0 * b.wrong_pepper,
+                    100.0 * b.missed
+                );
+            }
             let q = |x| quality::quantile(&ious, x);
             println!(
                 "segmentation IoU over {} views of {} shots: median {:.3}, p10 {:.3}, p90 {:.3}, min {:.3} ({:.1} s)",
