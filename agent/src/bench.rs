@@ -15,7 +15,11 @@
 //! sum, frame to verdict. `merged_six_views` is the cost of a pepper's merged
 //! cloud of all six views from their masks (back-projection of six views,
 //! outlier removal, features and vote), measured on the first
-//! [`MERGED_SHOTS`] shots.
+//! [`MERGED_SHOTS`] shots. On the same shots, with the board's
+//! `[registration]` parameters but always turned on (so its cost is on the
+//! table whatever the board's default): `registration_reference`, viewpoint
+//! 0's filtered cloud made the reference (its normals), once per pepper, and
+//! `registration_view`, one later view sampled and fitted to it (per view).
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -28,12 +32,13 @@ use pepper_core::camera::{DepthCamera, RayTable, RgbdView};
 use pepper_core::cloud::{AGENT_VOXELS, PepperCloud};
 use pepper_core::policy::learned::colour;
 use pepper_core::policy::{Observation, ViewZeroSeen};
+use pepper_core::registration::{Registrar, RegistrationParams};
 use pepper_core::segment::segment;
 use pepper_formats::buffers::ScratchBuffers;
 use pepper_formats::dataset::{DatasetSource, DatasetSpec, FolderDataset, VIEWPOINTS, View};
 
 /// Stage names, in the order they run and are reported.
-pub const STAGES: [&str; 9] = [
+pub const STAGES: [&str; 11] = [
     "segmentation",
     "backprojection_voxel",
     "outlier_removal",
@@ -43,6 +48,8 @@ pub const STAGES: [&str; 9] = [
     "decision",
     "frame_to_verdict",
     "merged_six_views",
+    "registration_reference",
+    "registration_view",
 ];
 /// Shots whose six views are loaded for the `merged_six_views` stage.
 pub const MERGED_SHOTS: usize = 10;
@@ -104,7 +111,7 @@ impl BenchReport {
         self.stages.iter().find(|s| s.stage == name)
     }
 
-    /// A Markdown table (the README's speed table).
+    /// A Markdown table (the per-stage tables of `docs/performance.md`).
     pub fn markdown(&self) -> String {
         let mut s = format!(
             "{} viewpoint-0 frames of {} ({} rounds, {} trees, {:.0} pepper pixels a frame), one thread\n\n| stage | median | p95 |\n|---|---|---|\n",
@@ -240,7 +247,7 @@ pub fn bench(opts: &BenchOptions) -> Result<BenchReport> {
     let params = setup.segment_params();
     let config = crate::classifier::ClassifierConfig::from_setup(&setup);
     let policy = setup.model.policy();
-    let rule = config.decision(&setup.model, &policy)?;
+    let rule = config.decision(&setup.model, &policy, config.move_times)?;
     let opened = open(&opts.dataset, variety)?;
     let source = &opened.source;
     let shots: Vec<_> = source
@@ -280,6 +287,11 @@ pub fn bench(opts: &BenchOptions) -> Result<BenchReport> {
         scratch: ScratchBuffers::new(w, h)?,
         mask: vec![0; (w as usize) * (h as usize)],
         rays: RayTable::new(vec![[0.0; 2]; (w as usize) * (h as usize)]),
+    };
+    let mut registrar = Box::new(Registrar::<AGENT_VOXELS>::new());
+    let registration = RegistrationParams {
+        enabled: true,
+        ..config.registration
     };
     let model = setup.model.model();
     let cameras: Vec<DepthCamera> = frames.iter().map(|v| v.meta().camera()).collect();
@@ -370,6 +382,41 @@ pub fn bench(opts: &BenchOptions) -> Result<BenchReport> {
             if timed {
                 samples[8].push(ms(s));
             }
+            // Registration: viewpoint 0's filtered cloud as the reference,
+            // then each later view fitted to it.
+            let (camera0, mask0) = &masks[0];
+            work.cloud.clear();
+            work.cloud.add_view_with_rays(
+                camera0,
+                work.rays.rays(),
+                &shot[0].rgb,
+                &shot[0].depth,
+                mask0,
+            )?;
+            work.cloud.filter()?;
+            let eye = camera0.pose.translation.vector;
+            let s = Instant::now();
+            registrar.set_reference(
+                work.cloud.filtered().iter().map(|p| p.xyz),
+                [eye.x, eye.y, eye.z],
+            )?;
+            if timed {
+                samples[9].push(ms(s));
+            }
+            for (v, (camera, mask)) in shot.iter().zip(&masks).skip(1) {
+                let s = Instant::now();
+                registrar.load_view(
+                    camera,
+                    work.rays.rays(),
+                    &v.depth,
+                    mask,
+                    registration.source_points as usize,
+                )?;
+                std::hint::black_box(registrar.register(&registration)?);
+                if timed {
+                    samples[10].push(ms(s));
+                }
+            }
         }
     }
     debug_assert_eq!(usize::from(VIEWPOINTS), merged.first().map_or(6, Vec::len));
@@ -400,11 +447,8 @@ fn ms(since: Instant) -> f64 {
 /// Writes the report as JSON through a temporary file and a rename.
 pub fn write_json(report: &BenchReport, path: &Path) -> Result<()> {
     let text = serde_json::to_string_pretty(report)?;
-    let mut tmp = path.as_os_str().to_owned();
-    tmp.push(".tmp");
-    let tmp = PathBuf::from(tmp);
-    std::fs::write(&tmp, text + "\n").with_context(|| format!("writing {}", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("writing {}", path.display()))
+    pepper_formats::safe_write::write_atomic(path, (text + "\n").as_bytes())?;
+    Ok(())
 }
 
 #[cfg(test)]

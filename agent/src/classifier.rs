@@ -13,11 +13,12 @@ use crate::visual::{self, VisualLog};
 use pepper_core::camera::RgbdView;
 use pepper_core::cloud::PepperCloudError;
 use pepper_core::features::FeatureError;
-use pepper_core::perception::PerceptionError;
+use pepper_core::perception::{PerceptionError, ViewStats};
 use pepper_core::policy::learned::colour;
 use pepper_core::policy::{
     Costs, LearnedRule, Observation, PaperRule, Progress, Rule, ViewZeroSeen, ViewpointError,
 };
+use pepper_core::registration::RegistrationParams;
 use pepper_core::segment::SegmentParams;
 use pepper_core::viewpoint::CANDIDATES;
 use pepper_formats::buffers::PerceptionBuffers;
@@ -62,24 +63,30 @@ pub struct ClassifierConfig {
     pub segment: SegmentParams,
     /// Costs for the model's variety.
     pub costs: Costs,
-    /// Move times `t_av` of viewpoints 1..=5, s.
+    /// The board's move times `t_av` of viewpoints 1..=5, s.
     pub move_times: [f64; CANDIDATES],
     /// The rule that decides on additional views.
     pub rule: DecisionRule,
+    /// How later views are registered to viewpoint 0 before they are merged.
+    pub registration: RegistrationParams,
 }
 
 impl ClassifierConfig {
     /// The core's decision rule this configuration names, over `model`'s
-    /// regression and `policy` (the model's policy section, borrowed).
+    /// regression and `policy` (the model's policy section, borrowed), with
+    /// views priced at `move_times` (s, viewpoints 1..=5: the board's
+    /// [`ClassifierConfig::move_times`], or what the arm's moves take,
+    /// `pepper_core::policy::move_times`).
     pub fn decision<'m>(
         &self,
         model: &ModelFile,
         policy: &'m Option<pepper_core::policy::learned::Policy<'m>>,
+        move_times: [f64; CANDIDATES],
     ) -> Result<Rule<'m>, ClassifyError> {
         let paper = PaperRule {
             regression: model.model().regression(),
             costs: self.costs,
-            move_times: self.move_times,
+            move_times,
         };
         Ok(match self.rule {
             DecisionRule::Paper => Rule::Paper(paper),
@@ -104,6 +111,7 @@ impl ClassifierConfig {
             costs: setup.costs(),
             move_times: setup.move_times(),
             rule: setup.decision_rule(),
+            registration: setup.registration(),
         }
     }
 }
@@ -119,6 +127,9 @@ pub struct PepperClassifier {
     buffers: PerceptionBuffers,
     /// The rule's memory of the pepper in progress (none before its view 0).
     progress: Option<Progress>,
+    /// The move times views are priced at, s (the board's unless
+    /// [`PepperClassifier::price_moves`] said otherwise).
+    move_times: [f64; CANDIDATES],
 }
 
 impl PepperClassifier {
@@ -131,12 +142,30 @@ impl PepperClassifier {
         width: u32,
         height: u32,
     ) -> Result<Self, PerceptionError> {
+        let mut buffers = PerceptionBuffers::new(width, height)?;
+        buffers.set_registration(config.registration);
         Ok(PepperClassifier {
             model,
             config,
-            buffers: PerceptionBuffers::new(width, height)?,
+            buffers,
             progress: None,
+            move_times: config.move_times,
         })
+    }
+
+    /// Prices the views of the peppers that follow at `move_times` (s,
+    /// viewpoints 1..=5) instead of the board's: `run` passes what the
+    /// arm's moves take (`pepper_core::policy::MoveTimes::priced`) with each
+    /// view. Set it before a pepper's view 0 and keep it for its later views:
+    /// the learned policy's plan and the robot time it reports assume one
+    /// price per viewpoint for the pepper.
+    pub fn price_moves(&mut self, move_times: [f64; CANDIDATES]) {
+        self.move_times = move_times;
+    }
+
+    /// The move times views are priced at, s.
+    pub fn move_times(&self) -> [f64; CANDIDATES] {
+        self.move_times
     }
 
     /// The segmentation mask of the last frame classified (`width *
@@ -168,13 +197,26 @@ impl PepperClassifier {
         let _ = self.buffers.prepare_rays(&frame.camera.intrinsics);
         let mut p = self.buffers.perception();
         let t = Instant::now();
-        let view = p.add_view(frame, &params)?;
-        let segment_ms = ms(t);
-        if view.segment.pixel_count == 0 {
+        let segment = p.segment(frame, &params)?;
+        if segment.pixel_count == 0 {
             return Err(ClassifyError::NoPepper(
                 "segmentation found no pepper pixels".into(),
             ));
         }
+        let mut segment_ms = ms(t);
+        // A later view is fitted to viewpoint 0 (when registration is on;
+        // the first view sets the reference below).
+        let t = Instant::now();
+        let registration = p.register_last(frame)?;
+        let register_ms = registration.map(|_| ms(t));
+        let t = Instant::now();
+        let points = p.merge_last(frame, registration.as_ref())?;
+        segment_ms += ms(t);
+        let view = ViewStats {
+            segment,
+            points,
+            registration,
+        };
         let t = Instant::now();
         let d = p.describe()?;
         let features_ms = ms(t);
@@ -188,6 +230,7 @@ impl PepperClassifier {
             cloud: d.cloud,
             timings: ViewTimings {
                 segment_ms,
+                register_ms,
                 features_ms,
                 classify_ms,
             },
@@ -207,6 +250,7 @@ impl PepperClassifier {
         self.buffers.perception().clear();
         self.progress = None;
         let look = self.look(frame)?;
+        self.buffers.perception().set_reference(&frame.camera)?;
         let t = Instant::now();
         let entropies = self.buffers.perception().box_entropies(&frame.camera);
         let variety = self.model.parts().variety;
@@ -221,7 +265,9 @@ impl PepperClassifier {
             colour,
         };
         let policy = self.model.policy();
-        let rule = self.config.decision(&self.model, &policy)?;
+        let rule = self
+            .config
+            .decision(&self.model, &policy, self.move_times)?;
         let (first, progress) = rule.first(&seen, &view0);
         self.progress = Some(progress);
         let first = FirstLook {
@@ -257,7 +303,9 @@ impl PepperClassifier {
             coloured_share: colour::coloured_share(self.buffers.filtered(), variety),
         };
         let policy = self.model.policy();
-        let rule = self.config.decision(&self.model, &policy)?;
+        let rule = self
+            .config
+            .decision(&self.model, &policy, self.move_times)?;
         let decided = rule.next(&mut progress, viewpoint, &seen)?;
         self.progress = Some(progress);
         let later = LaterLook {
@@ -323,6 +371,7 @@ pub fn classify_offline<'v>(
         viewpoints: vec![0],
         first,
         later: Vec::new(),
+        registrations: Vec::new(),
     };
     let mut next = first.decided.next;
     while let Some(j) = next {
@@ -340,6 +389,7 @@ pub fn classify_offline<'v>(
         out.certainty = later.decided.certainty;
         out.viewpoints.push(j);
         out.later.push(later.decided);
+        out.registrations.extend(later.look.view.registration);
         next = later.decided.next;
     }
     Ok(out)

@@ -12,6 +12,7 @@ use super::results::ViewTimings;
 use pepper_core::policy::learned::{CandidateSaving, Verdict as PolicyVerdict};
 use pepper_core::policy::{Eq1, LearnedStep, has_view};
 use pepper_core::protocol::Classify;
+use pepper_core::registration::Registration;
 
 /// How a pepper request ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -77,12 +78,95 @@ pub struct LaterView {
     pub viewpoint: u8,
     /// From sending MoveTo to Arrived (or giving up).
     pub move_ms: Option<f64>,
+    /// The move time this view was priced at, s of the arm's clock (the
+    /// pepper's [`LoggedMoveTimes::priced_s`] for the viewpoint).
+    pub priced_s: Option<f64>,
+    /// The time the move took, s of the arm's clock (`move_ms` divided by
+    /// the arm's time scale; none when it did not arrive).
+    pub took_s: Option<f64>,
     /// Reading the frame (none when the move failed).
     pub capture_ms: Option<f64>,
     /// The merged cloud's perception and vote (none when it failed).
     pub view: Option<ViewTimings>,
     /// The decision after it.
     pub decide_ms: Option<f64>,
+    /// Its registration to viewpoint 0 (none when registration is off or
+    /// the view was not classified).
+    pub registration: Option<LoggedRegistration>,
+}
+
+/// A later view's registration to viewpoint 0, as logged.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct LoggedRegistration {
+    /// Whether the fit was applied; false: the view was merged at its
+    /// reported pose.
+    pub accepted: bool,
+    /// Why it fell back (`too_few_points`, `too_few_pairs`, `degenerate`,
+    /// `out_of_bounds`, `low_overlap`, `residual_too_large`), none when
+    /// accepted.
+    pub fallback: Option<&'static str>,
+    /// The correction the fit found (applied only when accepted): how far
+    /// it moves the view's centroid, mm, base frame ...
+    pub translation_mm: [f32; 3],
+    /// ... its length, mm ...
+    pub translation_norm_mm: f32,
+    /// ... and its rotation, degrees.
+    pub rotation_deg: f32,
+    /// ICP iterations run.
+    pub iterations: u32,
+    /// RMS point-to-plane residual at the reported pose and after the fit, mm.
+    pub rms_before_mm: f32,
+    /// See `rms_before_mm`.
+    pub rms_after_mm: f32,
+    /// Share of the view's sampled points paired with viewpoint 0's cloud.
+    pub overlap: f32,
+}
+
+impl From<&Registration> for LoggedRegistration {
+    fn from(r: &Registration) -> Self {
+        LoggedRegistration {
+            accepted: r.accepted(),
+            fallback: r.fallback.map(|f| f.name()),
+            translation_mm: r.translation_m.map(|t| t * 1e3),
+            translation_norm_mm: r.translation_norm_m() * 1e3,
+            rotation_deg: r.rotation_deg,
+            iterations: r.iterations,
+            rms_before_mm: r.rms_before_m * 1e3,
+            rms_after_mm: r.rms_m * 1e3,
+            overlap: r.overlap,
+        }
+    }
+}
+
+/// The move times a pepper was priced at, and what they rest on (at the
+/// pepper's start; viewpoints 1..=5).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct LoggedMoveTimes {
+    /// The times both rules priced, s: the board's, or the estimate where it
+    /// lies outside the dead band (`pepper_core::policy::move_times`).
+    pub priced_s: [f64; 5],
+    /// The running estimates, s.
+    pub estimate_s: [f64; 5],
+    /// The moves each estimate rests on.
+    pub moves: [u32; 5],
+}
+
+impl LoggedMoveTimes {
+    /// The time `viewpoint` (1..=5) was priced at; none for another id.
+    pub fn priced_at(&self, viewpoint: u8) -> Option<f64> {
+        let i = usize::from(viewpoint).checked_sub(1)?;
+        self.priced_s.get(i).copied()
+    }
+}
+
+impl From<&pepper_core::policy::MoveTimes> for LoggedMoveTimes {
+    fn from(t: &pepper_core::policy::MoveTimes) -> Self {
+        LoggedMoveTimes {
+            priced_s: t.priced(),
+            estimate_s: t.estimate(),
+            moves: t.moves(),
+        }
+    }
 }
 
 /// One step of the learned policy, as logged.
@@ -183,6 +267,8 @@ pub struct LogRecord {
     pub entropies: Option<[f64; 5]>,
     /// The learned policy's step after each view (empty for the paper's rule).
     pub steps: Vec<LoggedStep>,
+    /// The move times the pepper was priced at, and their estimates.
+    pub move_times: LoggedMoveTimes,
     /// The verdict, when one was sent.
     pub verdict: Option<LoggedVerdict>,
     /// A move was decided but did not complete.
@@ -258,6 +344,11 @@ mod tests {
             chosen_box: Some(2),
             entropies: Some([0.0; 5]),
             steps: Vec::new(),
+            move_times: LoggedMoveTimes {
+                priced_s: [6.5, 11.29, 8.5, 11.29, 6.5],
+                estimate_s: [6.5, 11.29, 8.5, 11.29, 6.5],
+                moves: [0; 5],
+            },
             verdict: Some(LoggedVerdict {
                 mature: true,
                 certainty: 0.75,
@@ -325,5 +416,54 @@ mod tests {
         c.target = Some([0.0, 0.0, 0.9]);
         let t = LoggedTarget::new(&c, None).unwrap();
         assert_eq!((t.base_m, t.camera_m), ([0.0, 0.0, 0.9], None));
+    }
+
+    #[test]
+    fn a_later_views_registration_is_logged_in_mm_and_degrees() {
+        use pepper_core::registration::Fallback;
+        let fit = Registration {
+            correction: nalgebra::Isometry3::identity(),
+            fallback: None,
+            translation_m: [0.003, -0.004, 0.0],
+            rotation_deg: 0.6,
+            rms_m: 0.0009,
+            rms_before_m: 0.0021,
+            pairs: 300,
+            source_points: 500,
+            overlap: 0.6,
+            iterations: 7,
+            converged: true,
+            conditioning: 0.01,
+        };
+        let later = |r: &Registration| LaterView {
+            viewpoint: 2,
+            move_ms: Some(1.0),
+            priced_s: Some(8.5),
+            took_s: Some(8.4),
+            capture_ms: Some(2.0),
+            view: Some(ViewTimings::default()),
+            decide_ms: Some(0.1),
+            registration: Some(r.into()),
+        };
+        let mut line = record(5);
+        line.timings.record_later(later(&fit));
+        let refused = Registration {
+            fallback: Some(Fallback::OutOfBounds),
+            ..fit
+        };
+        line.timings.record_later(later(&refused));
+        let v = serde_json::to_value(&line).unwrap();
+        let r = &v["timings"]["later_views"][0]["registration"];
+        assert_eq!(r["accepted"], true);
+        assert_eq!(r["fallback"], serde_json::Value::Null);
+        assert_eq!(r["iterations"], 7);
+        let mm = |x: &serde_json::Value| x.as_f64().unwrap();
+        assert!((mm(&r["translation_norm_mm"]) - 5.0).abs() < 1e-4, "{r}");
+        assert!((mm(&r["translation_mm"][1]) + 4.0).abs() < 1e-4, "{r}");
+        assert!((mm(&r["rotation_deg"]) - 0.6).abs() < 1e-6, "{r}");
+        assert!((mm(&r["rms_before_mm"]) - 2.1).abs() < 1e-4, "{r}");
+        let r = &v["timings"]["later_views"][1]["registration"];
+        assert_eq!(r["accepted"], false);
+        assert_eq!(r["fallback"], "out_of_bounds");
     }
 }

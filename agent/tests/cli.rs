@@ -274,12 +274,24 @@ fn check_fails_on_a_bad_model_or_a_missing_camera() {
     );
 
     // The D435 board: this build has no realsense feature, or no camera is
-    // plugged in.
+    // plugged in. The synthetic frame needs no camera: the pipeline runs
+    // (issue 24), the camera has its own line.
     let d435 = Path::new(env!("CARGO_MANIFEST_DIR")).join("../boards/sawyer-d435.toml");
     let (ok, out, _) = check(&["--board", s(&d435), "--model", s(&model), "--synthetic"]);
     assert!(!ok);
     line(&out, "FAIL", "camera");
     line(&out, "WARN", "moves");
+    line(&out, "PASS", "frame");
+    line(&out, "PASS", "pipeline");
+    assert!(!out.contains("SKIP pipeline"), "{out}");
+    // So does a sim camera without its spool directory.
+    let (ok, out, _) = check(&["--board", s(&board), "--model", s(&model), "--synthetic"]);
+    assert!(!ok);
+    assert!(
+        line(&out, "FAIL", "camera").contains("camera.spool"),
+        "{out}"
+    );
+    line(&out, "PASS", "pipeline");
 
     // A bad --link-wait-s is refused before anything runs.
     let (ok, out, err) = check(&[
@@ -434,4 +446,88 @@ fn a_cause_is_printed_once() {
         !err.contains('\u{1b}'),
         "no colour codes into a pipe: {err}"
     );
+}
+
+/// Issue 24 §3: `cloud --out`, `run --log` and `bench --json` refuse a path
+/// holding a file of another kind (a model, a PNG, a PLY), naming it and
+/// leaving it as it was, unless `--force`; a previous output of the same
+/// kind is replaced.
+#[test]
+fn outputs_over_files_of_another_kind_are_refused_unless_forced() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let input = d.join("in.ply");
+    ply::write(&input, &pepper_cloud(), true).unwrap();
+    let model = d.join("m.pcm");
+    write_small_model(&model);
+    let model_bytes = std::fs::read(&model).unwrap();
+    let png = d.join("photo.png");
+    std::fs::write(&png, b"\x89PNG\r\n\x1a\n\0\0\0\rIHDR").unwrap();
+    let fail = |args: &[&str]| {
+        let o = agent().args(args).output().unwrap();
+        assert!(!o.status.success(), "{args:?} succeeded");
+        String::from_utf8_lossy(&o.stderr).into_owned()
+    };
+    for (over, what) in [
+        (&model, "a model file (.pcm, magic `PEPM`)"),
+        (&png, "a PNG image"),
+    ] {
+        let err = fail(&["cloud", "--in", s(&input), "--out", s(over)]);
+        assert!(
+            err.contains(&format!(
+                "{}: holds {what}, but this command writes a PLY point cloud there; give another output path, or --force to replace it",
+                over.display()
+            )),
+            "{err}"
+        );
+    }
+    assert_eq!(std::fs::read(&model).unwrap(), model_bytes);
+    // Its own previous output is replaced; --force replaces the PNG.
+    let out = d.join("out.ply");
+    run_ok(&["cloud", "--in", s(&input), "--out", s(&out)]);
+    run_ok(&["cloud", "--in", s(&input), "--out", s(&out)]);
+    run_ok(&["cloud", "--in", s(&input), "--out", s(&png), "--force"]);
+    assert_eq!(std::fs::read(&png).unwrap(), std::fs::read(&out).unwrap());
+
+    // The decision log is appended to: a model there is refused before the
+    // board is even read.
+    let board = sim_board();
+    let err = fail(&[
+        "run",
+        "--board",
+        s(&board),
+        "--model",
+        s(&model),
+        "--log",
+        s(&out),
+    ]);
+    assert!(
+        err.contains("holds a PLY point cloud, but this command writes a decision log"),
+        "{err}"
+    );
+    // So does the demo's, before it trains or starts the arm.
+    let err = fail(&["demo", "--log", s(&model)]);
+    assert!(
+        err.contains(
+            "holds a model file (.pcm, magic `PEPM`), but this command writes a decision log"
+        ),
+        "{err}"
+    );
+    // bench --json over a PLY, before any frame is processed.
+    let err = fail(&[
+        "bench",
+        "--board",
+        s(&board),
+        "--model",
+        s(&model),
+        "--dataset",
+        "sim:1",
+        "--json",
+        s(&out),
+    ]);
+    assert!(
+        err.contains("holds a PLY point cloud, but this command writes a JSON document"),
+        "{err}"
+    );
+    assert_eq!(std::fs::read(&model).unwrap(), model_bytes);
 }

@@ -16,12 +16,49 @@ pub const SETTLE_TIME_S: RangeInclusive<f64> = 0.0..=60.0;
 /// `camera.frame_timeout_s`, seconds (0 would never wait for a frame).
 pub const FRAME_TIMEOUT_S: RangeInclusive<f64> = 0.001..=600.0;
 /// `viewpoints[].move_time_s`, seconds (and `--move-times`).
-pub const MOVE_TIME_S: RangeInclusive<f64> = 0.0..=600.0;
+pub const MOVE_TIME_S: RangeInclusive<f64> = 0.0..=pepper_core::policy::move_times::MAX_MOVE_TIME_S;
+/// `[moves] prior_weight`: pseudo-moves the board's time is worth.
+pub const MOVES_PRIOR_WEIGHT: RangeInclusive<f64> = 0.0..=1000.0;
+/// `[moves] window`: moves an estimate remembers.
+pub const MOVES_WINDOW: RangeInclusive<u32> = 1..=100_000;
+/// `[moves] outlier_ratio`: a move counts as at most this many times the
+/// estimate (and at least its inverse).
+pub const MOVES_OUTLIER_RATIO: RangeInclusive<f64> = 1.0..=100.0;
+/// `[moves] dead_band`: the fraction of the board's time within which the
+/// board's time is priced.
+pub const MOVES_DEAD_BAND: RangeInclusive<f64> = 0.0..=1.0;
+/// `[moves] min_ratio`: the least estimate, as a fraction of the board's time.
+pub const MOVES_MIN_RATIO: RangeInclusive<f64> = 0.0..=1.0;
+/// `[moves] max_ratio`: the largest estimate, as a multiple of the board's time.
+pub const MOVES_MAX_RATIO: RangeInclusive<f64> = 1.0..=100.0;
 /// `--arrival-timeout-s`, seconds.
 pub const ARRIVAL_TIMEOUT_S: RangeInclusive<f64> = 0.001..=3600.0;
 /// `--time-scale` of the emulated arm and the demo (move times are
-/// multiplied by it).
+/// multiplied by it), and `--arm-time-scale` of `pepper-agent run` (0: the
+/// arm's moves are instant and say nothing of its move times).
 pub const TIME_SCALE: RangeInclusive<f64> = 0.0..=100.0;
+
+/// `link.baud` of a serial board profile (POSIX's slowest rate, B50, to
+/// Linux's fastest, B4000000).
+pub const BAUD: RangeInclusive<u32> = 50..=4_000_000;
+/// `link.base_id` of a CAN board profile: an 11-bit identifier.
+pub const CAN_BASE_ID: RangeInclusive<u16> = 0..=0x7ff;
+
+/// Checks that the integer `value` lies in `range`; the error says the
+/// value and the range (the caller names the file and key).
+pub fn integer<T>(value: i64, range: &RangeInclusive<T>) -> Result<T, String>
+where
+    T: TryFrom<i64> + PartialOrd + Copy + std::fmt::Display,
+{
+    match T::try_from(value) {
+        Ok(v) if range.contains(&v) => Ok(v),
+        _ => Err(format!(
+            "{value} is not in {}..={}",
+            range.start(),
+            range.end()
+        )),
+    }
+}
 
 /// Checks that `value` (seconds) lies in `range` and converts it; the error
 /// says the value and the range (the caller names the file and key).

@@ -7,6 +7,7 @@
 //! [`camera`] (RealSense intrinsics, back-projection, the RGB-D view:
 //! [`camera::RgbdView`]) ->
 //! [`segment`] (colour and depth thresholds, Canny on depth, components) ->
+//! [`registration`] (a later view fitted to viewpoint 0 by ICP) ->
 //! [`voxel_grid`] (5 mm world-aligned voxel grid) ->
 //! [`outlier`] over [`kdtree`] (statistical outlier removal) ->
 //! [`hue`] and [`features`] (the 12 colour features) ->
@@ -45,6 +46,7 @@ pub mod outlier;
 pub mod perception;
 pub mod policy;
 pub mod protocol;
+pub mod registration;
 pub mod reliable;
 pub mod segment;
 pub mod variety;

@@ -8,7 +8,8 @@
 //!   [`pepper_formats::dataset::DatasetSource`], in the lab or the greenhouse
 //!   ([`SimScene`]); [`write_dataset`] writes it.
 //! * [`open_dataset`] turns a `--dataset` argument (`sim:SEED`,
-//!   `sim-greenhouse:SEED` or a folder) into a source.
+//!   `sim-greenhouse:SEED` or a folder) into a source ([`open_dataset_for`]:
+//!   one whose views must fit a board).
 //! * [`SimParams`] holds the difficulty knobs and the physical parameters.
 #![warn(missing_docs)]
 
@@ -31,6 +32,7 @@ pub use params::{Difficulty, Physical, SimParams};
 pub use pepper_formats::dataset::SimScene;
 pub use rig::Rig;
 
+use pepper_formats::board::BoardProfile;
 use pepper_formats::dataset::{DatasetError, DatasetSource, DatasetSpec, FolderDataset};
 
 /// Opens a `--dataset` argument: `sim:SEED` or `sim-greenhouse:SEED` (the
@@ -40,5 +42,27 @@ pub fn open_dataset(spec: &str) -> Result<Box<dyn DatasetSource>, DatasetError> 
     match DatasetSpec::parse(spec)? {
         DatasetSpec::Sim { seed, scene } => Ok(Box::new(SimDataset::paper_in(scene, seed))),
         DatasetSpec::Folder(path) => Ok(Box::new(FolderDataset::open(path)?)),
+    }
+}
+
+/// [`open_dataset`] for frames that go through `board`'s perception
+/// buffers: a view of another size is refused naming the view, the board
+/// file and both sizes (a folder's views as they are read; `sim:SEED`, which
+/// renders at the built-in `boards/sim.toml` camera, at once).
+pub fn open_dataset_for(
+    spec: &str,
+    board: &BoardProfile,
+) -> Result<Box<dyn DatasetSource>, DatasetError> {
+    match DatasetSpec::parse(spec)? {
+        DatasetSpec::Sim { seed, scene } => {
+            let c = rig::builtin_profile().camera;
+            board.check_frame_size(
+                &format!("{spec} (rendered by the built-in boards/sim.toml camera)"),
+                c.width,
+                c.height,
+            )?;
+            Ok(Box::new(SimDataset::paper_in(scene, seed)))
+        }
+        DatasetSpec::Folder(path) => Ok(Box::new(FolderDataset::open(path)?.for_board(board))),
     }
 }

@@ -305,6 +305,104 @@ fn rosbag2_views_are_named_with_what_is_supported() {
     assert_eq!(files.images(3).unwrap(), ViewImages::Bag);
 }
 
+/// Issue 24: a recording is told by its first bytes, not its name: a ROS1
+/// bag named `view<i>.db3` is not called rosbag2, a rosbag2 file named
+/// `view<i>.bag` is, and a file that is no recording says so.
+#[test]
+fn recordings_are_told_by_their_content() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (l, _) = make_dataset(tmp.path());
+    let dir = tmp.path().join(l.shot_dir());
+    std::fs::remove_file(dir.join("view2_color.png")).unwrap();
+    std::fs::remove_file(dir.join("view2_depth.png")).unwrap();
+    let files = view_files(&dir, 2);
+    let db3 = dir.join("view2.db3");
+    let bag = dir.join("view2.bag");
+    // A ROS1 bag saved as view2.db3.
+    std::fs::write(&db3, b"#ROSBAG V2.0\nE\0\0\0").unwrap();
+    let e = err_of(tmp.path(), &l, 2);
+    assert_eq!(
+        e,
+        format!(
+            "view 2: {} holds a ROS1 recording (it starts with `#ROSBAG V2.0`), not the rosbag2 its name says; rename it {} to read it",
+            db3.display(),
+            bag.display()
+        )
+    );
+    assert!(!e.contains("SQLite"), "{e}");
+    // MCAP content under the .db3 name: MCAP.
+    std::fs::write(&db3, b"\x89MCAP0\r\n\x01").unwrap();
+    assert!(
+        err_of(tmp.path(), &l, 2).contains("is a rosbag2 recording (MCAP)"),
+        "{}",
+        err_of(tmp.path(), &l, 2)
+    );
+    std::fs::remove_file(&db3).unwrap();
+    // A rosbag2 (SQLite) file saved as view2.bag: never handed to the SDK.
+    std::fs::write(&bag, b"SQLite format 3\0\x10\0").unwrap();
+    let e = err_of(tmp.path(), &l, 2);
+    assert!(
+        e.starts_with(&format!(
+            "view 2: {} is a rosbag2 recording (SQLite `.db3`)",
+            bag.display()
+        )),
+        "{e}"
+    );
+    assert_eq!(
+        RecordingKind::of_file(&bag).unwrap().0,
+        RecordingKind::Rosbag2Sqlite
+    );
+    // Neither: a PNG renamed.
+    std::fs::write(&bag, b"\x89PNG\r\n\x1a\n").unwrap();
+    let e = err_of(tmp.path(), &l, 2);
+    assert!(
+        e.contains(&format!("{} is not a recording", bag.display()))
+            && e.contains("it starts with \"\u{fffd}PNG"),
+        "{e}"
+    );
+    std::fs::write(&bag, b"#ROSBAG V2.0\n").unwrap();
+    assert_eq!(files.images(2).unwrap(), ViewImages::Bag);
+}
+
+/// Issue 24: a view of another size than the board's camera is refused
+/// naming the view, the board file and both sizes, before any decoding.
+#[test]
+fn views_that_do_not_fit_the_board_name_both_sizes() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (l, views) = make_dataset(tmp.path());
+    let sim =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("../boards/sim.toml"))
+            .unwrap();
+    let board_file = tmp.path().join("small.toml");
+    let small = sim
+        .replace("width = 640", "width = 320")
+        .replace("height = 480", "height = 240")
+        .replace("ppx = 320.0", "ppx = 160.0")
+        .replace("ppy = 240.0", "ppy = 120.0");
+    std::fs::write(&board_file, small).unwrap();
+    let board = crate::board::BoardProfile::load(&board_file).unwrap();
+    assert_eq!(board.origin(), board_file);
+    let ds = FolderDataset::open(tmp.path()).unwrap().for_board(&board);
+    let e = ds.load_view(&l, 2).unwrap_err().to_string();
+    let json = tmp.path().join(l.shot_dir()).join("view2.json");
+    assert_eq!(
+        e,
+        format!(
+            "{}: frame is 8x6 (48 pixels), but the board profile {} has a 320x240 camera (76800 pixels): give the board profile the frames were taken with",
+            json.display(),
+            board_file.display()
+        )
+    );
+    // Without a board, or with one of the views' size, the views load.
+    assert_eq!(
+        FolderDataset::open(tmp.path())
+            .unwrap()
+            .load_view(&l, 2)
+            .unwrap(),
+        views[2]
+    );
+}
+
 #[test]
 fn specs_parse() {
     assert_eq!(

@@ -23,6 +23,10 @@ pub struct Args {
     #[cfg(feature = "rerun")]
     #[command(flatten)]
     pub visual: RerunArgs,
+    /// `--force`: `--rerun` may replace a file of another kind.
+    #[cfg(feature = "rerun")]
+    #[command(flatten)]
+    pub force: pepper_formats::safe_write::ForceArg,
 }
 
 /// Runs `pepper-agent offline`.
@@ -34,12 +38,15 @@ pub fn run(args: Args) -> Result<()> {
         peppers,
         #[cfg(feature = "rerun")]
         visual,
+        #[cfg(feature = "rerun")]
+        force,
     } = args;
     #[cfg(feature = "rerun")]
     let visual = {
         init_tracing("warn");
         visual.target(
-            &pepper_formats::safe_write::Guard::new()
+            &force
+                .on(pepper_formats::safe_write::Guard::new())
                 .input(&board)
                 .input(&model)
                 .input(&dataset),
@@ -50,7 +57,7 @@ pub fn run(args: Args) -> Result<()> {
     let visual = visual_log(visual.as_ref())?;
     #[cfg(not(feature = "rerun"))]
     let visual = None;
-    classify(classifier, visual, &model, &dataset, peppers)?;
+    classify(classifier, visual, &board, &model, &dataset, peppers)?;
     Ok(())
 }
 
@@ -86,14 +93,17 @@ fn visual_log(
 fn classify(
     mut classifier: pepper_agent::classifier::PepperClassifier,
     mut visual: Option<Box<dyn pepper_agent::visual::VisualLog>>,
+    board: &Path,
     model: &Path,
     dataset: &Path,
     peppers: Option<usize>,
 ) -> Result<()> {
     use pepper_agent::classifier::classify_offline;
-    use pepper_agent::log::LoggedStep;
+    use pepper_agent::log::{LoggedRegistration, LoggedStep};
     use pepper_formats::dataset::{DatasetSource, FolderDataset};
-    let source = FolderDataset::open(dataset)?;
+    // Views of another size than the board's camera are refused by name.
+    let board = pepper_formats::board::BoardProfile::load(board)?;
+    let source = FolderDataset::open(dataset)?.for_board(&board);
     let variety = classifier.model().parts().variety;
     let config = *classifier.config();
     let shots = source
@@ -105,7 +115,7 @@ fn classify(
     for shot in shots {
         printed += 1;
         let v = classify_offline(&mut classifier, &source, shot, visual.as_deref_mut())?;
-        let line = serde_json::json!({
+        let mut line = serde_json::json!({
             "pepper_id": v.pepper_id,
             "truth_mature": shot.mature,
             "mature": v.mature,
@@ -121,6 +131,16 @@ fn classify(
                 .map(LoggedStep::from)
                 .collect::<Vec<_>>(),
         });
+        // Only with registration on: a profile without it prints what it
+        // always printed.
+        if !v.registrations.is_empty() {
+            line["registration"] = serde_json::json!(
+                v.registrations
+                    .iter()
+                    .map(LoggedRegistration::from)
+                    .collect::<Vec<_>>()
+            );
+        }
         println!("{line}");
     }
     if printed == 0 {

@@ -8,6 +8,7 @@ use clap::{Parser, Subcommand};
 use pepper_formats::VarietyChoice;
 use pepper_formats::dataset::Subset;
 use pepper_formats::dataset::{DatasetSource, write_rgb8};
+use pepper_formats::safe_write::{FileKind, ForceArg};
 use pepper_sim::preview::{
     contact_sheet, depth_false_colour, labels_overlay, mask_overlay, side_by_side,
 };
@@ -84,6 +85,9 @@ enum Command {
         out: PathBuf,
         #[command(flatten)]
         common: Common,
+        /// `--force`: may replace a file of another kind.
+        #[command(flatten)]
+        force: ForceArg,
     },
     /// Write full-resolution pictures (colour, false-colour depth, mask or
     /// labels) of one shot.
@@ -99,21 +103,28 @@ enum Command {
         repetition: Option<u8>,
         #[command(flatten)]
         common: Common,
+        /// `--force`: the pictures may replace files of another kind.
+        #[command(flatten)]
+        force: ForceArg,
     },
     /// Measure the agent's segmentation against the ground-truth masks (IoU).
-    /// Each shot's pepper is named as the emulated arm names it (its true
-    /// centre plus the detector's error, `--target-sigma-m`) unless
-    /// `--no-target`; with a greenhouse truth, one line per occlusion band
-    /// (IoU median and 10th percentile, wrong-pepper and miss rates) comes
-    /// first.
+    /// In the greenhouse each shot's pepper is named as the emulated arm
+    /// names it (its true centre plus the detector's error,
+    /// `--target-sigma-m`) unless `--no-target`; in the lab, whose one pepper
+    /// the agent finds without a name, only with `--named`. With a greenhouse
+    /// truth, one line per occlusion band (IoU median and 10th percentile,
+    /// wrong-pepper and miss rates) comes first.
     Iou {
         /// At most this many shots of each variety, class and split (at least 1).
         #[arg(long, default_value_t = 4, value_parser = pepper_formats::ranges::at_least_one)]
         per_class: usize,
         /// Name no target: segmentation takes the pepper nearest the optical
         /// axis (what an agent without a target, or a revision-1 Classify, does).
-        #[arg(long, conflicts_with_all = ["target_sigma_m", "target_seed"])]
+        #[arg(long, conflicts_with_all = ["target_sigma_m", "target_seed", "named"])]
         no_target: bool,
+        /// Name the target in the lab scene too (the greenhouse's default).
+        #[arg(long)]
+        named: bool,
         /// Standard deviation of the named target's error on each base-frame
         /// axis, metres, 0..=0.1 (as `pepper-sim arm --target-sigma-m`).
         #[arg(long, default_value_t = target::DEFAULT_SIGMA_M, value_parser = target::sigma_m)]
@@ -196,10 +207,13 @@ fn run(cli: Cli) -> Result<()> {
         Command::Iou {
             per_class,
             no_target,
+            named,
             target_sigma_m,
             target_seed,
             common,
         } => {
+            let lab = matches!(common.scene.map_or(SimScene::Lab, SimScene::from), SimScene::Lab);
+            let no_target = no_target || (lab && !named);
             let ds = open(&common)?;
             let board = profile_or_default(common.board.as_deref())?;
             let shots = Subset::first_per_class(&ds, per_class);
@@ -255,8 +269,8 @@ fn run(cli: Cli) -> Result<()> {
                 start.elapsed().as_secs_f64()
             );
         }
-        Command::Preview { out, common } => {
-            common.guard().check(&out)?;
+        Command::Preview { out, common, force } => {
+            force.on(common.guard()).check_as(&out, FileKind::Png)?;
             let sheet = match common.scene {
                 Some(scene) => contact_sheet(&open_in(&common, scene.into())?)?,
                 None => side_by_side(
@@ -272,8 +286,10 @@ fn run(cli: Cli) -> Result<()> {
             pepper,
             repetition,
             common,
+            force,
         } => {
-            common.guard().check_dir(&out)?;
+            let guard = force.on(common.guard());
+            guard.check_dir(&out)?;
             let ds = open(&common)?;
             let Some(label) = ds
                 .labels()
@@ -286,10 +302,18 @@ fn run(cli: Cli) -> Result<()> {
                     ds.describe()
                 );
             };
+            let name =
+                |viewpoint: u8, s: &str| out.join(format!("p{pepper}_view{viewpoint}_{s}.png"));
+            // Every picture's path (labels: greenhouse shots), before any is rendered.
+            for viewpoint in 0..pepper_formats::dataset::VIEWPOINTS {
+                for s in ["color", "depth", "mask", "labels"] {
+                    guard.check_as(&name(viewpoint, s), FileKind::Png)?;
+                }
+            }
             std::fs::create_dir_all(&out)?;
             for v in ds.load_shot(&label)? {
                 let (w, h) = (v.width, v.height);
-                let name = |s: &str| out.join(format!("p{pepper}_view{}_{s}.png", v.viewpoint));
+                let name = |s: &str| name(v.viewpoint, s);
                 write_rgb8(&name("color"), w, h, &v.rgb)?;
                 write_rgb8(&name("depth"), w, h, &depth_false_colour(&v))?;
                 write_rgb8(&name("mask"), w, h, &mask_overlay(&v))?;
