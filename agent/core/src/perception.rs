@@ -111,7 +111,19 @@ impl<'a, const N: usize> Perception<'a, N> {
         view: &RgbdView<'_>,
         params: &SegmentParams,
     ) -> Result<ViewStats, PerceptionError> {
-        let segment = self.segment(view, params)?;
+        self.add_view_of(view, params, None)
+    }
+
+    /// [`add_view`](Self::add_view) for the pepper the controller named:
+    /// `target` is its centre in the base frame
+    /// ([`segment::segment_target`]); `None` is `add_view`.
+    pub fn add_view_of(
+        &mut self,
+        view: &RgbdView<'_>,
+        params: &SegmentParams,
+        target: Option<[f32; 3]>,
+    ) -> Result<ViewStats, PerceptionError> {
+        let segment = self.segment_of(view, params, target)?;
         let registration = self.register_last(view)?;
         let points = self.merge_last(view, registration.as_ref())?;
         Ok(ViewStats {
@@ -128,6 +140,17 @@ impl<'a, const N: usize> Perception<'a, N> {
         view: &RgbdView<'_>,
         params: &SegmentParams,
     ) -> Result<SegmentStats, PerceptionError> {
+        self.segment_of(view, params, None)
+    }
+
+    /// [`segment`](Self::segment) for the pepper named by `target` (its
+    /// centre in the base frame; [`segment::segment_target`]).
+    pub fn segment_of(
+        &mut self,
+        view: &RgbdView<'_>,
+        params: &SegmentParams,
+        target: Option<[f32; 3]>,
+    ) -> Result<SegmentStats, PerceptionError> {
         let n = (view.width() as usize) * (view.height() as usize);
         let actual = self.mask.len();
         let mask = self.mask.get_mut(..n).ok_or(SegmentError::BufferSize {
@@ -135,7 +158,7 @@ impl<'a, const N: usize> Perception<'a, N> {
             expected: n,
             actual,
         })?;
-        Ok(segment::segment(view, params, &mut self.scratch, mask)?)
+        Ok(segment::segment_target(view, params, target, &mut self.scratch, mask)?)
     }
 
     /// Registers the last segmented view (its mask) to the reference:
