@@ -158,7 +158,13 @@ impl<'a, const N: usize> Perception<'a, N> {
             expected: n,
             actual,
         })?;
-        Ok(segment::segment_target(view, params, target, &mut self.scratch, mask)?)
+        Ok(segment::segment_target(
+            view,
+            params,
+            target,
+            &mut self.scratch,
+            mask,
+        )?)
     }
 
     /// Registers the last segmented view (its mask) to the reference:

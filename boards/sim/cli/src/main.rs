@@ -212,7 +212,10 @@ fn run(cli: Cli) -> Result<()> {
             target_seed,
             common,
         } => {
-            let lab = matches!(common.scene.map_or(SimScene::Lab, SimScene::from), SimScene::Lab);
+            let lab = matches!(
+                common.scene.map_or(SimScene::Lab, SimScene::from),
+                SimScene::Lab
+            );
             let no_target = no_target || (lab && !named);
             let ds = open(&common)?;
             let board = profile_or_default(common.board.as_deref())?;
