@@ -223,7 +223,12 @@ fn csv_round_trips_every_view_set() {
     records::write_csv(&mut buf, &rs).unwrap();
     let text = String::from_utf8(buf.clone()).unwrap();
     assert_eq!(text.lines().count(), 1 + 32 * rs.len());
-    assert!(text.lines().next().unwrap().ends_with("box_share_5,visible_fraction"));
+    assert!(
+        text.lines()
+            .next()
+            .unwrap()
+            .ends_with("box_share_5,visible_fraction")
+    );
     let mut back = records::read_csv(&buf[..], "mem").unwrap();
     let mut want = rs.clone();
     let key = |r: &records::PepperFeatures| (r.variety, r.pepper_id, r.repetition);

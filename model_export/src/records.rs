@@ -545,10 +545,9 @@ mod tests {
         assert!(lines[0].ends_with(",entropy_5,visible_fraction"));
         // The f32 as its shortest text, on every row of the pepper; empty
         // for the third pepper (no truth).
-        let last = |i: usize| lines[i].rsplit(',').next().unwrap();
         for (pepper, want) in ["0.6666667", "0", ""].into_iter().enumerate() {
-            for row in 1 + 7 * pepper..8 + 7 * pepper {
-                assert_eq!(last(row), want, "{}", lines[row]);
+            for line in &lines[1 + 7 * pepper..8 + 7 * pepper] {
+                assert_eq!(line.rsplit(',').next().unwrap(), want, "{line}");
             }
         }
         let key = |r: &PepperFeatures| (r.variety, r.pepper_id, r.repetition);
