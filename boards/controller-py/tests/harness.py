@@ -425,8 +425,10 @@ def run_bench(
             bench.agent_restarts += 1
             # One crash at a time: the next may strike only once the
             # controller has heard the new boot (its hello), else two
-            # restarts would look like one. Bounded; the test then fails.
-            until = time.monotonic() + 10.0
+            # restarts would look like one. Bounded (an agent's start-up
+            # took over 10 s on a 2-core machine at load 10); the test
+            # then fails.
+            until = time.monotonic() + 30.0
             while ctl.agent_nonce == old and time.monotonic() < until:
                 time.sleep(0.01)
 
