@@ -133,7 +133,7 @@ pub fn segment(
 /// [`segment`] for the pepper the controller named: `target` is its centre
 /// in the robot base frame (metres, a few centimetres off, as a detector
 /// gives it), and step 4 chooses and assembles the pepper around it in 3D
-/// ([`target`] module) instead of by the centre weighting. `None`, or a
+/// (the private `target` module) instead of by the centre weighting. `None`, or a
 /// target that does not project into the view, is [`segment`] itself.
 pub fn segment_target(
     frame: &RgbdView<'_>,
