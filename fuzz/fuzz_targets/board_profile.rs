@@ -21,7 +21,9 @@ fuzz_target!(|data: &[u8]| {
             assert!(b.move_times().iter().all(|t| t.is_finite() && *t >= 0.0));
             // Every number that later becomes a size or a duration is bounded.
             let c = &b.camera;
-            assert!(ranges::FRAME_SIDE.contains(&c.width) && ranges::FRAME_SIDE.contains(&c.height));
+            assert!(
+                ranges::FRAME_SIDE.contains(&c.width) && ranges::FRAME_SIDE.contains(&c.height)
+            );
             for t in b.move_times() {
                 let _ = std::time::Duration::from_secs_f64(2.0 * t + 5.0);
             }

@@ -9,10 +9,10 @@ use core::fmt::{self, Write};
 
 use crate::inputs::{GOLDEN_FRAMES, GOLDEN_VARIETY, GoldenFrame, VECTORS};
 use pepper_core::Variety;
-use pepper_core::policy::paper::{C_PEPPER_RED_EUR, C_PEPPER_YELLOW_EUR, C_ROBOT_EUR_PER_S};
-use pepper_core::policy::{Costs, Eq1, Episode, Observation, PaperRule, Rule, ViewZeroSeen};
 use pepper_core::model::file::ModelBytes;
 use pepper_core::model::{Classification, Model, N_COMPONENTS, N_FEATURES};
+use pepper_core::policy::paper::{C_PEPPER_RED_EUR, C_PEPPER_YELLOW_EUR, C_ROBOT_EUR_PER_S};
+use pepper_core::policy::{Costs, Episode, Eq1, Observation, PaperRule, Rule, ViewZeroSeen};
 
 /// One input's PCA codes and vote.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -125,12 +125,13 @@ pub fn decide(model: &Model, frame: &GoldenFrame) -> FrameOutcome {
         ..ViewZeroSeen::default()
     };
     let mut second = None;
-    let run: Result<Episode, core::convert::Infallible> = rule.run(&seen(&first), &view0, |views| {
-        // One extra view at most: the set holds just it.
-        let vote = Vote::of(model, &frame.pairs[views.trailing_zeros() as usize]);
-        second = Some(vote);
-        Ok(seen(&vote))
-    });
+    let run: Result<Episode, core::convert::Infallible> =
+        rule.run(&seen(&first), &view0, |views| {
+            // One extra view at most: the set holds just it.
+            let vote = Vote::of(model, &frame.pairs[views.trailing_zeros() as usize]);
+            second = Some(vote);
+            Ok(seen(&vote))
+        });
     let episode = match run {
         Ok(e) => e,
         Err(never) => match never {},
