@@ -61,8 +61,11 @@ grep -q '^policy = "paper"' "$work/paper.toml"
   --board "$work/learned.toml" --out "$work/model.pcm" > /dev/null
 say "dataset and model made"
 
-# An existing file of the same name is replaced by the finished log.
-echo "an older recording" > "$work/paper.rrd"
+# An existing recording of the same name is replaced by the finished log
+# (a file of another kind would be refused without --force: docs/dataset-format.md,
+# "Outputs and inputs"; this one starts as a Rerun recording does, "RRF" and
+# a version digit).
+printf 'RRF2 an older recording' > "$work/paper.rrd"
 for rule in paper learned; do
   s=$(date +%s)
   timeout 300 "$bin/pepper-agent-rerun" offline --board "$work/$rule.toml" --model "$work/model.pcm" \
