@@ -21,6 +21,7 @@ pub mod rerun_eval;
 pub mod sensitivity;
 pub mod synth;
 pub mod train;
+pub mod transfer;
 
 #[cfg(test)]
 mod policy_tests;

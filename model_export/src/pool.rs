@@ -64,6 +64,10 @@ pub struct PooledVariety {
     pub methods: Vec<PooledMethod>,
     /// Learned vs dynamic (absent without the learned method).
     pub learned_vs_dynamic: Option<Paired>,
+    /// Expected calibration error (10 bins) of the learned verdicts'
+    /// certainty over every pooled pepper (absent unless every input
+    /// recorded the learned method's calibrated `P(mature)`).
+    pub learned_verdict_ece: Option<f64>,
 }
 
 /// The pooled report.
@@ -108,19 +112,63 @@ fn majority(votes: &Value) -> Option<bool> {
     Some(b > a)
 }
 
-/// Pools `(name, evaluation JSON)` inputs.
-pub fn pool(inputs: &[(String, Value)]) -> Result<PooledReport> {
+/// Which evaluated set of a transfer report (`pepper-transfer-v1`) to pool.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum TransferSplit {
+    /// Dataset B's train split, classified by the model trained on A.
+    #[default]
+    Train,
+    /// Dataset B's validation split, classified by the model trained on A.
+    Validation,
+    /// Leave-one-out on dataset B.
+    Loo,
+}
+
+impl TransferSplit {
+    /// The key of the set in a transfer report's variety.
+    fn key(self) -> &'static str {
+        match self {
+            TransferSplit::Train => "train_split",
+            TransferSplit::Validation => "validation_split",
+            TransferSplit::Loo => "loo",
+        }
+    }
+}
+
+/// The per-variety evaluations of one input: an evaluation report's
+/// varieties, or the chosen set of each variety of a transfer report.
+fn variety_evaluations<'a>(
+    name: &str,
+    doc: &'a Value,
+    split: TransferSplit,
+) -> Result<Vec<&'a Value>> {
+    let schema = doc.get("schema").and_then(Value::as_str);
+    let vars = || {
+        doc.get("varieties")
+            .and_then(Value::as_array)
+            .ok_or_else(|| anyhow!("{name}: no varieties"))
+    };
+    match schema {
+        Some("pepper-evaluation-v1") => Ok(vars()?.iter().collect()),
+        Some("pepper-transfer-v1") => vars()?
+            .iter()
+            .map(|v| {
+                v.get(split.key())
+                    .and_then(|s| s.get("evaluation"))
+                    .ok_or_else(|| anyhow!("{name}: a variety without {:?}", split.key()))
+            })
+            .collect(),
+        _ => bail!("{name}: not a pepper-evaluation-v1 or pepper-transfer-v1 report"),
+    }
+}
+
+/// Pools `(name, evaluation JSON)` inputs; of a transfer report, the set `split`.
+pub fn pool(inputs: &[(String, Value)], split: TransferSplit) -> Result<PooledReport> {
     let mut by: BTreeMap<String, PooledVariety> = BTreeMap::new();
     let mut order: Vec<String> = Vec::new();
+    let mut verdicts: BTreeMap<String, Option<Vec<(f64, bool)>>> = BTreeMap::new();
     for (name, doc) in inputs {
-        if doc.get("schema").and_then(Value::as_str) != Some("pepper-evaluation-v1") {
-            bail!("{name}: not a pepper-evaluation-v1 report");
-        }
-        let vars = doc
-            .get("varieties")
-            .and_then(Value::as_array)
-            .ok_or_else(|| anyhow!("{name}: no varieties"))?;
-        for v in vars {
+        for v in variety_evaluations(name, doc, split)? {
             let vname = v
                 .get("variety")
                 .and_then(Value::as_str)
@@ -135,6 +183,7 @@ pub fn pool(inputs: &[(String, Value)]) -> Result<PooledReport> {
                 sources: Vec::new(),
                 methods: Vec::new(),
                 learned_vs_dynamic: None,
+                learned_verdict_ece: None,
             });
             pv.sources.push(name.clone());
             let methods = v
@@ -208,8 +257,10 @@ pub fn pool(inputs: &[(String, Value)]) -> Result<PooledReport> {
                 sign_test_p: 1.0,
             };
             let mut any = false;
+            let pairs = verdicts.entry(vname.clone()).or_insert(Some(Vec::new()));
             for p in preds {
                 let Some(lm) = p.get("learned_mature").and_then(Value::as_bool) else {
+                    *pairs = None;
                     continue;
                 };
                 any = true;
@@ -217,6 +268,13 @@ pub fn pool(inputs: &[(String, Value)]) -> Result<PooledReport> {
                     .get("mature")
                     .and_then(Value::as_bool)
                     .ok_or_else(|| anyhow!("{at}: a prediction without mature"))?;
+                match (
+                    pairs.as_mut(),
+                    p.get("learned_p_mature").and_then(Value::as_f64),
+                ) {
+                    (Some(v), Some(pm)) => v.push((if lm { pm } else { 1.0 - pm }, lm == truth)),
+                    _ => *pairs = None,
+                }
                 let dynamic = match p.get("dynamic_added").and_then(Value::as_u64) {
                     None => majority(&p["view0_votes"]),
                     Some(i) => p
@@ -266,6 +324,11 @@ pub fn pool(inputs: &[(String, Value)]) -> Result<PooledReport> {
         if let Some(p) = &mut pv.learned_vs_dynamic {
             p.sign_test_p = sign_test_p(p.won, p.lost);
         }
+        pv.learned_verdict_ece = verdicts
+            .remove(&name)
+            .flatten()
+            .filter(|v| !v.is_empty())
+            .map(|v| crate::report::ece(&v));
         varieties.push(pv);
     }
     Ok(PooledReport {
@@ -309,6 +372,12 @@ pub fn table(r: &PooledReport) -> String {
                 s,
                 "learned vs dynamic on the same {} peppers: won {}, lost {}, exact two-sided sign test p = {:.4}",
                 p.n, p.won, p.lost, p.sign_test_p
+            );
+        }
+        if let Some(e) = v.learned_verdict_ece {
+            let _ = writeln!(
+                s,
+                "learned verdicts' expected calibration error (10 bins, every pooled pepper): {e:.3}"
             );
         }
         let _ = writeln!(s);
@@ -357,7 +426,11 @@ mod tests {
                 }]
             })
         };
-        let r = pool(&[("a".into(), doc(2, true)), ("b".into(), doc(6, false))]).unwrap();
+        let r = pool(
+            &[("a".into(), doc(2, true)), ("b".into(), doc(6, false))],
+            TransferSplit::Train,
+        )
+        .unwrap();
         let v = &r.varieties[0];
         let d = &v.methods[0];
         assert_eq!(d.n, 4 + 8);
@@ -372,6 +445,55 @@ mod tests {
         let p = v.learned_vs_dynamic.unwrap();
         assert_eq!((p.n, p.won, p.lost), (2, 1, 0));
         assert_eq!(p.sign_test_p, 1.0);
-        assert!(pool(&[("x".into(), serde_json::json!({"schema": "nope"}))]).is_err());
+        assert!(
+            pool(
+                &[("x".into(), serde_json::json!({"schema": "nope"}))],
+                TransferSplit::Train
+            )
+            .is_err()
+        );
+    }
+
+    #[test]
+    fn a_transfer_report_pools_the_chosen_split_and_its_verdict_calibration() {
+        let eval = |tp: u64, p_mature: f64| {
+            serde_json::json!({
+                "variety": "red",
+                "methods": [
+                    {"method": "learned", "confusion": {"tp": tp, "fn": 0, "tn": 1, "fp": 1},
+                     "uses": [0, 0, 0, 0, 0], "share_additional": 0.0, "total_cost": 0.0}
+                ],
+                "predictions": [
+                    {"mature": true, "view0_votes": [10, 90], "pair_votes": [[0,0],[0,0],[0,0],[0,0],[0,0]],
+                     "dynamic_added": null, "learned_mature": true, "learned_p_mature": p_mature},
+                    {"mature": false, "view0_votes": [90, 10], "pair_votes": [[0,0],[0,0],[0,0],[0,0],[0,0]],
+                     "dynamic_added": null, "learned_mature": true, "learned_p_mature": 0.65}
+                ]
+            })
+        };
+        let doc = serde_json::json!({
+            "schema": "pepper-transfer-v1",
+            "varieties": [{
+                "variety": "red",
+                "train_split": {"split": "train", "evaluation": eval(3, 0.95)},
+                "validation_split": {"split": "validation", "evaluation": eval(1, 0.85)}
+            }]
+        });
+        let inputs = [("t".to_string(), doc)];
+        let train = pool(&inputs, TransferSplit::Train).unwrap();
+        let l = &train.varieties[0].methods[0];
+        assert_eq!((l.n, l.confusion), (5, [3, 0, 1, 1]));
+        // Certainties 0.95 (right) and 0.65 (wrong): bins 9 and 6,
+        // (|0.95 - 1| + |0.65 - 0|) / 2 = 0.35.
+        let e = train.varieties[0].learned_verdict_ece.unwrap();
+        assert!((e - 0.35).abs() < 1e-12, "{e}");
+        let val = pool(&inputs, TransferSplit::Validation).unwrap();
+        assert_eq!(val.varieties[0].methods[0].n, 3);
+        // 0.85 right (bin 8: 0.15) and 0.65 wrong (bin 6: 0.65): 0.4.
+        let e = val.varieties[0].learned_verdict_ece.unwrap();
+        assert!((e - 0.4).abs() < 1e-12, "{e}");
+        // No leave-one-out in this report: named in the error.
+        let err = pool(&inputs, TransferSplit::Loo).unwrap_err();
+        assert!(format!("{err}").contains("\"loo\""), "{err}");
     }
 }

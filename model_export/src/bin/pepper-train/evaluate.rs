@@ -1,6 +1,9 @@
-//! `pepper-train evaluate`: leave-one-out evaluation of every method (Tables 3 and 4).
+//! `pepper-train evaluate`: leave-one-out evaluation of every method (Tables 3
+//! and 4), or with `--train A --test B` the transfer from one dataset to
+//! another (`crate::transfer`).
 
 use crate::options::{CacheOpts, ForceArg, Needed, Source, TrainOpts, load, loo, write_json};
+use crate::transfer;
 #[cfg(feature = "rerun")]
 use anyhow::Context;
 use anyhow::Result;
@@ -34,6 +37,18 @@ pub struct Args {
     /// `--force`: may replace a file of another kind.
     #[command(flatten)]
     pub force: ForceArg,
+    /// Transfer mode: train one model on every main-set pepper of dataset A
+    /// (a dataset folder, `sim:SEED`, or a feature CSV ending in .csv), as
+    /// `train` does, classify both splits of dataset B (--test) with it, and
+    /// compare with leave-one-out on B. Instead of --dataset/--features.
+    #[arg(long, value_name = "A", group = "Source", requires = "test")]
+    pub train: Option<String>,
+    /// Transfer mode: dataset B, classified by the model trained on --train.
+    #[arg(long, value_name = "B", requires = "train")]
+    pub test: Option<String>,
+    /// Transfer mode: leave out leave-one-out on B (the slow part).
+    #[arg(long, requires = "train")]
+    pub no_loo: bool,
 }
 
 /// Runs `pepper-train evaluate`.
@@ -47,7 +62,34 @@ pub fn run(args: Args) -> Result<()> {
         #[cfg(feature = "rerun")]
         rerun,
         force,
+        train,
+        test,
+        no_loo,
     } = args;
+    if let (Some(train), Some(test)) = (train, test) {
+        #[cfg(feature = "rerun")]
+        if rerun.is_some() {
+            anyhow::bail!("--rerun shows a leave-one-out evaluation: not with --train/--test");
+        }
+        let (a, b) = (transfer::source_of(&train), transfer::source_of(&test));
+        for s in [&a, &b] {
+            s.check_outputs(
+                &cache,
+                opts.board.as_deref(),
+                force,
+                &[(json.as_deref(), FileKind::Json)],
+            )?;
+        }
+        return transfer::run(transfer::Transfer {
+            train: &a,
+            test: &b,
+            cache: &cache,
+            variety,
+            opts: &opts,
+            no_loo,
+            json: json.as_deref(),
+        });
+    }
     #[cfg(feature = "rerun")]
     source.check_outputs(
         &cache,

@@ -11,6 +11,7 @@ mod repeatability;
 mod sensitivity;
 mod synth;
 mod train;
+mod transfer;
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};

@@ -1,4 +1,4 @@
-//! `pepper-train pool`: pools evaluation JSONs (several seeds or datasets) into tables per variety and the paired comparison of the learned policy with the paper's rule.
+//! `pepper-train pool`: pools evaluation or transfer JSONs (several seeds or datasets) into tables per variety and the paired comparison of the learned policy with the paper's rule.
 
 use crate::options::{ForceArg, write_json};
 use anyhow::{Context, Result};
@@ -15,6 +15,10 @@ pub struct Args {
     /// Write the pooled JSON report here.
     #[arg(long)]
     pub json: Option<PathBuf>,
+    /// Of a transfer report (`evaluate --train A --test B --json`), the set
+    /// pooled: B's train split, its validation split, or leave-one-out on B.
+    #[arg(long, value_enum, default_value = "train")]
+    pub split: pool::TransferSplit,
     /// `--force`: may replace a file of another kind.
     #[command(flatten)]
     pub force: ForceArg,
@@ -22,7 +26,12 @@ pub struct Args {
 
 /// Runs `pepper-train pool`.
 pub fn run(args: Args) -> Result<()> {
-    let Args { jsons, json, force } = args;
+    let Args {
+        jsons,
+        json,
+        split,
+        force,
+    } = args;
     let guard = force.on(jsons.iter().fold(Guard::new(), |g, j| g.input(j)));
     if let Some(out) = &json {
         guard.check_as(out, FileKind::Json)?;
@@ -35,7 +44,7 @@ pub fn run(args: Args) -> Result<()> {
             serde_json::from_str(&text).with_context(|| format!("{}: not JSON", p.display()))?;
         inputs.push((p.display().to_string(), v));
     }
-    let pooled = pool::pool(&inputs)?;
+    let pooled = pool::pool(&inputs, split)?;
     println!("{}", pool::table(&pooled));
     if let Some(path) = json {
         write_json(&path, &pooled)?;
