@@ -475,3 +475,97 @@ fn outputs_over_files_of_another_kind_are_refused_unless_forced() {
     ]);
     assert!(!ok && out.contains("this is the input"), "{out}");
 }
+
+#[test]
+fn transfer_trains_on_one_csv_classifies_another_and_pools_by_split() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let (a, b) = (d.join("a.csv"), d.join("b.csv"));
+    for (csv, seed) in [(&a, "7"), (&b, "8")] {
+        let (ok, out) = run(&["synth", "--csv", s(csv), "--seed", seed]);
+        assert!(ok, "{out}");
+    }
+    let json = d.join("transfer.json");
+    let args = |json: &Path, extra: &[&str]| -> (bool, String) {
+        let mut v = vec![
+            "evaluate",
+            "--train",
+            s(&a),
+            "--test",
+            s(&b),
+            "--variety",
+            "red",
+            "--trees",
+            "20",
+            "--json",
+            s(json),
+        ];
+        v.extend_from_slice(extra);
+        run(&v)
+    };
+    let (ok, out) = args(&json, &[]);
+    assert!(ok, "{out}");
+    assert!(out.contains("Transfer (red): trained on"), "{out}");
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(v["schema"], "pepper-transfer-v1");
+    let red = &v["varieties"][0];
+    // The synthetic red set: 69 main peppers, 15 of them validation; the
+    // leave-one-out folds leave out each of the 54 others.
+    assert_eq!(red["train_split"]["evaluation"]["n_test_peppers"], 54);
+    assert_eq!(red["validation_split"]["evaluation"]["n_test_peppers"], 15);
+    assert_eq!(red["loo"]["evaluation"]["n_test_peppers"], 54);
+    // --no-loo leaves leave-one-out out; the transfer figures are the same.
+    let quick = d.join("quick.json");
+    let (ok, out) = args(&quick, &["--no-loo"]);
+    assert!(ok, "{out}");
+    let q: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&quick).unwrap()).unwrap();
+    assert!(q["varieties"][0].get("loo").is_none());
+    assert_eq!(
+        q["varieties"][0]["train_split"]["evaluation"]["methods"],
+        red["train_split"]["evaluation"]["methods"]
+    );
+    // pool --split picks the set; its counts are the report's.
+    for (split, key) in [
+        ("train", "train_split"),
+        ("validation", "validation_split"),
+        ("loo", "loo"),
+    ] {
+        let pooled = d.join(format!("pooled-{split}.json"));
+        let (ok, out) = run(&["pool", s(&json), "--split", split, "--json", s(&pooled)]);
+        assert!(ok, "{out}");
+        let p: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&pooled).unwrap()).unwrap();
+        let methods = &red[key]["evaluation"]["methods"];
+        for (k, m) in p["varieties"][0]["methods"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .enumerate()
+        {
+            let c = &methods[k]["confusion"];
+            let want: Vec<u64> = ["tp", "fn", "tn", "fp"]
+                .iter()
+                .map(|f| c[f].as_u64().unwrap())
+                .collect();
+            assert_eq!(m["confusion"], serde_json::json!(want), "{split} {k}");
+        }
+    }
+    // The same file twice is refused; so is --train with --dataset.
+    let (ok, out) = run(&["evaluate", "--train", s(&a), "--test", s(&a)]);
+    assert!(!ok && out.contains("both name"), "{out}");
+    let (ok, out) = run(&[
+        "evaluate",
+        "--train",
+        s(&a),
+        "--test",
+        s(&b),
+        "--features",
+        s(&a),
+    ]);
+    assert!(!ok && out.contains("cannot be used with"), "{out}");
+    // The report never replaces an input.
+    let (ok, out) = args(&a, &["--no-loo"]);
+    assert!(!ok && out.contains("a.csv"), "{out}");
+}
