@@ -36,6 +36,10 @@ pub struct ForestParams {
     pub m_try: usize,
     /// Seed.
     pub seed: u64,
+    /// Weight of an immature row beside a mature row's 1 in every tree's
+    /// split impurity and leaf majority (class weighting), 1..=10; 1 is the
+    /// paper's unweighted forest.
+    pub immature_weight: u32,
 }
 
 /// A trained forest with the bootstrap multiplicity of each pepper per tree.
@@ -74,7 +78,11 @@ fn train_tree(
     let weights: Vec<u32> = set
         .group
         .iter()
-        .map(|&g| u32::from(counts[g as usize]))
+        .zip(set.labels)
+        .map(|(&g, &mature)| {
+            let class = if mature { 1 } else { params.immature_weight };
+            u32::from(counts[g as usize]) * class
+        })
         .collect();
     let tree = cart::grow_presorted(
         set.codes,
@@ -360,6 +368,7 @@ mod tests {
             n_trees: 40,
             m_try: 2,
             seed: 3,
+            immature_weight: 1,
         };
         let forest = train(&set, &params, None).unwrap();
         let probes: Vec<Vec<Codes>> = (0..n / 4)
@@ -381,5 +390,40 @@ mod tests {
             }
             assert!(many[0][0] + many[0][1] > 0, "group {g} is out of some bags");
         }
+    }
+
+    #[test]
+    fn immature_weight_turns_the_leaf_majority() {
+        // Every row has the same codes, so every tree is one leaf: the
+        // weighted majority of its bootstrap. 30 peppers, half mature.
+        let n = 30;
+        let codes = vec![[0i16; 5]; n];
+        let labels: Vec<bool> = (0..n).map(|i| i % 2 == 0).collect();
+        let group: Vec<u32> = (0..n as u32).collect();
+        let set = TrainSet {
+            codes: &codes,
+            labels: &labels,
+            group: &group,
+            n_groups: n,
+        };
+        let mature_share = |w: u32| {
+            let params = ForestParams {
+                n_trees: 400,
+                m_try: 1,
+                seed: 8,
+                immature_weight: w,
+            };
+            let f = train(&set, &params, None).unwrap();
+            assert!(f.trees.iter().all(|t| t.nodes.len() == 1));
+            f.trees.iter().filter(|t| t.predict(&codes[0])).count() as f64 / 400.0
+        };
+        // Unweighted: a tree votes mature when its bootstrap drew more mature
+        // than immature peppers (a tie is immature): a bit under one half.
+        let even = mature_share(1);
+        assert!((0.35..0.5).contains(&even), "{even}");
+        // Weight 3: mature needs more than three times as many mature draws,
+        // P(Bin(30, 1/2) > 22.5) < 0.01.
+        let weighted = mature_share(3);
+        assert!(weighted < 0.02, "{weighted}");
     }
 }

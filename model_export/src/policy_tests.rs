@@ -60,6 +60,7 @@ fn params() -> TrainParams {
         n_trees: 60,
         m_try: 2,
         seed: 5,
+        immature_weight: 1,
     }
 }
 

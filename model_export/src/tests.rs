@@ -48,6 +48,7 @@ fn bootstrap_draws_whole_peppers() {
             n_trees: 400,
             m_try: 1,
             seed: 9,
+            immature_weight: 1,
         },
         None,
     )
@@ -102,6 +103,7 @@ fn bootstrap_rows_of_a_pepper_are_in_or_out_together() {
             n_trees: 64,
             m_try: 1,
             seed: 3,
+            immature_weight: 1,
         },
         None,
     )
@@ -128,6 +130,7 @@ fn params(trees: usize) -> TrainParams {
         n_trees: trees,
         m_try: 2,
         seed: 11,
+        immature_weight: 1,
     }
 }
 
@@ -409,6 +412,7 @@ fn end_to_end_on_synthetic_records() {
                     n_trees: 100,
                     m_try: 1,
                     seed: 3,
+                    immature_weight: 1,
                 },
                 None,
             )

@@ -26,6 +26,9 @@ pub struct TrainParams {
     pub m_try: usize,
     /// Seed.
     pub seed: u64,
+    /// Class weight of immature rows in the forest (1: the paper's),
+    /// [`ForestParams::immature_weight`].
+    pub immature_weight: u32,
 }
 
 impl TrainParams {
@@ -38,6 +41,7 @@ impl TrainParams {
                 Variety::Yellow => 2,
             },
             seed: 1,
+            immature_weight: 1,
         }
     }
 }
@@ -125,6 +129,7 @@ pub fn train_with_policy(
         n_trees: params.n_trees,
         m_try: params.m_try,
         seed: params.seed,
+        immature_weight: params.immature_weight,
     };
     let forest = forest_train::train(&set, &fp, progress)?;
     // Every out-of-bag vote the fit needs, in one pass over the trees: per

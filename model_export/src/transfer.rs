@@ -285,6 +285,7 @@ mod tests {
             n_trees: 40,
             m_try: 2,
             seed: 3,
+            immature_weight: 1,
         }
     }
 

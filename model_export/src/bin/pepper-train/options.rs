@@ -61,6 +61,10 @@ pub struct TrainOpts {
     /// Random seed.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// Class weight of an immature row beside a mature row's 1 in the
+    /// forest's splits and leaves, 1..=10 (1: the paper's unweighted forest).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=10))]
+    pub immature_weight: u32,
     /// Worker threads, at least 1.
     #[arg(long, default_value_t = 2, value_parser = ranges::at_least_one)]
     pub threads: usize,
@@ -234,6 +238,7 @@ impl TrainOpts {
         let mut p = TrainParams::paper(v);
         p.n_trees = self.trees;
         p.seed = self.seed;
+        p.immature_weight = self.immature_weight;
         if let Some(m) = self.m_try {
             if !(1..=5).contains(&m) {
                 bail!("--m-try {m}: expected 1..=5");
