@@ -13,6 +13,8 @@
 //! [`hue`] and [`features`] (the 12 colour features) ->
 //! [`model`] (fixed-point PCA, random forest, `p_adv` regression) ->
 //! [`viewpoint`] (the six viewpoints, box entropies: eq. 2) ->
+//! [`reveal`] (what each candidate view would reveal of the unseen surface:
+//! a fitted shape, the occluders' voxels, rays) ->
 //! [`policy`] (the decision layer: one [`policy::Rule`], the paper's eq. 1 with
 //! the hue-entropy view, or the learned value-of-information policy) ->
 //! [`protocol`] (messages, COBS framing, CRC, CAN fragmentation) ->
@@ -48,6 +50,7 @@ pub mod policy;
 pub mod protocol;
 pub mod registration;
 pub mod reliable;
+pub mod reveal;
 pub mod segment;
 pub mod variety;
 pub mod viewpoint;
