@@ -16,7 +16,11 @@
 //! * upper bound: for exactly the peppers where dynamic fired, the cheapest
 //!   viewpoint (by `t_av`, ties to the lower id) whose 0+i classification is
 //!   correct; if none is correct, the cheapest viewpoint is still added (its
-//!   time is paid) and the pepper counts as misclassified.
+//!   time is paid) and the pepper counts as misclassified;
+//! * reveal (issue 23 §1): for exactly the peppers where dynamic fired, the
+//!   viewpoint that would reveal most of the target's unseen surface from
+//!   viewpoint 0 ([`crate::reveal`]; ties to the cheaper by `t_av`), listed
+//!   after the others when every test pepper has reveal shares.
 
 use crate::metrics::{Confusion, sensing_time};
 use crate::policy_fit::{PolicyOptions, PolicyRecordVotes};
@@ -64,6 +68,9 @@ pub struct PepperPrediction {
     /// Visible fraction of the target in viewpoint 0 by the dataset's truth
     /// (for the occlusion bands, [`crate::occlusion`]); `None` without truth.
     pub visible_fraction: Option<f32>,
+    /// What each candidate would reveal from viewpoint 0 (the `reveal`
+    /// method's input); `None` when the records have no reveal columns.
+    pub reveal: Option<[f32; CANDIDATES]>,
 }
 
 /// The `learned` method's costs: overrides of the paper's `c_pepper` for the
@@ -171,6 +178,7 @@ pub fn predict_with(
         regression: model.regression,
         policy,
         visible_fraction: p.visible_fraction,
+        reveal: p.reveal,
     }
 }
 
@@ -252,6 +260,8 @@ pub enum Method {
     UpperBound,
     /// The learned, calibrated value-of-information policy (issue 10).
     Learned,
+    /// The most revealing additional viewpoint where dynamic fired (issue 23).
+    Reveal,
 }
 
 impl Method {
@@ -272,6 +282,7 @@ impl Method {
             Method::All => "All viewpoints",
             Method::UpperBound => "Upper bound",
             Method::Learned => "Learned value of information",
+            Method::Reveal => "Most revealing viewpoint",
         }
     }
 }
@@ -399,6 +410,10 @@ pub fn outcomes(
                     let mut rng = ChaCha8Rng::seed_from_u64(mix_seed(seed, k));
                     with(rng.random_range(1..=CANDIDATES as u8))
                 }
+                Method::Reveal => with(crate::reveal::most_revealing(
+                    &p.reveal.unwrap_or_default(),
+                    move_times,
+                )),
                 Method::UpperBound => {
                     let i = order
                         .into_iter()
@@ -523,9 +538,11 @@ pub fn all_methods(
     seed: u64,
 ) -> Vec<MethodResult> {
     let learned = !preds.is_empty() && preds.iter().all(|p| p.policy.is_some());
+    let reveal = !preds.is_empty() && preds.iter().all(|p| p.reveal.is_some());
     Method::ALL
         .iter()
         .chain(learned.then_some(&Method::Learned))
+        .chain(reveal.then_some(&Method::Reveal))
         .map(|&m| {
             summarise(
                 m,

@@ -5,7 +5,8 @@
 //!
 //! Per shot, each of the six views is segmented once; the seven viewpoint
 //! combinations (0, 0+i for i = 1..=5, all six) are then gridded from the
-//! masked views.
+//! masked views. Viewpoint 0's cloud and depth also give what each
+//! candidate view would reveal ([`crate::reveal`]).
 
 use crate::records::{PepperFeatures, PolicyRecord};
 use pepper_core::camera::RgbdView;
@@ -14,6 +15,7 @@ use pepper_core::features::FEATURE_COUNT;
 use pepper_core::perception::{Perception, PerceptionError};
 use pepper_core::policy::VIEW_SETS;
 use pepper_core::policy::learned::{ViewColour, colour};
+use pepper_core::reveal::RevealEstimator;
 use pepper_core::viewpoint::CANDIDATES;
 use pepper_formats::board::BoardProfile;
 use pepper_formats::buffers::PerceptionBuffers;
@@ -169,6 +171,8 @@ pub fn shot_record(
     let mut coloured = [0.0; VIEW_SETS];
     let mut colour0 = ViewColour::default();
     let mut entropies = [0.0; CANDIDATES];
+    let mut reveal = None;
+    let mut estimator = Box::<RevealEstimator>::default();
     for m in 0..VIEW_SETS {
         let ids: Vec<usize> = std::iter::once(0)
             .chain((1..=CANDIDATES).filter(|i| m & (1 << (i - 1)) != 0))
@@ -179,6 +183,13 @@ pub fn shot_record(
             // Figure 7's boxes are taken on the initial view's cloud.
             entropies = p.box_entropies(&views[0].camera);
             colour0 = colour::view_colour(p.filtered(), &views[0].camera.pose, shot.variety);
+            reveal = crate::reveal::view0_reveal(
+                &mut estimator,
+                p.filtered(),
+                &views,
+                &masks[0],
+                p.rays(),
+            );
         }
     }
     let view0 = features[0];
@@ -202,5 +213,6 @@ pub fn shot_record(
         }),
         // The truth's, for the evaluation's occlusion bands only.
         visible_fraction: views[0].truth.as_ref().map(|t| t.visible_fraction),
+        reveal,
     })
 }

@@ -48,8 +48,9 @@ use crate::extract;
 use crate::records::{self, PepperFeatures};
 
 /// Bumped when the entry format, the key's inputs or its hash change (v2:
-/// XXH3-128 instead of two CRC-64s; v3: the `visible_fraction` column).
-const FORMAT_TAG: &[u8] = b"pepper-train feature cache v3\n";
+/// XXH3-128 instead of two CRC-64s; v3: the `visible_fraction` column; v4:
+/// the `reveal_i` columns).
+const FORMAT_TAG: &[u8] = b"pepper-train feature cache v4\n";
 
 /// XXH3-128 over the key's fields.
 struct Hasher(xxhash_rust::xxh3::Xxh3Default);

@@ -18,6 +18,7 @@ pub mod repeatability;
 pub mod report;
 #[cfg(feature = "rerun")]
 pub mod rerun_eval;
+pub mod reveal;
 pub mod sensitivity;
 pub mod synth;
 pub mod train;

@@ -157,6 +157,7 @@ fn short(m: Method) -> &'static str {
         Method::All => "All",
         Method::UpperBound => "Upper bound",
         Method::Learned => "Learned",
+        Method::Reveal => "Reveal",
     }
 }
 
@@ -220,6 +221,7 @@ mod tests {
             },
             policy: None,
             visible_fraction,
+            reveal: None,
         }
     }
 

@@ -16,6 +16,11 @@
 //!   silhouette visible in viewpoint 0 by the dataset's truth (simulated
 //!   greenhouse shots; the same on all rows of a pepper), empty without truth.
 //!   A file without the column (written before it) reads as all empty.
+//! * `reveal_1`..`reveal_5`, after it when any record has them (files the
+//!   extractor writes do): the share of the target's surface, unseen from
+//!   viewpoint 0, that viewpoint `i` would reveal (0..=1,
+//!   [`crate::reveal`]; the same on all rows of a pepper), empty for a
+//!   pepper without. A file without the columns reads as none.
 //!
 //! A header line is required; columns are found by name, so readers such as
 //! pandas (`pd.read_csv`) and R (`read.csv`) can use the file as it is.
@@ -73,10 +78,19 @@ pub struct PepperFeatures {
     /// (visible / unoccluded projected fruit-wall pixels, 0..=1); `None`
     /// without truth (lab and real shots).
     pub visible_fraction: Option<f32>,
+    /// What each candidate viewpoint 1..=5 would reveal of the unseen
+    /// surface from viewpoint 0 (0..=1, [`crate::reveal`]); `None` in a file
+    /// without the columns.
+    pub reveal: Option<[f32; CANDIDATES]>,
 }
 
-/// The name of the last CSV column, [`PepperFeatures::visible_fraction`].
+/// The name of the CSV column of [`PepperFeatures::visible_fraction`].
 pub const VISIBLE_FRACTION: &str = "visible_fraction";
+
+/// The names of the CSV columns of [`PepperFeatures::reveal`].
+pub fn reveal_columns() -> Vec<String> {
+    (1..=CANDIDATES).map(|i| format!("reveal_{i}")).collect()
+}
 
 /// A viewpoint combination of a CSV row.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
@@ -195,6 +209,10 @@ pub fn write_csv<W: std::io::Write>(out: W, records: &[PepperFeatures]) -> Resul
         h.extend(box_columns());
     }
     h.push(VISIBLE_FRACTION.into());
+    let with_reveal = records.iter().any(|r| r.reveal.is_some());
+    if with_reveal {
+        h.extend(reveal_columns());
+    }
     w.write_record(h)?;
     for r in records {
         // `{}` of an f32 is the shortest string that parses back exactly.
@@ -202,6 +220,11 @@ pub fn write_csv<W: std::io::Write>(out: W, records: &[PepperFeatures]) -> Resul
             .visible_fraction
             .map(|v| v.to_string())
             .unwrap_or_default();
+        let reveal: Vec<String> = match (with_reveal, r.reveal) {
+            (false, _) => Vec::new(),
+            (true, Some(v)) => v.iter().map(|x| x.to_string()).collect(),
+            (true, None) => vec![String::new(); CANDIDATES],
+        };
         if let Some(pr) = &r.policy {
             let order = PAPER_SETS
                 .into_iter()
@@ -222,6 +245,7 @@ pub fn write_csv<W: std::io::Write>(out: W, records: &[PepperFeatures]) -> Resul
                 row.extend(pr.colour0.boxes.coloured.iter().map(|x| format!("{x}")));
                 row.extend(pr.colour0.boxes.share.iter().map(|x| format!("{x}")));
                 row.push(visible.clone());
+                row.extend(reveal.iter().cloned());
                 w.write_record(&row)?;
             }
             continue;
@@ -240,6 +264,7 @@ pub fn write_csv<W: std::io::Write>(out: W, records: &[PepperFeatures]) -> Resul
             row.extend(r.features(c).iter().map(|x| format!("{x}")));
             row.extend(r.entropies.iter().map(|x| format!("{x}")));
             row.push(visible.clone());
+            row.extend(reveal.iter().cloned());
             w.write_record(&row)?;
         }
     }
@@ -265,15 +290,16 @@ struct Partial {
     entropies: [f64; CANDIDATES],
     boxes: [f64; 2 * CANDIDATES],
     visible_fraction: Option<f32>,
+    reveal: Option<[f32; CANDIDATES]>,
     rows: BTreeMap<ViewSet, (Features, f64)>,
 }
 
 /// Reads records from CSV; `source` names the input in errors. Every pepper
 /// must have all 7 combinations once, with consistent class, split,
 /// entropies and visible fraction; `mature` must be `class >= 3`; values must
-/// be finite, a visible fraction empty or in 0..=1. The `visible_fraction`
-/// column may be missing (files written before it): every pepper then has
-/// none.
+/// be finite, a visible fraction empty or in 0..=1, the reveal columns all
+/// empty or all in 0..=1. The `visible_fraction` and `reveal_i` columns may
+/// be missing (files written before them): every pepper then has none.
 pub fn read_csv<R: std::io::Read>(input: R, source: &str) -> Result<Vec<PepperFeatures>> {
     let mut rd = csv::ReaderBuilder::new()
         .trim(csv::Trim::All)
@@ -295,6 +321,16 @@ pub fn read_csv<R: std::io::Read>(input: R, source: &str) -> Result<Vec<PepperFe
     }
     let idx: Vec<usize> = names.iter().map(|n| col(n)).collect::<Result<_>>()?;
     let visible_col = hdr.iter().position(|h| h == VISIBLE_FRACTION);
+    let reveal_names = reveal_columns();
+    let reveal_cols: Vec<Option<usize>> = reveal_names
+        .iter()
+        .map(|n| hdr.iter().position(|h| h == n))
+        .collect();
+    let reveal_cols: Option<Vec<usize>> = match reveal_cols.iter().filter(|c| c.is_some()).count() {
+        0 => None,
+        n if n == CANDIDATES => Some(reveal_cols.into_iter().flatten().collect()),
+        _ => bail!("{source}: the header has some of the columns reveal_1..reveal_5 but not all"),
+    };
     let n_paper = 7 + N_FEATURES + CANDIDATES;
     let mut peppers: BTreeMap<Key, Partial> = BTreeMap::new();
     for rec in rd.records() {
@@ -388,6 +424,26 @@ pub fn read_csv<R: std::io::Read>(input: R, source: &str) -> Result<Vec<PepperFe
                     })?,
             ),
         };
+        let reveal = match &reveal_cols {
+            None => None,
+            Some(cols) => {
+                let fields: Vec<&str> = cols.iter().map(|&k| rec.get(k).unwrap_or("")).collect();
+                if fields.iter().all(|f| f.is_empty()) {
+                    None
+                } else {
+                    let mut v = [0.0f32; CANDIDATES];
+                    for (j, (x, f)) in v.iter_mut().zip(&fields).enumerate() {
+                        *x = f.parse::<f32>().ok().filter(|v| (0.0..=1.0).contains(v)).ok_or_else(|| {
+                            anyhow!(
+                                "{source} line {line} column {}: {f:?} is not a number in 0..=1 (the reveal columns are all empty or all numbers)",
+                                reveal_names[j]
+                            )
+                        })?;
+                    }
+                    Some(v)
+                }
+            }
+        };
         let key = (variety, pepper_id, repetition);
         let p = peppers.entry(key).or_insert(Partial {
             line,
@@ -397,6 +453,7 @@ pub fn read_csv<R: std::io::Read>(input: R, source: &str) -> Result<Vec<PepperFe
             entropies: ent,
             boxes,
             visible_fraction,
+            reveal,
             rows: BTreeMap::new(),
         });
         if (p.class, p.validation) != (class, validation) {
@@ -420,6 +477,12 @@ pub fn read_csv<R: std::io::Read>(input: R, source: &str) -> Result<Vec<PepperFe
         if p.visible_fraction.map(f32::to_bits) != visible_fraction.map(f32::to_bits) {
             bail!(
                 "{source} line {line}: pepper {pepper_id} has a visible fraction different from line {}",
+                p.line
+            );
+        }
+        if p.reveal.map(|v| v.map(f32::to_bits)) != reveal.map(|v| v.map(f32::to_bits)) {
+            bail!(
+                "{source} line {line}: pepper {pepper_id} has reveal shares different from line {}",
                 p.line
             );
         }
@@ -487,6 +550,7 @@ pub fn read_csv<R: std::io::Read>(input: R, source: &str) -> Result<Vec<PepperFe
             entropies: p.entropies,
             policy,
             visible_fraction: p.visible_fraction,
+            reveal: p.reveal,
         });
     }
     Ok(out)
@@ -588,6 +652,78 @@ mod tests {
         assert!(e.contains("visible fraction different from line 2"), "{e}");
         let e = edit(16, "0.5");
         assert!(e.contains("visible fraction different from line 16"), "{e}");
+    }
+
+    #[test]
+    fn reveal_columns_with_and_without() {
+        let mut recs = synth::dataset(Variety::Red, &synth::SynthSpec::small(), 6);
+        recs.truncate(3);
+        recs[0].reveal = Some([0.1, 0.25, 1.0 / 3.0, 0.0, 1.0]);
+        recs[1].reveal = Some([0.0; CANDIDATES]);
+        let mut buf = Vec::new();
+        write_csv(&mut buf, &recs).unwrap();
+        let text = String::from_utf8(buf).unwrap();
+        let lines: Vec<&str> = text.lines().collect();
+        assert!(
+            lines[0].ends_with(",visible_fraction,reveal_1,reveal_2,reveal_3,reveal_4,reveal_5")
+        );
+        // The f32s as their shortest text on every row; empty for the third.
+        let tail = |l: &str| l.split(',').rev().take(5).collect::<Vec<_>>().join(";");
+        for (pepper, want) in ["1;0;0.33333334;0.25;0.1", "0;0;0;0;0", ";;;;"]
+            .into_iter()
+            .enumerate()
+        {
+            for line in &lines[1 + 7 * pepper..8 + 7 * pepper] {
+                assert_eq!(tail(line), want, "{line}");
+            }
+        }
+        let key = |r: &PepperFeatures| (r.variety, r.pepper_id, r.repetition);
+        let mut back = read_csv(text.as_bytes(), "mem").unwrap();
+        back.sort_by_key(key);
+        let mut want = recs.clone();
+        want.sort_by_key(key);
+        assert_eq!(back, want);
+        // Without any reveal, the file has no reveal columns (as before them),
+        // and a file without them reads as none.
+        let mut none = recs.clone();
+        none.iter_mut().for_each(|r| r.reveal = None);
+        let mut buf = Vec::new();
+        write_csv(&mut buf, &none).unwrap();
+        let old = String::from_utf8(buf).unwrap();
+        assert!(old.lines().next().unwrap().ends_with(",visible_fraction"));
+        let mut back = read_csv(old.as_bytes(), "old.csv").unwrap();
+        back.sort_by_key(key);
+        let mut want = none.clone();
+        want.sort_by_key(key);
+        assert_eq!(back, want);
+        // Out of range, half empty, different on a pepper's rows, columns missing.
+        let edit = |line: usize, field_from_end: usize, val: &str| {
+            let mut l: Vec<String> = lines.iter().map(|s| s.to_string()).collect();
+            let mut f: Vec<&str> = l[line].split(',').collect();
+            let k = f.len() - 1 - field_from_end;
+            f[k] = val;
+            l[line] = f.join(",");
+            read_csv(l.join("\n").as_bytes(), "r.csv")
+                .unwrap_err()
+                .to_string()
+        };
+        let e = edit(1, 0, "1.5");
+        assert!(
+            e.contains("r.csv line 2 column reveal_5") && e.contains("0..=1"),
+            "{e}"
+        );
+        let e = edit(15, 2, "0.5");
+        assert!(e.contains("line 16 column reveal_1"), "{e}");
+        let e = edit(3, 1, "0.5");
+        assert!(e.contains("reveal shares different from line 2"), "{e}");
+        let cut: Vec<String> = lines
+            .iter()
+            .map(|l| l[..l.rfind(',').unwrap()].to_string())
+            .collect();
+        let e = read_csv(cut.join("\n").as_bytes(), "c.csv")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("some of the columns reveal_1..reveal_5"), "{e}");
     }
 
     #[test]

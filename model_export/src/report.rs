@@ -80,6 +80,14 @@ pub struct PredictionRecord {
     /// absent without truth (lab and real datasets).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub visible_fraction: Option<f32>,
+    /// What each candidate 1..=5 would reveal from viewpoint 0, absent
+    /// without reveal shares.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub reveal: Option<[f32; CANDIDATES]>,
+    /// The reveal method's added viewpoint, or null; absent without reveal
+    /// shares.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub reveal_added: Option<Option<u8>>,
 }
 
 /// The evaluation of one variety.
@@ -247,8 +255,9 @@ pub fn variety_evaluation(
     }
 }
 
-/// The per-pepper records of `preds`, with the viewpoints the dynamic method
-/// and the upper bound add at `settings`.
+/// The per-pepper records of `preds`, with the viewpoints the dynamic method,
+/// the upper bound and (with reveal shares) the reveal method add at
+/// `settings`.
 pub fn prediction_records(preds: &[PepperPrediction], settings: Settings) -> Vec<PredictionRecord> {
     let Settings {
         costs,
@@ -259,11 +268,12 @@ pub fn prediction_records(preds: &[PepperPrediction], settings: Settings) -> Vec
     let dyn_o = outcomes(Method::Dynamic, preds, costs, &mt, seed);
     let ub_o = outcomes(Method::UpperBound, preds, costs, &mt, seed);
     let le_o = outcomes(Method::Learned, preds, costs, &mt, seed);
+    let re_o = outcomes(Method::Reveal, preds, costs, &mt, seed);
     preds
         .iter()
         .zip(dyn_o.iter().zip(&ub_o))
-        .zip(&le_o)
-        .map(|((p, (d, u)), l)| PredictionRecord {
+        .zip(le_o.iter().zip(&re_o))
+        .map(|((p, (d, u)), (l, r))| PredictionRecord {
             pepper_id: p.pepper_id,
             repetition: p.repetition,
             class: p.class,
@@ -279,6 +289,8 @@ pub fn prediction_records(preds: &[PepperPrediction], settings: Settings) -> Vec
             learned_p_mature: l.p_mature,
             set_votes: p.policy.as_ref().map(|l| l.record.votes.to_vec()),
             visible_fraction: p.visible_fraction,
+            reveal: p.reveal,
+            reveal_added: p.reveal.map(|_| r.added),
         })
         .collect()
 }
@@ -390,6 +402,7 @@ fn short(m: Method) -> &'static str {
         Method::All => "All",
         Method::UpperBound => "Upper bound",
         Method::Learned => "Learned",
+        Method::Reveal => "Reveal",
     }
 }
 

@@ -118,6 +118,7 @@ fn pepper(
         entropies: std::array::from_fn(|i| entropy_of(sides[i + 1], rng)),
         policy: None,
         visible_fraction: None,
+        reveal: None,
     }
 }
 

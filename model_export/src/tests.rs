@@ -288,6 +288,7 @@ fn hand_pred(id: u32) -> PepperPrediction {
         },
         policy: None,
         visible_fraction: None,
+        reveal: Some([0.1, 0.2, 0.1, 0.3, 0.3]),
     }
 }
 
@@ -306,6 +307,9 @@ fn methods_on_a_hand_made_pepper() {
     assert!(o(Method::UpperBound).predicted_mature);
     assert!(o(Method::All).all_views && o(Method::All).predicted_mature);
     assert!(o(Method::Random).added.is_some());
+    // Most revealing: 4 and 5 tie at 0.3, 5 is the cheaper (7.58 s) and right.
+    assert_eq!(o(Method::Reveal).added, Some(5));
+    assert!(o(Method::Reveal).predicted_mature);
     // None correct: the cheapest (1) is added and the pepper is wrong.
     let mut q = hand_pred(2);
     q.pairs = [cls(10); 5];
@@ -317,10 +321,15 @@ fn methods_on_a_hand_made_pepper() {
         c_robot: 4.76e-3,
         ..COSTS
     };
-    for m in [Method::Dynamic, Method::Random, Method::UpperBound] {
+    for m in [
+        Method::Dynamic,
+        Method::Random,
+        Method::UpperBound,
+        Method::Reveal,
+    ] {
         assert_eq!(outcomes(m, &p, dear, &TIMES, 1)[0].added, None);
     }
-    // Costs of the five methods on this pepper.
+    // Costs of the methods on this pepper.
     let r = evaluate::all_methods(&p, COSTS, &TIMES, 1);
     assert_eq!(r[1].method, Method::Dynamic);
     assert_eq!(r[1].uses, [0, 0, 1, 0, 0]);
@@ -330,6 +339,15 @@ fn methods_on_a_hand_made_pepper() {
     assert!((r[3].mean_additional_time_s - 44.08).abs() < 1e-12);
     assert!((r[4].sensing_cost - 7.58 * 4.76e-4).abs() < 1e-15);
     assert_eq!(r[4].misclassification_cost, 0.0);
+    // The reveal method comes after the paper's five (every pepper has
+    // reveal shares), with viewpoint 5's time.
+    assert_eq!(r.len(), 6);
+    assert_eq!(r[5].method, Method::Reveal);
+    assert_eq!(r[5].uses, [0, 0, 0, 0, 1]);
+    assert!((r[5].sensing_cost - 7.58 * 4.76e-4).abs() < 1e-15);
+    let mut without = hand_pred(3);
+    without.reveal = None;
+    assert_eq!(evaluate::all_methods(&[without], COSTS, &TIMES, 1).len(), 5);
 }
 
 #[test]

@@ -233,6 +233,11 @@ impl<'a, const N: usize> Perception<'a, N> {
             .add_view_with_rays(&view.camera, self.rays, view.rgb, view.depth, mask)?)
     }
 
+    /// The ray table back-projection uses (see [`with_rays`](Self::with_rays)).
+    pub fn rays(&self) -> Option<Rays<'a>> {
+        self.rays
+    }
+
     /// The mask of the last view added.
     pub fn last_mask(&self) -> &[u8] {
         self.mask
