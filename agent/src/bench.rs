@@ -20,6 +20,14 @@
 //! table whatever the board's default): `registration_reference`, viewpoint
 //! 0's filtered cloud made the reference (its normals), once per pepper, and
 //! `registration_view`, one later view sampled and fitted to it (per view).
+//! On the viewpoint-0 frames, what a candidate view would reveal
+//! ([`pepper_core::reveal`], issue 23): `reveal_fit`, the shape fitted to
+//! the filtered cloud with its seen cells and the frame's other depth
+//! inserted as occluders (once per frame), and `reveal_candidate`, one
+//! candidate camera's reveal (per candidate: five samples a frame, the
+//! board's viewpoints 1..=5 around the fitted centre). The Markdown ends
+//! with their ratios to `frame_to_verdict` of the same run and what the
+//! estimate found ([`RevealStats`]: fit quality, occluders, shares).
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -33,12 +41,14 @@ use pepper_core::cloud::{AGENT_VOXELS, PepperCloud};
 use pepper_core::policy::learned::colour;
 use pepper_core::policy::{Observation, ViewZeroSeen};
 use pepper_core::registration::{Registrar, RegistrationParams};
+use pepper_core::reveal::RevealEstimator;
 use pepper_core::segment::segment;
+use pepper_core::viewpoint::{CANDIDATES, camera_pose};
 use pepper_formats::buffers::ScratchBuffers;
 use pepper_formats::dataset::{DatasetSource, DatasetSpec, FolderDataset, VIEWPOINTS, View};
 
 /// Stage names, in the order they run and are reported.
-pub const STAGES: [&str; 11] = [
+pub const STAGES: [&str; 13] = [
     "segmentation",
     "backprojection_voxel",
     "outlier_removal",
@@ -50,6 +60,8 @@ pub const STAGES: [&str; 11] = [
     "merged_six_views",
     "registration_reference",
     "registration_view",
+    "reveal_fit",
+    "reveal_candidate",
 ];
 /// Shots whose six views are loaded for the `merged_six_views` stage.
 pub const MERGED_SHOTS: usize = 10;
@@ -103,6 +115,29 @@ pub struct BenchReport {
     pub mean_pepper_pixels: f64,
     /// Per stage, in [`STAGES`] order.
     pub stages: Vec<StageTiming>,
+    /// What the reveal stages found on the timed frames (`None` when no
+    /// shape was fitted).
+    pub reveal: Option<RevealStats>,
+}
+
+/// What the reveal estimate found on the bench's frames (the timed
+/// passes' last round): how much there was to hide the target and how
+/// well the shape fitted.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct RevealStats {
+    /// Frames with a fitted shape.
+    pub frames: usize,
+    /// Mean RMS radial distance of the filtered points to the shape, mm.
+    pub mean_fit_rms_mm: f64,
+    /// Mean share of the points within 5 mm of the shape.
+    pub mean_fit_within: f64,
+    /// Mean occluder voxels (1 cm) inserted per frame.
+    pub mean_occluder_voxels: f64,
+    /// Mean reveal share per candidate.
+    pub mean_share: f64,
+    /// Of the unseen cells facing a candidate inside its image, the share
+    /// hidden by occluders (over all frames and candidates).
+    pub blocked_share: f64,
 }
 
 impl BenchReport {
@@ -123,6 +158,30 @@ impl BenchReport {
                 t.stage,
                 fmt_ms(t.median_ms),
                 fmt_ms(t.p95_ms)
+            ));
+        }
+        if let (Some(fit), Some(one), Some(frame)) = (
+            self.stage("reveal_fit"),
+            self.stage("reveal_candidate"),
+            self.stage("frame_to_verdict"),
+        ) && frame.median_ms > 0.0
+        {
+            s.push_str(&format!(
+                "\nreveal against frame to verdict (medians): fit {:.3} x, one candidate {:.3} x, fit and five candidates {:.3} x\n",
+                fit.median_ms / frame.median_ms,
+                one.median_ms / frame.median_ms,
+                (fit.median_ms + 5.0 * one.median_ms) / frame.median_ms
+            ));
+        }
+        if let Some(r) = &self.reveal {
+            s.push_str(&format!(
+                "reveal on {} frames: fit RMS {:.2} mm ({:.0}% of points within 5 mm), {:.0} occluder voxels a frame, mean share {:.3} a candidate, {:.0}% of the unseen facing cells hidden by occluders\n",
+                r.frames,
+                r.mean_fit_rms_mm,
+                100.0 * r.mean_fit_within,
+                r.mean_occluder_voxels,
+                r.mean_share,
+                100.0 * r.blocked_share
             ));
         }
         s
@@ -295,9 +354,25 @@ pub fn bench(opts: &BenchOptions) -> Result<BenchReport> {
     };
     let model = setup.model.model();
     let cameras: Vec<DepthCamera> = frames.iter().map(|v| v.meta().camera()).collect();
+    let mut reveal = Box::<RevealEstimator>::default();
+    let board_views: Vec<(f32, f32, f32)> = (1..=CANDIDATES as u8)
+        .map(|i| {
+            setup
+                .board
+                .viewpoint(i)
+                .map(|v| (v.azimuth_deg, v.tilt_deg, v.distance_m))
+                .with_context(|| format!("the board has no viewpoint {i}"))
+        })
+        .collect::<Result<_>>()?;
     let mut samples: Vec<Vec<f64>> = vec![Vec::new(); STAGES.len()];
     let mut pixels = 0u64;
+    // Reveal statistics of the last round: frames, fit RMS, within share,
+    // occluder voxels, share sum, blocked and revealed cells.
+    let mut rs = (0usize, 0f64, 0f64, 0f64, 0f64, 0u64, 0u64);
     for round in 0..=opts.rounds {
+        if round == opts.rounds {
+            rs = Default::default();
+        }
         let timed = round > 0;
         for (view, camera) in frames.iter().zip(&cameras) {
             let mut t = [0f64; 7];
@@ -357,6 +432,39 @@ pub fn bench(opts: &BenchOptions) -> Result<BenchReport> {
                     samples[k].push(x);
                 }
                 samples[7].push(t.iter().sum());
+            }
+            // What each candidate would reveal: fit and occluders once, then
+            // the board's viewpoints around the fitted centre.
+            let s = Instant::now();
+            let eye: [f32; 3] = camera.pose.translation.vector.into();
+            let fitted = reveal.fit(work.cloud.filtered(), eye).is_ok()
+                && reveal
+                    .add_occluders(&rgbd, &work.mask, work.rays.rays())
+                    .is_ok();
+            let fit_ms = ms(s);
+            if let (true, Some((shape, quality))) = (fitted, reveal.shape()) {
+                let centre = nalgebra::Point3::from(shape.centre.map(|x| x as f32));
+                rs.0 += 1;
+                rs.1 += f64::from(quality.rms_mm);
+                rs.2 += f64::from(quality.within_share);
+                rs.3 += f64::from(reveal.occupancy().occupied());
+                let mut one = [0f64; CANDIDATES];
+                for (o, &(a, t, dist)) in one.iter_mut().zip(&board_views) {
+                    let s = Instant::now();
+                    let candidate = DepthCamera {
+                        pose: camera_pose(centre, a, t, dist),
+                        ..*camera
+                    };
+                    let r = std::hint::black_box(reveal.reveal(&candidate));
+                    *o = ms(s);
+                    rs.4 += f64::from(r.share);
+                    rs.5 += u64::from(r.blocked);
+                    rs.6 += u64::from(r.cells);
+                }
+                if timed {
+                    samples[11].push(fit_ms);
+                    samples[12].extend(one);
+                }
             }
         }
         for shot in &merged {
@@ -437,6 +545,17 @@ pub fn bench(opts: &BenchOptions) -> Result<BenchReport> {
         rounds: opts.rounds,
         mean_pepper_pixels: pixels as f64 / n0 as f64,
         stages,
+        reveal: (rs.0 > 0).then(|| {
+            let n = rs.0 as f64;
+            RevealStats {
+                frames: rs.0,
+                mean_fit_rms_mm: rs.1 / n,
+                mean_fit_within: rs.2 / n,
+                mean_occluder_voxels: rs.3 / n,
+                mean_share: rs.4 / (n * CANDIDATES as f64),
+                blocked_share: rs.5 as f64 / ((rs.5 + rs.6) as f64).max(1.0),
+            }
+        }),
     })
 }
 

@@ -48,6 +48,13 @@ fn in_memory_and_written_files_give_identical_records() {
             r.entropies.iter().all(|e| (0.0..=256f64.ln()).contains(e)),
             "{r:?}"
         );
+        // What each candidate would reveal: a share of the surface; one
+        // view sees a little under half of a fruit, and the best candidate
+        // shows a good part of the rest (lab seeds: 0.17-0.37).
+        let reveal = r.reveal.expect("extracted records have reveal shares");
+        assert!(reveal.iter().all(|x| (0.0..=1.0).contains(x)), "{reveal:?}");
+        let best = reveal.iter().copied().fold(0.0f32, f32::max);
+        assert!((0.1..=0.6).contains(&best), "{reveal:?}");
     }
     // Rotated hue: red ~43, green ~128. A fully red pepper (class 4) has a
     // lower mean hue over all six views than a mostly green one (class 2).
