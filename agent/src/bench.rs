@@ -138,6 +138,9 @@ pub struct RevealStats {
     /// Of the unseen cells facing a candidate inside its image, the share
     /// hidden by occluders (over all frames and candidates).
     pub blocked_share: f64,
+    /// Median distance of the fitted centre from the shot's true target
+    /// centre (the dataset's `target_centre_m`), mm; `None` without truth.
+    pub median_centre_error_mm: Option<f64>,
 }
 
 impl BenchReport {
@@ -183,6 +186,11 @@ impl BenchReport {
                 r.mean_share,
                 100.0 * r.blocked_share
             ));
+            if let Some(e) = r.median_centre_error_mm {
+                s.push_str(&format!(
+                    "fitted centre from the true target centre: median {e:.1} mm\n"
+                ));
+            }
         }
         s
     }
@@ -333,6 +341,12 @@ pub fn bench(opts: &BenchOptions) -> Result<BenchReport> {
         .take(MERGED_SHOTS)
         .map(|s| source.load_shot(s))
         .collect::<Result<_, _>>()?;
+    // The true target centres, where the dataset records them (the
+    // reveal's fit is compared with them).
+    let truths: Vec<Option<[f32; 3]>> = shots
+        .iter()
+        .map(|s| source.target_centre(s))
+        .collect::<Result<_, _>>()?;
     let (w, h) = (frames[0].width, frames[0].height);
     if frames
         .iter()
@@ -369,12 +383,14 @@ pub fn bench(opts: &BenchOptions) -> Result<BenchReport> {
     // Reveal statistics of the last round: frames, fit RMS, within share,
     // occluder voxels, share sum, blocked and revealed cells.
     let mut rs = (0usize, 0f64, 0f64, 0f64, 0f64, 0u64, 0u64);
+    let mut centre_errors_mm: Vec<f64> = Vec::new();
     for round in 0..=opts.rounds {
         if round == opts.rounds {
             rs = Default::default();
+            centre_errors_mm.clear();
         }
         let timed = round > 0;
-        for (view, camera) in frames.iter().zip(&cameras) {
+        for ((view, camera), truth) in frames.iter().zip(&cameras).zip(&truths) {
             let mut t = [0f64; 7];
             let rgbd = RgbdView {
                 camera: *camera,
@@ -436,8 +452,7 @@ pub fn bench(opts: &BenchOptions) -> Result<BenchReport> {
             // What each candidate would reveal: fit and occluders once, then
             // the board's viewpoints around the fitted centre.
             let s = Instant::now();
-            let eye: [f32; 3] = camera.pose.translation.vector.into();
-            let fitted = reveal.fit(work.cloud.filtered(), eye).is_ok()
+            let fitted = reveal.fit(work.cloud.filtered(), &camera.pose).is_ok()
                 && reveal
                     .add_occluders(&rgbd, &work.mask, work.rays.rays())
                     .is_ok();
@@ -448,6 +463,12 @@ pub fn bench(opts: &BenchOptions) -> Result<BenchReport> {
                 rs.1 += f64::from(quality.rms_mm);
                 rs.2 += f64::from(quality.within_share);
                 rs.3 += f64::from(reveal.occupancy().occupied());
+                if let Some(t) = truth {
+                    let d: f64 = (0..3)
+                        .map(|k| (shape.centre[k] - f64::from(t[k])).powi(2))
+                        .sum();
+                    centre_errors_mm.push(d.sqrt() * 1e3);
+                }
                 let mut one = [0f64; CANDIDATES];
                 for (o, &(a, t, dist)) in one.iter_mut().zip(&board_views) {
                     let s = Instant::now();
@@ -554,6 +575,8 @@ pub fn bench(opts: &BenchOptions) -> Result<BenchReport> {
                 mean_occluder_voxels: rs.3 / n,
                 mean_share: rs.4 / (n * CANDIDATES as f64),
                 blocked_share: rs.5 as f64 / ((rs.5 + rs.6) as f64).max(1.0),
+                median_centre_error_mm: (!centre_errors_mm.is_empty())
+                    .then(|| summarise("centre", &mut centre_errors_mm).median_ms),
             }
         }),
     })

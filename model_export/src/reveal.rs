@@ -36,8 +36,7 @@ pub fn view0_reveal(
     for (i, c) in cameras.iter_mut().enumerate() {
         *c = view(i as u8 + 1)?.camera;
     }
-    let eye: [f32; 3] = v0.camera.pose.translation.vector.into();
-    if estimator.fit(filtered, eye).is_err() {
+    if estimator.fit(filtered, &v0.camera.pose).is_err() {
         return Some([0.0; CANDIDATES]);
     }
     estimator.add_occluders(&v0.rgbd(), mask0, rays).ok()?;

@@ -15,8 +15,10 @@
 //!    is seen when an observed target point lies on the surface in it. So
 //!    what a leaf hid in the views taken stays unseen, and what the cloud
 //!    holds is seen whatever camera took it.
-//! 3. **Occluders** ([`occupancy`]): the frame's other depth pixels (every
-//!    [`OCCLUDER_STRIDE_PX`]th pixel each way, not the target's mask) that
+//! 3. **Occluders** ([`occupancy`]): the target's points that are not on
+//!    the fitted shape (a neighbour the mask let in) and the frame's other
+//!    depth pixels (every [`OCCLUDER_STRIDE_PX`]th pixel each way, not the
+//!    target's mask) that
 //!    could lie between a candidate camera and the target, in a dense 1 cm
 //!    bit grid around the shape. Points on or inside the shape (the
 //!    target's own pixels the mask left out) and points behind it, farther
@@ -44,7 +46,7 @@ use crate::camera::{CameraError, DepthCamera, Rays, RgbdView};
 use crate::cloud::VOXEL_SIZE_M;
 use crate::viewpoint::CANDIDATES;
 use crate::voxel_grid::ColoredPoint;
-use nalgebra::Point3;
+use nalgebra::{Isometry3, Point3};
 pub use occupancy::Occupancy;
 pub use shape::{FitError, FitQuality, Spheroid};
 pub use surface::{CELLS, Surface};
@@ -112,16 +114,20 @@ impl RevealEstimator {
     }
 
     /// Fits the target's shape to its filtered `points` (base frame, the
-    /// merged cloud's 5 mm voxels) seen from a camera at `eye`, samples it,
-    /// marks the cells the points cover seen and empties the occluder grid
-    /// around it. On an error nothing is fitted and every reveal is zero.
+    /// merged cloud's 5 mm voxels) seen by the camera at `camera` (its
+    /// camera-to-base pose), samples it, marks the cells the points cover
+    /// seen, empties the occluder grid around it and puts in the points
+    /// that are not on the shape (a neighbour or a leaf the mask let in; see
+    /// [`add_occluder`](Self::add_occluder)). On an error nothing is fitted
+    /// and every reveal is zero.
     pub fn fit(
         &mut self,
         points: &[ColoredPoint],
-        eye: [f32; 3],
+        camera: &Isometry3<f32>,
     ) -> Result<FitQuality, RevealError> {
         self.shape = None;
-        let (shape, quality) = shape::fit(points, eye)?;
+        let (shape, quality) = shape::fit(points, camera)?;
+        let eye: [f32; 3] = camera.translation.vector.into();
         self.surface.sample(&shape);
         self.surface
             .mark_seen(&shape, points, f64::from(VOXEL_SIZE_M));
@@ -135,6 +141,9 @@ impl RevealEstimator {
             [0.0; 3]
         };
         self.shape = Some((shape, quality));
+        for p in points {
+            self.add_occluder(p.xyz);
+        }
         Ok(quality)
     }
 

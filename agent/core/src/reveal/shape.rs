@@ -17,21 +17,29 @@
 //! * **Prior** (a maximum a posteriori fit): each semi-axis is normal around
 //!   [`PRIOR_SEMI_AXIS_M`] with spread [`PRIOR_SPREAD_M`] and clamped to
 //!   [`SEMI_AXIS_RANGE_M`] (a sweet pepper is 6-12 cm), and the centre is
-//!   weakly pulled ([`CENTRE_SPREAD_M`]) to the start: the points' centroid
-//!   pushed [`START_DEPTH`] times the prior semi-axis away from the camera
-//!   along the viewing ray, behind the visible surface. Residuals are in
+//!   weakly pulled ([`CENTRE_SPREAD_M`]) to the start: the centroid of the
+//!   points near the camera's optical axis (within [`AXIS_RADIUS_M`]; the
+//!   camera is aimed at the target, and a neighbour the mask let in lies
+//!   off the axis) pushed [`START_DEPTH`] times the prior semi-axis along
+//!   the axis, behind the visible surface (without [`MIN_POINTS`] points
+//!   near the axis: all points' centroid, pushed along the ray from the
+//!   camera to it). Residuals are in
 //!   units of the points' noise [`POINT_SPREAD_M`], so a well-observed cap
 //!   outweighs the prior and a few points lean on it.
 //! * **Solver**: Gauss-Newton on the five parameters (analytic Jacobian,
-//!   normal equations solved by Cholesky), with Huber weights
-//!   ([`HUBER_M`]) against stray points (a stem, a leaf edge the mask kept),
-//!   steps limited to [`MAX_STEP_M`], at most [`ITERATIONS`] iterations.
+//!   normal equations solved by Cholesky), steps limited to [`MAX_STEP_M`],
+//!   at most [`ITERATIONS`] iterations, with robust weights against points
+//!   that are not the target's (a stem, a leaf edge, a neighbouring fruit
+//!   the mask kept): Huber's ([`HUBER_M`]) for the first
+//!   [`HUBER_ITERATIONS`], which pull the shape onto the points from the
+//!   start, then Tukey's biweight ([`TUKEY_M`]), under which a point that
+//!   far from the surface has no weight at all.
 //!
 //! The fit's quality ([`FitQuality`]: RMS residual, share of points within
 //! [`FIT_TOLERANCE_M`]) says how far to trust what is derived from it.
 
 use crate::voxel_grid::ColoredPoint;
-use nalgebra::{SMatrix, SVector};
+use nalgebra::{Isometry3, SMatrix, SVector, Vector3};
 
 /// Smallest and largest semi-axis, metres: a sweet pepper is 6-12 cm.
 pub const SEMI_AXIS_RANGE_M: [f64; 2] = [0.03, 0.06];
@@ -47,6 +55,14 @@ pub const CENTRE_SPREAD_M: f64 = 0.03;
 pub const POINT_SPREAD_M: f64 = 0.003;
 /// Residual beyond which a point's weight falls off as `HUBER_M / |r|`.
 pub const HUBER_M: f64 = 0.006;
+/// Iterations with Huber weights before Tukey's.
+pub const HUBER_ITERATIONS: usize = 6;
+/// Residual at and beyond which a point has no weight (Tukey's biweight
+/// `(1 - (r / c)^2)^2`), metres.
+pub const TUKEY_M: f64 = 0.015;
+/// Points within this distance of the camera's optical axis choose where
+/// the fit starts, metres (a detector's aim is off by about 2 cm).
+pub const AXIS_RADIUS_M: f64 = 0.03;
 /// Where the fit starts: the centroid pushed this many prior semi-axes
 /// along the viewing ray (the centroid of a seen cap lies in front of the
 /// centre by about half to two thirds of the radius).
@@ -148,9 +164,12 @@ pub struct FitQuality {
     pub iterations: u8,
 }
 
-/// Fits the target's spheroid to `points` (base frame) seen from a camera
-/// at `eye` (see the module docs).
-pub fn fit(points: &[ColoredPoint], eye: [f32; 3]) -> Result<(Spheroid, FitQuality), FitError> {
+/// Fits the target's spheroid to `points` (base frame) seen by the camera
+/// at `camera` (its camera-to-base pose; see the module docs).
+pub fn fit(
+    points: &[ColoredPoint],
+    camera: &Isometry3<f32>,
+) -> Result<(Spheroid, FitQuality), FitError> {
     let finite = |p: &&ColoredPoint| p.xyz.iter().all(|v| v.is_finite());
     let pts = || points.iter().filter(finite).map(|p| p.xyz.map(f64::from));
     let n = pts().count();
@@ -160,25 +179,47 @@ pub fn fit(points: &[ColoredPoint], eye: [f32; 3]) -> Result<(Spheroid, FitQuali
             needed: MIN_POINTS,
         });
     }
-    let mut mean = [0.0; 3];
-    for p in pts() {
-        for k in 0..3 {
-            mean[k] += p[k] / n as f64;
-        }
-    }
-    let eye = eye.map(f64::from);
-    let ray: [f64; 3] = core::array::from_fn(|k| mean[k] - eye[k]);
-    let len = norm(ray);
-    if !(len > 1e-6 && len.is_finite()) {
+    let eye: [f64; 3] = camera.translation.vector.map(f64::from).into();
+    let axis: [f64; 3] = (camera.rotation * Vector3::z()).map(f64::from).into();
+    if !eye.iter().chain(&axis).all(|v| v.is_finite()) {
         return Err(FitError::NoViewingRay);
     }
+    let near_axis = |p: &[f64; 3]| {
+        let q: [f64; 3] = core::array::from_fn(|k| p[k] - eye[k]);
+        let along = q[0] * axis[0] + q[1] * axis[1] + q[2] * axis[2];
+        let off: [f64; 3] = core::array::from_fn(|k| q[k] - along * axis[k]);
+        along > 0.0 && norm(off) <= AXIS_RADIUS_M
+    };
+    let centroid = |keep: &dyn Fn(&[f64; 3]) -> bool| {
+        let (mut sum, mut n) = ([0.0; 3], 0usize);
+        for p in pts().filter(|p| keep(p)) {
+            for (s, x) in sum.iter_mut().zip(p) {
+                *s += x;
+            }
+            n += 1;
+        }
+        (sum.map(|s| s / n.max(1) as f64), n)
+    };
+    let (on_axis, n_axis) = centroid(&near_axis);
+    let (mean, ray) = if n_axis >= MIN_POINTS {
+        (on_axis, axis)
+    } else {
+        let (mean, _) = centroid(&|_| true);
+        let ray: [f64; 3] = core::array::from_fn(|k| mean[k] - eye[k]);
+        let len = norm(ray);
+        if !(len > 1e-6 && len.is_finite()) {
+            return Err(FitError::NoViewingRay);
+        }
+        (mean, ray.map(|x| x / len))
+    };
     let start: [f64; 3] =
-        core::array::from_fn(|k| mean[k] + ray[k] / len * START_DEPTH * PRIOR_SEMI_AXIS_M);
+        core::array::from_fn(|k| mean[k] + ray[k] * START_DEPTH * PRIOR_SEMI_AXIS_M);
     let mut s = Spheroid::sphere(start, PRIOR_SEMI_AXIS_M);
     let mut iterations = 0u8;
-    for _ in 0..ITERATIONS {
+    for it in 0..ITERATIONS {
         iterations += 1;
-        let step = gauss_newton_step(&s, pts(), start).ok_or(FitError::Diverged)?;
+        let tukey = it >= HUBER_ITERATIONS;
+        let step = gauss_newton_step(&s, pts(), start, tukey).ok_or(FitError::Diverged)?;
         let centre_step = norm([step[0], step[1], step[2]]);
         let shrink = if centre_step > MAX_STEP_M {
             MAX_STEP_M / centre_step
@@ -213,12 +254,14 @@ pub fn fit(points: &[ColoredPoint], eye: [f32; 3]) -> Result<(Spheroid, FitQuali
     Ok((s, quality))
 }
 
-/// One Huber-weighted Gauss-Newton step `(dc, dh, dv)` with the priors;
-/// `None` if the normal equations have no finite solution.
+/// One robustly weighted Gauss-Newton step `(dc, dh, dv)` with the priors
+/// (Huber's weights, or Tukey's when `tukey`); `None` if the normal
+/// equations have no finite solution.
 fn gauss_newton_step(
     s: &Spheroid,
     points: impl Iterator<Item = [f64; 3]>,
     start: [f64; 3],
+    tukey: bool,
 ) -> Option<[f64; 5]> {
     let mut jtj = SMatrix::<f64, 5, 5>::zeros();
     let mut jtr = SVector::<f64, 5>::zeros();
@@ -241,7 +284,13 @@ fn gauss_newton_step(
         let dh = -k2 * (q[0] * q[0] + q[1] * q[1]) / (h * h * h);
         let dv = -k2 * q[2] * q[2] / (v * v * v);
         let j = SVector::<f64, 5>::from([-dq[0], -dq[1], -dq[2], dh, dv]) * unit;
-        let w = if r.abs() > HUBER_M {
+        let w = if tukey {
+            let u = r / TUKEY_M;
+            if u.abs() >= 1.0 {
+                continue;
+            }
+            (1.0 - u * u) * (1.0 - u * u)
+        } else if r.abs() > HUBER_M {
             HUBER_M / r.abs()
         } else {
             1.0

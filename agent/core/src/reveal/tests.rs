@@ -113,7 +113,7 @@ fn angle_to_view0(id: usize) -> f64 {
 
 fn fitted(points: &[ColoredPoint]) -> RevealEstimator {
     let mut r = RevealEstimator::new();
-    r.fit(points, eye(0)).unwrap();
+    r.fit(points, &camera(0).pose).unwrap();
     r
 }
 
@@ -121,7 +121,7 @@ fn fitted(points: &[ColoredPoint]) -> RevealEstimator {
 fn a_sphere_seen_from_viewpoint_0_is_recovered() {
     for radius in [0.035f32, 0.04, 0.05] {
         let pts = seen_points(radius, radius, 0, 0.001);
-        let (s, q) = shape::fit(&pts, eye(0)).unwrap();
+        let (s, q) = shape::fit(&pts, &camera(0).pose).unwrap();
         for (c, want) in s.centre.iter().zip(CENTRE) {
             assert!(
                 (c - f64::from(want)).abs() < 0.002,
@@ -141,10 +141,44 @@ fn a_sphere_seen_from_viewpoint_0_is_recovered() {
 #[test]
 fn a_tall_pepper_is_fitted_as_a_tall_spheroid() {
     let pts = seen_points(0.04, 0.055, 0, 0.0);
-    let (s, q) = shape::fit(&pts, eye(0)).unwrap();
+    let (s, q) = shape::fit(&pts, &camera(0).pose).unwrap();
     assert!((s.horizontal - 0.04).abs() < 0.003, "{s:?}");
     assert!((s.vertical - 0.055).abs() < 0.003, "{s:?}");
     assert!(q.rms_mm < 1.0, "{q:?}");
+}
+
+#[test]
+fn a_neighbour_in_the_mask_is_not_fitted_but_hides() {
+    // The target on the optical axis and a neighbour of the same size 9 cm
+    // to its right (base -y), both seen from viewpoint 0, all in one cloud.
+    let r = 0.04;
+    let target = seen_points(r, r, 0, 0.0);
+    let shift = Vector3::new(0.0, -0.09, 0.0);
+    let mut cloud = target.clone();
+    cloud.extend(seen_points(r, r, 0, 0.0).into_iter().map(|p| ColoredPoint {
+        xyz: (Vector3::from(p.xyz) + shift).into(),
+        ..p
+    }));
+    let (s, q) = shape::fit(&cloud, &camera(0).pose).unwrap();
+    for (c, want) in s.centre.iter().zip(CENTRE) {
+        assert!((c - f64::from(want)).abs() < 0.002, "{s:?}");
+    }
+    assert!((s.horizontal - 0.04).abs() < 0.002, "{s:?}");
+    // Half the points are the neighbour's: the quality says so.
+    assert!((q.within_share - 0.5).abs() < 0.05, "{q:?}");
+    // The neighbour's points are occluders: viewpoint 1 (60 degrees to the
+    // right) looks at the target past it and loses part of its reveal.
+    let alone = fitted(&target);
+    let both = fitted(&cloud);
+    assert_eq!(alone.occupancy().occupied(), 0);
+    assert!(both.occupancy().occupied() > 50);
+    let (a, b) = (alone.reveal(&camera(1)), both.reveal(&camera(1)));
+    assert!(b.blocked > 0 && b.share < a.share, "{a:?} {b:?}");
+    // Viewpoint 5 (to the left) does not look past it; the two fits differ
+    // in the last digits only.
+    let (a, b) = (alone.reveal(&camera(5)), both.reveal(&camera(5)));
+    assert_eq!((a.cells, a.blocked), (b.cells, b.blocked));
+    assert!((a.share - b.share).abs() < 1e-4, "{a:?} {b:?}");
 }
 
 #[test]
@@ -152,7 +186,7 @@ fn sizes_outside_a_peppers_are_clamped() {
     // A 2 cm ball (a cherry, a blob of leaf) is fitted at the smallest
     // pepper size, and fits badly: its quality says so.
     let pts = seen_points(0.02, 0.02, 0, 0.0);
-    let (s, q) = shape::fit(&pts, eye(0)).unwrap();
+    let (s, q) = shape::fit(&pts, &camera(0).pose).unwrap();
     assert_eq!(s.horizontal, SEMI_AXIS_RANGE_M[0]);
     assert_eq!(s.vertical, SEMI_AXIS_RANGE_M[0]);
     assert!(q.rms_mm > 1.0, "{q:?}");
@@ -167,7 +201,7 @@ fn sizes_outside_a_peppers_are_clamped() {
             rgb: [0; 3],
         })
         .collect();
-    let (s, q) = shape::fit(&sheet, eye(0)).unwrap();
+    let (s, q) = shape::fit(&sheet, &camera(0).pose).unwrap();
     assert!(s.horizontal <= SEMI_AXIS_RANGE_M[1] && s.vertical <= SEMI_AXIS_RANGE_M[1]);
     assert!(q.within_share < 0.9, "{q:?}");
 }
@@ -389,7 +423,7 @@ fn occluders_come_from_the_depth_outside_the_mask() {
 fn too_few_points_or_no_viewing_ray_give_an_error_and_no_reveal() {
     let mut est = RevealEstimator::new();
     assert_eq!(
-        est.fit(&[], eye(0)),
+        est.fit(&[], &camera(0).pose),
         Err(RevealError::Fit(FitError::TooFewPoints {
             points: 0,
             needed: shape::MIN_POINTS
@@ -400,7 +434,7 @@ fn too_few_points_or_no_viewing_ray_give_an_error_and_no_reveal() {
         rgb: [0; 3],
     }];
     assert!(matches!(
-        est.fit(&one, eye(0)),
+        est.fit(&one, &camera(0).pose),
         Err(RevealError::Fit(FitError::TooFewPoints { points: 1, .. }))
     ));
     assert_eq!(est.reveal(&camera(1)), CandidateReveal::default());
@@ -409,7 +443,7 @@ fn too_few_points_or_no_viewing_ray_give_an_error_and_no_reveal() {
     assert!(!est.add_occluder(CENTRE));
     // Many copies of one point: a pepper-sized ball behind it, no panic.
     let same = [one[0]; 50];
-    let q = est.fit(&same, eye(0)).unwrap();
+    let q = est.fit(&same, &camera(0).pose).unwrap();
     assert!(q.rms_mm.is_finite());
     let (s, _) = est.shape().unwrap();
     assert!(
@@ -418,7 +452,10 @@ fn too_few_points_or_no_viewing_ray_give_an_error_and_no_reveal() {
     );
     // The camera at the points.
     assert_eq!(
-        est.fit(&same, CENTRE),
+        est.fit(
+            &same,
+            &nalgebra::Isometry3::translation(CENTRE[0], CENTRE[1], CENTRE[2])
+        ),
         Err(RevealError::Fit(FitError::NoViewingRay))
     );
     assert!(est.shape().is_none());
@@ -482,7 +519,7 @@ proptest! {
             cloud.push(ColoredPoint { xyz: [f32::NAN, f32::INFINITY, 0.0], rgb: [0; 3] });
         }
         let mut est = RevealEstimator::new();
-        if let Ok(q) = est.fit(&cloud, eye(0)) {
+        if let Ok(q) = est.fit(&cloud, &camera(0).pose) {
             prop_assert!(q.rms_mm.is_finite() && q.rms_mm >= 0.0);
             prop_assert!((0.0..=1.0).contains(&q.within_share));
             let (s, _) = est.shape().unwrap();
