@@ -18,9 +18,10 @@
 //! 3. **Occluders** ([`occupancy`]): the target's points that are not on
 //!    the fitted shape (a neighbour the mask let in) and the frame's other
 //!    depth pixels (every [`OCCLUDER_STRIDE_PX`]th pixel each way, not the
-//!    target's mask) that
-//!    could lie between a candidate camera and the target, in a dense 1 cm
-//!    bit grid around the shape. Points on or inside the shape (the
+//!    target's mask) that could lie between a candidate camera and the
+//!    target, in a dense 1 cm bit grid around the shape (a fixed 32 KiB
+//!    that cannot fill up, where a set of voxel keys would need a capacity
+//!    and a rule for when it is full). Points on or inside the shape (the
 //!    target's own pixels the mask left out) and points behind it, farther
 //!    along the viewing ray than its largest semi-axis and a voxel diagonal
 //!    (the lab's wall, the canopy behind), cannot hide a surface point from
