@@ -530,6 +530,20 @@ pub fn summarise(
     }
 }
 
+/// The methods evaluated on `preds`, in table order: [`Method::ALL`], then
+/// learned when every pepper has its input, then reveal when every pepper
+/// has reveal shares.
+pub fn methods_of(preds: &[PepperPrediction]) -> Vec<Method> {
+    let learned = !preds.is_empty() && preds.iter().all(|p| p.policy.is_some());
+    let reveal = !preds.is_empty() && preds.iter().all(|p| p.reveal.is_some());
+    Method::ALL
+        .iter()
+        .copied()
+        .chain(learned.then_some(Method::Learned))
+        .chain(reveal.then_some(Method::Reveal))
+        .collect()
+}
+
 /// All methods at one cost setting.
 pub fn all_methods(
     preds: &[PepperPrediction],
@@ -537,13 +551,9 @@ pub fn all_methods(
     move_times: &[f64; CANDIDATES],
     seed: u64,
 ) -> Vec<MethodResult> {
-    let learned = !preds.is_empty() && preds.iter().all(|p| p.policy.is_some());
-    let reveal = !preds.is_empty() && preds.iter().all(|p| p.reveal.is_some());
-    Method::ALL
-        .iter()
-        .chain(learned.then_some(&Method::Learned))
-        .chain(reveal.then_some(&Method::Reveal))
-        .map(|&m| {
+    methods_of(preds)
+        .into_iter()
+        .map(|m| {
             summarise(
                 m,
                 preds,

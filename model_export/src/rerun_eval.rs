@@ -28,6 +28,7 @@ fn name(m: Method) -> &'static str {
         Method::All => "all",
         Method::UpperBound => "upper_bound",
         Method::Learned => "learned",
+        Method::Reveal => "reveal",
     }
 }
 
@@ -55,12 +56,7 @@ pub fn log_predictions(
 ) -> Result<()> {
     let costs = settings.costs;
     let mt = settings.move_times_s;
-    let learned = !preds.is_empty() && preds.iter().all(|p| p.policy.is_some());
-    let methods: Vec<Method> = Method::ALL
-        .iter()
-        .copied()
-        .chain(learned.then_some(Method::Learned))
-        .collect();
+    let methods = crate::evaluate::methods_of(preds);
     let per_method: Vec<Vec<Outcome>> = methods
         .iter()
         .map(|&m| outcomes(m, preds, costs, &mt, settings.seed))
