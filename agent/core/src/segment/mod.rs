@@ -127,7 +127,7 @@ pub fn segment(
     scratch: &mut Scratch<'_>,
     mask: &mut [u8],
 ) -> Result<SegmentStats, SegmentError> {
-    segment_with(frame, params, None, scratch, mask)
+    segment_target(frame, params, None, scratch, mask)
 }
 
 /// [`segment`] for the pepper the controller named: `target` is its centre
@@ -136,16 +136,6 @@ pub fn segment(
 /// (the private `target` module) instead of by the centre weighting. `None`, or a
 /// target that does not project into the view, is [`segment`] itself.
 pub fn segment_target(
-    frame: &RgbdView<'_>,
-    params: &SegmentParams,
-    target: Option<[f32; 3]>,
-    scratch: &mut Scratch<'_>,
-    mask: &mut [u8],
-) -> Result<SegmentStats, SegmentError> {
-    segment_with(frame, params, target, scratch, mask)
-}
-
-fn segment_with(
     frame: &RgbdView<'_>,
     params: &SegmentParams,
     target: Option<[f32; 3]>,
