@@ -210,7 +210,7 @@ pub fn loo_predictions_with(
     learned: Option<(PolicyOptions, LearnedSettings)>,
     progress: Option<&ProgressBar>,
 ) -> Result<Vec<PepperPrediction>> {
-    let main: Vec<&PepperFeatures> = records.iter().filter(|r| r.repetition.is_none()).collect();
+    let main = crate::records::main_set(records);
     if let Some(v) = main.first().map(|r| r.variety)
         && main.iter().any(|r| r.variety != v)
     {
@@ -283,6 +283,18 @@ impl Method {
             Method::UpperBound => "Upper bound",
             Method::Learned => "Learned value of information",
             Method::Reveal => "Most revealing viewpoint",
+        }
+    }
+    /// The name in the narrow columns of the text tables.
+    pub fn short(self) -> &'static str {
+        match self {
+            Method::Single => "Single",
+            Method::Dynamic => "Dynamic",
+            Method::Random => "Random",
+            Method::All => "All",
+            Method::UpperBound => "Upper bound",
+            Method::Learned => "Learned",
+            Method::Reveal => "Reveal",
         }
     }
 }

@@ -122,7 +122,7 @@ pub fn band_table(
         "occlusion", "n"
     );
     for m in overall {
-        let _ = write!(s, " {:>15}", short(m.method));
+        let _ = write!(s, " {:>15}", m.method.short());
     }
     s.push('\n');
     let cell = |m: &MethodResult| {
@@ -147,18 +147,6 @@ pub fn band_table(
     }
     s.push('\n');
     s
-}
-
-fn short(m: Method) -> &'static str {
-    match m {
-        Method::Single => "Single",
-        Method::Dynamic => "Dynamic",
-        Method::Random => "Random",
-        Method::All => "All",
-        Method::UpperBound => "Upper bound",
-        Method::Learned => "Learned",
-        Method::Reveal => "Reveal",
-    }
 }
 
 #[cfg(test)]

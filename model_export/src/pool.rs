@@ -272,7 +272,9 @@ pub fn pool(inputs: &[(String, Value)], split: TransferSplit) -> Result<PooledRe
                     pairs.as_mut(),
                     p.get("learned_p_mature").and_then(Value::as_f64),
                 ) {
-                    (Some(v), Some(pm)) => v.push((if lm { pm } else { 1.0 - pm }, lm == truth)),
+                    (Some(v), Some(pm)) => {
+                        v.push((crate::transfer::verdict_certainty(pm, lm), lm == truth))
+                    }
                     _ => *pairs = None,
                 }
                 let dynamic = match p.get("dynamic_added").and_then(Value::as_u64) {

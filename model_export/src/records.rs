@@ -84,6 +84,11 @@ pub struct PepperFeatures {
     pub reveal: Option<[f32; CANDIDATES]>,
 }
 
+/// The main-set records of `records` (those without a repetition), in order.
+pub fn main_set(records: &[PepperFeatures]) -> Vec<&PepperFeatures> {
+    records.iter().filter(|r| r.repetition.is_none()).collect()
+}
+
 /// The name of the CSV column of [`PepperFeatures::visible_fraction`].
 pub const VISIBLE_FRACTION: &str = "visible_fraction";
 
@@ -567,6 +572,18 @@ mod tests {
     use super::*;
     use crate::synth;
 
+    /// The error reading the CSV `lines` (named `name`) with field `col` of
+    /// line `line` set to `val`.
+    fn error_with(lines: &[&str], line: usize, col: usize, val: &str, name: &str) -> String {
+        let mut l: Vec<String> = lines.iter().map(|s| s.to_string()).collect();
+        let mut f: Vec<&str> = l[line].split(',').collect();
+        f[col] = val;
+        l[line] = f.join(",");
+        read_csv(l.join("\n").as_bytes(), name)
+            .unwrap_err()
+            .to_string()
+    }
+
     #[test]
     fn csv_round_trips_exactly() {
         let recs = synth::dataset(Variety::Red, &synth::SynthSpec::small(), 3);
@@ -697,15 +714,9 @@ mod tests {
         want.sort_by_key(key);
         assert_eq!(back, want);
         // Out of range, half empty, different on a pepper's rows, columns missing.
+        let last = lines[1].split(',').count() - 1;
         let edit = |line: usize, field_from_end: usize, val: &str| {
-            let mut l: Vec<String> = lines.iter().map(|s| s.to_string()).collect();
-            let mut f: Vec<&str> = l[line].split(',').collect();
-            let k = f.len() - 1 - field_from_end;
-            f[k] = val;
-            l[line] = f.join(",");
-            read_csv(l.join("\n").as_bytes(), "r.csv")
-                .unwrap_err()
-                .to_string()
+            error_with(&lines, line, last - field_from_end, val, "r.csv")
         };
         let e = edit(1, 0, "1.5");
         assert!(
@@ -733,15 +744,8 @@ mod tests {
         write_csv(&mut buf, &recs[..1]).unwrap();
         let text = String::from_utf8(buf).unwrap();
         let lines: Vec<&str> = text.lines().collect();
-        let try_edit = |line: usize, col: usize, val: &str| {
-            let mut l: Vec<String> = lines.iter().map(|s| s.to_string()).collect();
-            let mut f: Vec<&str> = l[line].split(',').collect();
-            f[col] = val;
-            l[line] = f.join(",");
-            read_csv(l.join("\n").as_bytes(), "t.csv")
-                .unwrap_err()
-                .to_string()
-        };
+        let try_edit =
+            |line: usize, col: usize, val: &str| error_with(&lines, line, col, val, "t.csv");
         let e = try_edit(2, 2, "5");
         assert!(e.contains("t.csv line 3 column class"), "{e}");
         let e = try_edit(1, 9, "nan");

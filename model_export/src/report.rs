@@ -351,7 +351,7 @@ pub fn table4(e: &VarietyEvaluation) -> String {
     );
     let _ = write!(s, "{:<40}", "");
     for m in &e.methods {
-        let _ = write!(s, " {:>12}", short(m.method));
+        let _ = write!(s, " {:>12}", m.method.short());
     }
     let _ = writeln!(s);
     let row = |s: &mut String, name: &str, f: &dyn Fn(&MethodResult) -> String| {
@@ -392,18 +392,6 @@ pub fn table4(e: &VarietyEvaluation) -> String {
         );
     }
     s
-}
-
-fn short(m: Method) -> &'static str {
-    match m {
-        Method::Single => "Single",
-        Method::Dynamic => "Dynamic",
-        Method::Random => "Random",
-        Method::All => "All",
-        Method::UpperBound => "Upper bound",
-        Method::Learned => "Learned",
-        Method::Reveal => "Reveal",
-    }
 }
 
 /// A sensitivity sweep as a short text table (every 10th point; the learned
@@ -496,7 +484,7 @@ pub fn table5(variety: Variety, rows: &[RepeatabilityRow]) -> String {
         )
         .collect();
     for &m in &methods {
-        let _ = write!(s, " {:>13}", short(m));
+        let _ = write!(s, " {:>13}", m.short());
     }
     let _ = writeln!(s);
     for class in [Some(2u8), Some(3), Some(4), None] {

@@ -24,7 +24,7 @@
 
 use crate::evaluate::{LearnedSettings, Method, Outcome, PepperPrediction, outcomes, predict_with};
 use crate::policy_fit::PolicyOptions;
-use crate::records::PepperFeatures;
+use crate::records::{PepperFeatures, main_set};
 use crate::report::{self, Settings, VarietyEvaluation, ece};
 use crate::train::{self, TrainParams};
 use anyhow::{Result, bail};
@@ -91,11 +91,6 @@ pub fn transfer_predictions(
     })
 }
 
-/// The main-set records (no repetition) of `records`.
-fn main_set(records: &[PepperFeatures]) -> Vec<&PepperFeatures> {
-    records.iter().filter(|p| p.repetition.is_none()).collect()
-}
-
 /// Expected calibration error ([`ece`], 10 bins) of the learned method's
 /// verdicts: the certainty it reports, `P(verdict right)` (the calibrated
 /// `P(mature)` for a mature verdict, its complement for an immature one),
@@ -115,6 +110,16 @@ pub fn verdict_ece(preds: &[PepperPrediction], settings: &Settings) -> Option<f6
     verdict_pairs(preds, &outs).map(|p| ece(&p))
 }
 
+/// The certainty a verdict reports, `P(verdict right)`: the calibrated
+/// `p_mature` for a mature verdict, its complement for an immature one.
+pub fn verdict_certainty(p_mature: f64, called_mature: bool) -> f64 {
+    if called_mature {
+        p_mature
+    } else {
+        1.0 - p_mature
+    }
+}
+
 /// The learned method's (certainty, right) pair of every pepper: `outs` are
 /// its outcomes on `preds`; `None` if one has no calibrated `P(mature)`.
 pub fn verdict_pairs(preds: &[PepperPrediction], outs: &[Outcome]) -> Option<Vec<(f64, bool)>> {
@@ -122,8 +127,7 @@ pub fn verdict_pairs(preds: &[PepperPrediction], outs: &[Outcome]) -> Option<Vec
         .iter()
         .zip(outs)
         .map(|(p, o)| {
-            let pm = o.p_mature?;
-            let certainty = if o.predicted_mature { pm } else { 1.0 - pm };
+            let certainty = verdict_certainty(o.p_mature?, o.predicted_mature);
             Some((certainty, o.predicted_mature == p.mature))
         })
         .collect()
@@ -294,7 +298,7 @@ mod tests {
         let a = synth::dataset(Variety::Red, &SynthSpec::small(), 1);
         let b = synth::dataset(Variety::Red, &SynthSpec::small(), 2);
         let t = transfer_predictions(&a, &b, params(), None, None).unwrap();
-        let main: Vec<&PepperFeatures> = b.iter().filter(|p| p.repetition.is_none()).collect();
+        let main = main_set(&b);
         let ids = |v: bool| -> Vec<u32> {
             main.iter()
                 .filter(|p| p.validation == v)
@@ -315,8 +319,7 @@ mod tests {
         let a = synth::dataset(Variety::Yellow, &SynthSpec::small(), 4);
         let b = synth::dataset(Variety::Yellow, &SynthSpec::small(), 5);
         let t = transfer_predictions(&a, &b, params(), None, None).unwrap();
-        let main_a: Vec<&PepperFeatures> = a.iter().filter(|p| p.repetition.is_none()).collect();
-        let model = train::train_with_policy(&main_a, params(), None, None).unwrap();
+        let model = train::train_with_policy(&main_set(&a), params(), None, None).unwrap();
         let want: Vec<PepperPrediction> = b
             .iter()
             .filter(|p| p.repetition.is_none() && !p.validation)

@@ -66,6 +66,10 @@ pub fn run(args: Args) -> Result<()> {
         test,
         no_loo,
     } = args;
+    #[allow(unused_mut)] // without the rerun feature, the JSON is the only output
+    let mut outputs = vec![(json.as_deref(), FileKind::Json)];
+    #[cfg(feature = "rerun")]
+    outputs.push((rerun.as_deref(), FileKind::Rerun));
     if let (Some(train), Some(test)) = (train, test) {
         #[cfg(feature = "rerun")]
         if rerun.is_some() {
@@ -73,12 +77,7 @@ pub fn run(args: Args) -> Result<()> {
         }
         let (a, b) = (transfer::source_of(&train), transfer::source_of(&test));
         for s in [&a, &b] {
-            s.check_outputs(
-                &cache,
-                opts.board.as_deref(),
-                force,
-                &[(json.as_deref(), FileKind::Json)],
-            )?;
+            s.check_outputs(&cache, opts.board.as_deref(), force, &outputs)?;
         }
         return transfer::run(transfer::Transfer {
             train: &a,
@@ -90,23 +89,7 @@ pub fn run(args: Args) -> Result<()> {
             json: json.as_deref(),
         });
     }
-    #[cfg(feature = "rerun")]
-    source.check_outputs(
-        &cache,
-        opts.board.as_deref(),
-        force,
-        &[
-            (json.as_deref(), FileKind::Json),
-            (rerun.as_deref(), FileKind::Rerun),
-        ],
-    )?;
-    #[cfg(not(feature = "rerun"))]
-    source.check_outputs(
-        &cache,
-        opts.board.as_deref(),
-        force,
-        &[(json.as_deref(), FileKind::Json)],
-    )?;
+    source.check_outputs(&cache, opts.board.as_deref(), force, &outputs)?;
     #[cfg(feature = "rerun")]
     let mut visual = match &rerun {
         Some(path) => Some(EvalRerun::open(path, &source, opts.board.as_deref())?),
